@@ -1,0 +1,66 @@
+"""Shared test fixtures."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+# --- photometry corpus (shared/photometry beside the repo clone; override: USDGONIO_PHOTOMETRY)
+
+
+def photometry_corpus_root() -> Path:
+    """Directory of the measured photometry corpus (manifest.json, ies/, ldt/)."""
+    env = os.environ.get("USDGONIO_PHOTOMETRY")
+    return Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "photometry"
+
+
+def _load_manifest() -> dict | None:
+    path = photometry_corpus_root() / "manifest.json"
+    return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+
+
+@pytest.fixture(scope="session")
+def corpus_dir() -> Path:
+    """The corpus directory; skips the test when it is absent."""
+    root = photometry_corpus_root()
+    if not (root / "manifest.json").is_file():
+        pytest.skip(f"photometry corpus not found at {root} (set USDGONIO_PHOTOMETRY)")
+    return root
+
+
+@pytest.fixture(scope="session")
+def manifest(corpus_dir: Path) -> dict:
+    """The corpus manifest.json (``files``: one entry per file, ``file`` relative to the corpus)."""
+    return json.loads((corpus_dir / "manifest.json").read_text(encoding="utf-8"))
+
+
+_MANIFEST = _load_manifest()
+_LDT_ENTRIES = [e for e in (_MANIFEST or {}).get("files", []) if e.get("format") == "LDT"]
+
+
+@pytest.fixture(params=_LDT_ENTRIES or [None],
+                ids=[Path(e["file"]).name for e in _LDT_ENTRIES] or ["no-corpus"])
+def ldt_entry(request, corpus_dir: Path) -> dict:
+    """Each EULUMDAT manifest entry in turn, with ``"path"`` set to the file's absolute path."""
+    return {**request.param, "path": corpus_dir / request.param["file"]}
+
+
+# --- IES LM-63 corpus entries and hand-written IES fixtures
+
+_IES_ENTRIES = [e for e in (_MANIFEST or {}).get("files", []) if e.get("format") == "IES"]
+
+
+@pytest.fixture(params=_IES_ENTRIES or [None],
+                ids=[Path(e["file"]).name for e in _IES_ENTRIES] or ["no-corpus"])
+def ies_entry(request, corpus_dir: Path) -> dict:
+    """Each IES manifest entry in turn, with ``"path"`` set to the file's absolute path."""
+    return {**request.param, "path": corpus_dir / request.param["file"]}
+
+
+@pytest.fixture(scope="session")
+def ies_fixtures() -> Path:
+    """Directory of the small hand-written IES files (tests/fixtures/ies)."""
+    return Path(__file__).resolve().parent / "fixtures" / "ies"
