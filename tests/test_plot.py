@@ -118,7 +118,7 @@ def test_intensity_map_is_the_model_on_the_grid():
 # ---------------------------------------------------------------------------------- figure
 def test_figure_polar_lines_are_the_model_curves_and_the_samples():
     p = tiny_photometry()
-    model = build_model(DEFAULT_MODEL, p.table)
+    model = build_model("bilinear", p.table)  # interpolates: curves pass through the nodes
     fig = plot_photometry(p, model)
     lines = lines_by_gid(fig)
     for curve in principal_plane_curves(model):
@@ -144,7 +144,7 @@ def test_figure_polar_lines_are_the_model_curves_and_the_samples():
 
 def test_figure_layout_axes_labels_and_title():
     p = tiny_photometry("/some/where/tiny.ies")
-    fig = plot_photometry(p)
+    fig = plot_photometry(p, build_model("bilinear", p.table))
     polar = next(ax for ax in fig.axes if ax.name == "polar")
     assert polar.get_theta_offset() % (2 * np.pi) == pytest.approx(1.5 * np.pi)  # gamma 0 down
     assert polar.get_theta_direction() == 1
@@ -152,7 +152,7 @@ def test_figure_layout_axes_labels_and_title():
     assert "C" in map_ax.get_xlabel() and "[°]" in map_ax.get_xlabel()
     assert "γ" in map_ax.get_ylabel() and "[°]" in map_ax.get_ylabel()
     image = map_ax.images[0].get_array()
-    gamma, c, expected = intensity_map(build_model(DEFAULT_MODEL, p.table))
+    gamma, c, expected = intensity_map(build_model("bilinear", p.table))
     np.testing.assert_allclose(image, expected)
     assert image.max() == pytest.approx(p.candela_max, rel=1e-9)
     colorbar_labels = [ax.get_ylabel() for ax in fig.axes]
@@ -184,8 +184,9 @@ def test_plot_real_file(path, tmp_path):
     c0 = lines["curve:C0–C180"]
     nadir = np.asarray(c0.get_ydata())[np.argmin(np.abs(np.asarray(c0.get_xdata())))]
     assert nadir == pytest.approx(float(model(np.array([0.0, 0.0, -1.0]))), rel=1e-12)
+    # a smooth reconstruction may peak between the nodes, never far above them
     assert max(np.max(line.get_ydata()) for gid, line in lines.items()
-               if gid.startswith("curve:")) <= p.candela_max * (1 + 1e-9)
+               if gid.startswith("curve:")) <= p.candela_max * 1.02
     assert path.name in fig.get_suptitle()
     out = tmp_path / "real.png"
     save_figure_png(fig, out)

@@ -245,6 +245,10 @@ def sample(file: Path, directions_csv: Path, output: Path, model_name: str) -> N
     write_sampled_csv(output, dirs.fields, candela)
 
 
+from .cli_light import light  # noqa: E402  (the light group needs the helpers above)
+cli.add_command(light)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``usdgonio`` console script and ``python -m usdgonio``."""
     cli.main(args=argv, prog_name=PROG)

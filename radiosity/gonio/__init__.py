@@ -8,18 +8,24 @@ project's best model.
 from __future__ import annotations
 
 from .bilinear import BilinearModel
+from .kernels import KernelModel, KernelPaperModel
+from .mls import LocalPolynomialModel
 from .model import IntensityModel, integrate_sphere
 from .table import AngularTable
+from .tabulated import TabulatedModel
 
-__all__ = ["AngularTable", "IntensityModel", "BilinearModel", "build_model", "MODEL_NAMES",
-           "DEFAULT_MODEL", "integrate_sphere"]
+__all__ = ["AngularTable", "IntensityModel", "BilinearModel", "KernelPaperModel", "KernelModel",
+           "LocalPolynomialModel", "TabulatedModel", "build_model", "MODEL_NAMES",
+           "DEFAULT_MODEL", "FAST_MODEL", "integrate_sphere"]
 
-_REGISTRY = {
-    BilinearModel.name: BilinearModel,
-}
+_REGISTRY = {cls.name: cls for cls in (LocalPolynomialModel, TabulatedModel, BilinearModel,
+                                       KernelPaperModel, KernelModel)}
 
 MODEL_NAMES: tuple[str, ...] = tuple(_REGISTRY)
-DEFAULT_MODEL = "bilinear"
+#: The most accurate model (``bench/photometry``): what ``usdgonio photometry sample`` uses.
+DEFAULT_MODEL = LocalPolynomialModel.name
+#: What the solver evaluates in its inner loop: the default model, tabulated.
+FAST_MODEL = TabulatedModel.name
 
 
 def build_model(name: str, table: AngularTable, **params) -> IntensityModel:

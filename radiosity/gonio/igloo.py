@@ -30,11 +30,48 @@ class IglooIndex:
 
     def __init__(self, centres: np.ndarray, radii: np.ndarray, rotation: np.ndarray | None = None,
                  ring_height: float | None = None):
-        self.rotation = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float)
         centres = np.asarray(centres, dtype=float)
         radii = np.asarray(radii, dtype=float)
         if ring_height is None:
             ring_height = float(np.clip(np.median(radii), np.radians(0.25), np.radians(15.0)))
+        mid, height = self._make_rings(rotation, ring_height)
+        self._build_lists(centres, radii, mid, height)
+
+    @classmethod
+    def from_angular_boxes(cls, theta: np.ndarray, theta_reach: np.ndarray, phi: np.ndarray,
+                           phi_reach: np.ndarray, rotation: np.ndarray | None = None,
+                           ring_height: float | None = None) -> "IglooIndex":
+        """An igloo over kernels whose supports are boxes in the frame's angles.
+
+        Kernel j reaches the directions with ``|theta - theta_j| <= theta_reach_j`` and
+        ``|phi - phi_j| <= phi_reach_j`` (phi circular; ``phi_reach >= pi`` for all of a ring),
+        angles [rad] in the frame of ``rotation`` (polar axis -Z). Lists are exact box overlaps,
+        tighter than spherical caps for the elongated supports of anisotropic grids.
+        """
+        self = cls.__new__(cls)
+        if ring_height is None:
+            ring_height = float(np.clip(np.median(theta_reach), np.radians(0.1),
+                                        np.radians(15.0)))
+        self._make_rings(rotation, ring_height)
+        lo, hi = theta - theta_reach, theta + theta_reach
+        lists = []
+        for r, n in enumerate(self.ring_cells):
+            t0, t1 = self.ring_edges[r], self.ring_edges[r + 1]
+            cand = np.flatnonzero((lo <= t1) & (hi >= t0))
+            if n == 1:
+                lists.append(cand)
+                continue
+            width = 2 * np.pi / n
+            cell_phi = (np.arange(n) + 0.5) * width
+            gap = np.abs(np.mod(phi[cand][None, :] - cell_phi[:, None] + np.pi, 2 * np.pi)
+                         - np.pi)
+            hit = gap <= phi_reach[cand][None, :] + width / 2 + 1e-12
+            lists.extend(cand[row] for row in hit)
+        self._store_lists(lists)
+        return self
+
+    def _make_rings(self, rotation, ring_height: float):
+        self.rotation = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float)
         n_rings = max(2, int(np.ceil(np.pi / ring_height)))
         self.ring_edges = np.linspace(0.0, np.pi, n_rings + 1)
         mid = 0.5 * (self.ring_edges[1:] + self.ring_edges[:-1])
@@ -43,7 +80,7 @@ class IglooIndex:
         self.ring_cells[[0, -1]] = 1  # polar caps
         self.ring_offset = np.concatenate([[0], np.cumsum(self.ring_cells)])
         self.n_cells = int(self.ring_offset[-1])
-        self._build_lists(centres, radii, mid, height)
+        return mid, height
 
     def _cell_geometry(self, mid: np.ndarray, height: float):
         """Centres (light frame) and bounding radii [rad] of all cells."""
@@ -81,6 +118,9 @@ class IglooIndex:
                 ang = np.arccos(np.clip(centres[cand] @ cell_centres[c], -1.0, 1.0))
                 cand = np.sort(cand[ang <= cell_bound[c] + radii[cand] + 1e-12])
             lists.append(cand)
+        self._store_lists(lists)
+
+    def _store_lists(self, lists) -> None:
         counts = np.array([len(x) for x in lists], dtype=np.int64)
         self.cell_ptr = np.concatenate([[0], np.cumsum(counts)])
         self.cell_kernels = np.concatenate(lists) if counts.sum() else np.zeros(0, np.int64)

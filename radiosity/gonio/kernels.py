@@ -11,8 +11,9 @@ Two models share the igloo index of :mod:`radiosity.gonio.igloo`:
     ``dw = sum G(X_i) F_i / sum G(X_i)^2`` with ``G`` the unscaled sum. It approximates: it
     blurs, and where kernels are narrower than the sample spacing it leaves holes.
 
-``kernel`` (the project's default)
-    The paper's kernel made to fit real grids:
+``kernel-fit``
+    The paper's kernel made to fit real grids by fitted weights (the project's default, ``kernel``,
+    is the local-polynomial form of :mod:`radiosity.gonio.mls`):
 
     * one kernel per *distinct* direction (poles merged);
     * elliptical support from the local spacing: ``q = (u/h_plane)^2 + (v/h_polar)^2`` with
@@ -172,7 +173,7 @@ class KernelModel(_PairwiseModel):
         Noise below ``clean_below`` is treated as none (the estimator's own floor on clean data).
     """
 
-    name = "kernel"
+    name = "kernel-fit"
 
     def __init__(self, table: AngularTable, degree: int = 3, support: float = 1.5,
                  noise: float | str = "auto", clean_below: float = 0.004,

@@ -1,0 +1,250 @@
+"""Lightmap UV atlases with xatlas, on the user's own mesh (its topology is never changed).
+
+One atlas (one image) per mesh. xatlas charts and packs the mesh's triangles; its vertex
+splitting at seams is translated back to **per face-vertex corner** UVs of the source mesh, i.e.
+an indexed faceVarying primvar: ``uv (k, 2)`` values and ``uv_index_per_corner (n_corners,)``.
+
+Texel density is given in world units: ``texel_size`` metres per texel. xatlas is fed the mesh
+recentred and divided by ``texel_size`` with ``texels_per_unit = 1``, so its absolute-area
+degeneracy threshold (FLT_EPSILON, libs.md §2) applies in texel^2 and a centimetre-sized mesh is
+not dropped. Charts are separated by ``padding`` texels (>= 2) of gutter.
+
+UV convention (usd.md §5.2): ``(0, 0)`` is the lower-left corner of the image; texel column
+``floor(u W)``, row ``H - 1 - floor(v H)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import xatlas
+
+from .geometry import MeshData
+
+__all__ = ["Atlas", "build_atlas", "TexelBudgetError", "MIN_PADDING"]
+
+MIN_PADDING = 2
+#: Working memory of a bake per atlas texel [bytes] (positions, normals, ids, samples, image).
+BYTES_PER_TEXEL = 200
+
+
+class TexelBudgetError(ValueError):
+    """The requested texel density would exceed the texel cap."""
+
+
+@dataclass
+class Atlas:
+    """A mesh's lightmap parametrisation.
+
+    Attributes
+    ----------
+    uv : (k, 2) float64 UV values in [0, 1] (lower-left origin).
+    uv_index_per_corner : (n_corners,) int64 index into ``uv`` of each source face-vertex corner.
+    width, height : image size [texels] (0 x 0 when no triangle could be charted).
+    texel_size : metres per texel actually used (may exceed the request when the cap reduced it).
+    triangle_uv : (m, 3, 2) UVs of each triangle's corners (convenience, from the two above).
+    chart_of_triangle : (m,) int64 chart id; -1 for triangles xatlas ignored (degenerate).
+    n_charts : number of charts.
+    utilization : fraction of the image covered by charts (xatlas' estimate).
+    repaired_faces : number of source polygons whose triangles xatlas put in different charts
+        (strongly non-planar polygons); each was flattened onto its mean plane and given its own
+        chart below xatlas' charts, so that every corner keeps a single UV.
+    messages : human-readable notes (e.g. the texel size was raised to fit the cap).
+    """
+
+    uv: np.ndarray
+    uv_index_per_corner: np.ndarray
+    width: int
+    height: int
+    texel_size: float
+    triangle_uv: np.ndarray
+    chart_of_triangle: np.ndarray
+    n_charts: int
+    utilization: float
+    repaired_faces: int = 0
+    messages: list[str] = field(default_factory=list)
+
+    @property
+    def n_texels(self) -> int:
+        return int(self.width) * int(self.height)
+
+
+def _run_xatlas(points: np.ndarray, triangles: np.ndarray, texel_size: float, padding: int,
+                brute_force: bool):
+    centred = (points - points.mean(axis=0)) / texel_size
+    atlas = xatlas.Atlas()
+    atlas.add_mesh(np.ascontiguousarray(centred, dtype=np.float32),
+                   np.ascontiguousarray(triangles, dtype=np.uint32))
+    co = xatlas.ChartOptions()
+    po = xatlas.PackOptions()
+    po.texels_per_unit = 1.0
+    po.resolution = 0
+    po.padding = int(padding)
+    po.bilinear = True
+    po.bruteForce = bool(brute_force)
+    atlas.generate(chart_options=co, pack_options=po)
+    vmapping, indices, uvs = atlas[0]
+    _, chart_idx = atlas.get_mesh_vertex_assignment(0)
+    return atlas, np.asarray(vmapping, np.int64), np.asarray(indices, np.int64), \
+        np.asarray(uvs, np.float64), np.asarray(chart_idx, np.int64)
+
+
+def _split_faces(mesh: MeshData, tri_tex: np.ndarray, corner_tex: np.ndarray) -> np.ndarray:
+    """Source polygons whose triangles xatlas put in different charts (a shared corner got two
+    different UVs). Returns their face ids."""
+    ref = corner_tex[mesh.corners.reshape(-1)]
+    bad_rows = np.flatnonzero(np.abs(tri_tex.reshape(-1, 2) - ref).max(axis=1) > 1e-4)
+    return np.unique(mesh.face_of_triangle[bad_rows // 3])
+
+
+def _pack_split_faces(mesh: MeshData, faces: np.ndarray, texel_size: float, padding: int,
+                      width: int, y0: float, tri_tex: np.ndarray, chart: np.ndarray,
+                      first_chart: int) -> tuple[int, int]:
+    """Give each split polygon its own chart, below the xatlas charts: the polygon is flattened
+    onto its mean plane (the area-weighted normal of its triangles, Newell's normal), which keeps
+    every triangle's orientation for folds under 180 degrees, scaled to the requested texel density
+    (area-preserving on average), and
+    shelf-packed in rows starting at texel row ``y0``. Updates ``tri_tex``/``chart`` in place;
+    returns the (width, height) of the packed region in texels."""
+    items = []
+    for f in faces:
+        tris = np.flatnonzero(mesh.face_of_triangle == f)
+        P = mesh.points[mesh.triangles[tris]]                        # (k, 3, 3)
+        n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]).sum(axis=0)
+        n /= np.linalg.norm(n)
+        e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(n, e1)
+        xy = np.stack([np.einsum("ijk,k->ij", P, e1), np.einsum("ijk,k->ij", P, e2)], -1) / texel_size
+        e1x, e2x = xy[:, 1] - xy[:, 0], xy[:, 2] - xy[:, 0]
+        flat_area = 0.5 * np.abs(e1x[:, 0] * e2x[:, 1] - e1x[:, 1] * e2x[:, 0]).sum()
+        if flat_area > 0:  # keep the texel density: the projection shrinks folded polygons
+            xy *= np.sqrt(mesh.areas[tris].sum() / texel_size ** 2 / flat_area)
+        xy -= xy.reshape(-1, 2).min(axis=0)
+        size = np.ceil(xy.reshape(-1, 2).max(axis=0)).astype(int) + 1 + 2 * padding
+        items.append((tris, xy, size))
+    order = sorted(range(len(items)), key=lambda i: -items[i][2][1])
+    x = y = shelf = 0
+    wmax = max(width, max(int(it[2][0]) for it in items))
+    for k, i in enumerate(order):
+        tris, xy, size = items[i]
+        if x + size[0] > wmax:
+            x, y, shelf = 0, y + shelf, 0
+        # xatlas aligns chart borders with texel centres; do the same (+0.5)
+        tri_tex[tris] = xy + [x + padding + 0.5, y0 + y + padding + 0.5]
+        chart[tris] = first_chart + k
+        x += int(size[0])
+        shelf = max(shelf, int(size[1]))
+    return wmax, y + shelf
+
+
+def build_atlas(mesh: MeshData, texel_size: float, *, padding: int = MIN_PADDING,
+                max_texels: int = 1 << 24, on_budget: str = "reduce",
+                brute_force: bool = False) -> Atlas:
+    """Chart and pack ``mesh`` into one lightmap image.
+
+    Parameters
+    ----------
+    mesh : the receiving mesh (world metres).
+    texel_size : requested metres per texel (> 0).
+    padding : gutter between charts [texels], at least :data:`MIN_PADDING`.
+    max_texels : cap on ``width * height``.
+    on_budget : ``"reduce"`` raises the texel size until the atlas fits the cap (noted in
+        ``messages``); ``"raise"`` raises :class:`TexelBudgetError` saying how much it would need.
+    brute_force : xatlas' slower, tighter packing.
+    """
+    if not (texel_size > 0 and math.isfinite(texel_size)):
+        raise ValueError(f"mesh {mesh.name!r}: texel size must be a positive number of metres,"
+                         f" got {texel_size!r}")
+    if on_budget not in ("reduce", "raise"):
+        raise ValueError(f"on_budget must be 'reduce' or 'raise', got {on_budget!r}")
+    padding = max(int(padding), MIN_PADDING)
+    m = len(mesh.triangles)
+    messages: list[str] = []
+    ok = ~mesh.degenerate
+    area = float(mesh.areas[ok].sum())
+    empty = Atlas(np.zeros((1, 2)), np.zeros(mesh.n_corners, np.int64), 0, 0, texel_size,
+                  np.zeros((m, 3, 2)), np.full(m, -1, np.int64), 0, 0.0, 0, messages)
+    if area <= 0:
+        return empty
+
+    def need(ts: float) -> float:  # rough estimate of the packed atlas [texels]
+        return 1.6 * area / ts ** 2 + 4.0 * padding * math.sqrt(area) / ts * 4
+
+    ts = float(texel_size)
+    if need(ts) > 4 * max_texels:  # hopeless before even trying: do not let xatlas run away
+        if on_budget == "raise":
+            raise TexelBudgetError(_budget_message(mesh.name, ts, need(ts), max_texels))
+        ts0 = ts
+        while need(ts) > max_texels:
+            ts *= 1.1
+        messages.append(f"texel size raised from {ts0:.4g} m to {ts:.4g} m to fit {max_texels} texels")
+
+    # xatlas gets the non-degenerate triangles only (it would ignore the others anyway)
+    keep = np.flatnonzero(ok)
+    for _attempt in range(6):
+        atlas, vmap, idx, uvs, chart_v = _run_xatlas(mesh.points, mesh.triangles[keep], ts, padding,
+                                                     brute_force)
+        w, h = int(atlas.width), int(atlas.height)
+        if w * h <= max_texels:
+            break
+        if on_budget == "raise":
+            raise TexelBudgetError(_budget_message(mesh.name, ts, w * h, max_texels))
+        new = ts * math.sqrt(w * h / max_texels) * 1.02
+        messages.append(f"texel size raised from {ts:.4g} m to {new:.4g} m: the atlas was {w}x{h}"
+                        f" texels, over the cap of {max_texels}")
+        ts = new
+    else:  # pragma: no cover - geometric growth always converges
+        raise TexelBudgetError(_budget_message(mesh.name, ts, w * h, max_texels))
+
+    if w == 0 or h == 0:
+        empty.texel_size = ts
+        return empty
+    if not np.array_equal(vmap[idx], mesh.triangles[keep]):
+        raise ValueError(f"mesh {mesh.name!r}: xatlas changed the triangle order (unexpected)")
+    tri_tex = np.zeros((m, 3, 2))  # texel units (x = u W, y = v H)
+    tri_tex[keep] = uvs[idx] * [w, h]
+    chart = np.full(m, -1, np.int64)
+    cv = chart_v[idx]  # (kept, 3)
+    chart_ok = (cv != 0xFFFFFFFF).all(axis=1)
+    chart[keep[chart_ok]] = cv[chart_ok, 0]
+    tri_tex[chart < 0] = 0.0
+    n_charts = int(atlas.chart_count)
+
+    corners = mesh.corners
+    good = chart >= 0
+
+    def corner_values() -> np.ndarray:
+        c = np.zeros((mesh.n_corners, 2))  # a corner no charted triangle uses gets (0, 0)
+        c[corners[good].reshape(-1)] = tri_tex[good].reshape(-1, 2)
+        return c
+
+    corner_tex = corner_values()
+    split = _split_faces(mesh, tri_tex, corner_tex)
+    if len(split):
+        w2, extra = _pack_split_faces(mesh, split, ts, padding, w, h, tri_tex, chart, n_charts)
+        n_charts += len(split)
+        w, h = w2, h + extra + padding
+        corner_tex = corner_values()
+        messages.append(f"{len(split)} polygon(s) that xatlas split across charts were given"
+                        f" their own charts")
+        if w * h > max_texels and on_budget == "raise":
+            raise TexelBudgetError(_budget_message(mesh.name, ts, w * h, max_texels))
+    # degenerate / uncharted triangles: their corners take the UV already given to that corner
+    tri_tex[~good] = corner_tex[corners[~good]]
+    corner_uv = corner_tex / [w, h]
+    tri_uv = tri_tex / [w, h]
+    # indexed faceVarying: unique UV values
+    uv, inverse = np.unique(corner_uv, axis=0, return_inverse=True)
+    return Atlas(uv=uv, uv_index_per_corner=inverse.reshape(-1).astype(np.int64), width=w, height=h,
+                 texel_size=ts, triangle_uv=tri_uv, chart_of_triangle=chart,
+                 n_charts=n_charts, utilization=float(np.mean(atlas.utilization)),
+                 repaired_faces=int(len(split)), messages=messages)
+
+
+def _budget_message(name: str, ts: float, texels: float, cap: int) -> str:
+    gb = texels * BYTES_PER_TEXEL / 1e9
+    return (f"mesh {name!r}: a texel size of {ts:.4g} m needs about {texels:.3g} texels"
+            f" (~{gb:.2g} GB to bake), over the cap of {cap}; use a larger texel size")

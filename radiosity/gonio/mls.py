@@ -1,0 +1,228 @@
+"""Kernel-weighted local polynomial reconstruction (moving least squares on the sphere).
+
+The paper's normalised kernel sum ``F(X) = sum_i F_i K_i(X) / sum_i K_i(X)`` is the order-0 case
+of moving least squares: at every query X it fits a constant to the measurements, weighted by
+their kernels. Fitting a polynomial of order 1 or 2 in the tangent plane at X instead keeps the
+locality and the igloo index of the kernel method and adds what order 0 lacks:
+
+* it reproduces linear (order 1) or quadratic (order 2) variation exactly, so on clean data the
+  error is O(h^2) or O(h^3) rather than O(h) (Shepard's flat spots and blur);
+* over a support of several samples it averages measurement noise instead of interpolating it;
+* the value is ``F(X) = sum_i F_i S_i(X)``: one locally supported shape function per
+  measurement, built from the paper's kernel profile, evaluated from one igloo cell's list.
+
+Weights are the kernel of :mod:`radiosity.gonio.kernels` on an elliptical support from the local
+grid spacing, ``w = (1 - q)^k`` with ``q = (u/h_plane)^2 + (v/h_polar)^2`` and
+``h = support * spacing``; degree k >= 2 makes the weights C1, hence F C1 wherever it is
+positive (it is clamped at 0). The support and the order are chosen per table by leave-one-out
+cross-validation on the measurements themselves (a predicted-residual criterion that needs no
+noise estimate): clean tables get the smallest support that can be fitted, noisy ones more
+smoothing. Flux is preserved by one global factor: the integral of the reconstruction equals the
+table's flux (:meth:`AngularTable.flux`, the integral of the bilinear interpolant - the flux a
+photometric report states) unless ``preserve_flux=False``.
+
+Cut-offs: a polynomial fitted across the edge of a beam or the horizon of a downlight (a hinge
+where the intensity reaches 0) rings. Where dark samples (below 0.1 % of the peak) carry part of
+a query's weight, the reconstruction blends continuously into the bilinear interpolant, which is
+exact at a hinge and keeps dark regions dark; it is fully bilinear once a third of the weight is
+dark.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .bilinear import BilinearModel
+from .igloo import IglooIndex
+from .kernels import _PairwiseModel
+from .model import integrate_sphere
+from .samples import SampleSet, table_samples
+from .table import AngularTable
+
+__all__ = ["LocalPolynomialModel", "CANDIDATES"]
+
+#: (order, support in grid steps) tried by the cross-validation, cheapest first.
+CANDIDATES: tuple[tuple[int, float], ...] = (
+    (2, 2.0), (2, 2.5), (2, 3.0), (2, 3.5), (2, 4.0),
+)
+
+#: Ridge on the linear and quadratic coefficients, relative to the weight sum, in coordinates
+#: scaled to unit weighted spread: negligible where the neighbourhood determines a coefficient,
+#: decisive where it does not (e.g. samples on only two planes of a coarse-azimuth file, where
+#: u^2 cannot be told from a constant) - the fit then degrades continuously to lower order.
+_RIDGE_LINEAR = 1e-4
+_RIDGE_QUADRATIC = 1e-2
+_DARK = 1e-3  # samples below this fraction of the peak are "dark" (beyond a cut-off)
+_BLEND_GAIN = 3.0  # dark weight share at which the bilinear interpolant takes over entirely
+
+
+def _monomials(u: np.ndarray, v: np.ndarray, order: int) -> np.ndarray:
+    """(n, m) polynomial basis of order 1 or 2 in tangent coordinates: 1, u, v[, u^2, uv, v^2]."""
+    cols = [np.ones_like(u), u, v]
+    if order >= 2:
+        cols += [u * u, u * v, v * v]
+    return np.stack(cols, axis=1)
+
+
+class LocalPolynomialModel(_PairwiseModel):
+    """Moving least squares with the paper's kernel as weight (see module doc).
+
+    Parameters
+    ----------
+    table : the measurement.
+    order, support : polynomial order (0, 1 or 2) and support half-width in grid steps; ``None``
+        chooses both by leave-one-out cross-validation over :data:`CANDIDATES`.
+    degree : k of the weight profile (1 - q)^k; k >= 2 for a C1 distribution.
+    preserve_flux : scale globally so that the flux equals the table's.
+    """
+
+    name = "kernel"
+
+    def __init__(self, table: AngularTable, order: int | None = None,
+                 support: float | None = None, degree: int = 3, preserve_flux: bool = False,
+                 rotational_plane_step_deg: float = 10.0):
+        super().__init__(table)
+        if degree < 2:
+            raise ValueError("kernel degree must be >= 2 for a C1 distribution")
+        if (order is None) != (support is None):
+            raise ValueError("give both order and support, or neither (cross-validated)")
+        if order is not None and order not in (0, 1, 2):
+            raise ValueError("order must be 0, 1 or 2")
+        if support is not None and support < 1.0:
+            raise ValueError("support must be >= 1 grid step, else the reconstruction has holes")
+        self.degree = int(degree)
+        self.samples: SampleSet = table_samples(table, rotational_plane_step_deg)
+        self.centres = self.samples.directions
+        self.values = self.samples.candela
+        self._dark = (self.values <= _DARK * self.values.max()).astype(float)
+        self._bilinear = BilinearModel(table)
+        if order is None:
+            # score every candidate on the same nodes: those whose widest neighbourhood holds no
+            # dark sample (cut-off neighbourhoods are the blend's, and a wider support must not
+            # be rewarded for scoring fewer, easier nodes);
+            self._configure(*max(CANDIDATES, key=lambda c: c[1]))
+            _, dark_share = self._fit(self.centres)
+            # poles are scored out too: a pole left out is extrapolated from one side of the chart
+            self._scored = (dark_share == 0) & ~self._pole
+            self.cv_scores = {c: self._loo_score(*c) for c in CANDIDATES}
+            order, support = min(self.cv_scores, key=self.cv_scores.get)
+        else:
+            self.cv_scores = {}
+        self.order, self.support = int(order), float(support)
+        self._configure(self.order, self.support)
+        self.scale = 1.0
+        if preserve_flux:
+            unscaled = integrate_sphere(self, table)
+            target = table.flux()
+            self.scale = target / unscaled if unscaled > 0 else 1.0
+
+    # -------------------------------------------------------------------------- set-up
+    def _configure(self, order: int, support: float) -> None:
+        s = self.samples
+        c = self.centres @ self.table.rotation  # canonical
+        self._theta = np.arccos(np.clip(-c[:, 2], -1.0, 1.0))
+        self._phi = np.arctan2(c[:, 1], c[:, 0])
+        sin_t = np.sin(self._theta)
+        pole = sin_t < 1e-9
+        # plane spacing as an angle (the sample set holds it as an arc); a pole is on every plane
+        plane_gap = np.where(pole, np.pi, s.plane_step / np.where(pole, 1.0, sin_t))
+        self._inv_h = np.stack([1.0 / (support * plane_gap), 1.0 / (support * s.polar_step)], 1)
+        self._pole = pole
+        theta_reach = support * s.polar_step
+        phi_reach = np.minimum(support * plane_gap, np.pi)
+        phi_reach[pole] = np.pi
+        self.index = IglooIndex.from_angular_boxes(
+            self._theta, theta_reach, np.mod(self._phi, 2 * np.pi), phi_reach,
+            self.table.rotation, ring_height=float(np.clip(np.median(theta_reach) / 2,
+                                                           np.radians(0.1), np.radians(10))))
+        self._fit_order = order
+
+    def _loo_score(self, order: int, support: float) -> float:
+        """Leave-one-out RMS residual of the measurements for one (order, support)."""
+        self._configure(order, support)
+        pred, _ = self._fit(self.centres, exclude=np.arange(self.centres.shape[0]))
+        scored = self._scored
+        return float(np.sqrt(np.mean((pred[scored] - self.values[scored]) ** 2)))
+
+    # -------------------------------------------------------------------------- evaluation
+    def _fit(self, directions: np.ndarray, exclude: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """MLS value (before clamping and flux scale) at unit directions (n, 3), and the share
+        of the weight that falls on dark samples (cut-off neighbourhoods).
+
+        Coordinates are the table's own angles around the query, (u, v) = (plane - plane_q,
+        polar - polar_q): grid lines stay parallel however anisotropic the grid, as bilinear
+        interpolation assumes.
+        """
+        out = np.zeros(directions.shape[0])
+        dark_share = np.zeros(directions.shape[0])
+        order = self._fit_order
+        c = directions @ self.table.rotation
+        theta_q = np.arccos(np.clip(-c[:, 2], -1.0, 1.0))
+        phi_q = np.arctan2(c[:, 1], c[:, 0])
+        for sl, q, k in self._pair_blocks(directions):
+            n = sl.stop - sl.start
+            a = np.where(self._pole[k], 0.0,
+                         np.mod(self._phi[k] - phi_q[sl][q] + np.pi, 2 * np.pi) - np.pi)
+            b = self._theta[k] - theta_q[sl][q]
+            w = np.clip(1.0 - (a * self._inv_h[k, 0]) ** 2 - (b * self._inv_h[k, 1]) ** 2,
+                        0.0, None) ** self.degree
+            if exclude is not None:
+                w[k == exclude[sl][q]] = 0.0
+            keep = w > 0
+            q, k, w, a, b = q[keep], k[keep], w[keep], a[keep], b[keep]
+            wsum = np.bincount(q, weights=w, minlength=n)
+            dark = np.bincount(q, weights=w * self._dark[k], minlength=n)
+            sw = np.where(wsum > 0, wsum, 1.0)
+            dark_share[sl] = np.where(wsum > 0, dark / sw, 0.0)
+            if order == 0:
+                num = np.bincount(q, weights=w * self.values[k], minlength=n)
+                out[sl] = np.where(wsum > 0, num / sw, 0.0)
+                continue
+            # per-query scaling of the coordinates, for conditioning (the fit is affine invariant)
+            sa = np.sqrt(np.bincount(q, weights=w * a * a, minlength=n) / sw)
+            sb = np.sqrt(np.bincount(q, weights=w * b * b, minlength=n) / sw)
+            sa = np.where(sa > 0, sa, 1.0)
+            sb = np.where(sb > 0, sb, 1.0)
+            p = _monomials(a / sa[q], b / sb[q], order)
+            m = p.shape[1]
+            outer = (p[:, :, None] * p[:, None, :]).reshape(-1, m * m) * w[:, None]
+            gram = np.zeros((n, m * m))
+            _segment_sum(gram, q, outer)
+            rhs = np.zeros((n, m))
+            _segment_sum(rhs, q, p * (w * self.values[k])[:, None])
+            gram = gram.reshape(n, m, m)
+            ridge = np.array([0.0, _RIDGE_LINEAR, _RIDGE_LINEAR] + [_RIDGE_QUADRATIC] * (m - 3))
+            idx = np.arange(m)
+            gram[:, idx, idx] += sw[:, None] * ridge[None, :]
+            gram[wsum == 0] = np.eye(m)
+            coef = np.linalg.solve(gram, rhs[:, :, None])[:, 0, 0]
+            out[sl] = np.where(wsum > 0, coef, 0.0)
+        return out, dark_share
+
+    def _in_domain(self, directions: np.ndarray) -> np.ndarray:
+        polar, plane = self.table.table_angles(directions)
+        t, tol = self.table, 1e-9
+        inside = (polar >= t.polar_deg[0] - tol) & (polar <= t.polar_deg[-1] + tol)
+        if not t.periodic:
+            inside &= (plane >= t.plane_deg[0] - tol) & (plane <= t.plane_deg[-1] + tol)
+        return inside
+
+    def _evaluate(self, directions: np.ndarray) -> np.ndarray:
+        fit, dark_share = self._fit(directions)
+        blend = np.clip(_BLEND_GAIN * dark_share, 0.0, 1.0)
+        f = np.maximum(fit, 0.0)
+        if np.any(blend > 0):
+            near = blend > 0
+            f[near] = (1 - blend[near]) * f[near] + blend[near] * self._bilinear(directions[near])
+        f *= self.scale
+        f[~self._in_domain(directions)] = 0.0
+        return f
+
+
+def _segment_sum(out: np.ndarray, rows: np.ndarray, values: np.ndarray) -> None:
+    """``out[rows[i]] += values[i]`` for rows sorted ascending (as igloo pairs are)."""
+    if rows.size == 0:
+        return
+    starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
+    out[rows[starts]] += np.add.reduceat(values, starts, axis=0)

@@ -1,0 +1,264 @@
+"""Ray visibility against the scene's triangles, with Embree (embreex).
+
+One :class:`Occluders` holds one Embree scene, built once from world-space triangles [m].
+Rays are cast in large float32 batches (chunks of :data:`CHUNK` rays, split over
+:data:`THREADS` Python threads: ``run()`` releases the GIL).
+
+Precision
+---------
+Embree works in float32. To keep far-from-origin scenes (a site in kilometres, or georeferenced
+coordinates) precise, vertices *and* ray origins are recentred on the scene's bounding-box centre
+in float64 before the cast to float32.
+
+Self-intersection is avoided by offsetting each segment endpoint along its geometric normal,
+toward the side of the other endpoint, by a scale-aware epsilon:
+
+    epsilon = max(2**-17 * R, 1e-9 m),   R = largest |coordinate| of the recentred vertices
+
+i.e. 64 float32 ulps of the scene's largest coordinate (7.6e-6 R; a 5 km scene gets ~1.9 cm, a
+5 cm one ~0.2 um). Each ray also uses at least 64 ulps of its own recentred origin's largest
+coordinate (a sensor far outside the scene). Because embreex fixes ``tnear = 0``, a segment also
+starts ``epsilon`` along its own direction (a surface whose plane merely contains the origin, such
+as a ceiling meeting the top edge of a wall, is then not hit at t = 0), and its far end is stopped
+``epsilon`` short of its (offset) target, so a target lying on a surface is never counted as its
+own occluder.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from typing import NamedTuple
+
+import numpy as np
+from embreex import rtcore_scene as rtcs
+from embreex.mesh_construction import TriangleMesh
+
+__all__ = ["Occluders", "Hit", "CHUNK", "THREADS"]
+
+#: Rays per ``run()`` call (memory per chunk: ~50 MB of float32 temporaries).
+CHUNK = 1 << 20
+#: Python threads casting chunks concurrently (the machine has 2 cores).
+THREADS = 2
+#: Below this many rays a batch is cast on the calling thread only.
+_THREAD_MIN = 1 << 15
+#: Relative epsilon: 64 float32 ulps (2**-23 each) of the largest coordinate.
+_REL_EPS = 2.0 ** -17
+_ABS_EPS = 1e-9
+_MISS = np.float32(1e37)
+
+
+class Hit(NamedTuple):
+    """Full result of :meth:`Occluders.intersect` with ``full=True``."""
+
+    t: np.ndarray          #: (k,) float64 distance [m] along the unit direction; inf on miss
+    primitive: np.ndarray  #: (k,) int64 triangle index; -1 on miss
+    u: np.ndarray          #: (k,) barycentric: hit = (1-u-v) p0 + u p1 + v p2
+    v: np.ndarray          #: (k,)
+    normal: np.ndarray     #: (k, 3) unit geometric front normal of the hit triangle (0 on miss)
+
+
+def _as_rays(name: str, a, k: int | None = None) -> np.ndarray:
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim == 1 and arr.shape == (3,) and k is not None:
+        arr = np.broadcast_to(arr, (k, 3))
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (k, 3), got {arr.shape}")
+    if k is not None and len(arr) != k:
+        raise ValueError(f"{name} has {len(arr)} rows, expected {k}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains non-finite values")
+    return arr
+
+
+class Occluders:
+    """An Embree scene of occluding triangles (world metres), built once.
+
+    Parameters
+    ----------
+    points : (n, 3) world positions [m].
+    triangles : (m, 3) integer indices into ``points``. Degenerate triangles are accepted
+        (Embree never hits them).
+
+    Attributes
+    ----------
+    centre : (3,) float64 recentring offset [m] (bounding-box centre).
+    scale : bounding-box diagonal [m] (0 for an empty scene).
+    epsilon : endpoint offset [m] (module doc for the rule).
+    rays_cast : number of rays cast so far (all queries).
+    n_triangles : number of triangles.
+    """
+
+    def __init__(self, points: np.ndarray, triangles: np.ndarray):
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        t = np.asarray(triangles)
+        if t.size and not np.issubdtype(t.dtype, np.integer):
+            raise ValueError(f"triangle indices must be integers, got {t.dtype}")
+        t = t.astype(np.int64).reshape(-1, 3)
+        if len(t) and (t.min() < 0 or t.max() >= len(p)):
+            raise ValueError(f"triangle indices outside 0..{len(p) - 1}")
+        used = p[np.unique(t)] if len(t) else np.zeros((0, 3))
+        if not np.all(np.isfinite(used)):
+            raise ValueError("occluder vertices contain non-finite values")
+        if len(used):
+            lo, hi = used.min(axis=0), used.max(axis=0)
+        else:
+            lo = hi = np.zeros(3)
+        self.centre = 0.5 * (lo + hi)
+        self.scale = float(np.linalg.norm(hi - lo))
+        local = p - self.centre
+        radius = float(np.abs(local[np.unique(t)]).max()) if len(t) else 0.0
+        self.epsilon = max(_REL_EPS * radius, _ABS_EPS)
+        self.n_triangles = len(t)
+        self.rays_cast = 0
+        self._p0 = local  # float64 recentred copy for normals
+        self._tri = t
+        self._scene = rtcs.EmbreeScene()
+        if len(t):
+            TriangleMesh(self._scene, np.ascontiguousarray(local, dtype=np.float32),
+                         np.ascontiguousarray(t, dtype=np.int32))
+        # commit now, on this thread (the lazy commit must not race between threads)
+        self._scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32),
+                        query="OCCLUDED", dists=np.float32(0.0))
+
+    # ------------------------------------------------------------------ helpers
+    def _ray_eps(self, local_origins: np.ndarray) -> np.ndarray:
+        """Per-ray epsilon [m]: the scene's, or 64 ulps of the origin's own magnitude."""
+        a = np.abs(local_origins)
+        return np.maximum(self.epsilon, _REL_EPS * np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2]))
+
+    def _cast(self, origins32: np.ndarray, dirs32: np.ndarray, tfar32: np.ndarray,
+              query: str) -> np.ndarray | dict:
+        """Cast prepared float32 rays in chunks, on up to THREADS threads."""
+        k = len(origins32)
+        self.rays_cast += k
+        if k == 0:
+            return np.zeros(0, np.int32) if query == "OCCLUDED" else None
+        chunks = [slice(s, min(s + CHUNK, k)) for s in range(0, k, CHUNK)]
+        if k >= _THREAD_MIN and THREADS > 1 and len(chunks) < THREADS:
+            step = -(-k // THREADS)
+            chunks = [slice(s, min(s + step, k)) for s in range(0, k, step)]
+
+        def run(sl: slice):
+            # dists arrays are overwritten in place by embreex for some queries: pass a copy
+            d = np.ascontiguousarray(tfar32[sl], dtype=np.float32).copy()
+            o = np.ascontiguousarray(origins32[sl])
+            v = np.ascontiguousarray(dirs32[sl])
+            if query == "OCCLUDED":
+                return self._scene.run(o, v, dists=d, query="OCCLUDED")
+            return self._scene.run(o, v, dists=d, query="INTERSECT", output=1)
+
+        if len(chunks) > 1 and k >= _THREAD_MIN and THREADS > 1:
+            with ThreadPoolExecutor(max_workers=THREADS) as pool:
+                parts = list(pool.map(run, chunks))
+        else:
+            parts = [run(c) for c in chunks]
+        if query == "OCCLUDED":
+            return np.concatenate(parts)
+        return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+
+    @staticmethod
+    def _offset(points: np.ndarray, normals, toward: np.ndarray, eps: np.ndarray,
+                k: int, name: str) -> np.ndarray:
+        """Move ``points`` by ``eps`` along ``normals``, to the side ``toward - points`` is on."""
+        if normals is None:
+            return points
+        n = _as_rays(name, normals, k)
+        side = np.einsum("ij,ij->i", n, toward - points)
+        sign = np.where(side < 0, -1.0, 1.0)
+        return points + (sign * eps)[:, None] * n
+
+    # ------------------------------------------------------------------ queries
+    def occluded(self, origins: np.ndarray, targets: np.ndarray,
+                 origin_normals: np.ndarray | None = None,
+                 target_normals: np.ndarray | None = None) -> np.ndarray:
+        """True where the open segment origin -> target is blocked by a triangle.
+
+        ``origins`` (k, 3) and ``targets`` (k, 3) or (3,) in world metres. Where normals (unit,
+        geometric) are given, that endpoint is offset by epsilon along its normal toward the other
+        endpoint's side, so the surface it lies on never shadows it. The far end stops epsilon
+        short of the (offset) target. Segments shorter than twice the two endpoints' epsilons
+        are never occluded.
+        """
+        o = _as_rays("origins", origins)
+        k = len(o)
+        single = np.shape(targets) == (3,)
+        if single:  # one target for all (a light): keep it (3,), no (k, 3) copy
+            lq = _as_rays("targets", np.reshape(targets, (1, 3)))[0] - self.centre
+            eps_q = max(self.epsilon, _REL_EPS * float(np.abs(lq).max()))
+        else:
+            lq = _as_rays("targets", targets, k) - self.centre
+            eps_q = self._ray_eps(lq)
+        lo = o - self.centre
+        eps_o = self._ray_eps(lo)
+        lo2 = self._offset(lo, origin_normals, lq, eps_o, k, "origin_normals")
+        lq2 = lq if target_normals is None else self._offset(
+            np.broadcast_to(lq, (k, 3)), target_normals, lo, np.broadcast_to(eps_q, (k,)), k,
+            "target_normals")
+        d = lq2 - lo2
+        length = np.sqrt(np.einsum("ij,ij->i", d, d))
+        # emulate tnear = epsilon (embreex fixes tnear = 0): start epsilon along the segment, so
+        # that a surface whose plane contains the origin (a wall top meeting the ceiling) is not
+        # reported as a hit at t = 0 when the segment leaves it. Along the unscaled direction d
+        # the target is then at t = 1 - step; stop epsilon before it.
+        live = length > 2 * (eps_o + eps_q)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = np.where(live, eps_o / length, 0.0)
+            tfar = np.where(live, (1.0 - step) - eps_q / length, 0.0)
+        live &= tfar > 0
+        out = np.zeros(k, dtype=bool)
+        n_live = int(live.sum())
+        if self.n_triangles == 0 or n_live == 0:
+            self.rays_cast += n_live
+            return out
+        org = lo2 + step[:, None] * d
+        if n_live == k:
+            res = self._cast(org.astype(np.float32), d.astype(np.float32), tfar.astype(np.float32),
+                             "OCCLUDED")
+            return res == 0  # embreex: 0 = occluded, -1 = free
+        res = self._cast(org[live].astype(np.float32), d[live].astype(np.float32),
+                         tfar[live].astype(np.float32), "OCCLUDED")
+        out[live] = res == 0
+        return out
+
+    def intersect(self, origins: np.ndarray, directions: np.ndarray, tmax: float | np.ndarray = np.inf,
+                  *, origin_normals: np.ndarray | None = None, full: bool = False):
+        """Closest hit along rays ``origins + t * directions/|directions|``, ``0 < t < tmax`` [m].
+
+        Returns ``(t (k,) float64 [m], inf on miss; primitive (k,) int64, -1 on miss)``, or a
+        :class:`Hit` when ``full``. With ``origin_normals`` the origins are offset by epsilon
+        along them, to the side the direction points to (the returned ``t`` is measured from the
+        offset origin).
+        """
+        o = _as_rays("origins", origins)
+        k = len(o)
+        d = _as_rays("directions", directions, k)
+        norm = np.linalg.norm(d, axis=1)
+        if k and norm.min() <= 0:
+            raise ValueError("directions must be non-zero")
+        u = d / norm[:, None]
+        lo = o - self.centre
+        if origin_normals is not None:
+            lo = self._offset(lo, origin_normals, lo + u, self._ray_eps(lo), k, "origin_normals")
+        tm = np.broadcast_to(np.asarray(tmax, dtype=np.float64), (k,))
+        tm32 = np.where(np.isfinite(tm), np.minimum(tm, float(_MISS)), float(_MISS)).astype(np.float32)
+        t = np.full(k, np.inf)
+        prim = np.full(k, -1, dtype=np.int64)
+        bu = np.zeros(k)
+        bv = np.zeros(k)
+        nrm = np.zeros((k, 3))
+        if self.n_triangles == 0 or k == 0:
+            self.rays_cast += k
+        else:
+            res = self._cast(lo.astype(np.float32), u.astype(np.float32), tm32, "INTERSECT")
+            hit = res["primID"] >= 0
+            t[hit] = res["tfar"][hit].astype(np.float64)
+            prim[hit] = res["primID"][hit].astype(np.int64)
+            bu[hit] = res["u"][hit]
+            bv[hit] = res["v"][hit]
+            if full and hit.any():
+                ng = res["Ng"][hit].astype(np.float64)
+                ln = np.linalg.norm(ng, axis=1)
+                nrm[hit] = ng / np.where(ln > 0, ln, 1.0)[:, None]
+        if full:
+            return Hit(t, prim, bu, bv, nrm)
+        return t, prim

@@ -1,0 +1,146 @@
+"""xatlas lightmap atlases: per-corner UVs on the user's topology, texel density, padding, cap."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from radiosity.atlas import TexelBudgetError, build_atlas
+from radiosity.geometry import MeshData, box_mesh, grid_mesh, merge_meshes
+from radiosity.texels import rasterize
+
+
+def uv_area_texels(atlas, tri_uv):
+    t = tri_uv * [atlas.width, atlas.height]
+    e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+    return 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+
+
+def test_room_atlas_corners_density_and_consistency():
+    room = box_mesh("room", [0, 0, 0], [4, 3, 2.5], 3, inward=True)
+    a = build_atlas(room, 0.05)
+    assert a.uv_index_per_corner.shape == (room.n_corners,)
+    assert a.uv.min() >= 0 and a.uv.max() <= 1
+    # triangle UVs come from the per-corner UVs (one UV per source corner)
+    np.testing.assert_array_equal(a.triangle_uv, a.uv[a.uv_index_per_corner[room.corners]])
+    # texel density: sqrt(texel area / world area) = 1 / texel_size
+    dens = np.sqrt(uv_area_texels(a, a.triangle_uv) / room.areas) * 0.05
+    assert np.median(dens) == pytest.approx(1.0, abs=0.05)
+    assert dens.min() > 0.95 and dens.max() < 1.5
+    # covered texels ~ area / texel_size^2; the atlas is not wasteful
+    assert a.n_texels < 2.0 * room.area / 0.05 ** 2
+    assert a.texel_size == 0.05 and a.messages == []
+
+
+def test_charts_do_not_share_texels_and_are_padded():
+    parts = [box_mesh("b", [i * 1.3, 0, 0], [i * 1.3 + 1, 1, 1], 2) for i in range(3)]
+    mesh = merge_meshes("boxes", parts)
+    a = build_atlas(mesh, 0.04, padding=2)
+    ts = rasterize(mesh, a)
+    chart = a.chart_of_triangle
+    # texels a chart's triangles may overlap: never two charts
+    owner = np.repeat(np.arange(len(ts)), np.diff(ts.touch_offsets))
+    ch = chart[ts.touch_triangles]
+    per_texel = {}
+    for o, c in zip(owner, ch):
+        per_texel.setdefault(o, set()).add(c)
+    assert max(len(s) for s in per_texel.values()) == 1
+    # padding: two charts' covered texels are at least 2 texels apart (Chebyshev)
+    img = np.full((a.height + 2, a.width + 2), -1)
+    img[ts.rows[owner] + 1, ts.cols[owner] + 1] = ch
+    core = img[1:-1, 1:-1]
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            sh = img[1 + dr:img.shape[0] - 1 + dr, 1 + dc:img.shape[1] - 1 + dc]
+            clash = (core >= 0) & (sh >= 0) & (core != sh)
+            assert not clash.any()
+
+
+def test_polygons_keep_their_topology_and_single_uv_per_corner():
+    """A non-planar quad grid: each quad is one source polygon with 4 corners."""
+    g = grid_mesh("g", [0, 0, 0], [2, 0, 0], [0, 2, 0], 6, 6)
+    rng = np.random.default_rng(0)
+    x, y = g.points[:, 0], g.points[:, 1]
+    g.points[:, 2] = 0.15 * np.sin(3 * x) * np.cos(2 * y) + rng.normal(0, 0.01, len(g.points))
+    a = build_atlas(g, 0.02)
+    assert len(a.uv_index_per_corner) == 4 * 36
+    np.testing.assert_array_equal(a.triangle_uv, a.uv[a.uv_index_per_corner[g.corners]])
+    assert (a.chart_of_triangle >= 0).all()
+
+
+def test_degenerate_triangles_are_ignored_not_fatal():
+    pts = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [2, 0, 0]], float)
+    tris = np.array([[0, 1, 2], [0, 2, 3], [0, 1, 4], [1, 1, 2]])  # collinear, repeated index
+    m = MeshData("m", pts, tris)
+    assert m.degenerate.tolist() == [False, False, True, True]
+    a = build_atlas(m, 0.1)
+    assert (a.chart_of_triangle[:2] >= 0).all() and (a.chart_of_triangle[2:] == -1).all()
+    assert a.uv_index_per_corner.shape == (12,)
+    only_bad = MeshData("bad", pts, tris[2:])
+    e = build_atlas(only_bad, 0.1)
+    assert e.width == 0 and e.height == 0 and e.uv_index_per_corner.shape == (6,)
+
+
+def test_centimetre_and_kilometre_meshes_get_uvs():
+    small = box_mesh("s", [0, 0, 0], [0.05, 0.04, 0.03], 2)  # 1 cm^2 triangles: below FLT_EPSILON? no
+    a = build_atlas(small, 0.001)
+    assert (a.chart_of_triangle >= 0).all()
+    assert a.n_texels < 3 * small.area / 0.001 ** 2
+    tiny = box_mesh("t", [0, 0, 0], [2e-4, 2e-4, 2e-4])  # 4e-8 m^2 triangles: xatlas alone drops them
+    b = build_atlas(tiny, 2e-5)
+    assert (b.chart_of_triangle >= 0).all()
+    big = box_mesh("k", [1e5, 2e5, 0], [1e5 + 5000, 2e5 + 4000, 300], 2)
+    c = build_atlas(big, 20.0)
+    assert (c.chart_of_triangle >= 0).all()
+    dens = np.sqrt(uv_area_texels(c, c.triangle_uv) / big.areas) * 20.0
+    assert np.median(dens) == pytest.approx(1.0, abs=0.05)
+
+
+def test_texel_cap_reduce_or_raise():
+    room = box_mesh("room", [0, 0, 0], [4, 3, 2.5], 1, inward=True)
+    with pytest.raises(TexelBudgetError, match=r"room.*GB.*cap of 100000"):
+        build_atlas(room, 0.005, max_texels=100_000, on_budget="raise")
+    a = build_atlas(room, 0.005, max_texels=100_000)
+    assert a.n_texels <= 100_000 and a.texel_size > 0.005
+    assert any("texel size raised" in m for m in a.messages)
+    with pytest.raises(ValueError, match="positive"):
+        build_atlas(room, 0.0)
+
+
+def test_deterministic():
+    room = box_mesh("room", [0, 0, 0], [4, 3, 2.5], 2, inward=True)
+    a, b = build_atlas(room, 0.05), build_atlas(room, 0.05)
+    np.testing.assert_array_equal(a.uv, b.uv)
+    np.testing.assert_array_equal(a.uv_index_per_corner, b.uv_index_per_corner)
+
+
+def test_folded_quads_split_by_xatlas_get_their_own_charts():
+    """Quads folded 100 degrees along a diagonal: xatlas charts their triangles apart, which a
+    faceVarying UV per corner cannot express; each such polygon gets one chart of its own,
+    without overlap, orientation flips or UVs outside [0, 1]."""
+    pts, tris, corners = [], [], []
+    for q in range(6):
+        o = np.array([q * 1.5, 0, 0.0])
+        fold = np.radians(100)
+        d = o + [0.5, 0.5, 0] + np.array([-0.5, 0.5, 0]) * np.cos(fold) + [0, 0, 0.7071 * np.sin(fold)]
+        base = len(pts)
+        pts += [o, o + [1, 0, 0], o + [1, 1, 0], d]
+        tris += [[base, base + 1, base + 2], [base, base + 2, base + 3]]
+        corners += [[4 * q, 4 * q + 1, 4 * q + 2], [4 * q, 4 * q + 2, 4 * q + 3]]
+    m = MeshData("fold", np.array(pts), np.array(tris), np.repeat(np.arange(6), 2), 0.5, False,
+                 np.array(corners), 24)
+    a = build_atlas(m, 0.02)
+    assert a.repaired_faces == 6 and a.messages
+    np.testing.assert_array_equal(a.triangle_uv, a.uv[a.uv_index_per_corner[m.corners]])
+    assert a.uv.min() >= 0 and a.uv.max() <= 1
+    t = a.triangle_uv * [a.width, a.height]
+    e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+    signed = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    assert np.all(np.sign(signed[0::2]) == np.sign(signed[1::2]))  # both halves alike: no fold-over
+    dens = np.sqrt(np.abs(signed) / 2 / m.areas) * 0.02
+    assert 0.8 < dens.min() and dens.max() < 1.25
+    ts = rasterize(m, a)
+    owner = np.repeat(np.arange(len(ts)), np.diff(ts.touch_offsets))
+    ch = a.chart_of_triangle[ts.touch_triangles]
+    pairs = np.unique(np.column_stack([owner, ch]), axis=0)
+    assert len(np.unique(pairs[:, 0])) == len(pairs)  # no texel shared by two charts

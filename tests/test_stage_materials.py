@@ -1,0 +1,255 @@
+"""usdgonio.stage.materials: per-face reflectance from bound materials (BRIEF §4)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pxr")
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade  # noqa: E402
+
+from usdgonio.stage import read_scene  # noqa: E402
+from usdgonio.stage.materials import (MAX_REFLECTANCE, PREVIEW_SURFACE_FALLBACK,  # noqa: E402
+                                      luminance, srgb_to_linear)
+
+LUMA = (0.2126, 0.7152, 0.0722)
+
+
+def new_stage():
+    stage = Usd.Stage.CreateInMemory()
+    UsdGeom.SetStageUpAxis(stage, "Z")
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    UsdGeom.Xform.Define(stage, "/World")
+    return stage
+
+
+def two_quads(stage, path="/World/M"):
+    mesh = UsdGeom.Mesh.Define(stage, path)
+    mesh.CreatePointsAttr([(0, 0, 0), (1, 0, 0), (2, 0, 0), (0, 1, 0), (1, 1, 0), (2, 1, 0)])
+    mesh.CreateFaceVertexCountsAttr([4, 4])
+    mesh.CreateFaceVertexIndicesAttr([0, 1, 4, 3, 1, 2, 5, 4])
+    mesh.CreateSubdivisionSchemeAttr("none")
+    return mesh
+
+
+def preview_material(stage, path, diffuse=None):
+    mat = UsdShade.Material.Define(stage, path)
+    shader = UsdShade.Shader.Define(stage, f"{path}/PBS")
+    shader.CreateIdAttr("UsdPreviewSurface")
+    if diffuse is not None:
+        shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(*diffuse))
+    mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
+    return mat, shader
+
+
+def bind(prim, mat):
+    UsdShade.MaterialBindingAPI.Apply(prim).Bind(mat)
+
+
+def face_rho(stage):
+    scene = read_scene(stage)
+    return scene.meshes[0], scene.warnings
+
+
+def test_luminance_and_srgb():
+    assert luminance((1, 1, 1)) == pytest.approx(1.0)
+    assert luminance((0.8, 0.1, 0.1)) == pytest.approx(0.8 * LUMA[0] + 0.1 * LUMA[1] + 0.1 * LUMA[2])
+    # IEC 61966-2-1 reference points
+    assert srgb_to_linear(0.5) == pytest.approx(0.2140411, abs=1e-6)
+    assert srgb_to_linear(0.04) == pytest.approx(0.04 / 12.92)
+    assert srgb_to_linear(1.0) == pytest.approx(1.0)
+
+
+def test_subsets_with_different_materials(tmp_path):
+    stage = new_stage()
+    mesh = two_quads(stage)
+    grey, _ = preview_material(stage, "/World/Looks/Grey", (0.5, 0.5, 0.5))
+    red, _ = preview_material(stage, "/World/Looks/Red", (0.8, 0.1, 0.1))
+    bind(mesh.GetPrim(), grey)
+    subset = UsdShade.MaterialBindingAPI(mesh.GetPrim()).CreateMaterialBindSubset(
+        "Right", [1], UsdGeom.Tokens.face)
+    bind(subset.GetPrim(), red)
+    m, warnings = face_rho(stage)
+    red_l = 0.8 * LUMA[0] + 0.1 * LUMA[1] + 0.1 * LUMA[2]
+    np.testing.assert_allclose(m.face_reflectance, [0.5, red_l])
+    np.testing.assert_allclose(m.reflectance, [0.5, 0.5, red_l, red_l])
+    assert m.materials == ("/World/Looks/Grey", "/World/Looks/Red")
+    assert m.face_material.tolist() == [0, 1]
+    assert warnings == []
+
+
+def test_connected_input_through_nodegraph_interface():
+    stage = new_stage()
+    mesh = two_quads(stage)
+    mat, shader = preview_material(stage, "/World/Looks/M")
+    graph = UsdShade.NodeGraph.Define(stage, "/World/Looks/M/Graph")
+    iface = graph.CreateInput("albedo", Sdf.ValueTypeNames.Color3f)
+    iface.Set(Gf.Vec3f(0.2, 0.4, 0.6))
+    graph_out = graph.CreateOutput("albedoOut", Sdf.ValueTypeNames.Color3f)
+    graph_out.ConnectToSource(iface)
+    shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).ConnectToSource(graph_out)
+    bind(mesh.GetPrim(), mat)
+    m, _ = face_rho(stage)
+    np.testing.assert_allclose(m.face_reflectance, luminance((0.2, 0.4, 0.6)))
+
+    # and through the material's own interface input
+    stage2 = new_stage()
+    mesh2 = two_quads(stage2)
+    mat2, shader2 = preview_material(stage2, "/World/Looks/M")
+    mi = mat2.CreateInput("tint", Sdf.ValueTypeNames.Color3f)
+    mi.Set(Gf.Vec3f(0.9, 0.9, 0.3))
+    shader2.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).ConnectToSource(mi)
+    bind(mesh2.GetPrim(), mat2)
+    m2, _ = face_rho(stage2)
+    np.testing.assert_allclose(m2.face_reflectance, luminance((0.9, 0.9, 0.3)))
+
+
+def write_png(path, value: int, channels: int = 3):
+    import OpenImageIO as oiio
+
+    spec = oiio.ImageSpec(4, 4, channels, oiio.UINT8)
+    buf = oiio.ImageBuf(spec)
+    pixels = np.full((4, 4, channels), value, dtype=np.uint8)
+    pixels[0, 0, :] = 255 if value < 128 else 0  # one odd texel: the mean is not the mode
+    buf.set_pixels(oiio.ROI(0, 4, 0, 4, 0, 1, 0, channels), pixels)
+    assert buf.write(str(path))
+    return pixels
+
+
+@pytest.mark.parametrize("space", ["sRGB", "raw", "auto"])
+def test_texture_mean_is_linearised(tmp_path, space):
+    tex_path = tmp_path / "albedo.png"
+    pixels = write_png(tex_path, 128)
+    stage = new_stage()
+    mesh = two_quads(stage)
+    mat, shader = preview_material(stage, "/World/Looks/T")
+    reader = UsdShade.Shader.Define(stage, "/World/Looks/T/St")
+    reader.CreateIdAttr("UsdPrimvarReader_float2")
+    reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")
+    tex = UsdShade.Shader.Define(stage, "/World/Looks/T/Tex")
+    tex.CreateIdAttr("UsdUVTexture")
+    tex.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath(str(tex_path)))
+    tex.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(
+        reader.CreateOutput("result", Sdf.ValueTypeNames.Float2))
+    tex.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set(space)
+    tex.CreateInput("scale", Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(0.5, 0.5, 0.5, 1))
+    shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).ConnectToSource(
+        tex.CreateOutput("rgb", Sdf.ValueTypeNames.Float3))
+    bind(mesh.GetPrim(), mat)
+    m, warnings = face_rho(stage)
+    v = pixels[..., 0].astype(float) / 255.0
+    if space in ("sRGB", "auto"):  # auto: an 8-bit image is sRGB
+        v = srgb_to_linear(v)
+    expected = 0.5 * v.mean()  # grey texels: luminance = value; then scale 0.5
+    np.testing.assert_allclose(m.face_reflectance, expected, rtol=1e-6)
+    assert warnings == []
+
+
+def test_missing_texture_warns_and_uses_its_fallback():
+    stage = new_stage()
+    mesh = two_quads(stage)
+    mat, shader = preview_material(stage, "/World/Looks/T")
+    tex = UsdShade.Shader.Define(stage, "/World/Looks/T/Tex")
+    tex.CreateIdAttr("UsdUVTexture")
+    tex.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath("./nowhere.png"))
+    tex.CreateInput("fallback", Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(0.3, 0.3, 0.3, 1))
+    shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).ConnectToSource(
+        tex.CreateOutput("rgb", Sdf.ValueTypeNames.Float3))
+    bind(mesh.GetPrim(), mat)
+    m, warnings = face_rho(stage)
+    np.testing.assert_allclose(m.face_reflectance, 0.3, rtol=1e-6)
+    assert any("does not resolve" in w and "/World/Looks/T" in w for w in warnings)
+
+
+def test_fallbacks_display_color_then_half():
+    stage = new_stage()
+    mesh = two_quads(stage)
+    pv = mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.uniform)
+    pv.Set([(1, 1, 1), (0.2, 0.2, 0.2)])
+    mesh_b = two_quads(stage, "/World/B")
+    mesh_b.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex).Set(
+        [(0, 0, 0), (0.6, 0.6, 0.6), (0, 0, 0), (0, 0, 0), (0.6, 0.6, 0.6), (0, 0, 0)])
+    two_quads(stage, "/World/C")
+    meshes = {m.path: m for m in read_scene(stage).meshes}
+    np.testing.assert_allclose(meshes["/World/M"].face_reflectance, [MAX_REFLECTANCE, 0.2],
+                               rtol=1e-6)  # white display colour clamped below 1
+    # vertex colours averaged over each quad's four corners: (0 + 0.6 + 0.6 + 0) / 4
+    np.testing.assert_allclose(meshes["/World/B"].face_reflectance, [0.3, 0.3], rtol=1e-6)
+    np.testing.assert_allclose(meshes["/World/C"].face_reflectance, [0.5, 0.5])
+
+
+def test_preview_surface_without_diffuse_uses_spec_fallback():
+    stage = new_stage()
+    mesh = two_quads(stage)
+    mat, _ = preview_material(stage, "/World/Looks/Empty")
+    bind(mesh.GetPrim(), mat)
+    m, _ = face_rho(stage)
+    np.testing.assert_allclose(m.face_reflectance, PREVIEW_SURFACE_FALLBACK)
+
+
+def test_non_preview_surface_falls_back_to_display_color_with_warning():
+    stage = new_stage()
+    mesh = two_quads(stage)
+    mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.constant).Set([(0.4, 0.4, 0.4)])
+    mat = UsdShade.Material.Define(stage, "/World/Looks/Mtlx")
+    shader = UsdShade.Shader.Define(stage, "/World/Looks/Mtlx/SS")
+    shader.CreateIdAttr("ND_standard_surface_surfaceshader")
+    mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
+    bind(mesh.GetPrim(), mat)
+    m, warnings = face_rho(stage)
+    np.testing.assert_allclose(m.face_reflectance, 0.4, rtol=1e-6)
+    assert any("not UsdPreviewSurface" in w for w in warnings)
+
+
+def test_reflectance_of_one_or_more_is_clamped_with_warning():
+    stage = new_stage()
+    mesh = two_quads(stage)
+    mat, _ = preview_material(stage, "/World/Looks/Hot", (1.5, 1.2, 1.0))
+    bind(mesh.GetPrim(), mat)
+    m, warnings = face_rho(stage)
+    np.testing.assert_allclose(m.face_reflectance, MAX_REFLECTANCE)
+    assert any(">= 1" in w and "/World/M" in w for w in warnings)
+    assert m.to_mesh_data().reflectance.max() < 1.0
+
+
+def test_binding_inside_an_instance_prototype(tmp_path):
+    path = tmp_path / "s.usda"
+    path.write_text('''#usda 1.0
+(
+    defaultPrim = "World"
+    metersPerUnit = 1
+    upAxis = "Z"
+)
+def Xform "World"
+{
+    def Xform "A" (instanceable = true
+                   prepend references = </Proto>) {}
+    def Scope "Looks"
+    {
+        def Material "Blue"
+        {
+            token outputs:surface.connect = </World/Looks/Blue/S.outputs:surface>
+            def Shader "S"
+            {
+                uniform token info:id = "UsdPreviewSurface"
+                color3f inputs:diffuseColor = (0.1, 0.2, 0.7)
+                token outputs:surface
+            }
+        }
+    }
+}
+class Xform "Proto" (prepend apiSchemas = ["MaterialBindingAPI"])
+{
+    rel material:binding = </World/Looks/Blue>
+    def Mesh "Body"
+    {
+        uniform token subdivisionScheme = "none"
+        int[] faceVertexCounts = [3]
+        int[] faceVertexIndices = [0, 1, 2]
+        point3f[] points = [(0, 0, 0), (1, 0, 0), (0, 1, 0)]
+    }
+}
+''')
+    m = read_scene(path).meshes[0]
+    assert m.path == "/World/A/Body"
+    np.testing.assert_allclose(m.face_reflectance, luminance((0.1, 0.2, 0.7)))

@@ -1,0 +1,172 @@
+"""Occluders: segment visibility and closest hits, robust at centimetre and kilometre scales."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from radiosity.visibility import Occluders
+
+
+def grid(n: int, size: float, z: float = 0.0, origin=(0.0, 0.0)):
+    """An n x n quad grid (2 n^2 triangles, CCW from +Z) of side ``size`` at height z."""
+    xs = np.linspace(0.0, size, n + 1)
+    X, Y = np.meshgrid(xs + origin[0], xs + origin[1], indexing="ij")
+    pts = np.stack([X.ravel(), Y.ravel(), np.full(X.size, z)], axis=1)
+    idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    tris = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    return pts, tris
+
+
+def merge(*parts):
+    pts, tris, off = [], [], 0
+    for p, t in parts:
+        pts.append(p)
+        tris.append(t + off)
+        off += len(p)
+    return np.concatenate(pts), np.concatenate(tris)
+
+
+def random_on_grid(rng, k, size, origin=(0.0, 0.0), z=0.0):
+    xy = rng.uniform(0, size, (k, 2)) + np.asarray(origin)
+    return np.column_stack([xy, np.full(k, z)])
+
+
+@pytest.mark.parametrize("size,offset", [(0.05, (0.0, 0.0)), (5000.0, (0.0, 0.0)),
+                                         (5000.0, (3.0e5, 5.0e6))])  # km, and georeferenced
+def test_no_self_intersection_and_thin_occluder_shadows(size, offset):
+    rng = np.random.default_rng(1)
+    floor = grid(40, size, 0.0, offset)
+    # a small occluder card hovering 1e-3 x size above the middle of the floor, facing down
+    card_p, card_t = grid(2, 0.1 * size, 1e-3 * size, (offset[0] + 0.45 * size, offset[1] + 0.45 * size))
+    occ = Occluders(*merge(floor, (card_p, card_t[:, ::-1])))
+    assert occ.scale == pytest.approx(np.sqrt(2) * size, rel=1e-6)
+    assert 0 < occ.epsilon < 1e-4 * size
+
+    k = 20000
+    pts = random_on_grid(rng, k, size, offset)
+    up = np.tile([0.0, 0.0, 1.0], (k, 1))
+    inside_card = (np.abs(pts[:, 0] - offset[0] - 0.5 * size) < 0.05 * size) & \
+                  (np.abs(pts[:, 1] - offset[1] - 0.5 * size) < 0.05 * size)
+    # light straight above each point (well above the card): blocked exactly under the card
+    above = pts + np.array([0.0, 0.0, 0.5 * size])
+    blocked = occ.occluded(pts, above, origin_normals=up)
+    margin = (np.abs(np.abs(pts[:, 0] - offset[0] - 0.5 * size) - 0.05 * size) > 1e-6 * size) & \
+             (np.abs(np.abs(pts[:, 1] - offset[1] - 0.5 * size) - 0.05 * size) > 1e-6 * size)
+    assert inside_card.sum() > 50
+    np.testing.assert_array_equal(blocked[margin], inside_card[margin])
+
+    # grazing rays, 0.5 degrees above the floor, to a light 10 x size away: the only possible
+    # blocker is the card, which the ray crosses (at its height h) at a computable point
+    elev = np.deg2rad(0.5)
+    az = rng.uniform(0, 2 * np.pi, k)
+    dirs = np.column_stack([np.cos(az) * np.cos(elev), np.sin(az) * np.cos(elev),
+                            np.full(k, np.sin(elev))])
+    tgt = pts + 10 * size * dirs
+    blocked_g = occ.occluded(pts, tgt, origin_normals=up)
+    h = 1e-3 * size
+    # the origin is lifted by epsilon along the floor normal: it crosses h earlier
+    cross_xy = pts[:, :2] + ((h - occ.epsilon) / np.sin(elev)) * dirs[:, :2]
+    rel = np.abs(cross_xy - np.asarray(offset) - 0.5 * size)
+    through = (rel < 0.05 * size).all(axis=1)
+    clear = (np.abs(rel - 0.05 * size) > 1e-5 * size).all(axis=1)
+    assert through.sum() > 20
+    np.testing.assert_array_equal(blocked_g[clear], through[clear])
+    assert occ.rays_cast == 2 * k
+
+
+def test_receiver_offset_goes_toward_the_other_side():
+    """A double-sided floor lit from below: the origin is offset downward, not through the floor."""
+    floor = grid(4, 1.0)
+    occ = Occluders(*floor)
+    p = np.array([[0.3, 0.3, 0.0], [0.7, 0.2, 0.0]])
+    n = np.array([[0, 0, 1.0], [0, 0, 1.0]])
+    assert not occ.occluded(p, np.array([0.5, 0.5, -2.0]), origin_normals=n).any()
+    assert not occ.occluded(p, np.array([0.5, 0.5, 2.0]), origin_normals=n).any()
+    # without normals the segment still starts epsilon along itself (emulated tnear): a ray
+    # leaving the surface it starts on is not blocked by it (raw Embree reports the t = 0 hit)
+    assert not occ.occluded(p, np.array([0.5, 0.5, 2.0])).any()
+    assert not occ.occluded(p, np.array([0.5, 0.5, -2.0])).any()
+    # a point below the floor looking at a light above is blocked
+    assert occ.occluded(np.array([[0.5, 0.5, -1.0]]), np.array([0.5, 0.5, 1.0])).all()
+
+
+def test_target_on_surface_is_not_its_own_occluder():
+    """Wall-to-floor segments with both endpoints on surfaces (the radiosity use)."""
+    floor = grid(4, 1.0)
+    wall_p = floor[0][:, [2, 1, 0]]  # x = 0 plane, normal -X for this winding
+    occ = Occluders(*merge(floor, (wall_p, floor[1][:, ::-1])))  # re-wound: normal +X
+    rng = np.random.default_rng(2)
+    a = np.column_stack([rng.uniform(0.01, 1, 500), rng.uniform(0, 1, 500), np.zeros(500)])
+    b = np.column_stack([np.zeros(500), rng.uniform(0, 1, 500), rng.uniform(0.01, 1, 500)])
+    na = np.tile([0, 0, 1.0], (500, 1))
+    nb = np.tile([1.0, 0, 0], (500, 1))
+    assert not occ.occluded(a, b, na, nb).any()
+    assert not occ.occluded(b, a, nb, na).any()
+
+
+def test_intersect_distances_and_primitives():
+    floor = grid(3, 3.0)
+    occ = Occluders(*floor)
+    rng = np.random.default_rng(3)
+    o = np.column_stack([rng.uniform(0.01, 2.99, 1000), rng.uniform(0.01, 2.99, 1000),
+                         rng.uniform(0.5, 3, 1000)])
+    d = np.column_stack([rng.normal(0, 0.2, 1000), rng.normal(0, 0.2, 1000), -np.ones(1000)])
+    t, prim = occ.intersect(o, d)
+    u = d / np.linalg.norm(d, axis=1)[:, None]
+    hit_pt = o + t[:, None] * u
+    inside = (hit_pt[:, 0] > 0) & (hit_pt[:, 0] < 3) & (hit_pt[:, 1] > 0) & (hit_pt[:, 1] < 3)
+    expected_t = o[:, 2] / -u[:, 2]
+    assert np.all(prim[inside] >= 0)
+    np.testing.assert_allclose(t[inside], expected_t[inside], rtol=1e-5)
+    assert np.all(np.isinf(t[~inside])) and np.all(prim[~inside] == -1)
+    # upward rays miss; tmax shorter than the distance misses
+    t2, p2 = occ.intersect(o, -d)
+    assert np.all(p2 == -1) and np.all(np.isinf(t2))
+    t3, p3 = occ.intersect(o, d, tmax=0.25 * expected_t)
+    assert np.all(p3 == -1)
+    hit = occ.intersect(o[:5], d[:5], full=True)
+    hit_n = hit.normal[hit.primitive >= 0]
+    np.testing.assert_allclose(hit_n, np.tile([0, 0, 1.0], (len(hit_n), 1)))
+
+
+def test_empty_scene_and_validation():
+    occ = Occluders(np.zeros((0, 3)), np.zeros((0, 3), int))
+    assert occ.scale == 0
+    assert not occ.occluded(np.zeros((3, 3)), np.ones(3)).any()
+    t, p = occ.intersect(np.zeros((2, 3)), np.array([[0, 0, 1.0], [1, 0, 0]]))
+    assert np.all(p == -1)
+    with pytest.raises(ValueError, match="outside"):
+        Occluders(np.zeros((3, 3)), np.array([[0, 1, 3]]))
+    occ = Occluders(*grid(1, 1.0))
+    with pytest.raises(ValueError, match="rows"):
+        occ.occluded(np.zeros((3, 3)), np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="non-finite"):
+        occ.occluded(np.full((1, 3), np.nan), np.zeros((1, 3)))
+    with pytest.raises(ValueError, match="non-zero"):
+        occ.intersect(np.zeros((1, 3)), np.zeros((1, 3)))
+
+
+def test_degenerate_triangles_are_accepted_and_never_hit():
+    p = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [0, 0, 0]], float)
+    occ = Occluders(p, np.array([[0, 1, 2], [0, 0, 1], [0, 3, 1]]))
+    assert not occ.occluded(np.array([[0.5, -1, 0.0]]), np.array([0.5, 1, 0.0])).any()
+
+
+def test_large_batch_threads_agree_with_single_chunks(monkeypatch):
+    import radiosity.visibility as vis
+    floor = grid(10, 1.0)
+    card = grid(1, 0.5, 0.5, (0.25, 0.25))
+    occ = Occluders(*merge(floor, card))
+    rng = np.random.default_rng(4)
+    k = 70000
+    o = random_on_grid(rng, k, 1.0)
+    tgt = o + rng.uniform(-0.5, 0.5, (k, 3)) * [1, 1, 0] + [0, 0, 1.0]
+    n = np.tile([0, 0, 1.0], (k, 1))
+    a = occ.occluded(o, tgt, n)
+    monkeypatch.setattr(vis, "CHUNK", 4096)
+    monkeypatch.setattr(vis, "THREADS", 1)
+    b = occ.occluded(o, tgt, n)
+    np.testing.assert_array_equal(a, b)
+    assert 0.05 < a.mean() < 0.6

@@ -1,0 +1,17 @@
+"""Errors of the stage reader and writer (one line each, naming the file and the prim)."""
+
+from __future__ import annotations
+
+from ..errors import UsdGonioError
+
+__all__ = ["StageError", "WritebackError"]
+
+
+class StageError(UsdGonioError):
+    """A stage that cannot be read for the solver: it does not open, holds no renderable mesh,
+    or a mesh has bad topology. ``str(err)`` is ``"<file>: <prim>: <message>"``."""
+
+
+class WritebackError(UsdGonioError):
+    """Baked results that cannot be written back: a bake that does not match its mesh, an output
+    path that would overwrite an input, an unwritable directory."""

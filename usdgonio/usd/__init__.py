@@ -1,0 +1,38 @@
+"""The OpenUSD side of usdgonio: the codeless schema plugin, authoring and reading lights.
+
+Submodules: :mod:`~usdgonio.usd.register` (plugin registration, imported by ``usdgonio``),
+:mod:`~usdgonio.usd.schema` (names and defaults), :mod:`~usdgonio.usd.stage` (opening stages,
+writing edits atomically), :mod:`~usdgonio.usd.lights_author`, :mod:`~usdgonio.usd.lights_import`,
+:mod:`~usdgonio.usd.lights_read`, :mod:`~usdgonio.usd.usdlux` (plain UsdLux photometry).
+Names are imported lazily so that ``import usdgonio`` stays cheap.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+__all__ = ["read_lights", "LightWarning", "add_light", "apply_gonio_light", "import_ies_lights",
+           "open_stage", "EditSession", "StageError", "LightError", "register_plugin",
+           "plugin_dir", "schemas_available"]
+
+_WHERE = {
+    "read_lights": "lights_read", "LightWarning": "lights_read",
+    "add_light": "lights_author", "apply_gonio_light": "lights_author",
+    "import_ies_lights": "lights_import",
+    "open_stage": "stage", "EditSession": "stage", "StageError": "stage", "LightError": "stage",
+    "register_plugin": "register", "plugin_dir": "register", "schemas_available": "register",
+}
+
+
+def __getattr__(name: str):
+    try:
+        module = _WHERE[name]
+    except KeyError:
+        raise AttributeError(f"module 'usdgonio.usd' has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(list(globals()) + __all__)

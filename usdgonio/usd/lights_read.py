@@ -1,0 +1,371 @@
+"""Every light of a composed stage as the solver sees it: world space, metres, Z-up.
+
+:func:`read_lights` returns :class:`radiosity.lights.PointLuminaire` and
+:class:`radiosity.lights.DistantLuminaire` objects:
+
+* **position / rotation.** ``world_m_zup = C (metersPerUnit * world_stage)`` with ``C`` the
+  identity for Z-up stages and ``(x, y, z) -> (x, -z, y)`` for Y-up ones
+  (:mod:`usdgonio.frame`); ``rotation`` (column vectors, light-local -> engine) is ``C`` times the
+  nearest rotation to the linear part of the light's local-to-world matrix (scale and shear
+  removed, a mirroring transform made proper with a warning). In the light frame the photometric
+  nadir is -Z, C0 is +X, C90 is +Y (BRIEF §1).
+* **GonioLightAPI lights** (kind ``"gonio"``): ``intensity = build_model(gonio:model, table)``
+  of the authored absolute table (read from ``gonio:file`` only if the table is not authored);
+  ``scale = inputs:intensity * 2^inputs:exposure * gonio:multiplier * tiltFactor(gonio:tilt:angle)
+  * inputs:diffuse`` (colour is ignored: the measurement is already photometric);
+  ``size_m`` = the largest dimension of ``gonio:opening``.
+* **UsdLux lights with ShapingAPI ``shaping:ies:file``** (kind ``"ies"``, BRIEF §5): the file's
+  absolute candela with the same ``scale`` (``gonio:multiplier`` and tilt being 1).
+  ``ies:normalize`` and a non-zero ``ies:angleScale`` are ignored with a warning.
+* **Plain UsdLux lights** (sphere, disk, rect, cylinder, distant): converted as
+  :mod:`usdgonio.usd.usdlux` documents (luminance x projected area). Dome, portal and mesh /
+  geometry lights are skipped with a warning.
+* **Linking.** ``light_link`` / ``shadow_link`` are ``None`` (everything) for the default
+  collections (``includeRoot``, no includes, excludes or expression), else predicates on prim
+  path strings from ``CollectionAPI:lightLink`` / ``:shadowLink`` membership queries;
+  ``inputs:shadow:enable = false`` makes ``shadow_link`` reject every occluder.
+* **Visibility.** Invisible lights and lights of purpose ``guide`` or ``proxy`` are skipped;
+  inactive prims are never traversed. Lights under instances are read through instance proxies.
+* **Far field.** A warning when a luminaire's size exceeds 1/5 of the scene size (``scene_size_m``,
+  by default the diagonal of the stage's world bounds [m]).
+
+Warnings are issued with :func:`warnings.warn` (category :class:`LightWarning`), one line each,
+starting with the prim path.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import warnings as _warnings
+from pathlib import Path
+
+import numpy as np
+
+from radiosity.lights import DistantLuminaire, PointLuminaire
+
+from . import schema
+from .stage import LightError
+from .usdlux import luminance_factor, plain_emitter
+
+__all__ = ["read_lights", "LightWarning", "FAR_FIELD_RATIO", "gonio_table", "stage_size_m"]
+
+#: A luminaire larger than scene size x this ratio makes far-field photometry doubtful.
+FAR_FIELD_RATIO = 0.2
+_SKIPPED_TYPES = ("DomeLight", "DomeLight_1", "PortalLight", "GeometryLight")
+
+
+class LightWarning(UserWarning):
+    """Something about a light the solver works around (message starts with the prim path)."""
+
+
+def _warn(prim_path, text: str) -> None:
+    _warnings.warn(f"{prim_path}: {text}", LightWarning, stacklevel=3)
+
+
+def _np(value) -> np.ndarray:
+    return np.array(value, dtype=float)
+
+
+# --------------------------------------------------------------------------- photometry
+def gonio_table(prim, time=None):
+    """The :class:`~radiosity.gonio.AngularTable` authored on a GonioLightAPI prim, or ``None``
+    when its ``gonio:table:*`` arrays are not authored. :class:`LightError` if they are bad."""
+    from radiosity.gonio import AngularTable
+
+    polar = schema.get_value(prim, "gonio:table:polarAngles", time)
+    plane = schema.get_value(prim, "gonio:table:planeAngles", time)
+    candela = schema.get_value(prim, "gonio:table:candela", time)
+    if polar is None or plane is None or candela is None or len(candela) == 0:
+        return None
+    polar, plane, candela = _np(polar), _np(plane), _np(candela)
+    if candela.size != polar.size * plane.size:
+        raise LightError(f"{prim.GetPath()}: gonio:table:candela has {candela.size} values, "
+                         f"expected {plane.size} planes x {polar.size} polar angles")
+    rotation = _np(schema.get_value(prim, "gonio:table:rotation", time)).reshape(3, 3)
+    periodic = bool(schema.get_value(prim, "gonio:table:periodic", time))
+    try:
+        return AngularTable(polar, plane, candela.reshape(plane.size, polar.size), rotation,
+                            periodic)
+    except ValueError as exc:
+        raise LightError(f"{prim.GetPath()}: bad gonio:table: {exc}") from None
+
+
+def _resolved_file(prim, attr_name: str, time) -> Path:
+    attr = prim.GetAttribute(attr_name)
+    asset = attr.Get(time) if attr else None
+    if asset is None or not asset.path:
+        raise LightError(f"{prim.GetPath()}: {attr_name} is empty")
+    resolved = asset.resolvedPath
+    if not resolved:
+        raise LightError(f"{prim.GetPath()}: {attr_name} @{asset.path}@: file not found")
+    return Path(resolved)
+
+
+def _read_file(prim, attr_name: str, time):
+    from ..errors import PhotometryError
+    from ..photometry import read_photometry
+
+    path = _resolved_file(prim, attr_name, time)
+    try:
+        return read_photometry(path)
+    except PhotometryError as exc:
+        raise LightError(f"{prim.GetPath()}: {attr_name}: {exc}") from None
+
+
+class _ModelCache:
+    """One model per distinct (table, model, parameters): identical luminaires share it."""
+
+    def __init__(self):
+        self._models: dict = {}
+
+    def get(self, prim, table, name: str, params: dict):
+        from radiosity.gonio import build_model
+
+        digest = hashlib.sha1()
+        for array in (table.polar_deg, table.plane_deg, table.candela, table.rotation):
+            digest.update(np.ascontiguousarray(array).tobytes())
+        digest.update(bytes([table.periodic]))
+        key = (digest.hexdigest(), name, tuple(sorted(params.items())))
+        if key not in self._models:
+            try:
+                self._models[key] = build_model(name, table, **params)
+            except (ValueError, TypeError) as exc:
+                raise LightError(f"{prim.GetPath()}: gonio:model {name!r}: {exc}") from None
+        return self._models[key]
+
+
+# ------------------------------------------------------------------------------ geometry
+def _engine_frame(prim, xform_cache, to_engine: np.ndarray):
+    from ..frame import to_engine_rotation
+
+    local_to_world = _np(xform_cache.GetLocalToWorldTransform(prim))
+    local_to_engine = local_to_world @ to_engine
+    rotation = to_engine_rotation(local_to_engine)
+    mirrored = np.linalg.det(local_to_engine[:3, :3]) < 0
+    return local_to_engine, local_to_engine[3, :3].copy(), rotation, mirrored
+
+
+def stage_size_m(stage, time) -> float | None:
+    """Diagonal [m] of the stage's world bounds (default and render purposes), or ``None``."""
+    from pxr import UsdGeom
+
+    cache = UsdGeom.BBoxCache(time, [UsdGeom.Tokens.default_, UsdGeom.Tokens.render],
+                              useExtentsHint=True)
+    box = cache.ComputeWorldBound(stage.GetPseudoRoot()).ComputeAlignedRange()
+    if box.IsEmpty():
+        return None
+    size = box.GetSize()
+    return float(UsdGeom.GetStageMetersPerUnit(stage)) * math.sqrt(sum(x * x for x in size))
+
+
+# ------------------------------------------------------------------------------- linking
+def _collection_predicate(collection):
+    from pxr import Sdf
+
+    include_root = collection.GetIncludeRootAttr().Get()
+    includes = collection.GetIncludesRel().GetTargets()
+    excludes = collection.GetExcludesRel().GetTargets()
+    expression = None
+    get_expr = getattr(collection, "GetMembershipExpressionAttr", None)
+    if get_expr is not None:
+        attr = get_expr()
+        expression = attr.Get() if attr and attr.HasAuthoredValue() else None
+    has_expression = expression is not None and not expression.IsEmpty()
+    if include_root and not includes and not excludes and not has_expression:
+        return None
+    query = collection.ComputeMembershipQuery()
+
+    def included(path: str) -> bool:
+        return bool(query.IsPathIncluded(Sdf.Path(path)))
+
+    return included
+
+
+def _no_occluder(path: str) -> bool:
+    """Shadow-link predicate of a light with ``inputs:shadow:enable = false``."""
+    return False
+
+
+def _links(prim, time):
+    from pxr import UsdLux
+
+    light = UsdLux.LightAPI(prim)
+    light_link = _collection_predicate(light.GetLightLinkCollectionAPI())
+    shadow_link = _collection_predicate(light.GetShadowLinkCollectionAPI())
+    shadow_attr = prim.GetAttribute("inputs:shadow:enable")
+    shadow_enabled = True
+    if shadow_attr and shadow_attr.HasValue():
+        shadow_enabled = bool(shadow_attr.Get(time))
+    if not shadow_enabled:
+        shadow_link = _no_occluder
+    return light_link, shadow_link, shadow_enabled
+
+
+# ---------------------------------------------------------------------------------- read
+def _is_skipped(prim, time) -> bool:
+    from pxr import UsdGeom
+
+    imageable = UsdGeom.Imageable(prim)
+    if not imageable:
+        return False
+    if imageable.ComputeVisibility(time) == UsdGeom.Tokens.invisible:
+        return True
+    return imageable.ComputePurpose() in (UsdGeom.Tokens.guide, UsdGeom.Tokens.proxy)
+
+
+def _gonio_light(prim, time, cache: _ModelCache, override: str | None) -> dict:
+    from radiosity.gonio import DEFAULT_MODEL
+
+    table = gonio_table(prim, time)
+    if table is None:  # only the file is authored
+        photometry = _read_file(prim, "gonio:file", time)
+        table = photometry.table
+    model_name = override or str(schema.get_value(prim, "gonio:model", time) or DEFAULT_MODEL)
+    params = {}
+    degree = int(schema.get_value(prim, "gonio:kernel:degree", time) or 0)
+    support = float(schema.get_value(prim, "gonio:kernel:support", time) or 0.0)
+    if override is None and degree > 0:
+        params["degree"] = degree
+    if override is None and support > 0:
+        params["support"] = support
+    model = cache.get(prim, table, model_name, params)
+    tilt_factor = 1.0
+    angles = schema.get_value(prim, "gonio:tilt:angles", time)
+    factors = schema.get_value(prim, "gonio:tilt:factors", time)
+    if angles is not None and factors is not None and len(angles) > 0:
+        if len(angles) != len(factors):
+            raise LightError(f"{prim.GetPath()}: gonio:tilt:angles and gonio:tilt:factors "
+                             f"differ in length ({len(angles)} vs {len(factors)})")
+        tilt_angle = float(schema.get_value(prim, "gonio:tilt:angle", time))
+        tilt_factor = float(np.interp(tilt_angle, _np(angles), _np(factors)))
+    multiplier = float(schema.get_value(prim, "gonio:multiplier", time))
+    opening = _np(schema.get_value(prim, "gonio:opening", time))
+    file_attr = prim.GetAttribute("gonio:file")
+    asset = file_attr.Get(time) if file_attr else None
+    return {"kind": "gonio", "table": table, "model": model, "model_name": model_name,
+            "factor": multiplier * tilt_factor, "size_m": float(np.max(np.abs(opening))),
+            "file": asset.path if asset is not None else None,
+            "tilt_factor": tilt_factor, "multiplier": multiplier}
+
+
+def _ies_light(prim, time, cache: _ModelCache, model_name: str) -> dict:
+    photometry = _read_file(prim, "inputs:shaping:ies:file", time)
+    path = prim.GetPath()
+    normalize = prim.GetAttribute("inputs:shaping:ies:normalize")
+    if normalize and normalize.HasValue() and bool(normalize.Get(time)):
+        _warn(path, "shaping:ies:normalize is ignored: the file's absolute candela are used")
+    angle_scale = prim.GetAttribute("inputs:shaping:ies:angleScale")
+    if angle_scale and angle_scale.HasValue() and float(angle_scale.Get(time)) != 0.0:
+        _warn(path, "shaping:ies:angleScale is not supported and is ignored")
+    model = cache.get(prim, photometry.table, model_name, {})
+    return {"kind": "ies", "table": photometry.table, "model": model,
+            "model_name": model_name, "factor": 1.0,
+            "size_m": float(max(abs(x) for x in photometry.opening_m)),
+            "file": prim.GetAttribute("inputs:shaping:ies:file").Get(time).path,
+            "tilt_factor": 1.0, "multiplier": 1.0}
+
+
+def read_lights(stage, time=None, *, scene_size_m: float | None = None,
+                model: str | None = None) -> list:
+    """Every emitting light of ``stage`` at ``time`` (default: ``Usd.TimeCode.Default()``).
+
+    ``scene_size_m`` [m] sets the far-field check (default: the stage's bounds). ``model``, if
+    given, replaces every light's reconstruction (e.g. ``"bilinear"`` for a quick look);
+    otherwise GonioLightAPI lights use their ``gonio:model`` and plain UsdLux IES lights
+    ``radiosity.gonio.DEFAULT_MODEL``.
+
+    Returns :class:`PointLuminaire` (point-like and area lights as far-field point sources) and
+    :class:`DistantLuminaire` objects in traversal order, in metres, world space, Z-up. Each
+    carries ``metadata`` with ``prim``, ``kind`` (``gonio``, ``ies``, ``sphere``, ``disk``,
+    ``rect``, ``cylinder``, ``distant``), ``file``, ``flux_lm`` (scaled) and ``candela_max``
+    (scaled; point luminaires), ``shadow_enable`` and the UsdLux inputs used. Raises
+    :class:`LightError` on a light whose photometry cannot be read.
+    """
+    from pxr import Usd, UsdGeom, UsdLux
+
+    from radiosity.gonio import DEFAULT_MODEL
+
+    from ..frame import stage_to_engine
+
+    ies_model = model or DEFAULT_MODEL
+    if time is None:
+        time = Usd.TimeCode.Default()
+    to_engine = stage_to_engine(stage)
+    xform_cache = UsdGeom.XformCache(time)
+    models = _ModelCache()
+    lights: list = []
+    sized: list[tuple[str, float]] = []
+    predicate = Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)
+    for prim in Usd.PrimRange.Stage(stage, predicate):
+        if not prim.HasAPI(UsdLux.LightAPI):
+            continue
+        path = str(prim.GetPath())
+        if _is_skipped(prim, time):
+            continue
+        type_name = prim.GetTypeName()
+        gonio = schema.has_api(prim, schema.LIGHT_API)
+        ies_attr = prim.GetAttribute("inputs:shaping:ies:file")
+        ies_value = ies_attr.Get(time) if ies_attr and ies_attr.HasValue() else None
+        has_ies = ies_value is not None and bool(ies_value.path)
+        if not gonio and not has_ies and (type_name in _SKIPPED_TYPES
+                                          or prim.HasAPI(UsdLux.MeshLightAPI)
+                                          or type_name == "Mesh"):
+            _warn(path, f"{type_name or 'mesh'} lights are not supported yet; skipped")
+            continue
+        local_to_engine, position, rotation, mirrored = _engine_frame(prim, xform_cache,
+                                                                      to_engine)
+        if mirrored:
+            _warn(path, "the light's transform mirrors space; its proper rotation is used")
+        light_link, shadow_link, shadow_enabled = _links(prim, time)
+        meta = {"prim": path, "type": type_name, "shadow_enable": shadow_enabled}
+        if gonio or has_ies:
+            info = (_gonio_light(prim, time, models, model) if gonio
+                    else _ies_light(prim, time, models, ies_model))
+            lum, parts = luminance_factor(prim, time, with_color=False)
+            scale = lum * info["factor"]
+            meta.update(parts)
+            meta.update(kind=info["kind"], file=info["file"], model=info["model_name"],
+                        tilt_factor=info["tilt_factor"], multiplier=info["multiplier"],
+                        flux_lm=scale * info["table"].flux(),
+                        candela_max=scale * info["table"].candela_max)
+            lights.append(PointLuminaire(path, position, rotation, info["model"], scale=scale,
+                                         size_m=info["size_m"], light_link=light_link,
+                                         shadow_link=shadow_link, metadata=meta))
+            if info["size_m"] > 0:
+                sized.append((path, info["size_m"]))
+            continue
+        emitter = plain_emitter(prim, time, local_to_engine)
+        if emitter is None:
+            _warn(path, f"light type {type_name or '(none)'} is not supported; skipped")
+            continue
+        for text in emitter["warnings"]:
+            _warn(path, text)
+        meta.update(emitter["parts"])
+        meta.update(kind=emitter["kind"], file=None)
+        if emitter["kind"] == "distant":
+            direction = rotation @ np.array([0.0, 0.0, -1.0])
+            meta.update(illuminance_lux=emitter["illuminance_lux"])
+            lights.append(DistantLuminaire(path, direction, emitter["illuminance_lux"],
+                                           emitter["angle_deg"], rotation, light_link,
+                                           shadow_link, meta))
+            continue
+        peak = emitter["scale"] * float(getattr(emitter["intensity"], "value",
+                                                getattr(getattr(emitter["intensity"], "base",
+                                                                None), "value", 0.0)))
+        meta.update(flux_lm=emitter["flux_lm"], candela_max=peak)
+        lights.append(PointLuminaire(path, position, rotation, emitter["intensity"],
+                                     scale=emitter["scale"], size_m=emitter["size_m"],
+                                     light_link=light_link, shadow_link=shadow_link,
+                                     metadata=meta))
+        if emitter["size_m"] > 0:
+            sized.append((path, emitter["size_m"]))
+
+    if sized:
+        size = scene_size_m if scene_size_m is not None else stage_size_m(stage, time)
+        if size is not None and size > 0:
+            for path, luminaire_size in sized:
+                if luminaire_size > FAR_FIELD_RATIO * size:
+                    _warn(path, f"luminous size {luminaire_size:.3g} m exceeds 1/5 of the scene "
+                                f"size {size:.3g} m: far-field photometry is doubtful")
+    return lights
