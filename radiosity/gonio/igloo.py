@@ -53,21 +53,28 @@ class IglooIndex:
             ring_height = float(np.clip(np.median(theta_reach), np.radians(0.1),
                                         np.radians(15.0)))
         self._make_rings(rotation, ring_height)
-        lo, hi = theta - theta_reach, theta + theta_reach
-        lists = []
-        for r, n in enumerate(self.ring_cells):
-            t0, t1 = self.ring_edges[r], self.ring_edges[r + 1]
-            cand = np.flatnonzero((lo <= t1) & (hi >= t0))
-            if n == 1:
-                lists.append(cand)
-                continue
-            width = 2 * np.pi / n
-            cell_phi = (np.arange(n) + 0.5) * width
-            gap = np.abs(np.mod(phi[cand][None, :] - cell_phi[:, None] + np.pi, 2 * np.pi)
-                         - np.pi)
-            hit = gap <= phi_reach[cand][None, :] + width / 2 + 1e-12
-            lists.extend(cand[row] for row in hit)
-        self._store_lists(lists)
+        n_rings = self.ring_cells.size
+        # (kernel, ring) pairs: the rings that the kernel's polar interval touches
+        r0 = np.clip(np.searchsorted(self.ring_edges, theta - theta_reach, "right") - 1,
+                     0, n_rings - 1)
+        r1 = np.clip(np.searchsorted(self.ring_edges, theta + theta_reach, "right") - 1,
+                     r0, n_rings - 1)
+        kernel, ring = _expand(np.arange(theta.size), r0, r1 - r0 + 1)
+        # (kernel, cell) pairs: the cells of that ring that its plane interval touches
+        n = self.ring_cells[ring]
+        width = 2 * np.pi / n
+        reach = phi_reach[kernel]
+        c0 = np.floor((phi[kernel] - reach) / width).astype(np.int64)
+        c1 = np.floor((phi[kernel] + reach) / width).astype(np.int64)
+        count = np.where(reach + width / 2 >= np.pi, n, np.minimum(n, c1 - c0 + 1))
+        c0 = np.where(count == n, 0, c0)
+        pair, offset = _expand(np.arange(kernel.size), np.zeros(kernel.size, np.int64), count)
+        cell = self.ring_offset[ring[pair]] + np.mod(c0[pair] + offset, n[pair])
+        kernel = kernel[pair]
+        order = np.lexsort((kernel, cell))
+        cell, kernel = cell[order], kernel[order]
+        self.cell_ptr = np.concatenate([[0], np.cumsum(np.bincount(cell, minlength=self.n_cells))])
+        self.cell_kernels = kernel.astype(np.int64)
         return self
 
     def _make_rings(self, rotation, ring_height: float):
@@ -151,3 +158,11 @@ class IglooIndex:
         run_start = np.repeat(np.cumsum(count) - count, count)
         kernel = self.cell_kernels[np.repeat(start, count) + np.arange(query.size) - run_start]
         return query, kernel
+
+
+def _expand(ids: np.ndarray, start: np.ndarray, count: np.ndarray):
+    """Ragged ranges as pairs: ``(ids[i], start[i] + m)`` for m in ``range(count[i])``."""
+    count = np.asarray(count, dtype=np.int64)
+    rep = np.repeat(np.arange(ids.size), count)
+    run_start = np.repeat(np.cumsum(count) - count, count)
+    return ids[rep], start[rep] + np.arange(rep.size) - run_start

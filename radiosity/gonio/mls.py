@@ -53,6 +53,7 @@ CANDIDATES: tuple[tuple[int, float], ...] = (
 _RIDGE_LINEAR = 1e-4
 _RIDGE_QUADRATIC = 1e-2
 _DARK = 1e-3  # samples below this fraction of the peak are "dark" (beyond a cut-off)
+_MAX_SCORED = 4000  # nodes scored by the cross-validation at most
 _BLEND_GAIN = 3.0  # dark weight share at which the bilinear interpolant takes over entirely
 
 
@@ -101,9 +102,15 @@ class LocalPolynomialModel(_PairwiseModel):
             # dark sample (cut-off neighbourhoods are the blend's, and a wider support must not
             # be rewarded for scoring fewer, easier nodes);
             self._configure(*max(CANDIDATES, key=lambda c: c[1]))
-            _, dark_share = self._fit(self.centres)
-            # poles are scored out too: a pole left out is extrapolated from one side of the chart
-            self._scored = (dark_share == 0) & ~self._pole
+            rng = np.random.default_rng(0)  # a fixed, seeded subset keeps big tables cheap
+            scored = np.flatnonzero(~self._pole)
+            if scored.size > 3 * _MAX_SCORED:
+                scored = np.sort(rng.choice(scored, 3 * _MAX_SCORED, replace=False))
+            _, dark_share = self._fit(self.centres[scored])
+            scored = scored[dark_share == 0]
+            if scored.size > _MAX_SCORED:
+                scored = np.sort(rng.choice(scored, _MAX_SCORED, replace=False))
+            self._scored = scored
             self.cv_scores = {c: self._loo_score(*c) for c in CANDIDATES}
             order, support = min(self.cv_scores, key=self.cv_scores.get)
         else:
@@ -140,9 +147,11 @@ class LocalPolynomialModel(_PairwiseModel):
     def _loo_score(self, order: int, support: float) -> float:
         """Leave-one-out RMS residual of the measurements for one (order, support)."""
         self._configure(order, support)
-        pred, _ = self._fit(self.centres, exclude=np.arange(self.centres.shape[0]))
-        scored = self._scored
-        return float(np.sqrt(np.mean((pred[scored] - self.values[scored]) ** 2)))
+        idx = self._scored
+        if idx.size == 0:
+            return 0.0
+        pred, _ = self._fit(self.centres[idx], exclude=idx)
+        return float(np.sqrt(np.mean((pred - self.values[idx]) ** 2)))
 
     # -------------------------------------------------------------------------- evaluation
     def _fit(self, directions: np.ndarray, exclude: np.ndarray | None = None

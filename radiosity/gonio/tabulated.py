@@ -48,7 +48,7 @@ class TabulatedModel(IntensityModel):
     name = "tabulated"
 
     def __init__(self, table: AngularTable, source: IntensityModel | str = "kernel",
-                 polar_step_deg: float = 0.25, plane_step_deg: float = 0.5,
+                 polar_step_deg: float = 0.5, plane_step_deg: float = 1.0,
                  error_samples: int = 20000, **source_params):
         super().__init__(table)
         if polar_step_deg <= 0 or plane_step_deg <= 0:
