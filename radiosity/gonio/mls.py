@@ -43,7 +43,7 @@ __all__ = ["LocalPolynomialModel", "CANDIDATES"]
 
 #: (order, support in grid steps) tried by the cross-validation, cheapest first.
 CANDIDATES: tuple[tuple[int, float], ...] = (
-    (2, 2.0), (2, 2.5), (2, 3.0), (2, 3.5), (2, 4.0),
+    (2, 1.5), (2, 1.75), (2, 2.0), (2, 2.5), (2, 3.0), (2, 3.5), (2, 4.0),
 )
 
 #: Ridge on the linear and quadratic coefficients, relative to the weight sum, in coordinates
@@ -96,6 +96,10 @@ class LocalPolynomialModel(_PairwiseModel):
         self.centres = self.samples.directions
         self.values = self.samples.candela
         self._dark = (self.values <= _DARK * self.values.max()).astype(float)
+        # what "leave one out" leaves out: a sample, or for a rotationally symmetric file (one
+        # plane replicated around the circle) the whole ring of its copies
+        node = self.samples.node_index
+        self._loo_group = np.where(node[:, 0] < 0, -1 - node[:, 1], np.arange(len(node)))
         self._bilinear = BilinearModel(table)
         if order is None:
             # score every candidate on the same nodes: those whose widest neighbourhood holds no
@@ -177,7 +181,8 @@ class LocalPolynomialModel(_PairwiseModel):
             w = np.clip(1.0 - (a * self._inv_h[k, 0]) ** 2 - (b * self._inv_h[k, 1]) ** 2,
                         0.0, None) ** self.degree
             if exclude is not None:
-                w[k == exclude[sl][q]] = 0.0
+                group = self._loo_group
+                w[group[k] == group[exclude[sl][q]]] = 0.0
             keep = w > 0
             q, k, w, a, b = q[keep], k[keep], w[keep], a[keep], b[keep]
             wsum = np.bincount(q, weights=w, minlength=n)

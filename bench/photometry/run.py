@@ -1,0 +1,362 @@
+"""Benchmark of the intensity reconstructions: accuracy, flux, cross-validation, speed.
+
+Run from the repository root::
+
+    python3 bench/photometry/run.py            # full run (~10-20 min on 2 cores)
+    python3 bench/photometry/run.py --quick    # a smaller sweep for a smoke test
+
+Writes ``bench/photometry/results.md`` (tables), ``results.json`` (every number) and
+``accuracy.png`` (the plot). Every ratio is measured in this run, against bilinear.
+
+1. Analytic truth (radiosity.gonio.analytic) sampled on coarse (10 x 30 deg), standard
+   (5 x 15 deg), non-uniform and symmetric (rotational / quadrant-stored, expanded) grids, clean
+   and with 2 % and 5 % multiplicative noise (3 seeds): normalised RMS and max error over 20k
+   Fibonacci directions (relative to the true peak), and flux error against the exact flux.
+2. The real corpus (../shared/photometry) by leave-out cross-validation: drop every other polar
+   angle, every other plane, or a random 25 % of the polar angles; rebuild; predict the dropped
+   nodes; RMS error relative to the file's peak.
+3. Speed: directions per second on one core and on two (two processes), build time; medians of
+   3 repeats, as ratios to bilinear.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from radiosity.gonio import AngularTable, build_model  # noqa: E402
+from radiosity.gonio.analytic import DISTRIBUTIONS, sample_table  # noqa: E402
+from radiosity.gonio.model import integrate_sphere  # noqa: E402
+from radiosity.gonio.tabulated import fibonacci_sphere  # noqa: E402
+from usdgonio.photometry.symmetry import expand_planes  # noqa: E402
+
+OUT = Path(__file__).resolve().parent
+MODELS = ("bilinear", "kernel-paper", "kernel-fit", "kernel", "tabulated")
+NOISES = (0.0, 0.02, 0.05)
+ROTATIONAL = ("cos^1", "cos^20", "batwing")
+
+
+def grids() -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """(polar, planes) of each grid kind; planes from 0, without 360."""
+    nonuniform_polar = np.concatenate([np.arange(0, 30, 2.5), np.arange(30, 90, 5.0),
+                                       np.arange(90, 180.1, 10.0)])
+    nonuniform_planes = np.array([0, 10, 20, 30, 45, 60, 75, 90, 105, 120, 135, 150, 165, 180,
+                                  200, 225, 250, 270, 290, 315, 340], float)
+    return {
+        "coarse 10x30": (np.arange(0, 180.1, 10.0), np.arange(0, 360, 30.0)),
+        "standard 5x15": (np.arange(0, 180.1, 5.0), np.arange(0, 360, 15.0)),
+        "non-uniform": (nonuniform_polar, nonuniform_planes),
+    }
+
+
+def symmetric_tables(dist, noise, seed) -> dict[str, AngularTable]:
+    """A rotational file (one plane) and a quadrant file (0..90) of a rotational truth."""
+    polar = np.arange(0, 180.1, 5.0)
+    out = {"rotational 1 plane": sample_table(dist, polar, np.array([0.0]), noise, seed)}
+    quad_planes = np.arange(0, 90.1, 15.0)
+    q = sample_table(dist, polar, quad_planes, noise, seed)  # periodic table of 0..90 + 360
+    planes, values, _ = expand_planes(quad_planes, q.candela[:quad_planes.size], "quadrant")
+    out["quadrant expanded"] = AngularTable(polar, planes, values)
+    return out
+
+
+def evaluate(model, dist, table, dirs, truth) -> dict:
+    t0 = time.perf_counter()
+    values = model(dirs)
+    elapsed = time.perf_counter() - t0
+    peak = truth.max()
+    flux = integrate_sphere(model, table)
+    return {"nrms": float(np.sqrt(np.mean((values - truth) ** 2)) / peak),
+            "max": float(np.max(np.abs(values - truth)) / peak),
+            "flux_err": float(flux / dist.flux - 1.0), "eval_s": elapsed}
+
+
+def run_analytic(quick: bool) -> list[dict]:
+    dirs = fibonacci_sphere(10000 if quick else 20000)
+    rows = []
+    seeds = (1,) if quick else (1, 2, 3)
+    for dist_name, dist in DISTRIBUTIONS.items():
+        truth = dist(dirs)
+        for noise in NOISES:
+            for seed in (seeds if noise else (0,)):
+                tables = {g: sample_table(dist, *grid, noise=noise, seed=seed)
+                          for g, grid in grids().items()}
+                if dist_name in ROTATIONAL:
+                    tables.update(symmetric_tables(dist, noise, seed))
+                for grid_name, table in tables.items():
+                    for name in MODELS:
+                        t0 = time.perf_counter()
+                        model = build_model(name, table)
+                        build = time.perf_counter() - t0
+                        r = evaluate(model, dist, table, dirs, truth)
+                        rows.append({"dist": dist_name, "grid": grid_name, "noise": noise,
+                                     "seed": seed, "model": name, "build_s": build, **r})
+                print(f"  analytic {dist_name:8s} noise {noise:.2f} seed {seed}", flush=True)
+    return rows
+
+
+# ------------------------------------------------------------------------ cross-validation
+def corpus_tables():
+    from usdgonio.photometry import read_photometry
+
+    corpus = Path(os.environ.get("USDGONIO_PHOTOMETRY", ROOT.parent / "shared" / "photometry"))
+    for path in sorted(corpus.glob("*/*")):
+        if path.suffix.lower() not in (".ies", ".ldt"):
+            continue
+        try:
+            p = read_photometry(path)
+        except Exception as exc:  # noqa: BLE001 - report and go on
+            print(f"  skip {path.name}: {exc}")
+            continue
+        yield path.name, p.table
+
+
+def leave_out(table: AngularTable, scheme: str, rng) -> tuple[AngularTable, np.ndarray,
+                                                             np.ndarray] | None:
+    """(reduced table, held-out directions, held-out candela) or None if too small."""
+    n_planes = table.plane_deg.size - (1 if table.periodic else 0)
+    if scheme == "every other polar":
+        if table.polar_deg.size < 7:
+            return None
+        keep = np.arange(table.polar_deg.size) % 2 == 0
+        keep[-1] = True
+        planes_keep = np.ones(table.plane_deg.size, bool)
+    elif scheme == "random 25% polar":
+        if table.polar_deg.size < 9:
+            return None
+        inner = np.arange(1, table.polar_deg.size - 1)
+        drop = rng.choice(inner, max(1, inner.size // 4), replace=False)
+        keep = np.ones(table.polar_deg.size, bool)
+        keep[drop] = False
+        planes_keep = np.ones(table.plane_deg.size, bool)
+    else:  # every other plane
+        if n_planes < 8:
+            return None
+        keep = np.ones(table.polar_deg.size, bool)
+        planes_keep = np.arange(table.plane_deg.size) % 2 == 0
+        planes_keep[-1] = True
+        if table.periodic and (table.plane_deg.size - 1) % 2:
+            return None  # an odd count cannot keep the 0/360 pair periodic
+    reduced = AngularTable(table.polar_deg[keep], table.plane_deg[planes_keep],
+                           table.candela[np.ix_(planes_keep, keep)], table.rotation,
+                           table.periodic)
+    held = ~np.outer(planes_keep, keep)
+    if table.periodic:
+        held[-1] = False  # the repeated 360 plane is plane 0
+    nodes = table.node_directions()[held]
+    return reduced, nodes, table.candela[held]
+
+
+def run_cv(quick: bool) -> list[dict]:
+    rows = []
+    schemes = ("every other polar", "every other plane", "random 25% polar")
+    for i, (name, table) in enumerate(corpus_tables()):
+        if quick and i % 6:
+            continue
+        rng = np.random.default_rng(7)
+        for scheme in schemes:
+            case = leave_out(table, scheme, rng)
+            if case is None:
+                continue
+            reduced, dirs, held = case
+            peak = table.candela_max
+            for model_name in ("bilinear", "kernel-paper", "kernel-fit", "kernel"):
+                if model_name == "kernel-fit" and reduced.candela.size > 20000:
+                    continue  # its sparse fit is too slow for the largest files
+                try:
+                    model = build_model(model_name, reduced)
+                    err = model(dirs) - held
+                except Exception as exc:  # noqa: BLE001
+                    print(f"  {name} {scheme} {model_name}: {exc}")
+                    continue
+                rows.append({"file": name, "scheme": scheme, "model": model_name,
+                             "nrms": float(np.sqrt(np.mean(err ** 2)) / peak)})
+        print(f"  cv {name}", flush=True)
+    return rows
+
+
+# --------------------------------------------------------------------------------- speed
+def _eval_chunk(args):
+    name, table, dirs = args
+    model = build_model(name, table)
+    t0 = time.perf_counter()
+    model(dirs)
+    return time.perf_counter() - t0
+
+
+def run_speed(quick: bool) -> list[dict]:
+    table = sample_table(DISTRIBUTIONS["lobe12"], np.arange(0, 180.1, 5.0),
+                         np.arange(0, 360, 15.0))
+    rows = []
+    n_fast = 200_000 if quick else 2_000_000
+    n_slow = 20_000 if quick else 100_000
+    rng = np.random.default_rng(0)
+    for name in MODELS:
+        n = n_fast if name in ("bilinear", "tabulated", "kernel-paper") else n_slow
+        dirs = rng.standard_normal((n, 3))
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        builds, one, two = [], [], []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            model = build_model(name, table)
+            builds.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            model(dirs)
+            one.append(n / (time.perf_counter() - t0))
+        with ProcessPoolExecutor(2) as pool:
+            halves = [(name, table, dirs[: n // 2]), (name, table, dirs[n // 2:])]
+            for _ in range(3):
+                times = list(pool.map(_eval_chunk, halves))
+                two.append(n / max(times))  # wall time of the slower half (model built in each)
+        rows.append({"model": name, "build_s": statistics.median(builds),
+                     "dirs_per_s_1core": statistics.median(one),
+                     "dirs_per_s_2cores": statistics.median(two)})
+        print(f"  speed {name}", flush=True)
+    base = next(r for r in rows if r["model"] == "bilinear")
+    for r in rows:
+        r["speed_ratio_1core"] = r["dirs_per_s_1core"] / base["dirs_per_s_1core"]
+        r["speed_ratio_2cores"] = r["dirs_per_s_2cores"] / base["dirs_per_s_2cores"]
+        r["build_ratio"] = r["build_s"] / max(base["build_s"], 1e-9)
+    return rows
+
+
+# ------------------------------------------------------------------------------- report
+def _mean(rows, key):
+    return float(np.mean([r[key] for r in rows])) if rows else float("nan")
+
+
+def summarise(analytic, cv, speed) -> str:
+    lines = ["# bench/photometry results", "",
+             f"Run {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+             f"{os.cpu_count()} cores. Errors relative to the true peak; means over seeds.", ""]
+    lines += ["## Analytic truth: normalised RMS error (x1e-3), by noise", "",
+              "| grid | dist | noise | " + " | ".join(MODELS) + " |",
+              "|---|---|---|" + "---|" * len(MODELS)]
+    keys = sorted({(r["grid"], r["dist"], r["noise"]) for r in analytic},
+                  key=lambda k: (k[0], k[1], k[2]))
+    for g, d, n in keys:
+        cells = []
+        sel = [r for r in analytic if (r["grid"], r["dist"], r["noise"]) == (g, d, n)]
+        best = min(_mean([r for r in sel if r["model"] == m], "nrms") for m in MODELS)
+        for m in MODELS:
+            v = _mean([r for r in sel if r["model"] == m], "nrms")
+            cells.append(f"**{1e3 * v:.3g}**" if v == best else f"{1e3 * v:.3g}")
+        lines.append(f"| {g} | {d} | {n:.0%} | " + " | ".join(cells) + " |")
+    lines += ["", "## Analytic truth: summary per model (all grids and distributions)", "",
+              "| model | noise | mean nRMS x1e-3 | vs bilinear (mean ratio) | wins vs bilinear "
+              "| mean max err | worst abs flux err | mean build s |", "|---|---|---|---|---|---|---|---|"]
+    for m in MODELS:
+        for n in NOISES:
+            sel = [r for r in analytic if r["model"] == m and r["noise"] == n]
+            ratios, wins = [], 0
+            for r in sel:
+                b = next(x for x in analytic if x["model"] == "bilinear" and
+                         (x["grid"], x["dist"], x["noise"], x["seed"]) ==
+                         (r["grid"], r["dist"], r["noise"], r["seed"]))
+                ratios.append(r["nrms"] / b["nrms"])
+                wins += r["nrms"] <= b["nrms"]
+            lines.append(f"| {m} | {n:.0%} | {1e3 * _mean(sel, 'nrms'):.3g} | "
+                         f"{np.mean(ratios):.2f} | {wins}/{len(sel)} | {_mean(sel, 'max'):.3g} | "
+                         f"{100 * max(abs(r['flux_err']) for r in sel):.2f} % | "
+                         f"{_mean(sel, 'build_s'):.2f} |")
+    lines += ["", "## Real corpus, leave-out cross-validation: RMS error on held-out nodes "
+              "(x1e-3 of the file's peak)", "",
+              "| scheme | model | files | median | mean | better than bilinear |",
+              "|---|---|---|---|---|---|"]
+    for scheme in sorted({r["scheme"] for r in cv}):
+        for m in ("bilinear", "kernel-paper", "kernel-fit", "kernel"):
+            sel = [r for r in cv if r["scheme"] == scheme and r["model"] == m]
+            if not sel:
+                continue
+            wins = 0
+            for r in sel:
+                b = next(x for x in cv if x["model"] == "bilinear" and x["file"] == r["file"]
+                         and x["scheme"] == scheme)
+                wins += r["nrms"] < b["nrms"]
+            v = [r["nrms"] for r in sel]
+            lines.append(f"| {scheme} | {m} | {len(sel)} | {1e3 * np.median(v):.3g} | "
+                         f"{1e3 * np.mean(v):.3g} | {wins}/{len(sel)} |")
+    lines += ["", "## Speed (lobe12 on 5x15 deg; medians of 3)", "",
+              "| model | build s | Mdir/s 1 core | vs bilinear | Mdir/s 2 cores | vs bilinear |",
+              "|---|---|---|---|---|---|"]
+    for r in speed:
+        lines.append(f"| {r['model']} | {r['build_s']:.3f} | {r['dirs_per_s_1core'] / 1e6:.3g} | "
+                     f"{r['speed_ratio_1core']:.3g} | {r['dirs_per_s_2cores'] / 1e6:.3g} | "
+                     f"{r['speed_ratio_2cores']:.3g} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(analytic, cv, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8))
+    ax = axes[0]
+    width = 0.16
+    x = np.arange(len(NOISES))
+    for i, m in enumerate(MODELS):
+        vals = [_mean([r for r in analytic if r["model"] == m and r["noise"] == n], "nrms")
+                for n in NOISES]
+        ax.bar(x + (i - 2) * width, vals, width, label=m)
+    ax.set_xticks(x, [f"{n:.0%} noise" for n in NOISES])
+    ax.set_yscale("log")
+    ax.set_ylabel("mean normalised RMS error vs analytic truth")
+    ax.set_title("Analytic distributions, all grids")
+    ax.legend(fontsize=8)
+    ax = axes[1]
+    schemes = sorted({r["scheme"] for r in cv})
+    cv_models = ("bilinear", "kernel-paper", "kernel-fit", "kernel")
+    x = np.arange(len(schemes))
+    for i, m in enumerate(cv_models):
+        vals = [np.median([r["nrms"] for r in cv if r["model"] == m and r["scheme"] == s]
+                          or [np.nan]) for s in schemes]
+        ax.bar(x + (i - 1.5) * 0.2, vals, 0.2, label=m)
+    ax.set_xticks(x, schemes, fontsize=8)
+    ax.set_yscale("log")
+    ax.set_ylabel("median RMS error on held-out nodes / peak")
+    ax.set_title("Real corpus, leave-out cross-validation")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    os.replace(tmp, path)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="smaller sweep (smoke test)")
+    args = parser.parse_args()
+    print("analytic ...", flush=True)
+    analytic = run_analytic(args.quick)
+    print("cross-validation ...", flush=True)
+    cv = run_cv(args.quick)
+    print("speed ...", flush=True)
+    speed = run_speed(args.quick)
+    text = summarise(analytic, cv, speed)
+    suffix = "_quick" if args.quick else ""
+    for name, content in ((f"results{suffix}.md", text),
+                          (f"results{suffix}.json",
+                           json.dumps({"analytic": analytic, "cv": cv, "speed": speed},
+                                      indent=1))):
+        tmp = OUT / (name + ".tmp")
+        tmp.write_text(content)
+        os.replace(tmp, OUT / name)
+    plot(analytic, cv, OUT / f"accuracy{suffix}.png")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
