@@ -247,6 +247,9 @@ def sample(file: Path, directions_csv: Path, output: Path, model_name: str) -> N
 
 from .cli_light import light  # noqa: E402  (the light group needs the helpers above)
 cli.add_command(light)
+from .cli_solve import preview_command, solve_command  # noqa: E402
+cli.add_command(solve_command)
+cli.add_command(preview_command)
 
 
 def main(argv: list[str] | None = None) -> None:

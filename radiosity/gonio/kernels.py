@@ -210,18 +210,10 @@ class KernelModel(_PairwiseModel):
             w[t <= 0] = 0.0
             yield sl, q, k, w
 
-    def _in_domain(self, directions: np.ndarray) -> np.ndarray:
-        polar, plane = self.table.table_angles(directions)
-        t, tol = self.table, 1e-9
-        inside = (polar >= t.polar_deg[0] - tol) & (polar <= t.polar_deg[-1] + tol)
-        if not t.periodic:
-            inside &= (plane >= t.plane_deg[0] - tol) & (plane <= t.plane_deg[-1] + tol)
-        return inside
-
     def basis_matrix(self, directions: np.ndarray) -> sp.csr_matrix:
         """Sparse matrix of the normalised basis B_j / sum B at the directions (domain-masked)."""
         rows, cols, vals = [], [], []
-        inside = self._in_domain(directions)
+        inside = self.table.in_domain(directions)
         for sl, q, k, w in self._basis_pairs(directions):
             total = np.bincount(q, weights=w, minlength=sl.stop - sl.start)
             keep = (w > 0) & inside[sl][q]
@@ -244,7 +236,7 @@ class KernelModel(_PairwiseModel):
             num = np.bincount(q, weights=w * b[k], minlength=n)
             out[sl] = np.where(total > 0, num / np.where(total > 0, total, 1.0), 0.0) \
                 if self.normalised else num
-        out[~self._in_domain(directions)] = 0.0
+        out[~self.table.in_domain(directions)] = 0.0
         return out
 
     # --------------------------------------------------------------------------- fitting

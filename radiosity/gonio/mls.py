@@ -214,14 +214,6 @@ class LocalPolynomialModel(_PairwiseModel):
             out[sl] = np.where(wsum > 0, coef, 0.0)
         return out, dark_share
 
-    def _in_domain(self, directions: np.ndarray) -> np.ndarray:
-        polar, plane = self.table.table_angles(directions)
-        t, tol = self.table, 1e-9
-        inside = (polar >= t.polar_deg[0] - tol) & (polar <= t.polar_deg[-1] + tol)
-        if not t.periodic:
-            inside &= (plane >= t.plane_deg[0] - tol) & (plane <= t.plane_deg[-1] + tol)
-        return inside
-
     def _evaluate(self, directions: np.ndarray) -> np.ndarray:
         fit, dark_share = self._fit(directions)
         blend = np.clip(_BLEND_GAIN * dark_share, 0.0, 1.0)
@@ -230,7 +222,7 @@ class LocalPolynomialModel(_PairwiseModel):
             near = blend > 0
             f[near] = (1 - blend[near]) * f[near] + blend[near] * self._bilinear(directions[near])
         f *= self.scale
-        f[~self._in_domain(directions)] = 0.0
+        f[~self.table.in_domain(directions)] = 0.0
         return f
 
 

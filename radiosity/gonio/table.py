@@ -131,6 +131,15 @@ class AngularTable:
             plane = start + np.mod(plane - start, 360.0)
         return polar, plane
 
+    def in_domain(self, directions: np.ndarray) -> np.ndarray:
+        """Whether light-frame unit directions (n, 3) lie in the measured angle range."""
+        polar, plane = self.table_angles(directions)
+        tol = 1e-9
+        inside = (polar >= self.polar_deg[0] - tol) & (polar <= self.polar_deg[-1] + tol)
+        if not self.periodic:
+            inside &= (plane >= self.plane_deg[0] - tol) & (plane <= self.plane_deg[-1] + tol)
+        return inside
+
     def node_directions(self) -> np.ndarray:
         """Light-frame unit directions of every grid node, shape (n_plane, n_polar, 3)."""
         d = canonical_directions(self.polar_deg[None, :], self.plane_deg[:, None])

@@ -79,6 +79,7 @@ def write_lightmap_exr(path, values: np.ndarray, coverage: np.ndarray | None = N
     spec.attribute("gonio:scale", float(scale))
     spec.attribute("gonio:uvSet", str(uv_set))
     spec.attribute("gonio:prim", str(prim))
+    spec.attribute("DateTime", "1970:01:01 00:00:00")  # OIIO stamps the time: keep bytes reproducible
     for key, value in (extra or {}).items():
         spec.attribute(f"gonio:{key}", value if isinstance(value, (int, float)) else str(value))
     directory = target.parent if str(target.parent) else Path(".")

@@ -119,7 +119,7 @@ class BakeSettings:
 
     uv_set: str = "lightmapUV"
     texel_size: float = 0.0
-    quality: str = "medium"
+    quality: str = "default"
     seed: int = 0
     bounces: int = 0
     quantity: str = "illuminance"

@@ -76,7 +76,7 @@ LIGHTMAP_ATTRS: dict[str, AttrSpec] = {
 #: GonioBakeSettings attributes (relationships gonio:bake:targets / :lights aside).
 BAKE_ATTRS: dict[str, AttrSpec] = {
     "gonio:bake:texelSize": AttrSpec("float", fallback=0.05),
-    "gonio:bake:quality": AttrSpec("token", fallback="medium"),
+    "gonio:bake:quality": AttrSpec("token", fallback="default"),
     "gonio:bake:seed": AttrSpec("int", fallback=0),
     "gonio:bake:errorTarget": AttrSpec("float", fallback=0.01),
     "gonio:bake:uvSet": AttrSpec("token", fallback="lightmapUV"),

@@ -1,0 +1,13 @@
+"""Hierarchical radiosity (HSA91) with one-sided clustering, error control and final gather.
+
+Numeric engine only: no ``pxr``, no ``usdgonio``. Entry point :func:`solve_indirect`; the result
+(:class:`RadiositySolution`) answers ``gather(points, normals) -> indirect lux`` for texels and
+sensors, and carries ``stats`` and ``error_estimate``.
+"""
+
+from .formfactor import point_triangle, triangle_triangle
+from .mesh import SolverMesh, build_solver_mesh
+from .solver import QUALITY, RadiositySolution, SolveStats, solve_indirect
+
+__all__ = ["solve_indirect", "RadiositySolution", "SolveStats", "QUALITY", "SolverMesh",
+           "build_solver_mesh", "point_triangle", "triangle_triangle"]

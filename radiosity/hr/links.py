@@ -1,0 +1,250 @@
+"""Links: who gathers light from whom, with form factor, its spread and visibility.
+
+A link carries light from a *sender* (an element, or a cluster of root patches) to a *receiver*
+element. Senders are encoded in one int64: ``s >= 0`` is element ``s``; ``s < 0`` is cluster node
+``-1 - s`` of the :class:`~radiosity.hr.cluster.ClusterTree`.
+
+For each link we store (all dimensionless):
+
+* ``F``  -- receiver-averaged form factor times visibility: irradiance of the receiver =
+  ``F * B_sender`` (B = exitance [lm/m^2]).
+* ``dF`` -- error estimate of the unoccluded F: disagreement of the receiver's degree-2 rule
+  with its centroid rule, plus for clusters the far-field term ``F (r/d)^2``.
+* ``vis`` -- visible fraction from ``n_rays`` shadow rays between stratified points on the
+  receiver and on the sender, weighted by the point-pair kernel ``cos cos / r^2``.
+
+Form factors: exact point-to-triangle contour integral for element senders; for clusters,
+``cos_r P(-w) / (pi r^2)`` with the cluster's projected-area function ``P``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .cluster import ClusterTree
+from .elements import Elements
+from .formfactor import point_triangle
+
+__all__ = ["LinkSet", "evaluate_links", "STRATA"]
+
+
+def _strata(n: int) -> np.ndarray:
+    """n stratified points in the unit square (rows of a rotated lattice)."""
+    g = (1 + 5 ** 0.5) / 2
+    i = np.arange(n)
+    return np.stack([(i + 0.5) / n, (i * g) % 1.0], axis=1)
+
+
+STRATA = {n: _strata(n) for n in (1, 2, 4, 8, 16)}
+
+
+class LinkSet:
+    """Struct-of-arrays link list (receiver, sender, F, dF, vis, F0 = unoccluded F)."""
+
+    def __init__(self):
+        self.recv = np.zeros(0, np.int64)
+        self.send = np.zeros(0, np.int64)
+        self.F = np.zeros(0)
+        self.dF = np.zeros(0)
+        self.vis = np.zeros(0)
+        self.F0 = np.zeros(0)
+
+    def __len__(self) -> int:
+        return len(self.recv)
+
+    _names = ("recv", "send", "F", "dF", "vis", "F0")
+
+    def append(self, recv, send, F, dF, vis, F0) -> None:
+        for name, val in zip(self._names, (recv, send, F, dF, vis, F0)):
+            setattr(self, name, np.concatenate([getattr(self, name), val]))
+
+    def keep(self, mask: np.ndarray) -> None:
+        for name in self._names:
+            setattr(self, name, getattr(self, name)[mask])
+
+
+def _uv(rng: np.random.Generator, k: int, n: int) -> np.ndarray:
+    """(k, n, 2) stratified points with a random rotation per row (Cranley-Patterson)."""
+    base = STRATA[n][None]
+    return (base + rng.random((k, 1, 2))) % 1.0
+
+
+def _split_rule(rtri: np.ndarray, n: np.ndarray, stri: np.ndarray, levels: int) -> np.ndarray:
+    """Receiver-averaged exact point-to-triangle F with the degree-2 rule on 4**levels pieces."""
+    from .formfactor import QUAD_BARY, subdivide_triangles
+
+    k = len(rtri)
+    m = 4 ** levels
+    sub = subdivide_triangles(rtri, levels)                     # (k*m, 3, 3), equal areas
+    pts = np.einsum("qj,kjc->kqc", QUAD_BARY, sub).reshape(k, m * 3, 3)
+    nn = np.broadcast_to(n[:, None], pts.shape)
+    st = np.broadcast_to(stri[:, None], (k, m * 3, 3, 3))
+    f = point_triangle(pts.reshape(-1, 3), nn.reshape(-1, 3), st.reshape(-1, 3, 3))
+    return f.reshape(k, -1).mean(1)
+
+
+def _cluster_point_ff(tree: ClusterTree, node: np.ndarray, x: np.ndarray, n: np.ndarray):
+    """Point form factor of whole clusters seen from points: ``cos_r P(-w) / (pi r^2)``."""
+    d = tree.centroid[node] - x
+    r2 = np.einsum("ij,ij->i", d, d)
+    w = d / np.sqrt(r2)[:, None]
+    cr = np.maximum(0.0, np.einsum("ij,ij->i", n, w))
+    return cr * tree.projected_area(node, -w) / (np.pi * r2)
+
+
+def _descendants(tree: ClusterTree, node: np.ndarray, depth: int) -> np.ndarray:
+    """(L, 2**depth) descendants ``depth`` levels below (a leaf stands for itself, padded -1)."""
+    cur = node[:, None]
+    for _ in range(depth):
+        l = np.where(cur >= 0, tree.left[np.maximum(cur, 0)], -1)
+        r = np.where(cur >= 0, tree.right[np.maximum(cur, 0)], -1)
+        leaf = (cur >= 0) & (l < 0)
+        l = np.where(leaf, cur, l)
+        cur = np.stack([l, r], 2).reshape(len(node), -1)
+    return cur
+
+
+#: Cluster links evaluate their form factor over the cluster's descendants this many levels
+#: down (each as a point with its own projected area), so the far-field error (r/d)^2 of a
+#: cluster link is about 4**-CLUSTER_DEPTH of a one-point estimate, at no extra solve cost.
+CLUSTER_DEPTH = 2
+
+
+def geometric_form_factors(elem: Elements, tree: ClusterTree, recv: np.ndarray,
+                           send: np.ndarray):
+    """Unoccluded (F, error estimate dF) of links, no visibility. Returns two (L,) arrays.
+
+    Elements: F is the three-point (degree-2) receiver average of the exact point-to-triangle
+    form factor; dF = |F - F(centroid)| min(1, (r_R + r_S)/d), the embedded lower-order rule's
+    disagreement reduced by the order the degree-2 rule gains.
+    Clusters: F sums the point estimates of the descendants :data:`CLUSTER_DEPTH` levels down,
+    averaged over the receiver's three points; dF = receiver-rule disagreement + F (r/d)^2 with
+    r the largest descendant radius.
+    """
+    L = len(recv)
+    F = np.zeros(L)
+    dF = np.zeros(L)
+    if L == 0:
+        return F, dF
+    X = elem.quad_points(recv)                       # (L, 3, 3)
+    n = elem.normal[recv]
+    c = elem.centroid[recv]
+    is_el = send >= 0
+    ie = np.flatnonzero(is_el)
+    if len(ie):
+        tri = elem.verts[send[ie]]
+        fq = np.stack([point_triangle(X[ie, q], n[ie], tri) for q in range(3)], 1)
+        f1 = point_triangle(c[ie], n[ie], tri)
+        F[ie] = fq.mean(1)
+        # |F3 - F1| estimates the centroid rule's error; the degree-2 rule gains one order of
+        # (size / distance) over it (capped at 1 for adjacent elements)
+        dist = np.linalg.norm(elem.centroid[send[ie]] - c[ie], axis=1)
+        ratio = np.minimum(1.0, (elem.radius[recv[ie]] + elem.radius[send[ie]])
+                           / np.maximum(dist, 1e-300))
+        dF[ie] = np.abs(F[ie] - f1) * ratio
+        # near field (adjacent / close elements, where the integrand is near-singular): the
+        # degree-2 rule on the receiver split 4 and 16 ways; error = their disagreement
+        near = np.flatnonzero(ratio > 0.5)
+        if len(near):
+            idx = ie[near]
+            f12 = _split_rule(elem.verts[recv[idx]], n[idx], tri[near], 1)
+            f48 = _split_rule(elem.verts[recv[idx]], n[idx], tri[near], 2)
+            F[idx] = f48
+            dF[idx] = np.abs(f48 - f12)
+    ic = np.flatnonzero(~is_el)
+    if len(ic):
+        node = -1 - send[ic]
+        desc = _descendants(tree, node, CLUSTER_DEPTH)
+        fq = np.zeros((len(ic), 3))
+        f1 = np.zeros(len(ic))
+        rmax = np.zeros(len(ic))
+        xs = X[ic]
+        ns_ = n[ic]
+        cs = c[ic]
+        for j in range(desc.shape[1]):
+            dj = desc[:, j]
+            ok = np.flatnonzero(dj >= 0)
+            if not len(ok):
+                continue
+            dn = dj[ok]
+            cen = tree.centroid[dn]
+            d1 = cen - cs[ok]
+            dist = np.sqrt(np.einsum("ij,ij->i", d1, d1))
+            # the projected area varies slowly: one evaluation toward the receiver centroid
+            pa = tree.projected_area(dn, -d1 / dist[:, None]) / np.pi
+            for q in range(4):
+                d = cen - (xs[ok, q] if q < 3 else cs[ok])
+                r2 = np.einsum("ij,ij->i", d, d)
+                cr = np.maximum(0.0, np.einsum("ij,ij->i", ns_[ok], d)) / np.sqrt(r2)
+                f = cr * pa / r2
+                if q < 3:
+                    fq[ok, q] += f
+                else:
+                    f1[ok] += f
+            rmax[ok] = np.maximum(rmax[ok], tree.radius[dn] / np.maximum(dist, 1e-300))
+        F[ic] = fq.mean(1)
+        dF[ic] = np.abs(F[ic] - f1) + F[ic] * rmax ** 2
+    return F, dF
+
+
+def link_visibility(elem: Elements, tree: ClusterTree, recv: np.ndarray, send: np.ndarray,
+                    occluders, n_rays: int, rng: np.random.Generator) -> np.ndarray:
+    """Kernel-weighted visible fraction (L,) from ``n_rays`` segments per link (one batch)."""
+    L = len(recv)
+    if L == 0 or occluders is None:
+        return np.ones(L)
+    p = elem.sample_points(recv, _uv(rng, L, n_rays))          # (L, s, 3)
+    np_ = np.broadcast_to(elem.normal[recv][:, None], p.shape)
+    q = np.zeros_like(p)
+    nq = np.zeros_like(p)
+    is_el = send >= 0
+    ie = np.flatnonzero(is_el)
+    if len(ie):
+        q[ie] = elem.sample_points(send[ie], _uv(rng, len(ie), n_rays))
+        nq[ie] = elem.normal[send[ie]][:, None]
+    ic = np.flatnonzero(~is_el)
+    if len(ic):
+        u = (STRATA[n_rays][None, :, 0] + rng.random((len(ic), 1))) % 1.0
+        qq, nn, _ = tree.sample(-1 - send[ic], u, _uv(rng, len(ic), n_rays))
+        q[ic] = qq
+        nq[ic] = nn
+    d = q - p
+    r2 = np.einsum("lsc,lsc->ls", d, d)
+    r2 = np.maximum(r2, 1e-300)
+    w = (np.maximum(0.0, np.einsum("lsc,lsc->ls", np_, d))
+         * np.maximum(0.0, -np.einsum("lsc,lsc->ls", nq, d)) / (r2 * r2))
+    blocked = occluders.occluded(p.reshape(-1, 3), q.reshape(-1, 3), np_.reshape(-1, 3),
+                                 nq.reshape(-1, 3)).reshape(L, n_rays)
+    wsum = w.sum(1)
+    vis_w = np.where(wsum > 0, (w * ~blocked).sum(1) / np.where(wsum > 0, wsum, 1.0),
+                     (~blocked).mean(1))
+    return vis_w
+
+
+def evaluate_links(elem: Elements, tree: ClusterTree, recv: np.ndarray, send: np.ndarray,
+                   occluders, n_rays: int, rng: np.random.Generator, chunk: int = 1 << 17):
+    """Form factors with visibility for new links, in chunks.
+
+    Returns (F (L,), dF (L,), vis (L,), F0 (L,) unoccluded, rays cast). Links with zero unoccluded form factor and
+    zero spread carry nothing; their rays are skipped.
+    """
+    L = len(recv)
+    F = np.zeros(L)
+    dF = np.zeros(L)
+    vis = np.ones(L)
+    F0 = np.zeros(L)
+    rays = 0
+    for s in range(0, L, chunk):
+        sl = slice(s, min(L, s + chunk))
+        f, df = geometric_form_factors(elem, tree, recv[sl], send[sl])
+        live = np.flatnonzero((f > 0) | (df > 0))
+        v = np.ones(len(f))
+        if len(live) and occluders is not None:
+            v[live] = link_visibility(elem, tree, recv[sl][live], send[sl][live], occluders,
+                                      n_rays, rng)
+            rays += len(live) * n_rays
+        F[sl] = f * v
+        dF[sl] = df
+        vis[sl] = v
+        F0[sl] = f
+    return F, dF, vis, F0, rays

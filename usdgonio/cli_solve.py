@@ -1,0 +1,143 @@
+"""``usdgonio solve`` and ``usdgonio preview``.
+
+::
+
+    usdgonio solve STAGE -o OUT [--texel-size M] [--quality draft|default|high]
+                   [--sensors S.csv --sensors-out E.csv] [--report report.json] [--seed N]
+                   [--bounces N] [--max-texels N] [--no-preview-layer] [--quiet]
+    usdgonio preview OUT -o view.png [--camera PRIM] [--width N] [--height N] [--quantity ...]
+
+``solve`` writes OUT (a new root layer over the untouched STAGE), its data and preview layers,
+the lightmap EXRs in ``<OUT base>.lightmaps/`` and, with ``--sensors``, the results CSV; it
+prints a summary table on stdout (``--report`` also writes it as JSON) and one progress bar per
+phase on stderr (only on a terminal, never with ``--quiet``). ``preview`` ray-casts a solved
+stage into a false-colour PNG with a lux legend.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import click
+
+from .cli import warn
+
+__all__ = ["solve_command", "preview_command", "PhaseProgress"]
+
+
+class PhaseProgress:
+    """A one-line progress bar per phase on a stream (stderr), redrawn at most 10 times/s.
+
+    Callable as ``progress(phase, done, total)``; silent when ``enabled`` is False.
+    """
+
+    WIDTH = 24
+
+    def __init__(self, stream=None, enabled: bool = True):
+        self.stream = stream if stream is not None else sys.stderr
+        self.enabled = enabled
+        self.phase: str | None = None
+        self.t_phase = 0.0
+        self._last = 0.0
+
+    def __call__(self, phase: str, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if phase != self.phase:
+            self.close()
+            self.phase, self.t_phase, self._last = phase, now, 0.0
+        elif now - self._last < 0.1 and done < total:
+            return
+        self._last = now
+        frac = 1.0 if total <= 0 else min(1.0, max(0.0, done / total))
+        fill = int(round(frac * self.WIDTH))
+        bar = "#" * fill + "-" * (self.WIDTH - fill)
+        self.stream.write(f"\r  {phase:<13} [{bar}] {done}/{total}  {now - self.t_phase:6.1f} s")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled and self.phase is not None:
+            self.stream.write("\n")
+            self.stream.flush()
+        self.phase = None
+
+
+@click.command("solve")
+@click.argument("stage", type=click.Path(path_type=Path))
+@click.option("-o", "--output", type=click.Path(path_type=Path), required=True,
+              help="Baked root layer to write (.usda/.usdc/.usd); it sublayers STAGE.")
+@click.option("--texel-size", type=float, default=None, metavar="M",
+              help="Lightmap texel edge in metres (default: automatic for the quality).")
+@click.option("--quality", type=click.Choice(("draft", "default", "high")), default="default",
+              show_default=True, help="Texel budget and shadow-edge sampling preset.")
+@click.option("--sensors", "sensors", type=click.Path(path_type=Path), default=None,
+              help="Sensors CSV: x,y,z,nx,ny,nz in stage units, world space.")
+@click.option("--sensors-out", "sensors_out", type=click.Path(path_type=Path), default=None,
+              help="Results CSV: the sensors, then E_direct,E_indirect,E_total in lux.")
+@click.option("--report", "report_path", type=click.Path(path_type=Path), default=None,
+              help="Also write the summary as JSON.")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Seed of every random choice (same seed, same bytes).")
+@click.option("--bounces", type=click.IntRange(min=0), default=0, show_default=True, hidden=True,
+              help="0 = direct light only; >0 = interreflection through radiosity.hr "
+                   "(experimental until issue 5 lands).")
+@click.option("--max-texels", type=click.IntRange(min=4096), default=None,
+              help="Cap on the total lightmap texels (default: the quality's).")
+@click.option("--no-preview-layer", "no_preview", is_flag=True,
+              help="Do not write the preview layer (displayColor + preview material binding).")
+@click.option("-q", "--quiet", is_flag=True, help="No progress bars and no warnings.")
+def solve_command(stage: Path, output: Path, texel_size, quality, sensors, sensors_out,
+                  report_path, seed, bounces, max_texels, no_preview, quiet) -> None:
+    """Solve STAGE's direct illuminance: lightmaps (EXR, lux), a baked stage, sensor values."""
+    from .report import format_report, write_report_json
+    from .solve import SolveOptions, solve
+
+    if report_path is not None:
+        from .fileio import check_output_path
+
+        check_output_path(report_path)
+    options = SolveOptions(texel_size=texel_size, quality=quality, seed=seed, sensors=sensors,
+                           sensors_out=sensors_out, bounces=bounces, max_texels=max_texels,
+                           preview=not no_preview)
+    if stage.is_file() and not output.parent.exists():
+        output.parent.mkdir(parents=True)  # `-o out/room.usda` works on a fresh checkout
+    progress = PhaseProgress(enabled=not quiet and sys.stderr.isatty())
+    try:
+        result = solve(stage, output, options, progress)
+    finally:
+        progress.close()
+    if not quiet:
+        for text in result.messages:
+            warn(stage, text)
+    if report_path is not None:
+        write_report_json(report_path, result.report)
+    click.echo(format_report(result.report))
+
+
+@click.command("preview")
+@click.argument("stage", type=click.Path(path_type=Path))
+@click.option("-o", "--output", type=click.Path(path_type=Path), required=True,
+              help="PNG to write.")
+@click.option("--camera", "camera", default=None, metavar="PRIM",
+              help="Camera prim path (default: the stage's first camera, else an automatic view).")
+@click.option("--width", type=click.IntRange(16, 8192), default=640, show_default=True)
+@click.option("--height", type=click.IntRange(16, 8192), default=None,
+              help="Image height (default: from the camera's aspect ratio).")
+@click.option("--scale", "scale", type=click.Choice(("linear", "log")), default="linear",
+              show_default=True, help="Colour scale of the illuminance.")
+@click.option("--max-lux", type=float, default=None,
+              help="Illuminance at the top of the colour scale (default: 99th percentile).")
+def preview_command(stage: Path, output: Path, camera, width, height, scale, max_lux) -> None:
+    """Draw a false-colour picture of a solved stage (illuminance, lux legend) as a PNG."""
+    from .preview import render_preview
+
+    if stage.is_file() and not output.parent.exists():
+        output.parent.mkdir(parents=True)
+
+    info = render_preview(stage, output, camera=camera, width=width, height=height,
+                          scale=scale, max_lux=max_lux)
+    click.echo(f"wrote {output} ({info['width']}x{info['height']}, camera {info['camera']}, "
+               f"{info['lux_min']:.4g}-{info['lux_max']:.4g} lux in view)")

@@ -1,0 +1,125 @@
+"""The summary of a solve: a dict (written as JSON with ``--report``) and a text table.
+
+Keys of :func:`build_report`'s dict::
+
+    source, output                 the input stage and the baked root
+    meshes, triangles, lights      counts (meshes: every renderable mesh, instancer copies too)
+    baked_meshes, texels, atlas_texels, edge_texels, texel_size_m
+    rays                           every Embree ray cast (lightmap shadow rays + sensors)
+    sensors                        sensors solved (CSV + GonioSensorGrid prims)
+    seconds                        wall time per phase [s] (usdgonio.solve.PHASES) and "total"
+    bake_seconds                   the bake's own sub-phases (occluders, atlas, texels, ...)
+    rays_per_second                rays / (direct + shadow-edge + sensor seconds)
+    peak_memory_mb                 peak resident memory of the process [MB] (getrusage)
+    quality, seed, bounces         what was asked
+    illuminance_lux                min / mean / max over the lightmap texels and per sensor set
+    messages                       warnings of the run, one line each
+
+Times are wall-clock seconds (``time.perf_counter``); memory is ``ru_maxrss`` (kB on Linux).
+"""
+
+from __future__ import annotations
+
+import json
+import resource
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .fileio import atomic_write
+
+__all__ = ["build_report", "format_report", "write_report_json", "peak_memory_mb"]
+
+
+def peak_memory_mb() -> float:
+    """Peak resident set size of this process [MB] (``resource.getrusage``)."""
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return rss / 1024.0 if sys.platform != "darwin" else rss / (1024.0 * 1024.0)
+
+
+def _stats(values) -> dict:
+    v = np.asarray(values, dtype=float)
+    if v.size == 0:
+        return {"n": 0}
+    return {"n": int(v.size), "min": float(v.min()), "mean": float(v.mean()),
+            "max": float(v.max())}
+
+
+def build_report(*, geometry, lights, bake, sensor_sets, seconds: dict, extra_rays: int,
+                 options, output, messages) -> dict:
+    """The summary dict of one solve (module doc)."""
+    bs = bake.stats
+    texel_values = np.concatenate([mb.direct for mb in bake.meshes]) if bake.meshes else []
+    shadow_s = (bs["seconds"].get("direct", 0.0) + bs["seconds"].get("shadow edges", 0.0)
+                + seconds.get("direct", 0.0))
+    rays = int(bs["rays"]) + int(extra_rays)
+    return {
+        "source": str(geometry.source),
+        "output": str(output),
+        "meshes": len(geometry.meshes),
+        "baked_meshes": len(bake.meshes),
+        "triangles": int(geometry.n_triangles),
+        "lights": len(lights),
+        "texels": int(bs["texels"]),
+        "atlas_texels": int(bs["atlas_texels"]),
+        "edge_texels": int(bs["edge_texels"]),
+        "texel_size_m": float(bs["texel_size_m"]),
+        "rays": rays,
+        "rays_per_second": float(rays / shadow_s) if shadow_s > 0 else None,
+        "sensors": int(sum(len(s) for s in sensor_sets)),
+        "seconds": {k: round(float(v), 4) for k, v in seconds.items()},
+        "bake_seconds": dict(bs["seconds"]),
+        "peak_memory_mb": round(peak_memory_mb(), 1),
+        "quality": options.quality,
+        "seed": int(options.seed),
+        "bounces": int(options.bounces),
+        "illuminance_lux": {"texels": _stats(texel_values),
+                            **{s.path: _stats(s.e_total) for s in sensor_sets}},
+        "messages": list(messages),
+    }
+
+
+def _n(x) -> str:
+    return f"{x:,}".replace(",", " ") if isinstance(x, int) else str(x)
+
+
+def format_report(report: dict) -> str:
+    """A plain-text summary table of :func:`build_report`'s dict."""
+    rows = [
+        ("meshes", f"{_n(report['meshes'])} ({_n(report['baked_meshes'])} with lightmaps)"),
+        ("triangles", _n(report["triangles"])),
+        ("lights", _n(report["lights"])),
+        ("texels", f"{_n(report['texels'])} (atlases {_n(report['atlas_texels'])}, "
+                   f"{report['texel_size_m']:.4g} m/texel)"),
+        ("sensors", _n(report["sensors"])),
+        ("rays", f"{_n(report['rays'])}"
+                 + (f" ({report['rays_per_second'] / 1e6:.2f} M/s)"
+                    if report.get("rays_per_second") else "")),
+    ]
+    for phase, sec in report["seconds"].items():
+        if phase != "total":
+            rows.append((f"time {phase}", f"{sec:.2f} s"))
+    rows.append(("time total", f"{report['seconds'].get('total', 0.0):.2f} s"))
+    rows.append(("peak memory", f"{report['peak_memory_mb']:.0f} MB"))
+    tex = report["illuminance_lux"].get("texels", {})
+    if tex.get("n"):
+        rows.append(("E texels", f"{tex['min']:.4g} / {tex['mean']:.4g} / {tex['max']:.4g} lux "
+                                 f"(min / mean / max)"))
+    for key, st in report["illuminance_lux"].items():
+        if key != "texels" and st.get("n"):
+            rows.append((f"E {Path(key).name if '/' not in key[:1] else key}",
+                         f"{st['min']:.4g} / {st['mean']:.4g} / {st['max']:.4g} lux"))
+    width = max(len(k) for k, _ in rows)
+    line = "-" * (width + 2 + max(len(v) for _, v in rows))
+    out = [f"usdgonio solve: {report['source']} -> {report['output']}", line]
+    out += [f"{k:<{width}}  {v}" for k, v in rows]
+    out.append(line)
+    return "\n".join(out)
+
+
+def write_report_json(path, report: dict) -> None:
+    """Write the report as indented JSON, atomically."""
+    with atomic_write(path, "w") as out:
+        json.dump(report, out, indent=2, sort_keys=False)
+        out.write("\n")

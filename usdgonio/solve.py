@@ -1,0 +1,702 @@
+"""``usdgonio solve``: a USD stage in; illuminance lightmaps, a baked stage and sensor values out.
+
+The pipeline is a sequence of small phases, each timed for the report (:mod:`usdgonio.report`)::
+
+    read      open the stage, read its renderable meshes (metres, Z-up)        read_stage_scene
+    lights    read its lights; measured models tabulated once per model       read_solve_lights
+    sensors   sensors CSV (stage units, world) + GonioSensorGrid prims        read_sensors_csv,
+                                                                               read_sensor_grids
+    bake      lightmaps of direct illuminance (radiosity.bake.bake_direct):
+              occluders, atlas, texels, direct + shadow edges, gutters        bake_lightmaps
+    direct    direct illuminance at sensors and on PointInstancer copies      sensor_direct
+    indirect  THE INTERREFLECTION HOOK: indirect lux per texel and sensor     compute_indirect
+    compose   direct + indirect -> illuminance and luminance (rho E / pi) images, vertex values
+    write     EXRs (lux and cd/m^2), the baked stage layers, the sensors CSV  write_outputs
+
+Units: every engine quantity is in metres, Z-up, world space (the stage's ``metersPerUnit``,
+``upAxis`` and transforms applied); illuminance E in lux; luminance ``rho E / pi`` in cd/m^2.
+
+Indirect light plugs in at :func:`compute_indirect` only: it returns, per baked mesh, the
+indirect illuminance of each texel (``MeshBake.texels`` order) and, per sensor, its indirect
+illuminance; the rest of the pipeline adds it to the direct part (texels -> images and vertex
+values via ``MeshBake.image_from``; sensors -> ``E_indirect`` column). With ``bounces = 0`` (the
+default until the hierarchical radiosity solver of ``radiosity.hr`` is finished) it is zero.
+
+Distant lights (UsdLux DistantLight) are evaluated as point sources placed far away along the
+light's direction (:func:`distant_as_point`): at ``1e5`` scene radii the illuminance differs from
+``E_perp max(0, -n.dir)`` by less than 3e-5 relative, and shadow rays are parallel to 1e-5 rad.
+
+The input stage is only ever opened for reading; every output is written atomically.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import time
+import warnings as _warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import UsdGonioError
+from .fileio import CsvError, atomic_write, check_output_path, ensure_not_input
+
+__all__ = ["SolveError", "SolveOptions", "SolveResult", "SensorSet", "QUALITIES", "PHASES",
+           "solve", "read_stage_scene", "read_solve_lights", "fast_lights", "distant_as_point",
+           "read_sensors_csv", "read_sensor_grids", "bake_lightmaps", "sensor_direct",
+           "compute_indirect", "write_outputs", "write_sensors_csv", "memory_available_bytes",
+           "SENSORS_HEADER", "SENSORS_OUT_HEADER"]
+
+#: Quality presets accepted by ``--quality`` (those of :data:`radiosity.bake.QUALITY`).
+QUALITIES = ("draft", "default", "high")
+#: Phases in the order they run (keys of the report's ``seconds``).
+PHASES = ("read", "lights", "sensors", "bake", "direct", "indirect", "compose", "write")
+#: Header of the sensors CSV (BRIEF §5): stage units, world space, normal = where the meter faces.
+SENSORS_HEADER = ("x", "y", "z", "nx", "ny", "nz")
+#: Header of the results CSV: the sensor as given, then lux.
+SENSORS_OUT_HEADER = SENSORS_HEADER + ("E_direct", "E_indirect", "E_total")
+#: Distance of the stand-in point source of a distant light, in scene radii.
+DISTANT_FACTOR = 1e5
+#: Fraction of the available memory a bake may plan to use.
+MEMORY_FRACTION = 0.5
+
+Progress = Callable[[str, int, int], None]
+
+
+class SolveError(UsdGonioError):
+    """A stage that cannot be solved (no lights, a texel budget that does not fit in memory...)."""
+
+
+@dataclass
+class SolveOptions:
+    """What ``usdgonio solve`` was asked for.
+
+    texel_size : lightmap texel edge [m]; ``None`` = automatic for the quality.
+    quality : ``draft | default | high`` (:data:`radiosity.bake.QUALITY`).
+    seed : seeds every random choice (shadow-edge samples); a solve is deterministic per seed.
+    sensors, sensors_out : sensors CSV in (BRIEF §5) and results CSV out (both or neither).
+    bounces : 0 = direct light only; > 0 asks for interreflection (:func:`compute_indirect`).
+    max_texels : cap on the total atlas texels (default: the quality's, and what fits in memory).
+    uv_set : name of the lightmap UV primvar.
+    preview : write the preview layer (grey-ramp displayColor, preview material binding).
+    """
+
+    texel_size: float | None = None
+    quality: str = "default"
+    seed: int = 0
+    sensors: Path | None = None
+    sensors_out: Path | None = None
+    bounces: int = 0
+    max_texels: int | None = None
+    uv_set: str = "lightmapUV"
+    preview: bool = True
+
+
+@dataclass
+class SensorSet:
+    """Illuminance sensors in the engine frame.
+
+    points, normals : (n, 3) metres, Z-up, world; unit normals (the direction the meter faces).
+    fields : the CSV rows' six values as written in the file (echoed in the results CSV).
+    path : the GonioSensorGrid prim path (grids) or the CSV file.
+    e_direct, e_indirect : (n,) lux, once computed.
+    """
+
+    path: str
+    points: np.ndarray
+    normals: np.ndarray
+    fields: list[str] = field(default_factory=list)
+    e_direct: np.ndarray | None = None
+    e_indirect: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    @property
+    def e_total(self) -> np.ndarray:
+        ind = self.e_indirect if self.e_indirect is not None else 0.0
+        return self.e_direct + ind
+
+
+@dataclass
+class SolveResult:
+    """Everything a solve produced; ``report`` is the summary :mod:`usdgonio.report` prints."""
+
+    source: Path
+    output: Path
+    files: list[Path]
+    lightmaps: dict[str, Path]
+    geometry: object
+    lights: list
+    bake: object
+    sensors: SensorSet | None
+    grids: list[SensorSet]
+    report: dict
+    messages: list[str]
+
+
+# ----------------------------------------------------------------------------------- read
+def read_stage_scene(path: Path):
+    """``(stage, SceneGeometry)``: the composed stage and its renderable meshes (metres, Z-up).
+
+    Raises :class:`~usdgonio.stage.StageError` for a stage that does not open or holds no mesh.
+    """
+    from .stage import open_stage, read_scene
+
+    stage = open_stage(path)
+    geometry = read_scene(stage)
+    return stage, geometry
+
+
+def _model_cache_key(model) -> int:
+    return id(model)
+
+
+def fast_lights(lights: list, cache: dict | None = None) -> list:
+    """Lights whose measured models are swapped for their tabulated fast path.
+
+    A :class:`radiosity.gonio.IntensityModel` that is neither tabulated nor bilinear (both are
+    already fast) is wrapped in a :class:`radiosity.gonio.TabulatedModel` of itself, built once
+    per distinct model object (``read_lights`` already shares one model among identical
+    luminaires, so nine copies of one fixture cost one tabulation). Analytic intensities (plain
+    UsdLux emitters) are kept. The lights are modified in place and returned.
+    """
+    from radiosity.gonio import BilinearModel, IntensityModel, TabulatedModel
+
+    cache = {} if cache is None else cache
+    for light in lights:
+        model = getattr(light, "intensity", None)
+        if not isinstance(model, IntensityModel) or isinstance(model, (TabulatedModel,
+                                                                       BilinearModel)):
+            continue
+        key = _model_cache_key(model)
+        if key not in cache:
+            cache[key] = (model, TabulatedModel(model.table, source=model, error_samples=0))
+        light.intensity = cache[key][1]
+        light.metadata["evaluated_as"] = f"tabulated({light.metadata.get('model', model.name)})"
+    return lights
+
+
+def read_solve_lights(stage, geometry, progress: Progress | None = None) -> tuple[list, list[str]]:
+    """The stage's lights for a solve, ``(lights, warnings)``, fast path applied.
+
+    Raises :class:`SolveError` when the stage has no emitting light, and
+    :class:`~usdgonio.usd.stage.LightError` when a light's photometry does not resolve.
+    """
+    from .usd import LightWarning, read_lights
+
+    lo, hi = geometry.bounds()
+    size = float(np.linalg.norm(hi - lo))
+    with _warnings.catch_warnings(record=True) as caught:
+        _warnings.simplefilter("always", LightWarning)
+        lights = read_lights(stage, scene_size_m=size if size > 0 else None)
+    messages = [str(w.message) for w in caught if issubclass(w.category, LightWarning)]
+    if not lights:
+        raise SolveError(f"{geometry.source}: no light in the stage (UsdLux lights, measured or "
+                         f"plain, visible, of purpose default or render)")
+    if progress:
+        progress("lights", 0, len(lights))
+    fast_lights(lights)
+    if progress:
+        progress("lights", len(lights), len(lights))
+    return lights, messages
+
+
+def distant_as_point(light, centre: np.ndarray, radius: float):
+    """A :class:`PointLuminaire` standing in for a :class:`DistantLuminaire`.
+
+    Placed ``DISTANT_FACTOR x radius`` from ``centre`` [m] against the light's direction, with an
+    isotropic intensity ``E_perp D^2`` [cd]: over the scene the illuminance is
+    ``E_perp max(0, -n.dir)`` within ~2/DISTANT_FACTOR relative. Linking is kept.
+    """
+    from radiosity.lights import IsotropicIntensity, PointLuminaire
+
+    distance = DISTANT_FACTOR * max(float(radius), 1e-3)
+    position = np.asarray(centre, float) - distance * light.direction
+    meta = dict(light.metadata)
+    meta["distant_stand_in_m"] = distance
+    return PointLuminaire(light.name, position, light.rotation,
+                          IsotropicIntensity(light.illuminance_lux * distance ** 2), scale=1.0,
+                          size_m=0.0, light_link=light.light_link, shadow_link=light.shadow_link,
+                          metadata=meta)
+
+
+def _engine_lights(lights: list, geometry) -> list:
+    """Point luminaires only (distant lights replaced by their stand-ins)."""
+    from radiosity.lights import DistantLuminaire
+
+    lo, hi = geometry.bounds()
+    centre, radius = 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo))
+    return [distant_as_point(L, centre, radius) if isinstance(L, DistantLuminaire) else L
+            for L in lights]
+
+
+# -------------------------------------------------------------------------------- sensors
+def _text(path: Path) -> str:
+    try:
+        data = path.read_bytes()
+    except IsADirectoryError:
+        raise CsvError(path, "is a directory") from None
+    except OSError as exc:
+        raise CsvError(path, f"cannot read file: {exc.strerror or exc}") from None
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise CsvError(path, "not UTF-8 text", data[:exc.start].count(b"\n") + 1) from None
+
+
+def read_sensors_csv(path, stage_to_engine: np.ndarray) -> SensorSet:
+    """Read a sensors CSV (header ``x,y,z,nx,ny,nz``; stage units, world space) into the engine
+    frame. Non-unit normals are normalised; a zero, non-finite or malformed row is a
+    :class:`~usdgonio.fileio.CsvError` naming the file and line."""
+    from .frame import to_engine_points, to_engine_vectors
+
+    path = Path(path)
+    lines = _text(path).splitlines()
+    head = next((i for i, t in enumerate(lines) if t.strip()), None)
+    if head is None:
+        raise CsvError(path, f"empty file; expected header {','.join(SENSORS_HEADER)!r}", 1)
+    names = tuple(t.strip() for t in lines[head].split(","))
+    if names != SENSORS_HEADER:
+        raise CsvError(path, f"expected header {','.join(SENSORS_HEADER)!r}, got "
+                             f"{lines[head].strip()!r}", head + 1)
+    rows, numbers = [], []
+    for i in range(head + 1, len(lines)):
+        text = lines[i].strip()
+        if text:
+            rows.append(text.replace(" ", "").replace("\t", ""))
+            numbers.append(i + 1)
+    values = np.zeros((len(rows), 6))
+    for k, (text, line) in enumerate(zip(rows, numbers)):
+        parts = text.split(",")
+        if len(parts) != 6:
+            raise CsvError(path, f"expected 6 values ({','.join(SENSORS_HEADER)}), got "
+                                 f"{len(parts)}", line)
+        try:
+            values[k] = [float(p) for p in parts]
+        except ValueError:
+            bad = next(p for p in parts if not _is_float(p))
+            raise CsvError(path, f"not a number: {bad or '(empty)'!r}", line) from None
+        if not np.all(np.isfinite(values[k])):
+            raise CsvError(path, "value is not finite", line)
+        if not np.any(values[k, 3:]):
+            raise CsvError(path, "zero normal: a sensor must face a direction", line)
+    points = to_engine_points(values[:, :3], stage_to_engine)
+    normals = to_engine_vectors(values[:, 3:], stage_to_engine)
+    return SensorSet(str(path), points, normals, rows)
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+        return True
+    except ValueError:
+        return False
+
+
+def read_sensor_grids(stage, stage_to_engine: np.ndarray) -> list[SensorSet]:
+    """Every ``GonioSensorGrid`` prim of the stage as a :class:`SensorSet` (engine frame).
+
+    ``points`` are local to the prim (stage units); normals default to the prim's local +Z
+    (the stage's up for an untransformed grid) when not authored. Grids whose points and
+    normals differ in length are a :class:`SolveError`.
+    """
+    from pxr import Usd, UsdGeom
+
+    from .frame import to_engine_points, to_engine_vectors
+    from .stage.writeback import SENSOR_GRID_TYPE
+
+    grids = []
+    cache = UsdGeom.XformCache(Usd.TimeCode.Default())
+    for prim in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
+        if prim.GetTypeName() != SENSOR_GRID_TYPE:
+            continue
+        pts = prim.GetAttribute("points").Get() if prim.GetAttribute("points") else None
+        pts = np.asarray(pts if pts is not None else [], float).reshape(-1, 3)
+        nattr = prim.GetAttribute("normals")
+        nrm = nattr.Get() if nattr and nattr.HasValue() else None
+        if nrm is None or len(nrm) == 0:
+            nrm = np.tile([0.0, 0.0, 1.0], (len(pts), 1))
+            up = UsdGeom.GetStageUpAxis(stage)
+            if up == "Y":
+                nrm = np.tile([0.0, 1.0, 0.0], (len(pts), 1))
+        nrm = np.asarray(nrm, float).reshape(-1, 3)
+        if len(nrm) == 1 and len(pts) > 1:
+            nrm = np.repeat(nrm, len(pts), axis=0)
+        if len(nrm) != len(pts):
+            raise SolveError(f"{prim.GetPath()}: GonioSensorGrid has {len(pts)} points but "
+                             f"{len(nrm)} normals")
+        if len(pts) and not (np.all(np.isfinite(pts)) and np.all(np.isfinite(nrm))):
+            raise SolveError(f"{prim.GetPath()}: GonioSensorGrid points or normals are not finite")
+        if len(nrm) and np.any(np.linalg.norm(nrm, axis=1) == 0):
+            raise SolveError(f"{prim.GetPath()}: GonioSensorGrid has a zero normal")
+        l2e = np.array(cache.GetLocalToWorldTransform(prim), float) @ stage_to_engine
+        grids.append(SensorSet(str(prim.GetPath()), to_engine_points(pts, l2e),
+                               to_engine_vectors(nrm, l2e)))
+    return grids
+
+
+# ----------------------------------------------------------------------------------- bake
+def memory_available_bytes() -> int | None:
+    """Memory available to this process [bytes] (``MemAvailable`` of /proc/meminfo), or None."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as handle:
+            for line in handle:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _texel_cap(options: SolveOptions) -> int:
+    from radiosity.atlas import BYTES_PER_TEXEL
+    from radiosity.bake import QUALITY
+
+    cap = int(options.max_texels if options.max_texels is not None
+              else QUALITY[options.quality]["max_texels"])
+    mem = memory_available_bytes()
+    if mem is not None:
+        cap = min(cap, max(int(MEMORY_FRACTION * mem / BYTES_PER_TEXEL), 4096))
+    return cap
+
+
+def _check_budget(scene, options: SolveOptions, cap: int) -> None:
+    """A user-given texel size that cannot fit is an error saying how much it would need."""
+    from radiosity.atlas import BYTES_PER_TEXEL
+
+    if options.texel_size is None:
+        return
+    ts = float(options.texel_size)
+    area = float(sum(m.areas[~m.degenerate].sum() for m in scene))
+    need = 1.6 * area / ts ** 2
+    if need > cap:
+        mem = memory_available_bytes()
+        have = f"; {mem / 1e9:.3g} GB available" if mem else ""
+        raise SolveError(f"--texel-size {ts:g} m over {area:.4g} m^2 of surface needs about "
+                         f"{need:.3g} texels (~{need * BYTES_PER_TEXEL / 1e9:.3g} GB to bake), "
+                         f"over the budget of {cap} texels{have}; use a larger --texel-size "
+                         f"(at least {ts * math.sqrt(need / cap):.3g} m)")
+
+
+def bake_lightmaps(geometry, lights: list, options: SolveOptions,
+                   progress: Progress | None = None):
+    """Direct-illuminance lightmaps of every writable mesh (PointInstancer copies only occlude).
+
+    Returns ``(BakeResult, baked_records, occluders)``: ``baked_records[i]`` is the
+    :class:`~usdgonio.stage.MeshRecord` of ``BakeResult.meshes[i]``.
+    """
+    from radiosity.atlas import TexelBudgetError
+    from radiosity.bake import bake_direct, build_occluders
+    from radiosity.geometry import Scene
+
+    if options.quality not in QUALITIES:
+        raise SolveError(f"unknown quality {options.quality!r}; choose one of "
+                         f"{', '.join(QUALITIES)}")
+    if options.texel_size is not None and not (options.texel_size > 0
+                                               and math.isfinite(options.texel_size)):
+        raise SolveError(f"--texel-size must be a positive number of metres, got "
+                         f"{options.texel_size!r}")
+    full = geometry.to_scene()
+    records = [r for r in geometry.meshes if r.writable]
+    scene = Scene(r.to_mesh_data() for r in records)
+    cap = _texel_cap(options)
+    _check_budget(scene, options, cap)
+    if progress:
+        progress("occluders", 0, 1)
+    occluders = build_occluders(full)
+    try:
+        result = bake_direct(scene, _engine_lights(lights, geometry), options.texel_size,
+                             options.quality, options.seed, progress, max_texels=cap,
+                             on_budget="raise" if options.texel_size is not None else "reduce",
+                             occluders=occluders)
+    except TexelBudgetError as exc:
+        raise SolveError(str(exc)) from None
+    return result, records, occluders
+
+
+def sensor_direct(sensor_sets: list[SensorSet], lights: list, geometry, occluders) -> None:
+    """Direct illuminance [lux] at every sensor (single-sided meters facing their normals)."""
+    from radiosity.direct import direct_illuminance
+
+    engine = _engine_lights(lights, geometry)
+    for s in sensor_sets:
+        s.e_direct = (direct_illuminance(s.points, s.normals, engine, occluders, False)
+                      if len(s) else np.zeros(0))
+
+
+def instancer_illuminance(stage, geometry, lights: list, occluders) -> dict[str, np.ndarray]:
+    """Per-instance illuminance of each PointInstancer [lux]: the area-weighted mean of the
+    direct illuminance at the triangle centroids of each copy (0 for hidden instances)."""
+    from pxr import UsdGeom
+
+    from radiosity.direct import direct_illuminance
+
+    engine = _engine_lights(lights, geometry)
+    sums: dict[str, dict[int, list[float]]] = {}
+    for rec in geometry.meshes:
+        if rec.writable:
+            continue
+        m = rec.to_mesh_data()
+        ok = ~m.degenerate
+        area = m.areas[ok]
+        acc = sums.setdefault(rec.instancer_path, {}).setdefault(rec.instance_index, [0.0, 0.0])
+        if not ok.any():
+            continue
+        cent = m.points[m.triangles[ok]].mean(axis=1)
+        e = direct_illuminance(cent, m.normals[ok], engine, occluders, m.double_sided)
+        acc[0] += float((e * area).sum())
+        acc[1] += float(area.sum())
+    out = {}
+    for path, per in sums.items():
+        prim = UsdGeom.PointInstancer(stage.GetPrimAtPath(path))
+        n = max(len(prim.GetProtoIndicesAttr().Get() or []), max(per) + 1)
+        values = np.zeros(n)
+        for i, (s, a) in per.items():
+            values[i] = s / a if a > 0 else 0.0
+        out[path] = values
+    return out
+
+
+# ------------------------------------------------------------------------------- indirect
+def compute_indirect(bake, records, lights: list, geometry, occluders,
+                     sensor_sets: list[SensorSet], options: SolveOptions,
+                     progress: Progress | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """THE interreflection hook: ``(indirect lux per texel of each baked mesh, indirect lux per
+    sensor of each sensor set)``.
+
+    ``bounces = 0``: zeros (direct light only). ``bounces > 0``: the hierarchical radiosity
+    solver of ``radiosity.hr`` (issue 5) is asked for a solution whose ``gather(points,
+    normals)`` gives the indirect illuminance at texels and sensors.
+    """
+    texels = [np.zeros(len(mb.texels)) for mb in bake.meshes]
+    sensors = [np.zeros(len(s)) for s in sensor_sets]
+    if options.bounces <= 0:
+        return texels, sensors
+    try:
+        from radiosity.hr import solve_indirect
+    except ImportError as exc:  # pragma: no cover - depends on the solver's state
+        raise SolveError(f"--bounces {options.bounces}: the interreflection solver is not "
+                         f"available ({exc})") from None
+    from radiosity.direct import direct_illuminance
+
+    engine = _engine_lights(lights, geometry)
+
+    def direct(points, normals):
+        return direct_illuminance(points, normals, engine, occluders, False)
+
+    pts = [s.points for s in sensor_sets if len(s)]
+    importance = ((np.concatenate(pts), np.concatenate([s.normals for s in sensor_sets if len(s)]))
+                  if pts else None)
+    error_target = {"draft": 0.05, "default": 0.02, "high": 0.005}[options.quality]
+    if progress:
+        progress("indirect", 0, 1)
+    solution = solve_indirect(geometry.to_scene(), direct, occluders, error_target=error_target,
+                              seed=options.seed, importance_points=importance)
+    for i, mb in enumerate(bake.meshes):
+        if len(mb.texels):
+            n = mb.texels.normal
+            texels[i] = np.asarray(solution.gather(mb.texels.position, n), float)
+            if records[i].double_sided:  # both faces: a flipped normal gathers the back side
+                texels[i] = texels[i] + np.asarray(solution.gather(mb.texels.position, -n), float)
+    for j, s in enumerate(sensor_sets):
+        if len(s):
+            sensors[j] = np.asarray(solution.gather(s.points, s.normals), float)
+    if progress:
+        progress("indirect", 1, 1)
+    return texels, sensors
+
+
+# ---------------------------------------------------------------------------------- write
+def _identifier(path: str) -> str:
+    name = re.sub(r"[^A-Za-z0-9_]+", "_", path.strip("/")) or "mesh"
+    return name
+
+
+def lightmap_directory(out: Path) -> Path:
+    """Directory of the EXRs of a baked root ``out``: ``<base>.lightmaps`` beside it."""
+    from .stage import baked_layer_paths
+
+    _, _, data = baked_layer_paths(out)
+    base = data.name[: -len(".gonio" + data.suffix)]
+    return out.with_name(f"{base}.lightmaps")
+
+
+def write_sensors_csv(path, sensors: SensorSet) -> None:
+    """``x,y,z,nx,ny,nz,E_direct,E_indirect,E_total``: each sensor as given, then lux (``%.9g``),
+    in the input's row order; written atomically."""
+    total = sensors.e_total
+    ind = sensors.e_indirect if sensors.e_indirect is not None else np.zeros(len(sensors))
+    with atomic_write(path, "w") as out:
+        out.write(",".join(SENSORS_OUT_HEADER) + "\n")
+        for row, d, i, t in zip(sensors.fields, sensors.e_direct.tolist(), ind.tolist(),
+                                total.tolist()):
+            out.write(f"{row},{d:.9g},{i:.9g},{t:.9g}\n")
+
+
+def write_outputs(source: Path, out: Path, bake, records, finals, instancers, lights,
+                  sensors: SensorSet | None, grids: list[SensorSet], options: SolveOptions,
+                  messages: list[str], progress: Progress | None = None):
+    """Write the EXRs, the baked stage and the sensors CSV; returns ``(files, lightmaps)``."""
+    from .stage import (BakeSettings, InstancerBake, MeshBake, SensorGridBake, write_baked_stage,
+                        write_lightmap_exr)
+
+    directory = lightmap_directory(out)
+    directory.mkdir(exist_ok=True)
+    bakes: dict = {}
+    lightmaps: dict[str, Path] = {}
+    files: list[Path] = []
+    used: set[str] = set()
+    for k, (mb, rec, fin) in enumerate(zip(bake.meshes, records, finals)):
+        if progress:
+            progress("write", k, len(bake.meshes))
+        image, lum_image, vertex = fin
+        if image.size == 0:
+            messages.append(f"{rec.path}: no lightmap (no chartable triangle)")
+            continue
+        name = _identifier(rec.path)
+        stem, n = name, 1
+        while stem in used:
+            n += 1
+            stem = f"{name}_{n}"
+        used.add(stem)
+        illum = directory / f"{stem}.illuminance.exr"
+        lum = directory / f"{stem}.luminance.exr"
+        write_lightmap_exr(illum, image, None, quantity="illuminance", units="lux",
+                           uv_set=options.uv_set, prim=rec.path)
+        write_lightmap_exr(lum, lum_image, None, quantity="luminance", units="cd/m2",
+                           uv_set=options.uv_set, prim=rec.path)
+        files += [illum, lum]
+        lightmaps[rec.path] = illum
+        bakes[rec.path] = MeshBake(mb.uv, mb.uv_index_per_corner, vertex, illum, lum,
+                                   (mb.atlas.width, mb.atlas.height), bake.texel_size)
+    for path, values in instancers.items():
+        bakes[path] = InstancerBake(values)
+    grid_bakes = [SensorGridBake(g.path, g.points, g.normals, g.e_direct, g.e_indirect)
+                  for g in grids]
+    settings = BakeSettings(uv_set=options.uv_set, texel_size=bake.texel_size,
+                            quality=options.quality, seed=options.seed, bounces=options.bounces,
+                            lights=[L.name for L in lights],
+                            solver="direct" if options.bounces <= 0 else "hierarchical",
+                            output_directory=directory)
+    files = write_baked_stage(source, out, bakes, settings, sensor_grids=grid_bakes,
+                              preview=options.preview, warnings=messages) + files
+    if sensors is not None and options.sensors_out is not None:
+        write_sensors_csv(options.sensors_out, sensors)
+        files.append(Path(options.sensors_out))
+    if progress:
+        progress("write", len(bake.meshes), len(bake.meshes))
+    return files, lightmaps
+
+
+# ----------------------------------------------------------------------------------- main
+def _check_paths(source: Path, out: Path, options: SolveOptions) -> None:
+    from .stage import baked_layer_paths
+    from .stage.errors import WritebackError
+
+    try:
+        paths = list(baked_layer_paths(out))
+    except WritebackError as exc:
+        raise SolveError(str(exc)) from None
+    check_output_path(out)
+    for p in paths + [lightmap_directory(out)]:
+        ensure_not_input(p, source)
+    if (options.sensors is None) != (options.sensors_out is None):
+        raise SolveError("give --sensors S.csv and --sensors-out E.csv together")
+    if options.sensors_out is not None:
+        check_output_path(options.sensors_out)
+        ensure_not_input(options.sensors_out, source, options.sensors)
+        for p in paths:
+            if Path(options.sensors_out).resolve() == p.resolve():
+                raise SolveError(f"{options.sensors_out}: would overwrite the baked stage {p}")
+    if options.bounces < 0:
+        raise SolveError(f"--bounces must be >= 0, got {options.bounces}")
+
+
+def solve(stage_path, out_path, options: SolveOptions | None = None,
+          progress: Progress | None = None) -> SolveResult:
+    """Run the whole pipeline (module doc); returns a :class:`SolveResult`.
+
+    Every user error is a one-line :class:`~usdgonio.errors.UsdGonioError`.
+    """
+    from .report import build_report
+
+    options = options or SolveOptions()
+    source, out = Path(stage_path), Path(out_path)
+    t_start = time.perf_counter()
+    seconds: dict[str, float] = {}
+    _check_paths(source, out, options)
+
+    def lap(phase: str, t0: float) -> float:
+        t1 = time.perf_counter()
+        seconds[phase] = seconds.get(phase, 0.0) + (t1 - t0)
+        return t1
+
+    t = time.perf_counter()
+    if progress:
+        progress("read", 0, 1)
+    stage, geometry = read_stage_scene(source)
+    messages = list(geometry.warnings)
+    if progress:
+        progress("read", 1, 1)
+    t = lap("read", t)
+
+    lights, light_msgs = read_solve_lights(stage, geometry, progress)
+    messages += light_msgs
+    t = lap("lights", t)
+
+    sensors = (read_sensors_csv(options.sensors, geometry.stage_to_engine)
+               if options.sensors is not None else None)
+    grids = read_sensor_grids(stage, geometry.stage_to_engine)
+    sensor_sets = ([sensors] if sensors is not None else []) + grids
+    t = lap("sensors", t)
+
+    bake, records, occluders = bake_lightmaps(geometry, lights, options, progress)
+    messages += bake.messages
+    t = lap("bake", t)
+
+    rays0 = occluders.rays_cast
+    if progress:
+        progress("direct", 0, 1)
+    sensor_direct(sensor_sets, lights, geometry, occluders)
+    instancers = instancer_illuminance(stage, geometry, lights, occluders)
+    if progress:
+        progress("direct", 1, 1)
+    extra_rays = occluders.rays_cast - rays0
+    t = lap("direct", t)
+
+    texel_ind, sensor_ind = compute_indirect(bake, records, lights, geometry, occluders,
+                                             sensor_sets, options, progress)
+    for s, ind in zip(sensor_sets, sensor_ind):
+        s.e_indirect = ind
+    t = lap("indirect", t)
+
+    finals = []  # per mesh: (illuminance image, luminance image, vertex illuminance)
+    for mb, rec, ind in zip(bake.meshes, records, texel_ind):
+        mesh = rec.to_mesh_data()
+        values = mb.direct + ind
+        if ind.any():
+            image, _, vertex = mb.image_from(values, mesh)
+        else:
+            image, vertex = mb.image, mb.vertex_illuminance
+        rho = mesh.reflectance[mb.texels.triangle] if len(mb.texels) else np.zeros(0)
+        lum_image = mb.image_from(rho * values / math.pi, mesh)[0] if image.size else image
+        finals.append((image, lum_image, vertex))
+    t = lap("compose", t)
+
+    files, lightmaps = write_outputs(source, out, bake, records, finals, instancers, lights,
+                                     sensors, grids, options, messages, progress)
+    t = lap("write", t)
+    seconds["total"] = time.perf_counter() - t_start
+    report = build_report(geometry=geometry, lights=lights, bake=bake, sensor_sets=sensor_sets,
+                          seconds=seconds, extra_rays=extra_rays, options=options, output=out,
+                          messages=messages)
+    return SolveResult(source, out, files, lightmaps, geometry, lights, bake, sensors, grids,
+                       report, messages)
