@@ -345,7 +345,8 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
             if ds:
                 back[edge] = new_back
             t = tick("shadow edges", t)
-        near = int(near_field_mask(texels.position, mlights).sum()) if T else 0
+        # only texels that receive light can be misjudged by far-field photometry
+        near = int((near_field_mask(texels.position, mlights) & (direct > 0)).sum()) if T else 0
         near_total += near
         # images and vertices
         report("gutters", mi, len(scene))
@@ -362,7 +363,7 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
                                 vertex_val, mstats, back))
         report("gutters", mi + 1, len(scene))
     if near_total:
-        messages.append(f"{near_total} texels are closer than {5:g}x a luminaire's size to it:"
+        messages.append(f"{near_total} lit texels are closer than {5:g}x a luminaire's size to it:"
                         f" far-field photometry is approximate there")
     stats = {
         "meshes": len(scene),
