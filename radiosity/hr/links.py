@@ -39,7 +39,8 @@ STRATA = {n: _strata(n) for n in (1, 2, 4, 8, 16)}
 
 
 class LinkSet:
-    """Struct-of-arrays link list (receiver, sender, F, dF, vis, F0 = unoccluded F)."""
+    """Struct-of-arrays link list (receiver, sender, F, dF, vis, F0 = unoccluded F, nray = rays
+    the visibility was estimated from)."""
 
     def __init__(self):
         self.recv = np.zeros(0, np.int64)
@@ -48,14 +49,16 @@ class LinkSet:
         self.dF = np.zeros(0)
         self.vis = np.zeros(0)
         self.F0 = np.zeros(0)
+        self.nray = np.zeros(0, np.int64)
 
     def __len__(self) -> int:
         return len(self.recv)
 
-    _names = ("recv", "send", "F", "dF", "vis", "F0")
+    _names = ("recv", "send", "F", "dF", "vis", "F0", "nray")
 
-    def append(self, recv, send, F, dF, vis, F0) -> None:
-        for name, val in zip(self._names, (recv, send, F, dF, vis, F0)):
+    def append(self, recv, send, F, dF, vis, F0, nray) -> None:
+        nray = np.broadcast_to(np.asarray(nray, np.int64), np.shape(recv))
+        for name, val in zip(self._names, (recv, send, F, dF, vis, F0, nray)):
             setattr(self, name, np.concatenate([getattr(self, name), val]))
 
     def keep(self, mask: np.ndarray) -> None:
