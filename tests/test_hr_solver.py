@@ -177,7 +177,6 @@ def test_bad_input_is_a_clear_error():
 
 
 # ----------------------------------------------------------------------------- with occlusion
-@pytest.mark.skip(reason="with occlusion the solve refines far too long (> 6 min): open issue")
 def test_thin_gap_between_plates_does_not_leak():
     from radiosity.visibility import Occluders
 
@@ -197,7 +196,6 @@ def test_thin_gap_between_plates_does_not_leak():
     assert mid < 0.02 * open_
 
 
-@pytest.mark.skip(reason="with occlusion the solve refines far too long (> 6 min): open issue")
 def test_light_in_box_with_small_opening():
     from radiosity.visibility import Occluders
 

@@ -81,9 +81,9 @@ class PhaseProgress:
               help="Also write the summary as JSON.")
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Seed of every random choice (same seed, same bytes).")
-@click.option("--bounces", type=click.IntRange(min=0), default=0, show_default=True, hidden=True,
-              help="0 = direct light only; >0 = interreflection through radiosity.hr "
-                   "(experimental until issue 5 lands).")
+@click.option("--bounces", type=click.IntRange(min=0), default=0, show_default=True,
+              help="0 = direct light only; >0 = add interreflected light (hierarchical "
+                   "radiosity to the quality's error target; slow on large stages).")
 @click.option("--max-texels", type=click.IntRange(min=4096), default=None,
               help="Cap on the total lightmap texels (default: the quality's).")
 @click.option("--no-preview-layer", "no_preview", is_flag=True,

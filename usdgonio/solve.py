@@ -481,7 +481,7 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
     if options.bounces <= 0:
         return texels, sensors
     try:
-        from radiosity.hr import solve_indirect
+        from radiosity.hr import QUALITY as HR_QUALITY, solve_indirect
     except ImportError as exc:  # pragma: no cover - depends on the solver's state
         raise SolveError(f"--bounces {options.bounces}: the interreflection solver is not "
                          f"available ({exc})") from None
@@ -495,7 +495,7 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
     pts = [s.points for s in sensor_sets if len(s)]
     importance = ((np.concatenate(pts), np.concatenate([s.normals for s in sensor_sets if len(s)]))
                   if pts else None)
-    error_target = {"draft": 0.05, "default": 0.02, "high": 0.005}[options.quality]
+    error_target = HR_QUALITY[options.quality]
     if progress:
         progress("indirect", 0, 1)
     solution = solve_indirect(geometry.to_scene(), direct, occluders, error_target=error_target,

@@ -172,8 +172,8 @@ def run_cv(quick: bool) -> list[dict]:
             reduced, dirs, held = case
             peak = table.candela_max
             for model_name in ("bilinear", "kernel-paper", "kernel-fit", "kernel"):
-                if model_name == "kernel-fit" and reduced.candela.size > 20000:
-                    continue  # its sparse fit is too slow for the largest files
+                if model_name == "kernel-fit" and reduced.candela.size > 3000:
+                    continue  # its sparse bounded fit is too slow for larger files
                 try:
                     model = build_model(model_name, reduced)
                     err = model(dirs) - held
@@ -338,23 +338,33 @@ def plot(analytic, cv, path: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller sweep (smoke test)")
+    parser.add_argument("--phases", default="analytic,cv,speed",
+                        help="comma-separated phases to run now; the others are read from "
+                             "their saved results_<phase>.json (run phases in parallel)")
+    parser.add_argument("--report-only", action="store_true",
+                        help="only merge the saved phase results into the report and plot")
     args = parser.parse_args()
-    print("analytic ...", flush=True)
-    analytic = run_analytic(args.quick)
-    print("cross-validation ...", flush=True)
-    cv = run_cv(args.quick)
-    print("speed ...", flush=True)
-    speed = run_speed(args.quick)
-    text = summarise(analytic, cv, speed)
     suffix = "_quick" if args.quick else ""
-    for name, content in ((f"results{suffix}.md", text),
-                          (f"results{suffix}.json",
-                           json.dumps({"analytic": analytic, "cv": cv, "speed": speed},
-                                      indent=1))):
-        tmp = OUT / (name + ".tmp")
-        tmp.write_text(content)
-        os.replace(tmp, OUT / name)
-    plot(analytic, cv, OUT / f"accuracy{suffix}.png")
+    runners = {"analytic": run_analytic, "cv": run_cv, "speed": run_speed}
+    results = {}
+    for phase in runners:
+        path = OUT / f"results_{phase}{suffix}.json"
+        if not args.report_only and phase in args.phases.split(","):
+            print(f"{phase} ...", flush=True)
+            results[phase] = runners[phase](args.quick)
+            tmp = path.with_suffix(".json.tmp")
+            tmp.write_text(json.dumps(results[phase], indent=1))
+            os.replace(tmp, path)
+        elif path.is_file():
+            results[phase] = json.loads(path.read_text())
+    if len(results) < len(runners):
+        print("missing phases:", ", ".join(sorted(set(runners) - set(results))))
+        return
+    text = summarise(results["analytic"], results["cv"], results["speed"])
+    tmp = OUT / f"results{suffix}.md.tmp"
+    tmp.write_text(text)
+    os.replace(tmp, OUT / f"results{suffix}.md")
+    plot(results["analytic"], results["cv"], OUT / f"accuracy{suffix}.png")
     print(text)
 
 

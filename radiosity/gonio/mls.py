@@ -2,8 +2,9 @@
 
 The paper's normalised kernel sum ``F(X) = sum_i F_i K_i(X) / sum_i K_i(X)`` is the order-0 case
 of moving least squares: at every query X it fits a constant to the measurements, weighted by
-their kernels. Fitting a polynomial of order 1 or 2 in the tangent plane at X instead keeps the
-locality and the igloo index of the kernel method and adds what order 0 lacks:
+their kernels. Fitting a polynomial of order 1 or 2 around X instead keeps the
+locality and the igloo index of the kernel method and adds what order 0 lacks (coordinates are
+the table's own angles around X, so that grid lines stay parallel however anisotropic the grid):
 
 * it reproduces linear (order 1) or quadratic (order 2) variation exactly, so on clean data the
   error is O(h^2) or O(h^3) rather than O(h) (Shepard's flat spots and blur);
@@ -58,7 +59,7 @@ _BLEND_GAIN = 3.0  # dark weight share at which the bilinear interpolant takes o
 
 
 def _monomials(u: np.ndarray, v: np.ndarray, order: int) -> np.ndarray:
-    """(n, m) polynomial basis of order 1 or 2 in tangent coordinates: 1, u, v[, u^2, uv, v^2]."""
+    """(n, m) polynomial basis of order 1 or 2 in local coordinates: 1, u, v[, u^2, uv, v^2]."""
     cols = [np.ones_like(u), u, v]
     if order >= 2:
         cols += [u * u, u * v, v * v]
@@ -102,21 +103,7 @@ class LocalPolynomialModel(_PairwiseModel):
         self._loo_group = np.where(node[:, 0] < 0, -1 - node[:, 1], np.arange(len(node)))
         self._bilinear = BilinearModel(table)
         if order is None:
-            # score every candidate on the same nodes: those whose widest neighbourhood holds no
-            # dark sample (cut-off neighbourhoods are the blend's, and a wider support must not
-            # be rewarded for scoring fewer, easier nodes);
-            self._configure(*max(CANDIDATES, key=lambda c: c[1]))
-            rng = np.random.default_rng(0)  # a fixed, seeded subset keeps big tables cheap
-            scored = np.flatnonzero(~self._pole)
-            if scored.size > 3 * _MAX_SCORED:
-                scored = np.sort(rng.choice(scored, 3 * _MAX_SCORED, replace=False))
-            _, dark_share = self._fit(self.centres[scored])
-            scored = scored[dark_share == 0]
-            if scored.size > _MAX_SCORED:
-                scored = np.sort(rng.choice(scored, _MAX_SCORED, replace=False))
-            self._scored = scored
-            self.cv_scores = {c: self._loo_score(*c) for c in CANDIDATES}
-            order, support = min(self.cv_scores, key=self.cv_scores.get)
+            order, support = self._cross_validate()
         else:
             self.cv_scores = {}
         self.order, self.support = int(order), float(support)
@@ -147,6 +134,27 @@ class LocalPolynomialModel(_PairwiseModel):
             self.table.rotation, ring_height=float(np.clip(np.median(theta_reach) / 2,
                                                            np.radians(0.1), np.radians(10))))
         self._fit_order = order
+
+    def _cross_validate(self) -> tuple[int, float]:
+        """The (order, support) of :data:`CANDIDATES` with the least leave-one-out residual.
+
+        Every candidate is scored on the same nodes: those whose widest neighbourhood holds no
+        dark sample (cut-off neighbourhoods are the blend's, and a wider support must not be
+        rewarded for scoring fewer, easier nodes), poles excepted (a pole left out is
+        extrapolated from one side of the chart), at most :data:`_MAX_SCORED` of them, seeded.
+        """
+        self._configure(*max(CANDIDATES, key=lambda c: c[1]))
+        rng = np.random.default_rng(0)
+        scored = np.flatnonzero(~self._pole)
+        if scored.size > 3 * _MAX_SCORED:
+            scored = np.sort(rng.choice(scored, 3 * _MAX_SCORED, replace=False))
+        _, dark_share = self._fit(self.centres[scored])
+        scored = scored[dark_share == 0]
+        if scored.size > _MAX_SCORED:
+            scored = np.sort(rng.choice(scored, _MAX_SCORED, replace=False))
+        self._scored = scored
+        self.cv_scores = {c: self._loo_score(*c) for c in CANDIDATES}
+        return min(self.cv_scores, key=self.cv_scores.get)
 
     def _loo_score(self, order: int, support: float) -> float:
         """Leave-one-out RMS residual of the measurements for one (order, support)."""

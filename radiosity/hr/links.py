@@ -29,13 +29,13 @@ __all__ = ["LinkSet", "evaluate_links", "STRATA"]
 
 
 def _strata(n: int) -> np.ndarray:
-    """n stratified points in the unit square (rows of a rotated lattice)."""
+    """n points of a rank-1 (golden-ratio) lattice in the unit square, well stratified."""
     g = (1 + 5 ** 0.5) / 2
     i = np.arange(n)
     return np.stack([(i + 0.5) / n, (i * g) % 1.0], axis=1)
 
 
-STRATA = {n: _strata(n) for n in (1, 2, 4, 8, 16)}
+STRATA = {n: _strata(n) for n in (1, 2, 4, 8, 16, 64, 256)}
 
 
 class LinkSet:

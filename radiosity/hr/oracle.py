@@ -17,9 +17,10 @@ uncertainty of the visible fraction ``v`` estimated from the link's ``m`` rays:
 * all rays passed: 0;
 * all rays blocked: ``1 / (m + 1)`` (the posterior mean of ``v`` after ``m`` misses -- a small
   opening can hide between the rays) until the link has been re-tested with
-  :data:`CONFIRM_RAYS` rays, then 0. Such a link is *re-tested*, never split: splitting a
-  blocked link only copies its uncertainty onto four children, which is what made occluded
-  scenes refine without end.
+  :data:`CONFIRM_RAYS` rays, then 0. Such a link is *re-tested* with four times as many rays
+  each time the oracle picks it (4, 16, 64, 256), never split: splitting a blocked link only
+  copies its uncertainty onto four children, which is what made occluded scenes refine
+  without end. The bound is finite: a link costs at most 340 rays before it is believed blocked.
 
 This is HSA91's "refine while the transported light rho F B A exceeds epsilon", written as a
 bound on the error of that light.
@@ -38,8 +39,8 @@ __all__ = ["link_errors", "link_error_parts", "visibility_uncertainty", "select_
            "CONFIRM_RAYS"]
 
 
-#: Rays of the one re-test a wholly blocked link gets before it is believed blocked.
-CONFIRM_RAYS = 16
+#: Rays of the last re-test a wholly blocked link gets before it is believed blocked.
+CONFIRM_RAYS = 256
 
 
 def visibility_uncertainty(vis: np.ndarray, n_rays) -> np.ndarray:

@@ -32,14 +32,14 @@ from scipy.sparse.linalg import LinearOperator, gmres
 
 from .cluster import ClusterTree, initial_links
 from .elements import Elements
-from .links import LinkSet, evaluate_links
+from .links import LinkSet, evaluate_links, link_visibility
 from .mesh import SolverMesh, build_solver_mesh
-from .oracle import link_errors, select_largest
+from .oracle import CONFIRM_RAYS, link_error_parts, select_largest
 
 __all__ = ["solve_indirect", "RadiositySolution", "SolveStats", "QUALITY"]
 
 #: ``--quality`` presets -> relative error target of the indirect light.
-QUALITY = {"draft": 0.05, "medium": 0.02, "high": 0.005}
+QUALITY = {"draft": 0.05, "default": 0.02, "high": 0.005}
 
 
 @dataclass
@@ -57,6 +57,7 @@ class SolveStats:
     error_estimate: float = float("inf")
     error_parts: dict = field(default_factory=dict)
     converged: bool = False
+    stop_reason: str = ""
     times: dict = field(default_factory=dict)
     peak_memory_mb: float = 0.0
 
@@ -158,7 +159,7 @@ def _as_mesh(scene, remesh: bool, target_patches: int) -> SolverMesh:
 def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray], occluders,
                    error_target: float = 0.02, seed: int = 0, importance_points=None,
                    progress: Callable[[str], None] | None = None, *, remesh: bool = True,
-                   target_patches: int = 3000, theta: float = 0.5, n_rays: int = 4,
+                   target_patches: int = 1000, theta: float = 0.5, n_rays: int = 4,
                    max_level: int = 8, min_radius: float | None = None, max_rounds: int = 40,
                    max_links: int = 30_000_000) -> RadiositySolution:
     """Solve the interreflected (indirect) light of a scene to a relative error target.
@@ -221,6 +222,26 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
         # error of the mean: the degree-2 rule against the embedded centroid rule
         dEd[ids] = 2.0 * np.abs(Ed[ids] - e[:, 3])
 
+    # corner floor: near-field element pairs (a shared edge's 1/r singularity) below this area
+    # are not refined further. A strip of width h along the creases holds a share ~ h P / A of the
+    # area (P crease length ~ 2 A / sqrt(A / 6) for a box); its light is then known to O(1), so
+    # h = error_target sqrt(A / 6) / 4 keeps what the floor leaves unresolved to about a
+    # quarter of the target.
+    h_floor = 0.25 * error_target * float(np.sqrt(elem.area[: elem.n_roots].sum() / 6.0))
+    a_floor = h_floor * h_floor * np.sqrt(3.0) / 4.0
+
+    def floored(recv, send):
+        """Element links whose two elements are adjacent (near field) and both tinier than
+        the corner floor ``a_floor``: refining them only chases the edge singularity."""
+        out = np.zeros(len(recv), bool)
+        ie = np.flatnonzero(send >= 0)
+        if len(ie):
+            r, s_ = recv[ie], send[ie]
+            d = np.linalg.norm(elem.centroid[r] - elem.centroid[s_], axis=1)
+            near = d < 2.0 * (elem.radius[r] + elem.radius[s_])
+            out[ie] = near & (np.maximum(elem.area[r], elem.area[s_]) < a_floor)
+        return out
+
     def refinable(ids):
         return (elem.level[ids] < max_level) & (elem.radius[ids] > 2 * min_radius)
 
@@ -251,7 +272,7 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
     t0 = time.perf_counter()
     F, dF, vis, F0, rays = evaluate_links(elem, clusters, r, s, occluders, n_rays, rng)
     live = (F0 > 0) | (dF > 0)
-    links.append(r[live], s[live], F[live], dF[live], vis[live], F0[live])
+    links.append(r[live], s[live], F[live], dF[live], vis[live], F0[live], n_rays)
     stats.rays += rays
     times["formfactor"] = time.perf_counter() - t0
     times["solve"] = 0.0
@@ -325,9 +346,12 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
         s_cen = np.where(el[:, None], elem.centroid[np.where(el, links.send, 0)],
                          clusters.centroid[np.where(el, 0, -1 - links.send)])
         dist = np.linalg.norm(s_cen - elem.centroid[links.recv], axis=1)
-        dBs = dBs * np.minimum(1.0, s_rad / np.maximum(dist, 1e-300))
-        e_link = link_errors(elem.rho[links.recv], elem.area[links.recv], Bs, dBs, links.F,
-                             links.F0, links.dF, links.vis, n_rays)
+        # (elements only: a cluster's mean hides which way its bright patches face -- the two
+        # faces of a thin wall -- and that error does not shrink with distance)
+        dBs = np.where(el, dBs * np.minimum(1.0, s_rad / np.maximum(dist, 1e-300)), dBs)
+        parts = link_error_parts(elem.rho[links.recv], elem.area[links.recv], Bs, dBs, links.F,
+                                 links.F0, links.dF, links.vis, links.nray)
+        e_link = parts["form_factor"] + parts["visibility"] + parts["sender"]
         # direct-light errors matter through the exitance they feed into the next bounce
         e_dir = rho_l * area_l * dEd[leaves] * 0.5 * float(rho_l.mean() if len(rho_l) else 0.0)
         rho_max = float(rho_l.max()) if len(rho_l) else 0.0
@@ -350,15 +374,22 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
         total = float(e_link.sum() + e_dir.sum() + e_res)
         est = total / norm if norm > 0 else 0.0
         stats.error_estimate = est
+        share = {k: float(v.sum()) for k, v in parts.items()}
+        tot_p = sum(share.values()) or 1.0
         stats.error_parts = {"links": float(e_link.sum() / norm) if norm > 0 else 0.0,
+                             **{f"links_{k}": (v / tot_p) * float(e_link.sum()) / norm
+                                if norm > 0 else 0.0 for k, v in share.items()},
                              "direct": float(e_dir.sum() / norm) if norm > 0 else 0.0,
                              "residual": e_res / norm if norm > 0 else 0.0}
         say(f"round {rnd + 1}: {elem.n} elements, {len(links)} links, estimate {est:.4g}")
         if est <= error_target or norm <= 0:
             stats.converged = True
+            stats.stop_reason = "error target reached"
             times["refine"] += time.perf_counter() - t0
             break
         if len(links) > max_links or rnd == max_rounds - 1:
+            stats.stop_reason = (f"link budget ({max_links}) exhausted" if len(links) > max_links
+                                 else f"round budget ({max_rounds}) exhausted")
             times["refine"] += time.perf_counter() - t0
             break
 
@@ -367,17 +398,32 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
         sidx = np.where(is_cl, 0, links.send)
         r_ok = refinable(links.recv)
         s_ok = np.where(is_cl, True, refinable(sidx))
-        can = is_cl | r_ok | s_ok
+        # a wholly blocked link is re-tested with more rays, never split (oracle doc)
+        retest = (links.vis <= 0) & (links.nray < CONFIRM_RAYS)
+        can = retest | ((links.vis > 0) & (is_cl | r_ok | s_ok))
+        can &= ~floored(links.recv, links.send)
         d_ok = refinable(leaves)
         cand_err = np.concatenate([np.where(can, e_link, 0.0), np.where(d_ok, e_dir, 0.0)])
         excess = total - 0.5 * error_target * norm
         sel = select_largest(cand_err, excess)
         sel = sel[cand_err[sel] > 0]
         if len(sel) == 0:
+            stats.stop_reason = "nothing left to refine (element size floors)"
             times["refine"] += time.perf_counter() - t0
             break
         sel_l = sel[sel < len(links)]
         sel_d = leaves[sel[sel >= len(links)] - len(links)]
+        sel_t = sel_l[retest[sel_l]]
+        sel_l = sel_l[~retest[sel_l]]
+        for m in np.unique(links.nray[sel_t]):
+            ids = sel_t[links.nray[sel_t] == m]
+            m4 = int(min(CONFIRM_RAYS, 4 * m))
+            v = link_visibility(elem, clusters, links.recv[ids], links.send[ids], occluders,
+                                m4, rng)
+            stats.rays += len(ids) * m4
+            links.vis[ids] = v
+            links.F[ids] = links.F0[ids] * v
+            links.nray[ids] = m4
         n_before = elem.n
         new_r, new_s = [], []
         # cluster links: open the sender
@@ -396,12 +442,9 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
             split_r = r_ok[ell] & (~s_ok[ell] | (elem.area[rr] >= elem.area[ss]))
             if split_r.any():
                 kids = elem.subdivide(rr[split_r])
-                order = np.argsort(rr[split_r], kind="stable")
                 uniq, inv = np.unique(rr[split_r], return_inverse=True)
-                kid_of = kids[inv]
-                new_r.append(kid_of.reshape(-1))
+                new_r.append(kids[inv].reshape(-1))
                 new_s.append(np.repeat(ss[split_r], 4))
-                del order
             sp_ = ~split_r
             if sp_.any():
                 kids = elem.subdivide(ss[sp_])
@@ -411,9 +454,10 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
         if len(sel_d):
             elem.subdivide(sel_d)
         eval_direct(np.arange(n_before, elem.n))
-        # children of split leaves inherit their parent's exitance as the next initial guess
         keepm = np.ones(len(links), bool)
         keepm[sel_l] = False
+        # links confirmed blocked carry nothing: drop them
+        keepm &= ~((links.vis <= 0) & (links.nray >= CONFIRM_RAYS))
         links.keep(keepm)
         times["refine"] += time.perf_counter() - t0
         t0 = time.perf_counter()
@@ -422,7 +466,7 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
             ns = np.concatenate(new_s)
             F, dF, vis, F0, rays = evaluate_links(elem, clusters, nr, ns, occluders, n_rays, rng)
             live = (F0 > 0) | (dF > 0)
-            links.append(nr[live], ns[live], F[live], dF[live], vis[live], F0[live])
+            links.append(nr[live], ns[live], F[live], dF[live], vis[live], F0[live], n_rays)
             stats.rays += rays
         times["formfactor"] += time.perf_counter() - t0
         # warm start: every new leaf takes its old leaf ancestor's value
