@@ -19,8 +19,8 @@ import numpy as np
 from .errors import UsdGonioError
 
 __all__ = ["CsvError", "atomic_write", "check_output_path", "ensure_not_input", "DirectionsCsv",
-           "read_directions_csv", "write_sampled_csv", "DIRECTIONS_HEADER", "SAMPLED_HEADER",
-           "UNIT_TOLERANCE"]
+           "read_directions_csv", "read_text_file", "write_sampled_csv", "DIRECTIONS_HEADER",
+           "SAMPLED_HEADER", "UNIT_TOLERANCE"]
 
 #: Header of the light-local directions CSV (``usdgonio photometry sample --directions``).
 DIRECTIONS_HEADER = ("dx", "dy", "dz")
@@ -134,7 +134,8 @@ class DirectionsCsv:
     n_normalised: int
 
 
-def _read_text(path: Path) -> str:
+def read_text_file(path: Path) -> str:
+    """A UTF-8 text input (BOM allowed); unreadable or non-UTF-8 files are a :class:`CsvError`."""
     try:
         data = path.read_bytes()
     except IsADirectoryError:
@@ -172,7 +173,7 @@ def read_directions_csv(path: str | os.PathLike) -> DirectionsCsv:
     Parsing is vectorised (numpy), so millions of rows take about a second.
     """
     path = Path(path)
-    lines = _read_text(path).splitlines()
+    lines = read_text_file(path).splitlines()
     header_index = next((i for i, text in enumerate(lines) if text.strip()), None)
     if header_index is None:
         raise CsvError(path, f"empty file; expected header {','.join(DIRECTIONS_HEADER)!r}", 1)

@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import UsdGonioError
-from .fileio import CsvError, atomic_write, check_output_path, ensure_not_input
+from .fileio import CsvError, atomic_write, check_output_path, ensure_not_input, read_text_file
 
 __all__ = ["SolveError", "SolveOptions", "SolveResult", "SensorSet", "QUALITIES", "PHASES",
            "solve", "read_stage_scene", "read_solve_lights", "fast_lights", "distant_as_point",
@@ -236,19 +236,6 @@ def _engine_lights(lights: list, geometry) -> list:
 
 
 # -------------------------------------------------------------------------------- sensors
-def _text(path: Path) -> str:
-    try:
-        data = path.read_bytes()
-    except IsADirectoryError:
-        raise CsvError(path, "is a directory") from None
-    except OSError as exc:
-        raise CsvError(path, f"cannot read file: {exc.strerror or exc}") from None
-    try:
-        return data.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise CsvError(path, "not UTF-8 text", data[:exc.start].count(b"\n") + 1) from None
-
-
 def read_sensors_csv(path, stage_to_engine: np.ndarray) -> SensorSet:
     """Read a sensors CSV (header ``x,y,z,nx,ny,nz``; stage units, world space) into the engine
     frame. Non-unit normals are normalised; a zero, non-finite or malformed row is a
@@ -256,7 +243,7 @@ def read_sensors_csv(path, stage_to_engine: np.ndarray) -> SensorSet:
     from .frame import to_engine_points, to_engine_vectors
 
     path = Path(path)
-    lines = _text(path).splitlines()
+    lines = read_text_file(path).splitlines()
     head = next((i for i, t in enumerate(lines) if t.strip()), None)
     if head is None:
         raise CsvError(path, f"empty file; expected header {','.join(SENSORS_HEADER)!r}", 1)
