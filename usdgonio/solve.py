@@ -460,8 +460,9 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
     sensor of each sensor set)``.
 
     ``bounces = 0``: zeros (direct light only). ``bounces > 0``: the hierarchical radiosity
-    solver of ``radiosity.hr`` (issue 5) is asked for a solution whose ``gather(points,
-    normals)`` gives the indirect illuminance at texels and sensors.
+    solver of ``radiosity.hr`` (issue 5) is asked for a solution; sensors get its exact
+    ``gather(points, normals)``, lightmap texels :func:`radiosity.hr.gather.gather_texels` (exact
+    gather on a sparse texel lattice, interpolated within each chart, occlusion-checked).
     """
     texels = [np.zeros(len(mb.texels)) for mb in bake.meshes]
     sensors = [np.zeros(len(s)) for s in sensor_sets]
@@ -487,12 +488,19 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
         progress("indirect", 0, 1)
     solution = solve_indirect(geometry.to_scene(), direct, occluders, error_target=error_target,
                               seed=options.seed, importance_points=importance)
+    from radiosity.hr.gather import gather_texels, texel_spacing
+
     for i, mb in enumerate(bake.meshes):
-        if len(mb.texels):
-            n = mb.texels.normal
-            texels[i] = np.asarray(solution.gather(mb.texels.position, n), float)
+        tx = mb.texels
+        if len(tx):
+            # texels: exact gather on a sparse lattice, interpolated within each chart
+            k = texel_spacing(solution, mb.atlas.texel_size, options.quality)
+            chart = np.asarray(mb.atlas.chart_of_triangle)[tx.triangle]
+            args = (tx.rows, tx.cols, chart)
+            texels[i] = gather_texels(solution, tx.position, tx.normal, *args, spacing=k)
             if records[i].double_sided:  # both faces: a flipped normal gathers the back side
-                texels[i] = texels[i] + np.asarray(solution.gather(mb.texels.position, -n), float)
+                texels[i] = texels[i] + gather_texels(solution, tx.position, -tx.normal, *args,
+                                                      spacing=k)
     for j, s in enumerate(sensor_sets):
         if len(s):
             sensors[j] = np.asarray(solution.gather(s.points, s.normals), float)

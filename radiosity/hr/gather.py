@@ -13,6 +13,25 @@ otherwise opened; element leaves are always used) and sums ``F(x -> sender) * V 
   contribute nothing. Partly visible senders are opened and traced again (``vis_refine`` times).
 * **Deterministic.** The ray pattern on a sender is fixed (no random rotation), so neighbouring
   texels see the same samples and shadows of indirect light come out coherent, not noisy.
+
+Lightmap texels (:func:`gather_texels`)
+---------------------------------------
+A lightmap has 10^5..10^6 texels and :func:`gather` costs about a millisecond per point, so
+texels take the *sparse gather + interpolation* path. Indirect light varies slowly (direct light,
+computed per texel elsewhere, carries the shadows):
+
+1. **Samples.** The texels on a lattice of ``spacing`` texels (rows and columns multiple of it);
+   then, coarse to fine (lattices ``spacing/2, spacing/4 .. 1``), every lattice texel with no
+   sample of its own group within ``spacing`` texels -- so narrow charts and chart borders get
+   samples too. Samples get the exact :func:`gather`.
+2. **Interpolation** in texel coordinates (columns, rows), only between texels of the **same
+   group** (the caller passes the lightmap chart of each texel): modified Shepard (Franke & Little)
+   over the ``neighbours`` nearest samples, ``w = ((R - d) / (R d))^2`` with ``R`` the distance to
+   the next-nearest sample (capped at ``3 spacing``) -- continuous, exact at the samples.
+3. **No leaks.** A neighbour counts only if its normal is within ``max_normal_angle`` of the
+   texel's and the straight segment between the two surface points is unoccluded (one Embree ray
+   per pair): a partition standing on a floor chart cuts the floor's interpolation. A texel left
+   with no usable neighbour gets its own exact gather.
 """
 
 from __future__ import annotations
@@ -22,7 +41,7 @@ import numpy as np
 from .formfactor import point_triangle
 from .links import CLUSTER_DEPTH, STRATA, _cluster_point_ff, _descendants
 
-__all__ = ["gather"]
+__all__ = ["gather", "gather_texels", "texel_spacing", "TEXEL_SPACING_FRACTION"]
 
 _CORNERS = np.array([[i, j, l] for i in (0, 1) for j in (0, 1) for l in (0, 1)], float)
 
@@ -176,4 +195,160 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
             np.add.at(H, pi[~redo], (F * vis * B)[~redo])
             pi, code = _open(sol, pi[redo], code[redo])
         out[s:s + chunk] = H
+    return out
+
+
+#: Texel sample spacing per quality, as a fraction of the solver mesh's root-patch edge
+#: (:attr:`SolverMesh.target_length`): indirect light is resolved by the hierarchy at about that
+#: scale or finer where refinement asked for it.
+TEXEL_SPACING_FRACTION = {"draft": 1 / 3, "default": 1 / 4, "high": 1 / 6}
+
+
+def texel_spacing(sol, texel_size: float, quality: str = "default") -> int:
+    """Sample lattice step [texels] for :func:`gather_texels`: ``fraction(quality) x root-patch
+    edge / texel_size`` (``texel_size`` [m]), at least 1, at most 32."""
+    if quality not in TEXEL_SPACING_FRACTION:
+        raise ValueError(f"texel_spacing: unknown quality {quality!r}")
+    if not (texel_size > 0):
+        raise ValueError(f"texel_spacing: texel size must be > 0, got {texel_size!r}")
+    edge = float(getattr(sol.mesh, "target_length", 0.0) or 0.0)
+    k = TEXEL_SPACING_FRACTION[quality] * edge / float(texel_size)
+    return int(np.clip(np.floor(k), 1, 32))
+
+
+def _lattice(rows, cols, k):
+    return (rows % k == 0) & (cols % k == 0)
+
+
+def _group_coords(rows, cols, group, big):
+    """(T, 3) texel coordinates with groups pushed ``big`` apart along a third axis."""
+    return np.stack([cols.astype(float), rows.astype(float), group.astype(float) * big], 1)
+
+
+def _pick_samples(rows, cols, group, spacing, big):
+    """Bool (T,): the sample texels (module doc, step 1)."""
+    from scipy.spatial import cKDTree
+
+    xyz = _group_coords(rows, cols, group, big)
+    sample = _lattice(rows, cols, spacing)
+    k = spacing
+    while k > 1:
+        k = max(1, k // 2)
+        cand = np.flatnonzero(_lattice(rows, cols, k) & ~sample)
+        if not len(cand):
+            continue
+        if sample.any():
+            d, _ = cKDTree(xyz[sample]).query(xyz[cand], k=1, distance_upper_bound=spacing + 1e-9)
+            cand = cand[~np.isfinite(d)]
+        # among the uncovered candidates keep a spacing-apart subset (greedy, in index order)
+        while len(cand):
+            sample[cand] = True
+            # drop the candidates that became redundant: a candidate is redundant when another
+            # candidate of the same group lies within ``spacing`` and has a smaller index
+            tree = cKDTree(xyz[cand])
+            pairs = tree.query_pairs(spacing + 1e-9, output_type="ndarray")
+            if not len(pairs):
+                break
+            lose = np.zeros(len(cand), bool)
+            lose[pairs.max(1)] = True
+            # keep the first of each pair, re-test the dropped ones against the kept ones
+            drop = cand[lose]
+            sample[drop] = False
+            d, _ = cKDTree(xyz[sample]).query(xyz[drop], k=1, distance_upper_bound=spacing + 1e-9)
+            cand = drop[~np.isfinite(d)]
+    return sample
+
+
+def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray,
+                  cols: np.ndarray, group: np.ndarray, spacing: int = 8, neighbours: int = 4,
+                  max_normal_angle: float = 30.0, info: dict | None = None,
+                  **gather_kw) -> np.ndarray:
+    """Indirect illuminance [lux] at lightmap texels by sparse gather + interpolation (module doc).
+
+    Parameters
+    ----------
+    sol : the :class:`~radiosity.hr.solver.RadiositySolution`.
+    points (T, 3) [m], normals (T, 3) unit: each texel's surface point and the normal it faces.
+    rows, cols (T,) int: the texel's image coordinates; group (T,) int: its interpolation group
+        (the lightmap chart); values are interpolated only between texels of one group.
+    spacing : sample lattice step [texels] (1 = exact gather at every texel).
+    neighbours : samples per texel in the Shepard interpolation.
+    max_normal_angle : [deg] neighbours whose normal differs more are not used.
+    info : optional dict receiving ``samples``, ``orphans`` (texels gathered exactly because no
+        neighbour was usable) and ``rays`` (interpolation visibility rays).
+    gather_kw : passed to :func:`gather` for the samples (default ``n_rays=4``).
+    """
+    from scipy.spatial import cKDTree
+
+    x = np.asarray(points, float).reshape(-1, 3)
+    n = np.asarray(normals, float).reshape(-1, 3)
+    T = len(x)
+    rows = np.asarray(rows, np.int64).reshape(-1)
+    cols = np.asarray(cols, np.int64).reshape(-1)
+    group = np.asarray(group, np.int64).reshape(-1)
+    if not (len(n) == len(rows) == len(cols) == len(group) == T):
+        raise ValueError(f"gather_texels: {T} points, {len(n)} normals, {len(rows)} rows, "
+                         f"{len(cols)} cols, {len(group)} groups: lengths differ")
+    spacing = int(spacing)
+    if spacing < 1:
+        raise ValueError(f"gather_texels: spacing must be >= 1, got {spacing}")
+    if neighbours < 1:
+        raise ValueError(f"gather_texels: neighbours must be >= 1, got {neighbours}")
+    gather_kw.setdefault("n_rays", 4)
+    stats = {"samples": T, "orphans": 0, "rays": 0}
+    if T == 0 or spacing == 1:
+        out = gather(sol, x, n, **gather_kw) if T else np.zeros(0)
+        if info is not None:
+            info.update(stats)
+        return out
+    ln = np.linalg.norm(n, axis=1)
+    if ln.min() <= 0 or not np.all(np.isfinite(ln)):
+        raise ValueError("gather_texels: zero or non-finite normal")
+    n = n / ln[:, None]
+
+    big = 8.0 * (float(max(np.ptp(rows), np.ptp(cols))) + 4.0 * spacing + 1.0)
+    sample = _pick_samples(rows, cols, group, spacing, big)
+    sid = np.flatnonzero(sample)
+    out = np.zeros(T)
+    out[sid] = gather(sol, x[sid], n[sid], **gather_kw)
+
+    other = np.flatnonzero(~sample)
+    if len(other):
+        xyz = _group_coords(rows, cols, group, big)
+        kq = min(neighbours + 1, len(sid))
+        d, j = cKDTree(xyz[sid]).query(xyz[other], k=kq)
+        d = d.reshape(len(other), kq)
+        j = j.reshape(len(other), kq)
+        cap = 3.0 * spacing
+        if kq > neighbours:
+            R = np.minimum(d[:, -1], cap)
+            d, j = d[:, :-1], j[:, :-1]
+        else:
+            R = np.full(len(other), cap)
+        s = sid[j]                                                  # (m, K) sample texels
+        d = np.maximum(d, 1e-12)
+        w = (np.maximum(R[:, None] - d, 0.0) / (R[:, None] * d)) ** 2
+        cos_max = np.cos(np.radians(max_normal_angle))
+        w[np.einsum("mc,mkc->mk", n[other], n[s]) < cos_max] = 0.0
+        w[group[s] != group[other][:, None]] = 0.0
+        live = w > 0
+        if sol.occluders is not None and live.any():
+            ti, kj = np.nonzero(live)
+            a, b = other[ti], s[ti, kj]
+            # both ends lifted off their (common) surface by the same small height, so the
+            # segment runs parallel to it: only geometry standing on the surface blocks it
+            h = 16.0 * float(getattr(sol.occluders, "epsilon", 0.0))
+            blocked = sol.occluders.occluded(x[a] + h * n[a], x[b] + h * n[b], n[a], n[b])
+            stats["rays"] = int(len(a))
+            w[ti[blocked], kj[blocked]] = 0.0
+        ws = w.sum(1)
+        ok = ws > 0
+        out[other[ok]] = (w[ok] * out[s[ok]]).sum(1) / ws[ok]
+        orphan = other[~ok]
+        if len(orphan):
+            out[orphan] = gather(sol, x[orphan], n[orphan], **gather_kw)
+        stats["orphans"] = int(len(orphan))
+    stats["samples"] = int(len(sid))
+    if info is not None:
+        info.update(stats)
     return out
