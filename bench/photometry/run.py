@@ -10,7 +10,7 @@ Writes ``bench/photometry/results.md`` (tables), ``results.json`` (every number)
 
 1. Analytic truth (radiosity.gonio.analytic) sampled on coarse (10 x 30 deg), standard
    (5 x 15 deg), non-uniform and symmetric (rotational / quadrant-stored, expanded) grids, clean
-   and with 2 % and 5 % multiplicative noise (3 seeds): normalised RMS and max error over 20k
+   and with 2 % and 5 % multiplicative noise (2 seeds): normalised RMS and max error over 20k
    Fibonacci directions (relative to the true peak), and flux error against the exact flux.
 2. The real corpus (../shared/photometry) by leave-out cross-validation: drop every other polar
    angle, every other plane, or a random 25 % of the polar angles; rebuild; predict the dropped
@@ -45,6 +45,9 @@ OUT = Path(__file__).resolve().parent
 MODELS = ("bilinear", "kernel-paper", "kernel-fit", "kernel", "tabulated")
 NOISES = (0.0, 0.02, 0.05)
 ROTATIONAL = ("cos^1", "cos^20", "batwing")
+#: The tabulated path equals ``kernel`` within its own stated error (``model.error``, measured in
+#: the speed phase); it is left out of the accuracy sweep, which it would only repeat.
+ANALYTIC_MODELS = ("bilinear", "kernel-paper", "kernel-fit", "kernel")
 
 
 def grids() -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -85,7 +88,7 @@ def evaluate(model, dist, table, dirs, truth) -> dict:
 def run_analytic(quick: bool) -> list[dict]:
     dirs = fibonacci_sphere(10000 if quick else 20000)
     rows = []
-    seeds = (1,) if quick else (1, 2, 3)
+    seeds = (1,) if quick else (1, 2)
     for dist_name, dist in DISTRIBUTIONS.items():
         truth = dist(dirs)
         for noise in NOISES:
@@ -95,7 +98,7 @@ def run_analytic(quick: bool) -> list[dict]:
                 if dist_name in ROTATIONAL:
                     tables.update(symmetric_tables(dist, noise, seed))
                 for grid_name, table in tables.items():
-                    for name in MODELS:
+                    for name in ANALYTIC_MODELS:
                         t0 = time.perf_counter()
                         model = build_model(name, table)
                         build = time.perf_counter() - t0
@@ -220,6 +223,7 @@ def run_speed(quick: bool) -> list[dict]:
                 times = list(pool.map(_eval_chunk, halves))
                 two.append(n / max(times))  # wall time of the slower half (model built in each)
         rows.append({"model": name, "build_s": statistics.median(builds),
+                     "tabulation_error": getattr(model, "error", None),
                      "dirs_per_s_1core": statistics.median(one),
                      "dirs_per_s_2cores": statistics.median(two)})
         print(f"  speed {name}", flush=True)
@@ -241,22 +245,22 @@ def summarise(analytic, cv, speed) -> str:
              f"Run {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
              f"{os.cpu_count()} cores. Errors relative to the true peak; means over seeds.", ""]
     lines += ["## Analytic truth: normalised RMS error (x1e-3), by noise", "",
-              "| grid | dist | noise | " + " | ".join(MODELS) + " |",
-              "|---|---|---|" + "---|" * len(MODELS)]
+              "| grid | dist | noise | " + " | ".join(ANALYTIC_MODELS) + " |",
+              "|---|---|---|" + "---|" * len(ANALYTIC_MODELS)]
     keys = sorted({(r["grid"], r["dist"], r["noise"]) for r in analytic},
                   key=lambda k: (k[0], k[1], k[2]))
     for g, d, n in keys:
         cells = []
         sel = [r for r in analytic if (r["grid"], r["dist"], r["noise"]) == (g, d, n)]
-        best = min(_mean([r for r in sel if r["model"] == m], "nrms") for m in MODELS)
-        for m in MODELS:
+        best = min(_mean([r for r in sel if r["model"] == m], "nrms") for m in ANALYTIC_MODELS)
+        for m in ANALYTIC_MODELS:
             v = _mean([r for r in sel if r["model"] == m], "nrms")
             cells.append(f"**{1e3 * v:.3g}**" if v == best else f"{1e3 * v:.3g}")
         lines.append(f"| {g} | {d} | {n:.0%} | " + " | ".join(cells) + " |")
     lines += ["", "## Analytic truth: summary per model (all grids and distributions)", "",
               "| model | noise | mean nRMS x1e-3 | vs bilinear (mean ratio) | wins vs bilinear "
               "| mean max err | worst abs flux err | mean build s |", "|---|---|---|---|---|---|---|---|"]
-    for m in MODELS:
+    for m in ANALYTIC_MODELS:
         for n in NOISES:
             sel = [r for r in analytic if r["model"] == m and r["noise"] == n]
             ratios, wins = [], 0
@@ -294,6 +298,10 @@ def summarise(analytic, cv, speed) -> str:
         lines.append(f"| {r['model']} | {r['build_s']:.3f} | {r['dirs_per_s_1core'] / 1e6:.3g} | "
                      f"{r['speed_ratio_1core']:.3g} | {r['dirs_per_s_2cores'] / 1e6:.3g} | "
                      f"{r['speed_ratio_2cores']:.3g} |")
+        if r.get("tabulation_error"):
+            e = r["tabulation_error"]
+            lines.append(f"\n(tabulated vs the kernel it tabulates: RMS {e['rms']:.2g}, max "
+                         f"{e['max']:.2g} of the peak over {e['samples']} directions)\n")
     return "\n".join(lines) + "\n"
 
 
@@ -307,10 +315,10 @@ def plot(analytic, cv, path: Path) -> None:
     ax = axes[0]
     width = 0.16
     x = np.arange(len(NOISES))
-    for i, m in enumerate(MODELS):
+    for i, m in enumerate(ANALYTIC_MODELS):
         vals = [_mean([r for r in analytic if r["model"] == m and r["noise"] == n], "nrms")
                 for n in NOISES]
-        ax.bar(x + (i - 2) * width, vals, width, label=m)
+        ax.bar(x + (i - 1.5) * width, vals, width, label=m)
     ax.set_xticks(x, [f"{n:.0%} noise" for n in NOISES])
     ax.set_yscale("log")
     ax.set_ylabel("mean normalised RMS error vs analytic truth")
