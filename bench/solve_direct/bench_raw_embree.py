@@ -43,6 +43,22 @@ def scenes():
     yield "slater-like, 9 lights", [slater], lights
 
 
+def primary_shadow_rays(occ, meshes, lights):
+    """The bake's primary shadow rays (texel -> light), in Embree's recentred float32 frame:
+    ``(origins, directions, tfar)``."""
+    o, d, tf = [], [], []
+    for mb in meshes:
+        ts = mb.texels
+        for light in lights:
+            lo = ts.position - occ.centre + 1e-4 * ts.normal
+            o.append(lo)
+            d.append(light.position - occ.centre - lo)
+            tf.append(np.full(len(lo), 1 - 1e-4))
+    return (np.ascontiguousarray(np.concatenate(o), np.float32),
+            np.ascontiguousarray(np.concatenate(d), np.float32),
+            np.concatenate(tf).astype(np.float32))
+
+
 def raw_rate(occ, origins, dirs, tfar, threads=2):
     """Embree-only OCCLUDED rays/s on prepared float32 rays (median of 3)."""
     k = len(origins)
@@ -78,25 +94,15 @@ def main() -> None:
         rays = res.stats["rays"]
         # the same primary shadow rays, prepared once, cast by Embree alone
         occ = res.occluders
-        o, d, tf = [], [], []
-        for mb in res.meshes:
-            ts = mb.texels
-            for L in lights:
-                lo = ts.position - occ.centre + 1e-4 * ts.normal
-                o.append(lo)
-                d.append(L.position - occ.centre - lo)
-                tf.append(np.full(len(lo), 1 - 1e-4))
-        o = np.ascontiguousarray(np.concatenate(o), np.float32)
-        d = np.ascontiguousarray(np.concatenate(d), np.float32)
-        tf = np.concatenate(tf).astype(np.float32)
-        raw = raw_rate(occ, o, d, tf)
+        primary = primary_shadow_rays(occ, res.meshes, lights)
+        raw = raw_rate(occ, *primary)
         ours = rays / shadow_t if shadow_t else float("nan")
         print(f"## {name}: {res.stats['triangles']} triangles, {res.stats['texels']} texels"
               f" ({res.stats['atlas_texels']} in atlases), {len(lights)} lights, {rays} rays")
         print("   phase seconds (median of %d): " % args.repeat
               + ", ".join(f"{p} {med[p]:.3f}" for p in phases))
         print(f"   our shadow rays/s {ours / 1e6:.2f} M (direct + edge phases, numpy included);"
-              f" raw embreex {raw / 1e6:.2f} M/s on {len(o)} rays; ratio {ours / raw:.2f}")
+              f" raw embreex {raw / 1e6:.2f} M/s on {len(primary[0])} rays; ratio {ours / raw:.2f}")
 
 
 if __name__ == "__main__":

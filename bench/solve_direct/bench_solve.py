@@ -33,7 +33,7 @@ ROOT = HERE.parents[1]
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
-from bench_raw_embree import raw_rate  # noqa: E402
+from bench_raw_embree import primary_shadow_rays, raw_rate  # noqa: E402
 
 from usdgonio.solve import SolveOptions, _engine_lights, solve  # noqa: E402
 
@@ -43,19 +43,9 @@ STAGES = ("room_downlight.usda", "office.usda", "slater_room.usda")
 def raw_embree(result) -> tuple[float, int]:
     """embreex's own rays/s on the solve's primary shadow rays (texel -> light)."""
     occ = result.bake.occluders
-    lights = _engine_lights(result.lights, result.geometry)
-    o, d, tf = [], [], []
-    for mb in result.bake.meshes:
-        ts = mb.texels
-        for L in lights:
-            lo = ts.position - occ.centre + 1e-4 * ts.normal
-            o.append(lo)
-            d.append(L.position - occ.centre - lo)
-            tf.append(np.full(len(lo), 1 - 1e-4))
-    o = np.ascontiguousarray(np.concatenate(o), np.float32)
-    d = np.ascontiguousarray(np.concatenate(d), np.float32)
-    tf = np.concatenate(tf).astype(np.float32)
-    return raw_rate(occ, o, d, tf), len(o)
+    rays = primary_shadow_rays(occ, result.bake.meshes, _engine_lights(result.lights,
+                                                                        result.geometry))
+    return raw_rate(occ, *rays), len(rays[0])
 
 
 def main() -> None:
