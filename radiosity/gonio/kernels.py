@@ -135,29 +135,37 @@ class KernelPaperModel(_PairwiseModel):
 def estimate_noise(table: AngularTable, floor: float = 0.05) -> float:
     """Relative (multiplicative) measurement noise of a table, estimated from its data.
 
-    Each interior node along a polar line is predicted by the cubic through its two neighbours
-    on either side; smooth distributions leave an O(h^4) residual, noise leaves its own. The
-    residual relative to the node value, divided by the noise gain of the predictor, is a noise
-    sample; the estimate is their median absolute value / 0.6745 (robust to beam edges), over
-    nodes brighter than ``floor`` times the peak.
+    Each interior node along a polar line is predicted by the polynomial through its ``h``
+    neighbours on either side (h = 2, 3, 4: cubic, quintic, septic). A smooth distribution
+    leaves an O(step^(2h)) residual, noise leaves its own; the residual relative to the node
+    value, divided by the noise gain of the predictor, is a noise sample, and each order's
+    estimate is their median absolute value / 0.6745 (robust to beam edges), over nodes brighter
+    than ``floor`` times the peak. The estimate is the smallest over the orders: noise is seen by
+    every order, the model error of a peaked distribution only by the low ones.
     """
     x = table.polar_deg
     cd = table.candela[:-1] if table.periodic else table.candela
-    if x.size < 5:
-        return 0.0
-    samples = []
     peak = cd.max()
-    for i in range(2, x.size - 2):
-        xs = x[[i - 2, i - 1, i + 1, i + 2]]
-        coef = np.array([np.prod([(x[i] - xs[m]) / (xs[l] - xs[m]) for m in range(4) if m != l])
-                         for l in range(4)])
-        pred = cd[:, [i - 2, i - 1, i + 1, i + 2]] @ coef
-        gain = np.sqrt(1.0 + np.sum(coef ** 2))
-        v = cd[:, i]
-        ok = v > floor * peak
-        samples.append((v[ok] - pred[ok]) / (v[ok] * gain))
-    s = np.concatenate(samples) if samples else np.zeros(0)
-    return float(np.median(np.abs(s)) / 0.6745) if s.size >= 8 else 0.0
+    estimates = []
+    for half in (2, 3, 4):
+        if x.size < 2 * half + 1:
+            break
+        samples = []
+        for i in range(half, x.size - half):
+            idx = [i + o for o in range(-half, half + 1) if o]
+            xs = x[idx]
+            coef = np.array([np.prod([(x[i] - xs[m]) / (xs[l] - xs[m])
+                                      for m in range(len(idx)) if m != l])
+                             for l in range(len(idx))])
+            pred = cd[:, idx] @ coef
+            gain = np.sqrt(1.0 + np.sum(coef ** 2))
+            v = cd[:, i]
+            ok = v > floor * peak
+            samples.append((v[ok] - pred[ok]) / (v[ok] * gain))
+        s = np.concatenate(samples) if samples else np.zeros(0)
+        if s.size >= 8:
+            estimates.append(float(np.median(np.abs(s)) / 0.6745))
+    return min(estimates) if estimates else 0.0
 
 
 class KernelModel(_PairwiseModel):

@@ -35,7 +35,7 @@ import numpy as np
 
 from .bilinear import BilinearModel
 from .igloo import IglooIndex
-from .kernels import _PairwiseModel
+from .kernels import _PairwiseModel, estimate_noise
 from .model import integrate_sphere
 from .samples import SampleSet, table_samples
 from .table import AngularTable
@@ -54,7 +54,8 @@ CANDIDATES: tuple[tuple[int, float], ...] = (
 _RIDGE_LINEAR = 1e-4
 _RIDGE_QUADRATIC = 1e-2
 _DARK = 1e-3  # samples below this fraction of the peak are "dark" (beyond a cut-off)
-_MAX_SCORED = 4000  # nodes scored by the cross-validation at most
+_MAX_SCORED = 4000
+_CLEAN_NOISE = 0.005  # relative noise below which a table is treated as clean  # nodes scored by the cross-validation at most
 _BLEND_GAIN = 3.0  # dark weight share at which the bilinear interpolant takes over entirely
 
 
@@ -102,6 +103,7 @@ class LocalPolynomialModel(_PairwiseModel):
         node = self.samples.node_index
         self._loo_group = np.where(node[:, 0] < 0, -1 - node[:, 1], np.arange(len(node)))
         self._bilinear = BilinearModel(table)
+        self.noise = estimate_noise(table)
         if order is None:
             order, support = self._cross_validate()
         else:
@@ -148,28 +150,47 @@ class LocalPolynomialModel(_PairwiseModel):
         scored = np.flatnonzero(~self._pole)
         if scored.size > 3 * _MAX_SCORED:
             scored = np.sort(rng.choice(scored, 3 * _MAX_SCORED, replace=False))
-        _, dark_share = self._fit(self.centres[scored])
+        _, dark_share, _ = self._fit(self.centres[scored])
         scored = scored[dark_share == 0]
         if scored.size > _MAX_SCORED:
             scored = np.sort(rng.choice(scored, _MAX_SCORED, replace=False))
         self._scored = scored
-        self.cv_scores = {c: self._loo_score(*c) for c in CANDIDATES}
+        self.cv_scores = {c: self._risk(*c) for c in CANDIDATES}
         return min(self.cv_scores, key=self.cv_scores.get)
 
-    def _loo_score(self, order: int, support: float) -> float:
-        """Leave-one-out RMS residual of the measurements for one (order, support)."""
+    def _risk(self, order: int, support: float) -> float:
+        """Estimated RMS error [cd] of one (order, support) at the scored measurements.
+
+        From the fit's residuals r and self-influences H (the hat-matrix diagonal):
+
+        * no measurable noise (below :data:`_CLEAN_NOISE`): the error is bias, which
+          leave-one-out sees: ``rms(r / (1 - H))`` (exact for local least squares);
+        * noisy data: Stein's unbiased risk estimate ``mean(r^2 + 2 s^2 H - s^2)`` with
+          ``s = noise x value`` (:func:`~radiosity.gonio.kernels.estimate_noise`): bias plus the
+          noise passed through. Leave-one-out would score a prediction across a two-step gap and
+          reward small supports whose quadratic through noisy samples is worse *between* the
+          nodes than linear interpolation.
+        """
         self._configure(order, support)
         idx = self._scored
         if idx.size == 0:
             return 0.0
-        pred, _ = self._fit(self.centres[idx], exclude=idx)
-        return float(np.sqrt(np.mean((pred - self.values[idx]) ** 2)))
+        pred, _, influence = self._fit(self.centres[idx], influence_of=idx)
+        r = pred - self.values[idx]
+        if self.noise < _CLEAN_NOISE:
+            loo = r / np.maximum(1.0 - influence, 1e-6)
+            return float(np.sqrt(np.mean(loo ** 2)))
+        var = (self.noise * self.values[idx]) ** 2
+        risk = np.mean(r ** 2 + 2 * var * influence - var)
+        return float(np.sqrt(max(risk, 0.0)))
 
     # -------------------------------------------------------------------------- evaluation
-    def _fit(self, directions: np.ndarray, exclude: np.ndarray | None = None
-             ) -> tuple[np.ndarray, np.ndarray]:
-        """MLS value (before clamping and flux scale) at unit directions (n, 3), and the share
-        of the weight that falls on dark samples (cut-off neighbourhoods).
+    def _fit(self, directions: np.ndarray, influence_of: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """MLS value (before clamping and flux scale) at unit directions (n, 3), the share of the
+        weight that falls on dark samples (cut-off neighbourhoods), and - for queries at samples
+        ``influence_of`` - the self-influence: the weight of that sample (or of its ring of
+        copies, for a rotational file) in the fitted value, the diagonal of the hat matrix.
 
         Coordinates are the table's own angles around the query, (u, v) = (plane - plane_q,
         polar - polar_q): grid lines stay parallel however anisotropic the grid, as bilinear
@@ -177,6 +198,8 @@ class LocalPolynomialModel(_PairwiseModel):
         """
         out = np.zeros(directions.shape[0])
         dark_share = np.zeros(directions.shape[0])
+        influence = np.zeros(directions.shape[0])
+        group = self._loo_group
         order = self._fit_order
         c = directions @ self.table.rotation
         theta_q = np.arccos(np.clip(-c[:, 2], -1.0, 1.0))
@@ -188,9 +211,6 @@ class LocalPolynomialModel(_PairwiseModel):
             b = self._theta[k] - theta_q[sl][q]
             w = np.clip(1.0 - (a * self._inv_h[k, 0]) ** 2 - (b * self._inv_h[k, 1]) ** 2,
                         0.0, None) ** self.degree
-            if exclude is not None:
-                group = self._loo_group
-                w[group[k] == group[exclude[sl][q]]] = 0.0
             keep = w > 0
             q, k, w, a, b = q[keep], k[keep], w[keep], a[keep], b[keep]
             wsum = np.bincount(q, weights=w, minlength=n)
@@ -200,6 +220,9 @@ class LocalPolynomialModel(_PairwiseModel):
             if order == 0:
                 num = np.bincount(q, weights=w * self.values[k], minlength=n)
                 out[sl] = np.where(wsum > 0, num / sw, 0.0)
+                if influence_of is not None:
+                    own = group[k] == group[influence_of[sl][q]]
+                    influence[sl] = np.bincount(q[own], weights=w[own], minlength=n) / sw
                 continue
             # per-query scaling of the coordinates, for conditioning (the fit is affine invariant)
             sa = np.sqrt(np.bincount(q, weights=w * a * a, minlength=n) / sw)
@@ -220,10 +243,16 @@ class LocalPolynomialModel(_PairwiseModel):
             gram[wsum == 0] = np.eye(m)
             coef = np.linalg.solve(gram, rhs[:, :, None])[:, 0, 0]
             out[sl] = np.where(wsum > 0, coef, 0.0)
-        return out, dark_share
+            if influence_of is not None:
+                # row 0 of the inverse Gram matrix: d(value)/d(y_j) = w_j (G^-1 p_j)_0
+                row0 = np.linalg.solve(gram, np.eye(m)[None, :, :1].repeat(n, 0))[:, :, 0]
+                own = group[k] == group[influence_of[sl][q]]
+                h = w[own] * np.einsum("ij,ij->i", p[own], row0[q[own]])
+                influence[sl] = np.bincount(q[own], weights=h, minlength=n)
+        return out, dark_share, influence
 
     def _evaluate(self, directions: np.ndarray) -> np.ndarray:
-        fit, dark_share = self._fit(directions)
+        fit, dark_share, _ = self._fit(directions)
         blend = np.clip(_BLEND_GAIN * dark_share, 0.0, 1.0)
         f = np.maximum(fit, 0.0)
         if np.any(blend > 0):
