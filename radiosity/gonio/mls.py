@@ -15,10 +15,9 @@ the table's own angles around X, so that grid lines stay parallel however anisot
 Weights are the kernel of :mod:`radiosity.gonio.kernels` on an elliptical support from the local
 grid spacing, ``w = (1 - q)^k`` with ``q = (u/h_plane)^2 + (v/h_polar)^2`` and
 ``h = support * spacing``; degree k >= 2 makes the weights C1, hence F C1 wherever it is
-positive (it is clamped at 0). The support and the order are chosen per table by leave-one-out
-cross-validation on the measurements themselves (a predicted-residual criterion that needs no
-noise estimate): clean tables get the smallest support that can be fitted, noisy ones more
-smoothing. Flux is preserved by one global factor: the integral of the reconstruction equals the
+positive (it is clamped at 0). The support is chosen per table from the measurements
+themselves (:meth:`LocalPolynomialModel._risk`: leave-one-out on clean tables, Stein's unbiased
+risk estimate on noisy ones): clean tables get small supports, noisy ones more smoothing. Flux is preserved by one global factor: the integral of the reconstruction equals the
 table's flux (:meth:`AngularTable.flux`, the integral of the bilinear interpolant - the flux a
 photometric report states) unless ``preserve_flux=False``.
 
