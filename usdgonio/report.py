@@ -47,7 +47,7 @@ def _stats(values) -> dict:
 
 
 def build_report(*, geometry, lights, bake, sensor_sets, seconds: dict, extra_rays: int,
-                 options, output, messages) -> dict:
+                 options, output, messages, indirect: dict | None = None) -> dict:
     """The summary dict of one solve (module doc)."""
     bs = bake.stats
     texel_values = np.concatenate([mb.direct for mb in bake.meshes]) if bake.meshes else []
@@ -77,7 +77,24 @@ def build_report(*, geometry, lights, bake, sensor_sets, seconds: dict, extra_ra
         "illuminance_lux": {"texels": _stats(texel_values),
                             **{s.path: _stats(s.e_total) for s in sensor_sets}},
         "messages": list(messages),
+        # the interreflection solver: elements, links, rays, error estimate, stop reason...
+        "indirect": _plain(indirect or {}),
     }
+
+
+def _plain(stats: dict) -> dict:
+    """JSON-safe copy of the solver's statistics (numpy scalars to Python numbers)."""
+    out = {}
+    for key, value in stats.items():
+        if isinstance(value, dict):
+            out[key] = _plain(value)
+        elif isinstance(value, (np.integer, np.floating, np.bool_)):
+            out[key] = value.item()
+        elif isinstance(value, float) and not np.isfinite(value):
+            out[key] = None
+        else:
+            out[key] = value
+    return out
 
 
 def _n(x) -> str:
@@ -101,6 +118,13 @@ def format_report(report: dict) -> str:
         if phase != "total":
             rows.append((f"time {phase}", f"{sec:.2f} s"))
     rows.append(("time total", f"{report['seconds'].get('total', 0.0):.2f} s"))
+    ind = report.get("indirect") or {}
+    if ind:
+        est = ind.get("error_estimate")
+        rows.append(("indirect", f"{_n(int(ind.get('elements', 0)))} elements, "
+                                 f"{_n(int(ind.get('links', 0)))} links, error estimate "
+                                 + (f"{100 * est:.2g} %" if est is not None else "-")
+                                 + f" ({ind.get('stop_reason') or 'converged'})"))
     rows.append(("peak memory", f"{report['peak_memory_mb']:.0f} MB"))
     tex = report["illuminance_lux"].get("texels", {})
     if tex.get("n"):

@@ -455,9 +455,10 @@ def instancer_illuminance(stage, geometry, lights: list, occluders) -> dict[str,
 # ------------------------------------------------------------------------------- indirect
 def compute_indirect(bake, records, lights: list, geometry, occluders,
                      sensor_sets: list[SensorSet], options: SolveOptions,
-                     progress: Progress | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
+                     progress: Progress | None = None
+                     ) -> tuple[list[np.ndarray], list[np.ndarray], dict]:
     """THE interreflection hook: ``(indirect lux per texel of each baked mesh, indirect lux per
-    sensor of each sensor set)``.
+    sensor of each sensor set, the solver's statistics)`` (``{}`` for direct light only).
 
     ``bounces = 0``: zeros (direct light only). ``bounces > 0``: the hierarchical radiosity
     solver of ``radiosity.hr`` (issue 5) is asked for a solution; sensors get its exact
@@ -467,7 +468,7 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
     texels = [np.zeros(len(mb.texels)) for mb in bake.meshes]
     sensors = [np.zeros(len(s)) for s in sensor_sets]
     if options.bounces <= 0:
-        return texels, sensors
+        return texels, sensors, {}
     try:
         from radiosity.hr import QUALITY as HR_QUALITY, solve_indirect
     except ImportError as exc:  # pragma: no cover - depends on the solver's state
@@ -506,7 +507,7 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
             sensors[j] = np.asarray(solution.gather(s.points, s.normals), float)
     if progress:
         progress("indirect", 1, 1)
-    return texels, sensors
+    return texels, sensors, solution.stats.as_dict()
 
 
 # ---------------------------------------------------------------------------------- write
@@ -667,8 +668,9 @@ def solve(stage_path, out_path, options: SolveOptions | None = None,
     extra_rays = occluders.rays_cast - rays0
     t = lap("direct", t)
 
-    texel_ind, sensor_ind = compute_indirect(bake, records, lights, geometry, occluders,
-                                             sensor_sets, options, progress)
+    texel_ind, sensor_ind, indirect_stats = compute_indirect(bake, records, lights, geometry,
+                                                             occluders, sensor_sets, options,
+                                                             progress)
     for s, ind in zip(sensor_sets, sensor_ind):
         s.e_indirect = ind
     t = lap("indirect", t)
@@ -692,6 +694,6 @@ def solve(stage_path, out_path, options: SolveOptions | None = None,
     seconds["total"] = time.perf_counter() - t_start
     report = build_report(geometry=geometry, lights=lights, bake=bake, sensor_sets=sensor_sets,
                           seconds=seconds, extra_rays=extra_rays, options=options, output=out,
-                          messages=messages)
+                          messages=messages, indirect=indirect_stats)
     return SolveResult(source, out, files, lightmaps, geometry, lights, bake, sensors, grids,
                        report, messages)
