@@ -453,6 +453,10 @@ def instancer_illuminance(stage, geometry, lights: list, occluders) -> dict[str,
 
 
 # ------------------------------------------------------------------------------- indirect
+#: Barnes-Hut opening angle of the exact final gather at sensors (smaller = more exact).
+SENSOR_THETA = 0.1
+
+
 def compute_indirect(bake, records, lights: list, geometry, occluders,
                      sensor_sets: list[SensorSet], options: SolveOptions,
                      progress: Progress | None = None
@@ -504,7 +508,10 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
                                                       spacing=k)
     for j, s in enumerate(sensor_sets):
         if len(s):
-            sensors[j] = np.asarray(solution.gather(s.points, s.normals), float)
+            # sensors are few: open clusters further than for texels (theta 0.3 read the Slater
+            # grid's indirect 1.8 % low against Radiance; 0.1 is within 0.7 %)
+            sensors[j] = np.asarray(solution.gather(s.points, s.normals, theta=SENSOR_THETA),
+                                    float)
     if progress:
         progress("indirect", 1, 1)
     return texels, sensors, solution.stats.as_dict()
