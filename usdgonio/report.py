@@ -47,10 +47,14 @@ def _stats(values) -> dict:
 
 
 def build_report(*, geometry, lights, bake, sensor_sets, seconds: dict, extra_rays: int,
-                 options, output, messages, indirect: dict | None = None) -> dict:
-    """The summary dict of one solve (module doc)."""
+                 options, output, messages, indirect: dict | None = None,
+                 texel_totals: list | None = None) -> dict:
+    """The summary dict of one solve (module doc); ``texel_totals``: total lux per texel of each
+    baked mesh (default: their direct light)."""
     bs = bake.stats
-    texel_values = np.concatenate([mb.direct for mb in bake.meshes]) if bake.meshes else []
+    if texel_totals is None:
+        texel_totals = [mb.direct for mb in bake.meshes]
+    texel_values = np.concatenate(texel_totals) if len(texel_totals) else []
     shadow_s = (bs["seconds"].get("direct", 0.0) + bs["seconds"].get("shadow edges", 0.0)
                 + seconds.get("direct", 0.0))
     rays = int(bs["rays"]) + int(extra_rays)

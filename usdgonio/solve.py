@@ -701,6 +701,8 @@ def solve(stage_path, out_path, options: SolveOptions | None = None,
     seconds["total"] = time.perf_counter() - t_start
     report = build_report(geometry=geometry, lights=lights, bake=bake, sensor_sets=sensor_sets,
                           seconds=seconds, extra_rays=extra_rays, options=options, output=out,
-                          messages=messages, indirect=indirect_stats)
+                          messages=messages, indirect=indirect_stats,
+                          texel_totals=[mb.direct + ind for mb, ind in zip(bake.meshes,
+                                                                           texel_ind)])
     return SolveResult(source, out, files, lightmaps, geometry, lights, bake, sensors, grids,
                        report, messages)
