@@ -11,7 +11,6 @@ import shutil
 import struct
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -21,11 +20,11 @@ from click.testing import CliRunner
 import usdgonio
 import usdgonio.photometry
 from radiosity.gonio import DEFAULT_MODEL, MODEL_NAMES, build_model
-from radiosity.gonio.table import AngularTable
 from usdgonio.cli import cli
+
+from helpers import tiny_photometry as _tiny_photometry  # noqa: E402
 from usdgonio.errors import PhotometryError
 from usdgonio.fileio import CsvError, atomic_write, read_directions_csv
-from usdgonio.photometry.model import Photometry
 
 REPO = Path(__file__).resolve().parents[1]
 ASA = REPO / "stages" / "photometry" / "ASA_15M_R2.ies"
@@ -38,18 +37,9 @@ TINY_WARNING = "vertical angles end at 180 with a dark upper half"
 
 
 # -------------------------------------------------------------------------------- helpers
-def tiny_photometry(path: str) -> Photometry:
-    """Type C, 10 x 30 deg grid: I = 1000 cos g (1 + 0.5 sin g cos C) below the horizon [cd]."""
-    gamma = np.arange(0.0, 181.0, 10.0)
-    planes = np.arange(0.0, 361.0, 30.0)
-    g, c = np.meshgrid(np.radians(gamma), np.radians(planes))
-    cd = np.where(gamma[None, :] <= 90.0, 1000.0 * np.cos(g) * (1 + 0.5 * np.sin(g) * np.cos(c)),
-                  0.0)
-    cd = np.clip(cd, 0.0, None)
-    return Photometry(path=str(path), format="IES", version="LM-63-2002", photometric_type="C",
-                      symmetry="none", vertical_deg=gamma, horizontal_deg=planes, values=cd,
-                      scale=1.0, table=AngularTable(gamma, planes, cd), rated_lumens=4000.0,
-                      opening_m=(0.3, 0.3, 0.0), warnings=[TINY_WARNING])
+def tiny_photometry(path):
+    """The shared tiny luminaire (tests/helpers.py), carrying the CLI tests' warning."""
+    return _tiny_photometry(path, warnings=[TINY_WARNING])
 
 
 @pytest.fixture

@@ -9,6 +9,8 @@ import pytest
 from radiosity.hr import SolverMesh, solve_indirect
 from radiosity.hr.formfactor import subdivide_triangles
 
+from helpers import rect_grid  # noqa: E402
+
 
 # ----------------------------------------------------------------------------- scenes
 def icosphere(level: int, radius: float = 1.0) -> np.ndarray:
@@ -23,16 +25,6 @@ def icosphere(level: int, radius: float = 1.0) -> np.ndarray:
     tri = subdivide_triangles(v[f], level)
     tri = tri / np.linalg.norm(tri, axis=2, keepdims=True) * radius
     return tri[:, [0, 2, 1]]
-
-
-def rect_grid(o, u, v, nu, nv):
-    """Triangles of the parallelogram o + s u + t v (front = u x v)."""
-    o, u, v = (np.asarray(a, float) for a in (o, u, v))
-    s = np.arange(nu)[:, None] / nu
-    t = np.arange(nv)[None, :] / nv
-    a = (o + s[..., None] * u + t[..., None] * v).reshape(-1, 3)
-    b, c, d = a + u / nu, a + u / nu + v / nv, a + v / nv
-    return np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
 
 
 def box(lo, hi, n, inward=True):

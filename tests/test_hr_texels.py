@@ -10,17 +10,9 @@ from radiosity.hr import SolverMesh, solve_indirect
 from radiosity.hr.gather import _pick_samples, gather, gather_texels
 from radiosity.visibility import Occluders
 
+from helpers import rect_grid  # noqa: E402
+
 H = 1.0 / 48  # texel size [m]
-
-
-def rect_grid(o, u, v, nu, nv):
-    """Triangles of the parallelogram o + s u + t v (front = u x v)."""
-    o, u, v = (np.asarray(a, float) for a in (o, u, v))
-    s = np.arange(nu)[:, None] / nu
-    t = np.arange(nv)[None, :] / nv
-    a = (o + s[..., None] * u + t[..., None] * v).reshape(-1, 3)
-    b, c, d = a + u / nu, a + u / nu + v / nv, a + v / nv
-    return np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
 
 
 def box(lo, hi, n):

@@ -11,31 +11,18 @@ import pytest
 
 from radiosity.gonio import DEFAULT_MODEL, build_model
 from radiosity.gonio.table import AngularTable
-from usdgonio.photometry.model import TYPE_ROTATIONS, Photometry
+from usdgonio.photometry.model import TYPE_ROTATIONS
 from usdgonio.photometry.plot import (intensity_map, photometric_directions, plane_samples,
                                       plot_photometry, principal_plane_curves, save_figure_png)
 
 REPO = Path(__file__).resolve().parents[1]
 ASA = REPO / "stages" / "photometry" / "ASA_15M_R2.ies"
 BEGA = REPO / "stages" / "photometry" / "arnoldusd_profile_BEGA_50804K3.ies"
+from helpers import tiny_photometry  # noqa: E402
+
 HAVE_IES_PARSER = importlib.util.find_spec("usdgonio.photometry.ies") is not None
 needs_ies_parser = pytest.mark.skipif(not HAVE_IES_PARSER,
                                       reason="usdgonio.photometry.ies not written yet")
-
-
-def tiny_photometry(path: str = "tiny.ies") -> Photometry:
-    """A Type C luminaire, 10 deg x 30 deg grid: I = 1000 cos g (1 + 0.5 sin g cos C) below the
-    horizon [cd], dark above; brighter toward C0 (+X) than C180."""
-    gamma = np.arange(0.0, 181.0, 10.0)
-    planes = np.arange(0.0, 361.0, 30.0)
-    g, c = np.meshgrid(np.radians(gamma), np.radians(planes))
-    cd = np.where(gamma[None, :] <= 90.0, 1000.0 * np.cos(g) * (1 + 0.5 * np.sin(g) * np.cos(c)),
-                  0.0)
-    cd = np.clip(cd, 0.0, None)
-    table = AngularTable(gamma, planes, cd)
-    return Photometry(path=path, format="IES", version="LM-63-2002", photometric_type="C",
-                      symmetry="none", vertical_deg=gamma, horizontal_deg=planes, values=cd,
-                      scale=1.0, table=table, rated_lumens=4000.0, opening_m=(0.3, 0.3, 0.0))
 
 
 def png_size(path: Path) -> tuple[int, int]:
