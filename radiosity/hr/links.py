@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cluster import ClusterTree
+import scipy.sparse as sp
+
+from .cluster import N_BINS, ClusterTree
 from .elements import Elements
 from .formfactor import point_triangle
 
@@ -42,7 +44,9 @@ class LinkSet:
     """Struct-of-arrays link list (receiver, sender, F, dF, vis, F0 = unoccluded F, nray = rays
     the visibility was estimated from)."""
 
-    def __init__(self):
+    def __init__(self, n_cols: int = 0):
+        #: (L, nodes * N_BINS) sparse transport weights of cluster links (:mod:`.transport`)
+        self.tw = sp.csr_matrix((0, n_cols))
         self.recv = np.zeros(0, np.int64)
         self.send = np.zeros(0, np.int64)
         self.F = np.zeros(0)
@@ -56,14 +60,18 @@ class LinkSet:
 
     _names = ("recv", "send", "F", "dF", "vis", "F0", "nray")
 
-    def append(self, recv, send, F, dF, vis, F0, nray) -> None:
+    def append(self, recv, send, F, dF, vis, F0, nray, tw=None) -> None:
         nray = np.broadcast_to(np.asarray(nray, np.int64), np.shape(recv))
         for name, val in zip(self._names, (recv, send, F, dF, vis, F0, nray)):
             setattr(self, name, np.concatenate([getattr(self, name), val]))
+        if tw is None:
+            tw = sp.csr_matrix((len(recv), self.tw.shape[1]))
+        self.tw = sp.vstack([self.tw, tw], format="csr")
 
     def keep(self, mask: np.ndarray) -> None:
         for name in self._names:
             setattr(self, name, getattr(self, name)[mask])
+        self.tw = self.tw[np.flatnonzero(mask)]
 
 
 def _uv(rng: np.random.Generator, k: int, n: int) -> np.ndarray:
@@ -110,11 +118,11 @@ def _descendants(tree: ClusterTree, node: np.ndarray, depth: int) -> np.ndarray:
 #: Cluster links evaluate their form factor over the cluster's descendants this many levels
 #: down (each as a point with its own projected area), so the far-field error (r/d)^2 of a
 #: cluster link is about 4**-CLUSTER_DEPTH of a one-point estimate, at no extra solve cost.
-CLUSTER_DEPTH = 2
+CLUSTER_DEPTH = 4
 
 
 def geometric_form_factors(elem: Elements, tree: ClusterTree, recv: np.ndarray,
-                           send: np.ndarray):
+                           send: np.ndarray, directional: bool = False):
     """Unoccluded (F, error estimate dF) of links, no visibility. Returns two (L,) arrays.
 
     Elements: F is the three-point (degree-2) receiver average of the exact point-to-triangle
@@ -123,12 +131,15 @@ def geometric_form_factors(elem: Elements, tree: ClusterTree, recv: np.ndarray,
     Clusters: F sums the point estimates of the descendants :data:`CLUSTER_DEPTH` levels down,
     averaged over the receiver's three points; dF = receiver-rule disagreement + F (r/d)^2 with
     r the largest descendant radius.
+    With ``directional``, also the cluster links' transport weights ``tw`` (L x nodes*N_BINS,
+    sparse; rows of element links empty): ``F`` split over the descendants' normal bins, so that
+    ``tw @ B_bin`` is the light the link carries (:mod:`.transport`).
     """
     L = len(recv)
     F = np.zeros(L)
     dF = np.zeros(L)
     if L == 0:
-        return F, dF
+        return (F, dF, sp.csr_matrix((0, tree.n_nodes * N_BINS))) if directional else (F, dF)
     X = elem.quad_points(recv)                       # (L, 3, 3)
     n = elem.normal[recv]
     c = elem.centroid[recv]
@@ -155,6 +166,7 @@ def geometric_form_factors(elem: Elements, tree: ClusterTree, recv: np.ndarray,
             F[idx] = f48
             dF[idx] = np.abs(f48 - f12)
     ic = np.flatnonzero(~is_el)
+    tw_r, tw_c, tw_v = [], [], []
     if len(ic):
         node = -1 - send[ic]
         desc = _descendants(tree, node, CLUSTER_DEPTH)
@@ -173,8 +185,11 @@ def geometric_form_factors(elem: Elements, tree: ClusterTree, recv: np.ndarray,
             cen = tree.centroid[dn]
             d1 = cen - cs[ok]
             dist = np.sqrt(np.einsum("ij,ij->i", d1, d1))
-            # the projected area varies slowly: one evaluation toward the receiver centroid
-            pa = tree.projected_area(dn, -d1 / dist[:, None]) / np.pi
+            # the projected area varies slowly: one evaluation toward the receiver centroid,
+            # per normal bin (module transport: light moves per (node, bin))
+            pab = np.maximum(0.0, np.einsum("lbc,lc->lb", tree.bins[dn], -d1 / dist[:, None]))
+            pa = pab.sum(1) / np.pi
+            kq = np.zeros(len(ok))
             for q in range(4):
                 d = cen - (xs[ok, q] if q < 3 else cs[ok])
                 r2 = np.einsum("ij,ij->i", d, d)
@@ -182,12 +197,22 @@ def geometric_form_factors(elem: Elements, tree: ClusterTree, recv: np.ndarray,
                 f = cr * pa / r2
                 if q < 3:
                     fq[ok, q] += f
+                    kq += cr / r2 / 3.0
                 else:
                     f1[ok] += f
+            li, bi = np.nonzero(pab > 0)
+            tw_r.append(ic[ok][li])
+            tw_c.append(dn[li] * N_BINS + bi)
+            tw_v.append(kq[li] * pab[li, bi] / np.pi)
             rmax[ok] = np.maximum(rmax[ok], tree.radius[dn] / np.maximum(dist, 1e-300))
         F[ic] = fq.mean(1)
         dF[ic] = np.abs(F[ic] - f1) + F[ic] * rmax ** 2
-    return F, dF
+    if not directional:
+        return F, dF
+    cat = (lambda a, dt: np.concatenate(a).astype(dt) if a else np.zeros(0, dt))
+    tw = sp.csr_matrix((cat(tw_v, float), (cat(tw_r, np.int64), cat(tw_c, np.int64))),
+                       shape=(L, tree.n_nodes * N_BINS))
+    return F, dF, tw
 
 
 def link_visibility(elem: Elements, tree: ClusterTree, recv: np.ndarray, send: np.ndarray,
@@ -228,7 +253,8 @@ def evaluate_links(elem: Elements, tree: ClusterTree, recv: np.ndarray, send: np
                    occluders, n_rays: int, rng: np.random.Generator, chunk: int = 1 << 17):
     """Form factors with visibility for new links, in chunks.
 
-    Returns (F (L,), dF (L,), vis (L,), F0 (L,) unoccluded, rays cast). Links with zero unoccluded form factor and
+    Returns (F (L,), dF (L,), vis (L,), F0 (L,) unoccluded, rays cast, tw (L x nodes*N_BINS)
+    the cluster links' unoccluded transport weights). Links with zero unoccluded form factor and
     zero spread carry nothing; their rays are skipped.
     """
     L = len(recv)
@@ -236,10 +262,11 @@ def evaluate_links(elem: Elements, tree: ClusterTree, recv: np.ndarray, send: np
     dF = np.zeros(L)
     vis = np.ones(L)
     F0 = np.zeros(L)
+    tws = []
     rays = 0
     for s in range(0, L, chunk):
         sl = slice(s, min(L, s + chunk))
-        f, df = geometric_form_factors(elem, tree, recv[sl], send[sl])
+        f, df, tw = geometric_form_factors(elem, tree, recv[sl], send[sl], directional=True)
         live = np.flatnonzero((f > 0) | (df > 0))
         v = np.ones(len(f))
         if len(live) and occluders is not None:
@@ -250,4 +277,6 @@ def evaluate_links(elem: Elements, tree: ClusterTree, recv: np.ndarray, send: np
         dF[sl] = df
         vis[sl] = v
         F0[sl] = f
-    return F, dF, vis, F0, rays
+        tws.append(tw)
+    tw = sp.vstack(tws, format="csr") if tws else sp.csr_matrix((0, tree.n_nodes * N_BINS))
+    return F, dF, vis, F0, rays, tw

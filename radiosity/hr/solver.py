@@ -32,9 +32,11 @@ from scipy.sparse.linalg import LinearOperator, gmres
 
 from .cluster import ClusterTree, initial_links
 from .elements import Elements
+from .importance import element_importance, sensor_weights
 from .links import LinkSet, evaluate_links, link_visibility
 from .mesh import SolverMesh, build_solver_mesh
 from .oracle import CONFIRM_RAYS, link_error_parts, select_largest
+from .transport import N_BINS, bin_minmax, bin_pull_matrix, cluster_pull_matrix
 
 __all__ = ["solve_indirect", "RadiositySolution", "SolveStats", "QUALITY"]
 
@@ -267,12 +269,14 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
                          elem.radius[: elem.n_roots], elem.verts[: elem.n_roots], theta=theta)
     times["link"] = time.perf_counter() - t0
     say(f"initial links: {len(r)}")
+    C_pull = cluster_pull_matrix(clusters) if importance_points is not None else None
+    C_bin = bin_pull_matrix(clusters, elem.normal[: elem.n_roots])
 
-    links = LinkSet()
+    links = LinkSet(clusters.n_nodes * N_BINS)
     t0 = time.perf_counter()
-    F, dF, vis, F0, rays = evaluate_links(elem, clusters, r, s, occluders, n_rays, rng)
+    F, dF, vis, F0, rays, tw = evaluate_links(elem, clusters, r, s, occluders, n_rays, rng)
     live = (F0 > 0) | (dF > 0)
-    links.append(r[live], s[live], F[live], dF[live], vis[live], F0[live], n_rays)
+    links.append(r[live], s[live], F[live], dF[live], vis[live], F0[live], n_rays, tw[live])
     stats.rays += rays
     times["formfactor"] = time.perf_counter() - t0
     times["solve"] = 0.0
@@ -296,8 +300,10 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
         ne = elem.n
         el = links.send >= 0
         Ge = sp.csr_matrix((links.F[el], (links.recv[el], links.send[el])), shape=(ne, ne))
-        Gc = sp.csr_matrix((links.F[~el], (links.recv[~el], -1 - links.send[~el])),
-                           shape=(ne, clusters.n_nodes))
+        # cluster links carry light per (node, normal bin) (module transport)
+        to_recv = sp.csr_matrix((links.vis, (links.recv, np.arange(len(links)))),
+                                shape=(ne, len(links)))
+        Gb = (to_recv @ links.tw).tocsr()
         nroot = elem.n_roots
         root_area = elem.area[:nroot]
 
@@ -307,8 +313,8 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
             return be, bn
 
         def gathered(x):
-            be, bn = pull(x)
-            return tree.anc @ (Ge @ be + Gc @ bn)
+            be = tree.pull_m @ x
+            return tree.anc @ (Ge @ be + Gb @ (C_bin @ be[:nroot]))
 
         def matvec(x):
             return x - rho_l * gathered(x)
@@ -320,7 +326,6 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
         else:
             x0 = x_prev
         count = [0]
-        bnorm = float(np.linalg.norm(b)) or 1.0
         x, info = gmres(op, b, x0=x0, rtol=min(1e-3, 0.05 * error_target), atol=0.0,
                         restart=60, maxiter=50, callback=lambda _r: count.__setitem__(0, count[0] + 1),
                         callback_type="pr_norm")
@@ -329,16 +334,19 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
         resid = b - (x - rho_l * H_leaf)
         B_elem, B_node = pull(x)
         Bmin_e, Bmax_e = _minmax_elements(elem, tree, x)
-        _, Bmin_n, Bmax_n = clusters.pull(B_elem[:nroot], root_area)
         times["solve"] += time.perf_counter() - t0
 
         # --------------------------------------------------------------- errors
         t0 = time.perf_counter()
         norm = float((rho_l * area_l * H_leaf).sum())
         el = links.send >= 0
-        Bs = np.where(el, B_elem[np.where(el, links.send, 0)], B_node[np.where(el, 0, -1 - links.send)])
+        B_bin = C_bin @ B_elem[:nroot]
+        bin_lo = bin_minmax(C_bin, Bmin_e[:nroot])[0]
+        bin_hi = bin_minmax(C_bin, Bmax_e[:nroot])[1]
+        F0c = np.where(links.F0 > 0, links.F0, 1.0)
+        Bs = np.where(el, B_elem[np.where(el, links.send, 0)], (links.tw @ B_bin) / F0c)
         dBs = np.where(el, (Bmax_e - Bmin_e)[np.where(el, links.send, 0)],
-                       (Bmax_n - Bmin_n)[np.where(el, 0, -1 - links.send)])
+                       (links.tw @ (bin_hi - bin_lo)) / F0c)
         # relative variation of F across the sender, ~ r_S / d: a non-uniform sender is only
         # misrepresented by its mean as far as F varies over it
         s_rad = np.where(el, elem.radius[np.where(el, links.send, 0)],
@@ -346,41 +354,38 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
         s_cen = np.where(el[:, None], elem.centroid[np.where(el, links.send, 0)],
                          clusters.centroid[np.where(el, 0, -1 - links.send)])
         dist = np.linalg.norm(s_cen - elem.centroid[links.recv], axis=1)
-        # (elements only: a cluster's mean hides which way its bright patches face -- the two
-        # faces of a thin wall -- and that error does not shrink with distance)
-        dBs = np.where(el, dBs * np.minimum(1.0, s_rad / np.maximum(dist, 1e-300)), dBs)
+        # (clusters too: they send per normal bin, so the two faces of a thin wall do not mix)
+        dBs = dBs * np.minimum(1.0, s_rad / np.maximum(dist, 1e-300))
         parts = link_error_parts(elem.rho[links.recv], elem.area[links.recv], Bs, dBs, links.F,
                                  links.F0, links.dF, links.vis, links.nray)
-        e_link = parts["form_factor"] + parts["visibility"] + parts["sender"]
-        # direct-light errors matter through the exitance they feed into the next bounce
-        e_dir = rho_l * area_l * dEd[leaves] * 0.5 * float(rho_l.mean() if len(rho_l) else 0.0)
         rho_max = float(rho_l.max()) if len(rho_l) else 0.0
-        e_res = float((area_l * np.abs(resid)).sum()) / max(1e-12, 1 - rho_max)
-        weight = None
-        if imp_pts is not None:
-            weight = _importance(elem, clusters, links, tree, imp_pts, occluders, rng)
-            e_link = e_link * weight[links.recv]
-            e_dir = e_dir * weight[leaves]
-            norm_i = float((weight[leaves] * rho_l * area_l * H_leaf).sum())
-            norm = norm_i if norm_i > 0 else norm
-        # transport errors recur at every bounce: amplify by 1 / (1 - rho_eff), rho_eff the
-        # irradiance-weighted reflectance (exact for the uniform room, conservative when light
-        # escapes)
-        irr = area_l * (Ed[leaves] + H_leaf)
-        rho_eff = float((rho_l * irr).sum() / irr.sum()) if irr.sum() > 0 else 0.0
-        amp = 1.0 / max(1e-3, 1.0 - rho_eff)
-        e_link = e_link * amp
-        e_dir = e_dir * amp
+        if imp_pts is None:
+            # transport errors recur at every bounce: amplify by 1 / (1 - rho_eff), rho_eff the
+            # irradiance-weighted reflectance (exact for the uniform room, conservative when
+            # light escapes); direct-light errors matter through the exitance they feed into
+            # the next bounce
+            irr = area_l * (Ed[leaves] + H_leaf)
+            rho_eff = float((rho_l * irr).sum() / irr.sum()) if irr.sum() > 0 else 0.0
+            amp = 1.0 / max(1e-3, 1.0 - rho_eff)
+            w_link = np.full(len(links), amp)
+            e_dir = rho_l * area_l * dEd[leaves] * 0.5 * float(rho_l.mean()) * amp
+            e_res = float((area_l * np.abs(resid)).sum()) / max(1e-12, 1 - rho_max)
+        else:
+            # the sensors' importance (adjoint solve) carries every later bounce itself
+            eta, y, norm = _importance(elem, clusters, tree, Ge, Gb, C_bin, C_pull, rho_l,
+                                       area_l, B_elem, B_node, imp_pts, occluders)
+            w_link = eta[links.recv]
+            e_dir = rho_l * area_l * dEd[leaves] * 0.5 * eta[leaves]
+            e_res = float((y * np.abs(resid)).sum())
+        parts = {k: v * w_link for k, v in parts.items()}
+        e_link = parts["form_factor"] + parts["visibility"] + parts["sender"]
         total = float(e_link.sum() + e_dir.sum() + e_res)
         est = total / norm if norm > 0 else 0.0
         stats.error_estimate = est
-        share = {k: float(v.sum()) for k, v in parts.items()}
-        tot_p = sum(share.values()) or 1.0
-        stats.error_parts = {"links": float(e_link.sum() / norm) if norm > 0 else 0.0,
-                             **{f"links_{k}": (v / tot_p) * float(e_link.sum()) / norm
-                                if norm > 0 else 0.0 for k, v in share.items()},
-                             "direct": float(e_dir.sum() / norm) if norm > 0 else 0.0,
-                             "residual": e_res / norm if norm > 0 else 0.0}
+        rel = (lambda v: float(v) / norm) if norm > 0 else (lambda v: 0.0)
+        stats.error_parts = {"links": rel(e_link.sum()),
+                             **{f"links_{k}": rel(v.sum()) for k, v in parts.items()},
+                             "direct": rel(e_dir.sum()), "residual": rel(e_res)}
         say(f"round {rnd + 1}: {elem.n} elements, {len(links)} links, estimate {est:.4g}")
         if est <= error_target or norm <= 0:
             stats.converged = True
@@ -464,9 +469,11 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
         if new_r:
             nr = np.concatenate(new_r)
             ns = np.concatenate(new_s)
-            F, dF, vis, F0, rays = evaluate_links(elem, clusters, nr, ns, occluders, n_rays, rng)
+            F, dF, vis, F0, rays, tw = evaluate_links(elem, clusters, nr, ns, occluders, n_rays,
+                                                      rng)
             live = (F0 > 0) | (dF > 0)
-            links.append(nr[live], ns[live], F[live], dF[live], vis[live], F0[live], n_rays)
+            links.append(nr[live], ns[live], F[live], dF[live], vis[live], F0[live], n_rays,
+                         tw[live])
             stats.rays += rays
         times["formfactor"] += time.perf_counter() - t0
         # warm start: every new leaf takes its old leaf ancestor's value
@@ -498,6 +505,23 @@ def _levels(elem: Elements):
     return [np.flatnonzero(elem.level == L) for L in range(int(elem.level.max()) + 1)]
 
 
-def _importance(elem, clusters, links, tree, imp_pts, occluders, rng):
-    """Importance per element (placeholder until sensor-driven weighting is implemented)."""
-    return np.ones(elem.n)
+def _importance(elem, clusters, tree, Ge, Gb, C_bin, C_pull, rho_l, area_l, B_elem, B_node,
+                imp_pts, occluders):
+    """Importance density per element for the sensors ``imp_pts`` (:mod:`.importance`).
+
+    Returns ``(eta (n_elem,) [1/lm], y (leaves,), S)``: ``S`` is the functional's value (the
+    number of sensors that see indirect light: each is weighted by ``1 / H_s``, its own indirect
+    illuminance, floored at 5 % of the mean so that dark sensors do not dominate), so
+    ``sum(e * eta) / S`` is a mean relative error over the sensors.
+    """
+    pts, nrm = imp_pts
+    sensor, code, w = sensor_weights(elem, clusters, occluders, pts, nrm)
+    B = np.where(code >= 0, B_elem[np.maximum(code, 0)], B_node[np.maximum(-1 - code, 0)])
+    H_s = np.bincount(sensor, w * B, minlength=len(pts))
+    floor = 0.05 * float(H_s.mean()) if len(H_s) else 0.0
+    if floor <= 0:
+        return np.zeros(elem.n), np.zeros(len(rho_l)), 0.0
+    scale = 1.0 / np.maximum(H_s, floor)
+    eta, y = element_importance(elem.n, elem.n_roots, tree.pull_m, tree.anc, Ge, Gb, C_bin,
+                                C_pull, rho_l, area_l, sensor, code, w, scale)
+    return eta, y, float((scale * H_s).sum())

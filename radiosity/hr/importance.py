@@ -1,0 +1,105 @@
+"""Importance of the hierarchy's elements for a set of sensors (Smits, Arvo & Salesin 1992).
+
+When only sensors are asked for, the error that matters is the error of *their* indirect
+illuminance, not the whole scene's. The sensors read the leaves' exitance ``x`` [lm/m^2] through
+the final gather, ``H_s = sum_j w_sj B_j`` (``w = F V``: point form factor times visibility, from
+sensor ``s`` to element or cluster ``j``; ``B`` pulled from ``x``), so the quantity of interest is
+the linear functional ``S = g . x`` with
+
+    S = sum_s H_s / H_ref_s          (mean relative indirect error over the sensors)
+
+and ``x`` solves ``(I - M) x = rho E_d``, ``M = diag(rho) G`` (G: the links' gather, pushed to the
+leaves). An error ``dH_i`` of leaf ``i``'s gathered irradiance changes ``S`` by
+``y_i rho_i dH_i`` where the *importance* ``y`` solves the adjoint system ``(I - M^T) y = g``:
+light that reaches a sensor after any number of bounces counts, light nobody looks at does not.
+
+The refinement oracle bounds each link's error as misplaced reflected flux
+``e = rho_R A_R dH_R`` [lm] spread evenly over receiver ``R``; its effect on ``S`` is
+``e * eta_R`` with ``eta_R`` the area-weighted mean of ``y_i / A_i`` over ``R``'s leaves
+[1/lm] -- :func:`element_importance` returns that density for every element.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+from scipy.sparse.linalg import LinearOperator, gmres
+
+from .gather import _form_factors, _open, _traverse, _visibility
+
+__all__ = ["sensor_weights", "element_importance"]
+
+
+def sensor_weights(elements, clusters, occluders, points: np.ndarray, normals: np.ndarray,
+                   theta: float = 0.3, n_rays: int = 4, vis_refine: int = 1):
+    """The sensors' gather as weights: ``(sensor (P,), sender code (P,), w (P,))`` with
+    ``H_s = sum w B(code)`` -- element senders ``code >= 0``, cluster nodes ``-1 - code``.
+
+    The same walk as :func:`radiosity.hr.gather.gather` (Barnes-Hut ``theta``, ``n_rays``
+    visibility rays, partly visible senders opened ``vis_refine`` times) without the exitance.
+    """
+    view = SimpleNamespace(elements=elements, clusters=clusters, occluders=occluders)
+    x = np.asarray(points, float).reshape(-1, 3)
+    n = np.asarray(normals, float).reshape(-1, 3)
+    n = n / np.linalg.norm(n, axis=1)[:, None]
+    root = clusters.patch[0] if clusters.left[0] < 0 else -1
+    pi = np.arange(len(x))
+    code = np.full(len(x), root, np.int64)
+    out_p, out_c, out_w = [], [], []
+    for rnd in range(vis_refine + 1):
+        pi, code = _traverse(view, x, n, pi, code, theta)
+        if not len(pi):
+            break
+        F = _form_factors(view, x, n, pi, code)
+        live = F > 0
+        pi, code, F = pi[live], code[live], F[live]
+        vis = np.ones(len(pi))
+        if occluders is not None and len(pi):
+            vis = _visibility(view, x, n, pi, code, n_rays)
+        openable = (code < 0) | (elements.child[np.maximum(code, 0)] >= 0)
+        redo = (vis > 0) & (vis < 1) & openable & (rnd < vis_refine)
+        done = ~redo & (vis > 0)
+        out_p.append(pi[done])
+        out_c.append(code[done])
+        out_w.append((F * vis)[done])
+        pi, code = _open(view, pi[redo], code[redo])
+    if not out_p:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+    return np.concatenate(out_p), np.concatenate(out_c), np.concatenate(out_w)
+
+
+def element_importance(n_elem: int, n_root: int, pull_m, anc, Ge, Gb, Cb, C, rho_leaf: np.ndarray,
+                       area_leaf: np.ndarray, sensor: np.ndarray, code: np.ndarray,
+                       w: np.ndarray, scale: np.ndarray, rtol: float = 1e-3):
+    """Importance density ``eta`` (n_elem,) [1/lm] and leaf importance ``y`` (L,) (module doc).
+
+    ``pull_m`` (n_elem x L) leaf -> element means; ``anc`` (L x n_elem) element -> leaf push;
+    ``Ge`` (n_elem x n_elem) element links' form factors, ``Gb`` (n_elem x nodes*N_BINS) cluster
+    links' transport weights with ``Cb`` their :func:`~.transport.bin_pull_matrix`; ``C`` the
+    :func:`~.transport.cluster_pull_matrix` (sensors read cluster node means); ``(sensor, code, w)`` from :func:`sensor_weights`;
+    ``scale`` (sensors,) the weight of each sensor in the functional (``1 / H_ref``).
+    """
+    n_nodes = C.shape[0]
+    ws = w * scale[sensor]
+    el = code >= 0
+    g_elem = np.bincount(code[el], ws[el], minlength=n_elem)
+    g_node = np.bincount(-1 - code[~el], ws[~el], minlength=n_nodes)
+    g_elem[:n_root] += C.T @ g_node
+    g = pull_m.T @ g_elem
+
+    GeT, GbT, pullT, ancT = Ge.T.tocsr(), Gb.T.tocsr(), pull_m.T.tocsr(), anc.T.tocsr()
+    CbT = Cb.T.tocsr()
+
+    def gather_T(u):
+        t = ancT @ u
+        ge = GeT @ t
+        ge[:n_root] += CbT @ (GbT @ t)
+        return pullT @ ge
+
+    L = len(rho_leaf)
+    op = LinearOperator((L, L), matvec=lambda v: v - gather_T(rho_leaf * v), dtype=float)
+    y, _ = gmres(op, g, x0=g.copy(), rtol=rtol, atol=0.0, restart=60, maxiter=50)
+    y = np.maximum(y, 0.0)  # importance is non-negative; clip GMRES round-off
+    eta = pull_m @ (y / area_leaf)
+    return eta, y
