@@ -116,6 +116,19 @@ def test_reflectance_095_converges_in_sphere():
     assert sol.stats.error_parts["residual"] < 0.01
 
 
+def test_reflectance_095_closed_box_conserves_energy():
+    """A box (corners, edges, a 20x light-bounce amplification): the solver must converge to the
+    target, not stop at a cap, and conserve energy to 0.1 % -- form-factor normalisation of
+    the enclosed patches (rows and columns) is what makes that possible at rho 0.95."""
+    tri = box([0, 0, 0], [3, 2, 2.5], 4)
+    sol = solve_indirect(mesh_of(tri, 0.95), point_light([1.0, 0.7, 2.0], 50.0), None,
+                         error_target=0.05)
+    assert sol.stats.converged and sol.stats.stop_reason == "error target reached"
+    assert sol.stats.enclosed_fraction == 1.0
+    assert sol.absorbed_flux == pytest.approx(sol.emitted_flux, rel=1e-3)
+    assert area_mean(sol, sol.H_leaf) == pytest.approx(expected_mean(sol, 0.95), rel=2e-3)
+
+
 # ----------------------------------------------------------------------------- closed box
 @pytest.fixture(scope="module")
 def box_solution():

@@ -4,7 +4,8 @@
 
     usdgonio solve STAGE -o OUT [--texel-size M] [--quality draft|default|high]
                    [--sensors S.csv --sensors-out E.csv] [--report report.json] [--seed N]
-                   [--bounces N] [--max-texels N] [--no-preview-layer] [--quiet]
+                   [--bounces N] [--error-target E] [--no-lightmaps] [--max-texels N]
+                   [--no-preview-layer] [--quiet]
     usdgonio preview OUT -o view.png [--camera PRIM] [--width N] [--height N] [--quantity ...]
 
 ``solve`` writes OUT (a new root layer over the untouched STAGE), its data and preview layers,
@@ -84,13 +85,20 @@ class PhaseProgress:
 @click.option("--bounces", type=click.IntRange(min=0), default=0, show_default=True,
               help="0 = direct light only; >0 = add interreflected light (hierarchical "
                    "radiosity to the quality's error target; slow on large stages).")
+@click.option("--error-target", "error_target", type=float, default=None, metavar="E",
+              help="Relative error target of the indirect light, e.g. 0.02 (default: the "
+                   "quality's: draft 0.05, default 0.02, high 0.005).")
+@click.option("--lightmaps/--no-lightmaps", default=True, show_default=True,
+              help="--no-lightmaps: sensors only (--sensors or GonioSensorGrid prims); the "
+                   "interreflection solve then refines only what the sensors see.")
 @click.option("--max-texels", type=click.IntRange(min=4096), default=None,
               help="Cap on the total lightmap texels (default: the quality's).")
 @click.option("--no-preview-layer", "no_preview", is_flag=True,
               help="Do not write the preview layer (displayColor + preview material binding).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bars and no warnings.")
 def solve_command(stage: Path, output: Path, texel_size, quality, sensors, sensors_out,
-                  report_path, seed, bounces, max_texels, no_preview, quiet) -> None:
+                  report_path, seed, bounces, error_target, lightmaps, max_texels, no_preview,
+                  quiet) -> None:
     """Solve STAGE's direct illuminance: lightmaps (EXR, lux), a baked stage, sensor values."""
     from .report import format_report, write_report_json
     from .solve import SolveOptions, solve
@@ -101,7 +109,8 @@ def solve_command(stage: Path, output: Path, texel_size, quality, sensors, senso
         check_output_path(report_path)
     options = SolveOptions(texel_size=texel_size, quality=quality, seed=seed, sensors=sensors,
                            sensors_out=sensors_out, bounces=bounces, max_texels=max_texels,
-                           preview=not no_preview)
+                           preview=not no_preview, error_target=error_target,
+                           lightmaps=lightmaps)
     if stage.is_file() and not output.parent.exists():
         output.parent.mkdir(parents=True)  # `-o out/room.usda` works on a fresh checkout
     progress = PhaseProgress(enabled=not quiet and sys.stderr.isatty())

@@ -112,7 +112,8 @@ def format_report(report: dict) -> str:
         ("triangles", _n(report["triangles"])),
         ("lights", _n(report["lights"])),
         ("texels", f"{_n(report['texels'])} (atlases {_n(report['atlas_texels'])}, "
-                   f"{report['texel_size_m']:.4g} m/texel)"),
+                   f"{report['texel_size_m']:.4g} m/texel)" if report["baked_meshes"]
+                   else "none (sensors only)"),
         ("sensors", _n(report["sensors"])),
         ("rays", f"{_n(report['rays'])}"
                  + (f" ({report['rays_per_second'] / 1e6:.2f} M/s)"

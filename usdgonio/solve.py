@@ -83,6 +83,10 @@ class SolveOptions:
     max_texels : cap on the total atlas texels (default: the quality's, and what fits in memory).
     uv_set : name of the lightmap UV primvar.
     preview : write the preview layer (grey-ramp displayColor, preview material binding).
+    error_target : relative error target of the indirect light (default: the quality's,
+        :data:`radiosity.hr.QUALITY`).
+    lightmaps : False = sensors only: no lightmaps are baked, and the interreflection solve is
+        driven by the sensors' importance (it refines only what the sensors see).
     """
 
     texel_size: float | None = None
@@ -94,6 +98,8 @@ class SolveOptions:
     max_texels: int | None = None
     uv_set: str = "lightmapUV"
     preview: bool = True
+    error_target: float | None = None
+    lightmaps: bool = True
 
 
 @dataclass
@@ -409,6 +415,19 @@ def bake_lightmaps(geometry, lights: list, options: SolveOptions,
     return result, records, occluders
 
 
+def no_lightmaps(geometry, options: SolveOptions, sensor_sets: list[SensorSet]):
+    """``bake_lightmaps``'s result for a sensors-only solve: no baked mesh, the occluders."""
+    from radiosity.bake import BakeResult, build_occluders
+
+    if not any(len(s) for s in sensor_sets):
+        raise SolveError(f"{geometry.source}: --no-lightmaps needs sensors (--sensors S.csv or a "
+                         f"GonioSensorGrid prim in the stage)")
+    occluders = build_occluders(geometry.to_scene())
+    stats = {"texels": 0, "atlas_texels": 0, "edge_texels": 0, "texel_size_m": 0.0, "rays": 0,
+             "seconds": {}}
+    return BakeResult([], 0.0, options.quality, options.seed, stats, occluders), [], occluders
+
+
 def sensor_direct(sensor_sets: list[SensorSet], lights: list, geometry, occluders) -> None:
     """Direct illuminance [lux] at every sensor (single-sided meters facing their normals)."""
     from radiosity.direct import direct_illuminance
@@ -485,10 +504,12 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
     def direct(points, normals):
         return direct_illuminance(points, normals, engine, occluders, False)
 
+    # sensors alone: refine only what they see (importance); with lightmaps every surface counts
     pts = [s.points for s in sensor_sets if len(s)]
     importance = ((np.concatenate(pts), np.concatenate([s.normals for s in sensor_sets if len(s)]))
-                  if pts else None)
-    error_target = HR_QUALITY[options.quality]
+                  if pts and not options.lightmaps else None)
+    error_target = (options.error_target if options.error_target is not None
+                    else HR_QUALITY[options.quality])
     if progress:
         progress("indirect", 0, 1)
     solution = solve_indirect(geometry.to_scene(), direct, occluders, error_target=error_target,
@@ -552,7 +573,8 @@ def write_outputs(source: Path, out: Path, bake, records, finals, instancers, li
                         write_lightmap_exr)
 
     directory = lightmap_directory(out)
-    directory.mkdir(exist_ok=True)
+    if bake.meshes:
+        directory.mkdir(exist_ok=True)
     bakes: dict = {}
     lightmaps: dict[str, Path] = {}
     files: list[Path] = []
@@ -621,6 +643,9 @@ def _check_paths(source: Path, out: Path, options: SolveOptions) -> None:
                 raise SolveError(f"{options.sensors_out}: would overwrite the baked stage {p}")
     if options.bounces < 0:
         raise SolveError(f"--bounces must be >= 0, got {options.bounces}")
+    if options.error_target is not None and not (0 < options.error_target <= 1):
+        raise SolveError(f"--error-target must be in (0, 1] (a relative error), got "
+                         f"{options.error_target!r}")
 
 
 def solve(stage_path, out_path, options: SolveOptions | None = None,
@@ -661,7 +686,10 @@ def solve(stage_path, out_path, options: SolveOptions | None = None,
     sensor_sets = ([sensors] if sensors is not None else []) + grids
     t = lap("sensors", t)
 
-    bake, records, occluders = bake_lightmaps(geometry, lights, options, progress)
+    if options.lightmaps:
+        bake, records, occluders = bake_lightmaps(geometry, lights, options, progress)
+    else:
+        bake, records, occluders = no_lightmaps(geometry, options, sensor_sets)
     messages += bake.messages
     t = lap("bake", t)
 

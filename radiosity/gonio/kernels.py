@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.optimize import lsq_linear
 
 from .igloo import IglooIndex
 from .model import IntensityModel
@@ -272,6 +271,8 @@ class KernelModel(_PairwiseModel):
         return m
 
     def _fit(self, clean_below: float) -> tuple[np.ndarray, float]:
+        from scipy.optimize import lsq_linear  # 0.4 s to import: only kernel-fit needs it
+
         f = self.samples.candela
         a = self.basis_matrix(self.centres)
         m = self._basis_integrals()

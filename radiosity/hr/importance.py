@@ -69,16 +69,16 @@ def sensor_weights(elements, clusters, occluders, points: np.ndarray, normals: n
     return np.concatenate(out_p), np.concatenate(out_c), np.concatenate(out_w)
 
 
-def element_importance(n_elem: int, n_root: int, pull_m, anc, Ge, Gb, Cb, C, rho_leaf: np.ndarray,
+def element_importance(n_elem: int, n_root: int, pull_m, gather_t, C, rho_leaf: np.ndarray,
                        area_leaf: np.ndarray, sensor: np.ndarray, code: np.ndarray,
                        w: np.ndarray, scale: np.ndarray, rtol: float = 1e-3):
     """Importance density ``eta`` (n_elem,) [1/lm] and leaf importance ``y`` (L,) (module doc).
 
-    ``pull_m`` (n_elem x L) leaf -> element means; ``anc`` (L x n_elem) element -> leaf push;
-    ``Ge`` (n_elem x n_elem) element links' form factors, ``Gb`` (n_elem x nodes*N_BINS) cluster
-    links' transport weights with ``Cb`` their :func:`~.transport.bin_pull_matrix`; ``C`` the
-    :func:`~.transport.cluster_pull_matrix` (sensors read cluster node means); ``(sensor, code, w)`` from :func:`sensor_weights`;
-    ``scale`` (sensors,) the weight of each sensor in the functional (``1 / H_ref``).
+    ``pull_m`` (n_elem x L) leaf -> element means; ``gather_t`` the transpose of the solver's
+    leaf gather ``G`` (``x -> H``, so ``M = diag(rho) G``); ``C`` the
+    :func:`~.transport.cluster_pull_matrix` (sensors read cluster node means);
+    ``(sensor, code, w)`` from :func:`sensor_weights`; ``scale`` (sensors,) the weight of each
+    sensor in the functional (``1 / H_ref``).
     """
     n_nodes = C.shape[0]
     ws = w * scale[sensor]
@@ -87,18 +87,8 @@ def element_importance(n_elem: int, n_root: int, pull_m, anc, Ge, Gb, Cb, C, rho
     g_node = np.bincount(-1 - code[~el], ws[~el], minlength=n_nodes)
     g_elem[:n_root] += C.T @ g_node
     g = pull_m.T @ g_elem
-
-    GeT, GbT, pullT, ancT = Ge.T.tocsr(), Gb.T.tocsr(), pull_m.T.tocsr(), anc.T.tocsr()
-    CbT = Cb.T.tocsr()
-
-    def gather_T(u):
-        t = ancT @ u
-        ge = GeT @ t
-        ge[:n_root] += CbT @ (GbT @ t)
-        return pullT @ ge
-
     L = len(rho_leaf)
-    op = LinearOperator((L, L), matvec=lambda v: v - gather_T(rho_leaf * v), dtype=float)
+    op = LinearOperator((L, L), matvec=lambda v: v - gather_t(rho_leaf * v), dtype=float)
     y, _ = gmres(op, g, x0=g.copy(), rtol=rtol, atol=0.0, restart=60, maxiter=50)
     y = np.maximum(y, 0.0)  # importance is non-negative; clip GMRES round-off
     eta = pull_m @ (y / area_leaf)

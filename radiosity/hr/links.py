@@ -14,7 +14,8 @@ For each link we store (all dimensionless):
   receiver and on the sender, weighted by the point-pair kernel ``cos cos / r^2``.
 
 Form factors: exact point-to-triangle contour integral for element senders; for clusters,
-``cos_r P(-w) / (pi r^2)`` with the cluster's projected-area function ``P``.
+``sum_b cos_r P_b(-w_b) / (pi r_b^2)`` over the occupied normal bins ``b`` of the cluster's
+descendants, each from its own centroid; the light moves per (node, bin) (:mod:`.transport`).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import scipy.sparse as sp
 from .cluster import N_BINS, ClusterTree
 from .elements import Elements
 from .formfactor import point_triangle
+from .transport import bin_geometry
 
 __all__ = ["LinkSet", "evaluate_links", "STRATA"]
 
@@ -115,10 +117,13 @@ def _descendants(tree: ClusterTree, node: np.ndarray, depth: int) -> np.ndarray:
     return cur
 
 
-#: Cluster links evaluate their form factor over the cluster's descendants this many levels
-#: down (each as a point with its own projected area), so the far-field error (r/d)^2 of a
-#: cluster link is about 4**-CLUSTER_DEPTH of a one-point estimate, at no extra solve cost.
-CLUSTER_DEPTH = 4
+#: Cluster links evaluate their form factor over the cluster's descendants this many (binary)
+#: levels down, each occupied normal bin of each descendant as one point at its own centroid with
+#: its own projected area, so the far-field error (r/d)^2 of a cluster link is about
+#: 2**-CLUSTER_DEPTH of a one-point estimate. Measured on the Slater room after the first
+#: round (134k links): indirect bias -0.93 / -0.54 / -0.31 % at depth 1 / 2 / 3 (-5.7 % with
+#: one point per node and its plain mean exitance).
+CLUSTER_DEPTH = 3
 
 
 def geometric_form_factors(elem: Elements, tree: ClusterTree, recv: np.ndarray,
@@ -176,36 +181,36 @@ def geometric_form_factors(elem: Elements, tree: ClusterTree, recv: np.ndarray,
         xs = X[ic]
         ns_ = n[ic]
         cs = c[ic]
+        V, bcen, bid, bcount = bin_geometry(tree)
         for j in range(desc.shape[1]):
             dj = desc[:, j]
             ok = np.flatnonzero(dj >= 0)
             if not len(ok):
                 continue
             dn = dj[ok]
-            cen = tree.centroid[dn]
-            d1 = cen - cs[ok]
-            dist = np.sqrt(np.einsum("ij,ij->i", d1, d1))
-            # the projected area varies slowly: one evaluation toward the receiver centroid,
-            # per normal bin (module transport: light moves per (node, bin))
-            pab = np.maximum(0.0, np.einsum("lbc,lc->lb", tree.bins[dn], -d1 / dist[:, None]))
-            pa = pab.sum(1) / np.pi
-            kq = np.zeros(len(ok))
+            # each occupied normal bin of the descendant is one point at its own centroid,
+            # with its own projected area (module transport)
+            kb = int(bcount[dn].max())
+            Vb, cb, live = V[dn, :kb], bcen[dn, :kb], np.arange(kb)[None] < bcount[dn][:, None]
+            kq = np.zeros((len(ok), kb))
             for q in range(4):
-                d = cen - (xs[ok, q] if q < 3 else cs[ok])
-                r2 = np.einsum("ij,ij->i", d, d)
-                cr = np.maximum(0.0, np.einsum("ij,ij->i", ns_[ok], d)) / np.sqrt(r2)
-                f = cr * pa / r2
+                d = cb - (xs[ok, q] if q < 3 else cs[ok])[:, None]
+                r2 = np.maximum(np.einsum("lbc,lbc->lb", d, d), 1e-300)
+                f = (np.maximum(0.0, np.einsum("lc,lbc->lb", ns_[ok], d))
+                     * np.maximum(0.0, -np.einsum("lbc,lbc->lb", Vb, d)) / (np.pi * r2 * r2))
+                f = np.where(live, f, 0.0)
                 if q < 3:
-                    fq[ok, q] += f
-                    kq += cr / r2 / 3.0
+                    kq += f / 3.0
                 else:
-                    f1[ok] += f
-            li, bi = np.nonzero(pab > 0)
+                    f1[ok] += f.sum(1)
+            fq[ok, 0] += kq.sum(1)
+            li, bi = np.nonzero(kq > 0)
             tw_r.append(ic[ok][li])
-            tw_c.append(dn[li] * N_BINS + bi)
-            tw_v.append(kq[li] * pab[li, bi] / np.pi)
+            tw_c.append(dn[li] * N_BINS + bid[dn[li], bi])
+            tw_v.append(kq[li, bi])
+            dist = np.linalg.norm(tree.centroid[dn] - cs[ok], axis=1)
             rmax[ok] = np.maximum(rmax[ok], tree.radius[dn] / np.maximum(dist, 1e-300))
-        F[ic] = fq.mean(1)
+        F[ic] = fq[:, 0]
         dF[ic] = np.abs(F[ic] - f1) + F[ic] * rmax ** 2
     if not directional:
         return F, dF

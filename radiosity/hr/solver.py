@@ -33,7 +33,7 @@ from scipy.sparse.linalg import LinearOperator, gmres
 from .cluster import ClusterTree, initial_links
 from .elements import Elements
 from .importance import element_importance, sensor_weights
-from .links import LinkSet, evaluate_links, link_visibility
+from .links import STRATA, LinkSet, evaluate_links, link_visibility
 from .mesh import SolverMesh, build_solver_mesh
 from .oracle import CONFIRM_RAYS, link_error_parts, select_largest
 from .transport import N_BINS, bin_minmax, bin_pull_matrix, cluster_pull_matrix
@@ -49,6 +49,8 @@ class SolveStats:
     """What the solve spent and the error it reached."""
 
     root_patches: int = 0
+    #: area share of the root patches found enclosed (form factors normalised to 1)
+    enclosed_fraction: float = 0.0
     elements: int = 0
     leaves: int = 0
     links: int = 0
@@ -249,13 +251,16 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
 
     t0 = time.perf_counter()
     eval_direct(np.arange(elem.n))
-    # direct refinement: split elements whose three-point direct estimate disagrees
-    for _ in range(max_level):
+    _probe_roots(elem, direct, Ed, dEd)
+    # direct refinement: split elements whose three-point direct estimate disagrees (with
+    # sensors, the importance-weighted direct error of the refinement loop does it instead, so
+    # that what the sensors do not see stays coarse)
+    for _ in range(0 if importance_points is not None else max_level):
         lv = elem.leaves()
         err = elem.rho[lv] * elem.area[lv] * dEd[lv] * 0.5
         total = float((elem.rho[lv] * elem.area[lv] * Ed[lv]).sum())
         ok = refinable(lv)
-        sel = select_largest(np.where(ok, err, 0.0), err.sum() - 0.25 * error_target * total)
+        sel = select_largest(np.where(ok, err, 0.0), err.sum() - 0.1 * error_target * total)
         sel = sel[err[sel] > 0]
         if len(sel) == 0:
             break
@@ -271,6 +276,9 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
     say(f"initial links: {len(r)}")
     C_pull = cluster_pull_matrix(clusters) if importance_points is not None else None
     C_bin = bin_pull_matrix(clusters, elem.normal[: elem.n_roots])
+    enclosed = _enclosed(elem, occluders, rng)
+    stats.enclosed_fraction = float(np.average(enclosed, weights=elem.area[: elem.n_roots]))
+    stats.rays += elem.n_roots * ENCLOSURE_RAYS if occluders is not None else 0
 
     links = LinkSet(clusters.n_nodes * N_BINS)
     t0 = time.perf_counter()
@@ -312,9 +320,23 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
             bn = clusters.pull(be[:nroot], root_area)[0]
             return be, bn
 
-        def gathered(x):
+        def raw_gather(x):
             be = tree.pull_m @ x
             return tree.anc @ (Ge @ be + Gb @ (C_bin @ be[:nroot]))
+
+        pull_t, anc_t, Ge_t, Gb_t, Cb_t = (tree.pull_m.T.tocsr(), tree.anc.T.tocsr(),
+                                           Ge.T.tocsr(), Gb.T.tocsr(), C_bin.T.tocsr())
+
+        def raw_gather_t(u):
+            t = anc_t @ u
+            ge = Ge_t @ t
+            ge[:nroot] += Cb_t @ (Gb_t @ t)
+            return pull_t @ ge
+
+        row_s, col_s = _normalise(raw_gather, raw_gather_t, area_l, enclosed[elem.root[leaves]])
+
+        def gathered(x):
+            return row_s * raw_gather(col_s * x)
 
         def matvec(x):
             return x - rho_l * gathered(x)
@@ -372,19 +394,22 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
             e_res = float((area_l * np.abs(resid)).sum()) / max(1e-12, 1 - rho_max)
         else:
             # the sensors' importance (adjoint solve) carries every later bounce itself
-            eta, y, norm = _importance(elem, clusters, tree, Ge, Gb, C_bin, C_pull, rho_l,
-                                       area_l, B_elem, B_node, imp_pts, occluders)
+            eta, y, norm = _importance(elem, clusters, tree, raw_gather_t, row_s, col_s, C_pull,
+                                       rho_l, area_l, B_elem, B_node, imp_pts, occluders)
             w_link = eta[links.recv]
             e_dir = rho_l * area_l * dEd[leaves] * 0.5 * eta[leaves]
             e_res = float((y * np.abs(resid)).sum())
         parts = {k: v * w_link for k, v in parts.items()}
         e_link = parts["form_factor"] + parts["visibility"] + parts["sender"]
+        e_link = _marginal(e_link, links.recv, elem.n) if COMBINE == "rss" else e_link
         total = float(e_link.sum() + e_dir.sum() + e_res)
         est = total / norm if norm > 0 else 0.0
         stats.error_estimate = est
         rel = (lambda v: float(v) / norm) if norm > 0 else (lambda v: 0.0)
+        link_sum = float(sum(v.sum() for v in parts.values())) or 1.0
         stats.error_parts = {"links": rel(e_link.sum()),
-                             **{f"links_{k}": rel(v.sum()) for k, v in parts.items()},
+                             **{f"links_{k}": rel(v.sum() / link_sum * e_link.sum())
+                                for k, v in parts.items()},
                              "direct": rel(e_dir.sum()), "residual": rel(e_res)}
         say(f"round {rnd + 1}: {elem.n} elements, {len(links)} links, estimate {est:.4g}")
         if est <= error_target or norm <= 0:
@@ -501,12 +526,95 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
                              H_leaf, B_elem, B_node, Bmin_e, Bmax_e, occluders, stats)
 
 
+#: How the errors of the links into one receiver combine: "rss" (root sum of squares -- the
+#: link errors are independent once the cluster transport is unbiased) or "sum" (a strict bound).
+COMBINE = "rss"
+
+
+def _marginal(e: np.ndarray, recv: np.ndarray, n: int) -> np.ndarray:
+    """Per-link share of its receiver's root-sum-square error: ``e_l^2 / sqrt(sum_R e^2)``, so
+    the shares add up to each receiver's RSS error and rank links by what refining them saves."""
+    e2 = np.bincount(recv, e * e, minlength=n)
+    rss = np.sqrt(e2)[recv]
+    return np.where(rss > 0, e * e / np.where(rss > 0, rss, 1.0), 0.0)
+
+
+def _probe_roots(elem: Elements, direct, Ed: np.ndarray, dEd: np.ndarray) -> None:
+    """Widen the root patches' direct-light error with a 16-point probe (the centroids of their
+    level-2 sub-triangles): a lit spot smaller than a root patch -- light through a small
+    opening -- can fall between the element rule's four points, which then agree on darkness
+    and never ask for a split (a 0.2 m hole's spot on 2 m ceiling patches: 1.3 % of the flux
+    lost). Where the probe's mean disagrees with the rule, the patch is split."""
+    from .formfactor import subdivide_triangles
+
+    k = elem.n_roots
+    sub = subdivide_triangles(elem.verts[:k], 2).reshape(k, 16, 3, 3).mean(axis=2)
+    e = np.asarray(direct(sub.reshape(-1, 3), np.repeat(elem.normal[:k], 16, axis=0)),
+                   float).reshape(k, 16)
+    if not np.all(np.isfinite(e)) or (e < 0).any():
+        raise ValueError("direct illuminance callable returned negative or non-finite lux")
+    dEd[:k] = np.maximum(dEd[:k], 2.0 * np.abs(e.mean(1) - Ed[:k]))
+
+
+def _normalise(gather, gather_t, area, enclosed, sweeps: int = 8):
+    """Row and column scales ``(r, c)`` of the leaf transport ``G`` so that ``diag(r) G diag(c)``
+    has, on enclosed leaves, unit row sums (an enclosed receiver sees surfaces in every
+    direction: its visible form factors sum to 1) and unit area-weighted column sums (all the
+    light an enclosed sender sends lands somewhere) -- Sinkhorn's alternating scaling.
+
+    Why: the form factors' quadrature leaves a net error of ~0.3 % per row, which ``1/(1-rho)``
+    amplifies (rho 0.95 closed box: +6 % of the indirect light and of the energy balance).
+    Unit row sums fix each receiver's total; unit column sums make absorbed = emitted exactly.
+    """
+    r = np.ones(len(area))
+    c = np.ones(len(area))
+    if not enclosed.any():
+        return r, c
+    for _ in range(sweeps):
+        rs = r * gather(c)
+        r = np.where(enclosed & (rs > 0), r / np.where(rs > 0, rs, 1.0), r)
+        cs = c * gather_t(r * area) / area
+        c = np.where(enclosed & (cs > 0), c / np.where(cs > 0, cs, 1.0), c)
+    return r, c
+
+
+#: Rays per root patch of the enclosure test (:func:`_enclosed`).
+ENCLOSURE_RAYS = 64
+
+
+def _enclosed(elem: Elements, occluders, rng: np.random.Generator) -> np.ndarray:
+    """Bool per root patch: every one of :data:`ENCLOSURE_RAYS` cosine-distributed rays from
+    stratified points on it hits the scene (``occluders`` None: a closed convex enclosure by
+    contract, all True). A patch that passes sees less than ~5 % open sky (3 / n at 95 %
+    confidence), so normalising its form factors to 1 errs by at most that much -- and in a
+    closed room by nothing."""
+    k = elem.n_roots
+    if occluders is None:
+        return np.ones(k, bool)
+    n = ENCLOSURE_RAYS
+    ids = np.arange(k)
+    uv = (STRATA[n][None] + rng.random((k, 1, 2))) % 1.0
+    p = elem.sample_points(ids, uv).reshape(-1, 3)
+    u = (STRATA[n][None, :, ::-1] + rng.random((k, 1, 2))) % 1.0
+    r, phi = np.sqrt(u[..., 0]), 2 * np.pi * u[..., 1]
+    nrm = elem.normal[:k]
+    t1 = np.cross(nrm, np.where(np.abs(nrm[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
+    t1 /= np.linalg.norm(t1, axis=1)[:, None]
+    t2 = np.cross(nrm, t1)
+    d = (r[..., None] * np.cos(phi)[..., None] * t1[:, None]
+         + r[..., None] * np.sin(phi)[..., None] * t2[:, None]
+         + np.sqrt(np.maximum(0.0, 1 - r * r))[..., None] * nrm[:, None]).reshape(-1, 3)
+    far = 4.0 * float(np.linalg.norm(np.ptp(elem.verts[:k].reshape(-1, 3), axis=0))) + 1.0
+    t, _ = occluders.intersect(p, d, far, origin_normals=np.repeat(nrm, n, axis=0))
+    return np.isfinite(t).reshape(k, n).all(axis=1)
+
+
 def _levels(elem: Elements):
     return [np.flatnonzero(elem.level == L) for L in range(int(elem.level.max()) + 1)]
 
 
-def _importance(elem, clusters, tree, Ge, Gb, C_bin, C_pull, rho_l, area_l, B_elem, B_node,
-                imp_pts, occluders):
+def _importance(elem, clusters, tree, gather_t, row_s, col_s, C_pull, rho_l, area_l, B_elem,
+                B_node, imp_pts, occluders):
     """Importance density per element for the sensors ``imp_pts`` (:mod:`.importance`).
 
     Returns ``(eta (n_elem,) [1/lm], y (leaves,), S)``: ``S`` is the functional's value (the
@@ -522,6 +630,7 @@ def _importance(elem, clusters, tree, Ge, Gb, C_bin, C_pull, rho_l, area_l, B_el
     if floor <= 0:
         return np.zeros(elem.n), np.zeros(len(rho_l)), 0.0
     scale = 1.0 / np.maximum(H_s, floor)
-    eta, y = element_importance(elem.n, elem.n_roots, tree.pull_m, tree.anc, Ge, Gb, C_bin,
-                                C_pull, rho_l, area_l, sensor, code, w, scale)
+    eta, y = element_importance(elem.n, elem.n_roots, tree.pull_m,
+                                lambda u: col_s * gather_t(row_s * u), C_pull, rho_l, area_l,
+                                sensor, code, w, scale)
     return eta, y, float((scale * H_s).sum())
