@@ -296,6 +296,7 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
         imp_pts = (np.asarray(ip, float).reshape(-1, 3), np.asarray(inn, float).reshape(-1, 3))
 
     x_prev = None
+    gm_rtol = min(1e-3, 0.05 * error_target)
     B_elem = B_node = H_leaf = None
     tree = None
     for rnd in range(max_rounds):
@@ -342,13 +343,17 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
             return x - rho_l * gathered(x)
 
         b = rho_l * Ed[leaves]
-        op = LinearOperator((len(leaves), len(leaves)), matvec=matvec, dtype=float)
+        # GMRES minimises the area-weighted residual: the error estimate weighs leaves by area,
+        # and an unweighted residual is dominated by tiny leaves under a light's hot spot (a
+        # light 1 cm from a ceiling refined without end: 1.95 M elements, estimate 3.4)
+        op = LinearOperator((len(leaves), len(leaves)), matvec=lambda v: area_l * matvec(v),
+                            dtype=float)
         if x_prev is None:
             x0 = b.copy()
         else:
             x0 = x_prev
         count = [0]
-        x, info = gmres(op, b, x0=x0, rtol=min(1e-3, 0.05 * error_target), atol=0.0,
+        x, info = gmres(op, area_l * b, x0=x0, rtol=gm_rtol, atol=0.0,
                         restart=60, maxiter=50, callback=lambda _r: count.__setitem__(0, count[0] + 1),
                         callback_type="pr_norm")
         stats.iterations += count[0]
@@ -434,7 +439,10 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
         can &= ~floored(links.recv, links.send)
         d_ok = refinable(leaves)
         cand_err = np.concatenate([np.where(can, e_link, 0.0), np.where(d_ok, e_dir, 0.0)])
-        excess = total - 0.5 * error_target * norm
+        # the residual is not refined away but iterated away: tighten the next solve instead
+        if e_res > 0.2 * error_target * norm:
+            gm_rtol = max(1e-12, 0.1 * gm_rtol)
+        excess = total - e_res - 0.5 * error_target * norm
         sel = select_largest(cand_err, excess)
         sel = sel[cand_err[sel] > 0]
         if len(sel) == 0:
