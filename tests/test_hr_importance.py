@@ -45,8 +45,8 @@ def _in_b(sol):
 
 def test_sensors_refine_only_what_they_see(two_rooms):
     tri, occ, direct, sensors, up = two_rooms
-    full = solve_indirect(mesh_of(tri, 0.6), direct, occ, error_target=0.05, remesh=False)
-    imp = solve_indirect(mesh_of(tri, 0.6), direct, occ, error_target=0.05, remesh=False,
+    full = solve_indirect(mesh_of(tri, 0.6), direct, occ, error_target=0.02, remesh=False)
+    imp = solve_indirect(mesh_of(tri, 0.6), direct, occ, error_target=0.02, remesh=False,
                          importance_points=(sensors, up))
     roots_b = int((mesh_of(tri, 0.6).tri.mean(1)[:, 0] > 2.5).sum())
     # the full solve refines room B, the importance-driven one leaves it (nearly) at its root
@@ -57,7 +57,7 @@ def test_sensors_refine_only_what_they_see(two_rooms):
     assert added_full > roots_b
     assert added_imp < 0.1 * added_full
     assert imp.stats.links < 0.75 * full.stats.links
-    assert imp.stats.converged and imp.error_estimate <= 0.05
+    assert imp.stats.converged and imp.error_estimate <= 0.02
 
 
 def test_importance_solve_gives_the_sensors_a_tight_solve_s_values(two_rooms):

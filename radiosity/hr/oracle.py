@@ -2,8 +2,9 @@
 
 Error measure: misplaced *reflected* indirect flux [lm]. For a link from sender S to receiver R
 (reflectance rho_R, area A_R), with the sender's mean exitance B_S [lm/m^2] and its spread
-dB_S (max - min over the sender's leaves, times ``min(1, r_S / d)``: the mean misrepresents a
-non-uniform sender only as far as F varies across it):
+dB_S (twice the mean absolute deviation of B over the sender's leaves -- per normal bin for
+clusters -- times ``min(1, r_S / d)``: the mean misrepresents a non-uniform sender only as far
+as F varies across it, and ``|int (F - F_mean)(B - B_mean)| <= max|F - F_mean| A MAD``):
 
     e = rho_R A_R [ B_S (dF vis + F0 u_vis) + F dB_S / 2 ]
 

@@ -36,7 +36,7 @@ from .importance import element_importance, sensor_weights
 from .links import STRATA, LinkSet, evaluate_links, link_visibility
 from .mesh import SolverMesh, build_solver_mesh
 from .oracle import CONFIRM_RAYS, link_error_parts, select_largest
-from .transport import N_BINS, bin_minmax, bin_pull_matrix, cluster_pull_matrix
+from .transport import N_BINS, bin_pull_matrix, cluster_pull_matrix
 
 __all__ = ["solve_indirect", "RadiositySolution", "SolveStats", "QUALITY"]
 
@@ -343,17 +343,18 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
             return x - rho_l * gathered(x)
 
         b = rho_l * Ed[leaves]
-        # GMRES minimises the area-weighted residual: the error estimate weighs leaves by area,
-        # and an unweighted residual is dominated by tiny leaves under a light's hot spot (a
-        # light 1 cm from a ceiling refined without end: 1.95 M elements, estimate 3.4)
-        op = LinearOperator((len(leaves), len(leaves)), matvec=lambda v: area_l * matvec(v),
+        # GMRES minimises the residual in the area inner product (sum A r^2, which bounds the
+        # estimate's sum A |r|): unweighted, it is dominated by tiny leaves under a light's hot
+        # spot (a light 1 cm from a ceiling refined without end: 1.95 M elements, estimate 3.4)
+        w_res = np.sqrt(area_l)
+        op = LinearOperator((len(leaves), len(leaves)), matvec=lambda v: w_res * matvec(v),
                             dtype=float)
         if x_prev is None:
             x0 = b.copy()
         else:
             x0 = x_prev
         count = [0]
-        x, info = gmres(op, area_l * b, x0=x0, rtol=gm_rtol, atol=0.0,
+        x, info = gmres(op, w_res * b, x0=x0, rtol=gm_rtol, atol=0.0,
                         restart=60, maxiter=50, callback=lambda _r: count.__setitem__(0, count[0] + 1),
                         callback_type="pr_norm")
         stats.iterations += count[0]
@@ -368,12 +369,15 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
         norm = float((rho_l * area_l * H_leaf).sum())
         el = links.send >= 0
         B_bin = C_bin @ B_elem[:nroot]
-        bin_lo = bin_minmax(C_bin, Bmin_e[:nroot])[0]
-        bin_hi = bin_minmax(C_bin, Bmax_e[:nroot])[1]
+        # sender non-uniformity: the mean absolute deviation of B over the sender (Hoelder:
+        # |int (F - F_mean)(B - B_mean)| <= max|F - F_mean| * A * MAD), twice it as dB
+        mad_e = _mad(tree.pull_m, x, B_elem)
+        cb = C_bin.tocoo()
+        mad_b = np.bincount(cb.row, cb.data * (np.abs(B_elem[cb.col] - B_bin[cb.row])
+                                               + mad_e[cb.col]), minlength=C_bin.shape[0])
         F0c = np.where(links.F0 > 0, links.F0, 1.0)
         Bs = np.where(el, B_elem[np.where(el, links.send, 0)], (links.tw @ B_bin) / F0c)
-        dBs = np.where(el, (Bmax_e - Bmin_e)[np.where(el, links.send, 0)],
-                       (links.tw @ (bin_hi - bin_lo)) / F0c)
+        dBs = 2.0 * np.where(el, mad_e[np.where(el, links.send, 0)], (links.tw @ mad_b) / F0c)
         # relative variation of F across the sender, ~ r_S / d: a non-uniform sender is only
         # misrepresented by its mean as far as F varies over it
         s_rad = np.where(el, elem.radius[np.where(el, links.send, 0)],
@@ -562,6 +566,14 @@ def _probe_roots(elem: Elements, direct, Ed: np.ndarray, dEd: np.ndarray) -> Non
     if not np.all(np.isfinite(e)) or (e < 0).any():
         raise ValueError("direct illuminance callable returned negative or non-finite lux")
     dEd[:k] = np.maximum(dEd[:k], 2.0 * np.abs(e.mean(1) - Ed[:k]))
+
+
+def _mad(pull_m, x: np.ndarray, B_elem: np.ndarray) -> np.ndarray:
+    """Mean absolute deviation (n_elem,) of the leaf exitances ``x`` over each element's leaves
+    (area-weighted, as ``pull_m``), about the element's mean ``B_elem``."""
+    pm = pull_m.tocoo()
+    return np.bincount(pm.row, pm.data * np.abs(x[pm.col] - B_elem[pm.row]),
+                       minlength=pull_m.shape[0])
 
 
 def _normalise(gather, gather_t, area, enclosed, sweeps: int = 8):
