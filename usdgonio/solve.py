@@ -473,7 +473,7 @@ def instancer_illuminance(stage, geometry, lights: list, occluders) -> dict[str,
 
 # ------------------------------------------------------------------------------- indirect
 #: Barnes-Hut opening angle of the exact final gather at sensors (smaller = more exact).
-SENSOR_THETA = 0.1
+SENSOR_THETA = 0.3
 
 
 def compute_indirect(bake, records, lights: list, geometry, occluders,
@@ -529,8 +529,8 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
                                                       spacing=k)
     for j, s in enumerate(sensor_sets):
         if len(s):
-            # sensors are few: open clusters further than for texels (theta 0.3 read the Slater
-            # grid's indirect 1.8 % low against Radiance; 0.1 is within 0.7 %)
+            # the gather resolves each traced sender's light down to r < 0.1 d (gather.py), so
+            # theta only sets how finely visibility is traced: 0.3 agrees with 0.05 to 0.01 %
             sensors[j] = np.asarray(solution.gather(s.points, s.normals, theta=SENSOR_THETA),
                                     float)
     if progress:

@@ -1,16 +1,28 @@
 """Final gather: indirect illuminance at arbitrary points (texels, sensors) from the hierarchy.
 
 Each query point ``x`` (normal ``n``) is its own zero-size receiver. It walks the cluster tree and
-the element quadtrees (Barnes-Hut: a node is used whole when ``radius < theta * distance``,
-otherwise opened; element leaves are always used) and sums ``F(x -> sender) * V * B_sender``:
+the element quadtrees (Barnes-Hut: a sender is *traced* whole when ``radius < theta * distance``,
+otherwise opened; element leaves are always used) and sums, over the accepted senders,
+``E(x <- sender) * V``: the unoccluded irradiance the sender delivers times its visible share.
 
-* **Smooth.** ``F`` is the exact point-to-triangle form factor for element senders (a continuous
-  function of ``x``), so the result does not jump at the receiving surface's element borders --
-  the receiver's own discretisation is never used.
+* **Unbiased transfer.** ``E`` is not the sender's one-point form factor times its mean exitance:
+  both read low (a cluster's mean counts bright patches facing away -- a lit floor patch beside a
+  dim wall -- and its one-point estimate misses the kernel's convexity; a split element's mean
+  misses that its nearer part is usually the brighter one). ``E`` sums the sender's parts down to
+  ``radius < FF_THETA * distance`` (0.1): sub-clusters as points with exitance-weighted
+  projected-area bins, elements by the exact contour integral or a degree-2 rule weighted with
+  their children's exitances (:func:`_sender_sum`). That costs form factors, not rays: at
+  ``theta`` 0.3 the Slater room read -1.7 % (sensors) and -0.9 % (texels) of its indirect light
+  low against ``theta`` 0.05 this way, now -0.01 % and -0.1 %.
+* **Smooth.** Form factors are continuous functions of ``x``, so the result does not jump at the
+  receiving surface's element borders -- the receiver's own discretisation is never used.
 * **No leaks.** Visibility is traced from ``x`` itself (rays to stratified points on each sender,
-  weighted by the point kernel ``cos cos / r^2``), so a point behind a thin wall or next to a
-  T-junction only sees what it really sees; senders behind ``x``'s tangent plane, or facing away,
-  contribute nothing. Partly visible senders are opened and traced again (``vis_refine`` times).
+  weighted by the point kernel ``cos cos / r^2`` and by the exitance under each point, so it is the
+  visible share of the light), so a point behind a thin wall or next to a T-junction only sees
+  what it really sees; senders behind ``x``'s tangent plane, or facing away, contribute nothing.
+  Partly visible senders are opened and traced again (``vis_refine`` times); a sender all of whose
+  rays are blocked is re-tested with 4x the rays first (half hidden behind a block, it can hide
+  its visible half from a few rays: believed dark, a ceiling read 10 % low).
 * **Deterministic.** The ray pattern on a sender is fixed (no random rotation), so neighbouring
   texels see the same samples and shadows of indirect light come out coherent, not noisy.
 
@@ -39,11 +51,10 @@ from __future__ import annotations
 import numpy as np
 
 from .formfactor import point_triangle
-from .links import CLUSTER_DEPTH, STRATA, _cluster_point_ff, _descendants
+from .cluster import normal_bins
+from .links import STRATA
 
 __all__ = ["gather", "gather_texels", "texel_spacing", "TEXEL_SPACING_FRACTION"]
-
-_CORNERS = np.array([[i, j, l] for i in (0, 1) for j in (0, 1) for l in (0, 1)], float)
 
 
 def _open(sol, pi, code):
@@ -66,8 +77,23 @@ def _open(sol, pi, code):
     return np.concatenate(out_p), np.concatenate(out_c)
 
 
+def _plane_extent(tree, node, x, n):
+    """Lowest and highest height [m] of the boxes of ``node`` (k,) above the planes (x, n) (k, 3):
+    the box's support function, ``n . (centre - x) -+ |n| . half-extent``."""
+    half = 0.5 * (tree.hi[node] - tree.lo[node])
+    s = np.einsum("kc,kc->k", tree.center[node] - x, n)
+    e = np.einsum("kc,kc->k", half, np.abs(n))
+    return s - e, s + e
+
+
 def _traverse(sol, x, n, pi, code, theta):
-    """Barnes-Hut walk from (point, sender) pairs; returns accepted (point, sender) pairs."""
+    """Barnes-Hut walk from (point, sender) pairs; returns accepted (point, sender) pairs.
+
+    A cluster is dropped when its box lies wholly behind the point's tangent plane, accepted
+    whole when ``radius < theta * distance`` (and the point is outside it), else opened; an
+    element is dropped when it faces away or lies wholly behind the plane, accepted when it is a
+    leaf or ``radius < theta * distance``, else opened.
+    """
     tree, elem = sol.clusters, sol.elements
     acc_p, acc_c = [], []
     while len(pi):
@@ -77,11 +103,10 @@ def _traverse(sol, x, n, pi, code, theta):
         if cl.any():
             ic = np.flatnonzero(cl)
             node = -1 - code[ic]
-            lo, hi = tree.lo[node], tree.hi[node]
-            cor = lo[:, None] + _CORNERS[None] * (hi - lo)[:, None]
-            h = np.einsum("kvc,kc->kv", cor - x[pi[ic]][:, None], n[pi[ic]]).max(1)
+            xp = x[pi[ic]]
+            _, h = _plane_extent(tree, node, xp, n[pi[ic]])
             front = h > 0
-            dist = np.linalg.norm(tree.center[node] - x[pi[ic]], axis=1)
+            dist = np.linalg.norm(tree.center[node] - xp, axis=1)
             a = front & (tree.radius[node] < theta * dist) & (dist > tree.radius[node])
             keep[ic] = front
             accept[ic] = a
@@ -106,56 +131,332 @@ def _traverse(sol, x, n, pi, code, theta):
     return np.concatenate(acc_p), np.concatenate(acc_c)
 
 
-def _form_factors(sol, x, n, pi, code):
+#: Light of an accepted sender (:func:`_irradiance`) is summed over its parts, opened down to
+#: ``radius < FF_THETA * distance`` (half that for a cluster straddling the point's tangent plane,
+#: where the one-point estimate is only first-order accurate); visibility stays one ray set per
+#: accepted sender, so this costs form factors only. Taken whole, a sender reads low three ways:
+#: a cluster's mean exitance counts its bright patches facing away as facing the point (fixed by
+#: exitance-weighted bins, :func:`_node_bins`: -1.3 % of the Slater room's sensor indirect light
+#: at theta 0.3), its one-point estimate misses the convexity of the kernel ``cos cos / r^2``
+#: over a surface seen obliquely (O((r / d)^2): -0.3 %), and a split element's mean exitance
+#: misses that its part nearer the point is usually the brighter one (-0.6 % in a room lit from
+#: 5 cm under the ceiling). At 0.1 what remains is below 0.15 %.
+FF_THETA = 0.1
+
+#: Split elements up to ``radius < RULE_RATIO * distance`` are summed by :func:`_three_point`
+#: with their corner children's exitances (no further opening).
+RULE_RATIO = 0.3
+
+
+def _sorted_bins(v):
+    """Bins (m, N_BINS, 3) -> (float32 copy with each node's non-zero bins first, their count
+    (m,)): a node seen from a point is evaluated over its occupied bins only (axis-aligned
+    geometry occupies one bin per face direction)."""
+    occ = np.abs(v).sum(2) > 0
+    order = np.argsort(~occ, axis=1, kind="stable")
+    out = np.take_along_axis(np.asarray(v, np.float32), order[:, :, None], 1)
+    return out, occ.sum(1).astype(np.int64)
+
+
+def _node_bins(sol, weighted):
+    """Projected-area bins of every cluster node in :func:`_sorted_bins` form: ``sum_k A_k n_k``
+    per normal bin [m^2], or with ``weighted`` the exitance-weighted ``sum_k B_k A_k n_k`` [lm],
+    so that ``sum_b max(0, V_b . d) / pi`` is the intensity [cd] the node's patches really send
+    toward ``d`` -- not the node's mean exitance times its projected area, which counts bright
+    patches facing away (a lit ceiling beside a dim wall, the far side of a partition) as if they
+    faced ``d``. Cached on ``sol`` (the weighted form recomputed if ``sol.B_elem`` is replaced)."""
+    tree = sol.clusters
+    key = "_gather_wbins" if weighted else "_gather_bins"
+    cache = getattr(sol, key, None)
+    tag = sol.B_elem if weighted else tree
+    if cache is not None and cache[0] is tag:
+        return cache[1]
+    if weighted:
+        elem = sol.elements
+        leaf = np.flatnonzero(tree.left < 0)
+        lp = tree.patch[leaf]
+        v = np.zeros((tree.n_nodes,) + tree.bins.shape[1:])
+        v[leaf, normal_bins(elem.normal[lp])] = elem.normal[lp] * (
+            elem.area[lp] * np.asarray(sol.B_elem)[lp])[:, None]
+        for ids in reversed(tree.levels):
+            inn = ids[tree.left[ids] >= 0]
+            if len(inn):
+                v[inn] = v[tree.left[inn]] + v[tree.right[inn]]
+    else:
+        v = tree.bins
+    out = _sorted_bins(v)
+    try:
+        setattr(sol, key, (tag, out))
+    except AttributeError:  # a read-only view: no cache
+        pass
+    return out
+
+
+def _packed(sol):
+    """Per-node and per-element geometry packed into one float row each, so one fancy index
+    fetches all a test needs (cached on ``sol``). Nodes (m, 10): box centre (3), box half-extent
+    (3), area centroid (3), radius. Elements (n, 17): vertices (9), normal (3), centroid (3),
+    radius, area [m, m^2]."""
     tree, elem = sol.clusters, sol.elements
-    F = np.zeros(len(pi))
-    el = code >= 0
-    if el.any():
-        F[el] = point_triangle(x[pi[el]], n[pi[el]], elem.verts[code[el]])
-    if (~el).any():
-        ic = np.flatnonzero(~el)
-        desc = _descendants(tree, -1 - code[ic], CLUSTER_DEPTH)
-        for j in range(desc.shape[1]):
-            ok = np.flatnonzero(desc[:, j] >= 0)
-            if len(ok):
-                F[ic[ok]] += _cluster_point_ff(tree, desc[ok, j], x[pi[ic[ok]]], n[pi[ic[ok]]])
-    return F
+    cache = getattr(sol, "_gather_packed", None)
+    if cache is not None and cache[0] is tree and cache[1] == elem.n:
+        return cache[2], cache[3]
+    NP = np.concatenate([tree.center, 0.5 * (tree.hi - tree.lo), tree.centroid,
+                         tree.radius[:, None]], 1)
+    EP = np.concatenate([elem.verts.reshape(-1, 9), elem.normal, elem.centroid,
+                         elem.radius[:, None], elem.area[:, None]], 1)
+    try:
+        sol._gather_packed = (tree, elem.n, NP, EP)
+    except AttributeError:
+        pass
+    return NP, EP
 
 
-def _visibility(sol, x, n, pi, code, n_rays):
+def _dot(a, b):
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+
+
+def _three_point(g, x, n, B=None):
+    """Point-to-element transfer (k,) by the degree-2 rule on the sender: three points at
+    barycentrics (2/3, 1/6, 1/6) -- the centroids of the element's three corner children -- each
+    ``cos_r cos_s A / (3 pi r^2)``; ``g`` (k, 17) packed element rows (:func:`_packed`). Optional
+    ``B`` (k, 3) weights each point (a child's exitance: the rule then follows a linear exitance
+    gradient). For elements wholly in front of ``x`` with ``radius < 0.1 distance`` its
+    form-factor error against the exact integral is below 1e-3 (mean 1e-6), at 0.3 below 4e-3
+    (mean 5e-6)."""
+    v0, v1, v2, m = g[:, 0:3], g[:, 3:6], g[:, 6:9], g[:, 9:12]
+    c = (v0 + v1 + v2) / 6.0 - x
+    out = 0.0
+    for q, vq in enumerate((v0, v1, v2)):
+        d = c + 0.5 * vq                                        # the rule's q-th point - x
+        r2 = _dot(d, d)
+        k = np.maximum(0.0, _dot(d, n)) * np.maximum(0.0, -_dot(d, m)) / (r2 * r2)
+        out = out + (k if B is None else k * B[:, q])
+    return out * g[:, 16] / (3.0 * np.pi)
+
+
+def _point_triangle_clear(g, x, n):
+    """Exact point-to-triangle form factor (k,) for triangles wholly above the point's tangent
+    plane and facing it (``g`` packed rows, :func:`_packed`): Lambert's contour integral
+    ``|sum_edges angle_k n . (u_a x u_b) / |u_a x u_b|| / (2 pi)`` -- the formula of
+    :func:`~radiosity.hr.formfactor.point_triangle` without its horizon clipping."""
+    u = []
+    for j in range(3):
+        r = g[:, 3 * j:3 * j + 3] - x
+        u.append(r / np.sqrt(_dot(r, r))[:, None])
+    total = 0.0
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        c = np.cross(u[a], u[b])
+        sn = np.sqrt(_dot(c, c))
+        total = total + np.arctan2(sn, _dot(u[a], u[b])) * _dot(n, c) / np.maximum(sn, 1e-300)
+    return np.minimum(np.abs(total) / (2.0 * np.pi), 1.0)
+
+
+def _sender_sum(sol, x, n, pi, code, weighted):
+    """Unoccluded form factor (``weighted=False``, dimensionless) or irradiance per unit
+    visibility (``weighted=True``, [lux]) of whole senders ``code`` (k,) (clusters ``< 0``,
+    elements ``>= 0``) seen from points ``x[pi]`` facing ``n[pi]`` (:data:`FF_THETA`).
+
+    Clusters are opened down to sub-clusters with ``radius < FF_THETA * distance`` (half that
+    when the node's box straddles the tangent plane), each one point ``cos_r P(-w) / (pi r^2)``
+    with ``P`` from :func:`_node_bins`; their patches (tree leaves) become elements. Leaf
+    elements use the degree-2 rule :func:`_three_point` when smaller than ``FF_THETA`` times
+    their distance and wholly above the tangent plane, else the exact horizon-clipped
+    :func:`~radiosity.hr.formfactor.point_triangle`. Without ``weighted`` a split element is
+    exact whole too; with it, its exitance is not uniform: up to ``RULE_RATIO`` (and wholly above
+    the plane) the rule weights its three points with its corner children's exitances (shifted
+    to the element's mean), else it is opened.
+    """
+    tree, elem = sol.clusters, sol.elements
+    bins, nnz = _node_bins(sol, weighted)
+    NP, EP = _packed(sol)
+    XN = np.concatenate([x, n, _dot(x, n)[:, None]], 1)          # point, normal, x . n
+    B = np.asarray(sol.B_elem) if weighted else None
+    child = elem.child
+    out = np.zeros(len(code))
+    own = np.arange(len(code))
+    cur = np.asarray(code, np.int64)
+    p = np.asarray(pi, np.int64)
+    while len(cur):
+        nxt_c, nxt_p, nxt_o = [], [], []
+        cl = cur < 0
+        ic = np.flatnonzero(cl)
+        if len(ic):
+            node, pc, oc = -1 - cur[ic], p[ic], own[ic]
+            g, xn = NP[node], XN[pc]
+            xp, nq = xn[:, :3], xn[:, 3:6]
+            sc = _dot(g[:, 0:3], nq) - xn[:, 6]
+            ex = _dot(g[:, 3:6], np.abs(nq))
+            front = sc + ex > 0
+            straddle = sc - ex < 0
+            d = g[:, 6:9] - xp
+            r2 = _dot(d, d)
+            dist = np.sqrt(r2)
+            leaf = tree.left[node] < 0
+            small = g[:, 9] < np.where(straddle, 0.5 * FF_THETA, FF_THETA) * dist
+            pt = np.flatnonzero(front & small & ~leaf)         # one point per small node
+            if len(pt):
+                w = d[pt] / dist[pt, None]
+                cr = np.maximum(0.0, _dot(nq[pt], w))
+                nb = node[pt]
+                kb = int(nnz[nb].max())
+                P = np.maximum(0.0, np.einsum("kbc,kc->kb", bins[nb, :kb], -w)).sum(1)
+                out += np.bincount(oc[pt], cr * P / (np.pi * r2[pt]), len(out))
+            lf = np.flatnonzero(front & leaf)                  # patches: elements
+            nxt_c.append(tree.patch[node[lf]])
+            nxt_p.append(pc[lf])
+            nxt_o.append(oc[lf])
+            op = np.flatnonzero(front & ~leaf & ~small)
+            for kid in (tree.left, tree.right):
+                nxt_c.append(-1 - kid[node[op]])
+                nxt_p.append(pc[op])
+                nxt_o.append(oc[op])
+        ie = np.flatnonzero(~cl)
+        if len(ie):
+            e, pe, oe = cur[ie], p[ie], own[ie]
+            g, xn = EP[e], XN[pe]
+            xp, nq = xn[:, :3], xn[:, 3:6]
+            h0, h1, h2 = (_dot(g[:, 3 * j:3 * j + 3], nq) - xn[:, 6] for j in range(3))
+            live = (_dot(g[:, 9:12], xp - g[:, 0:3]) > 0) & (
+                np.maximum(np.maximum(h0, h1), h2) > 0)
+            clear = live & (np.minimum(np.minimum(h0, h1), h2) > 0)   # wholly above the plane
+            dc = g[:, 12:15] - xp
+            rd2 = g[:, 15] ** 2 / _dot(dc, dc)                  # (radius / distance)^2
+            leaf = child[e] < 0
+            near = rd2 >= FF_THETA ** 2
+            if weighted:
+                ch = np.flatnonzero(~leaf & clear & (rd2 < RULE_RATIO ** 2))
+                op = np.flatnonzero(~leaf & live & ~(clear & (rd2 < RULE_RATIO ** 2)))
+                if len(ch):
+                    # corner children's exitances, shifted to keep the element's mean: the
+                    # rule then only adds how F and B co-vary over the element
+                    Bq = B[child[e[ch]][:, None] + np.arange(3)]
+                    Bq = Bq + (B[e[ch]] - Bq.mean(1))[:, None]
+                    out += np.bincount(oe[ch], _three_point(g[ch], xp[ch], nq[ch], Bq), len(out))
+                done = leaf
+            else:
+                op = e[:0]
+                done = np.ones(len(e), bool)
+            # small and clear: the rule; near and clear: the exact integral; straddling: clipped
+            for kind, sel in ((0, done & clear & ~near), (1, done & clear & near),
+                              (2, done & live & ~clear)):
+                idx = np.flatnonzero(sel)
+                if not len(idx):
+                    continue
+                if kind == 0:
+                    fe = _three_point(g[idx], xp[idx], nq[idx])
+                elif kind == 1:
+                    fe = _point_triangle_clear(g[idx], xp[idx], nq[idx])
+                else:
+                    fe = point_triangle(xp[idx], nq[idx], g[idx, :9].reshape(-1, 3, 3))
+                out += np.bincount(oe[idx], fe * B[e[idx]] if weighted else fe, len(out))
+            if len(op):
+                nxt_c.append((child[e[op]][:, None] + np.arange(4)).reshape(-1))
+                nxt_p.append(np.repeat(pe[op], 4))
+                nxt_o.append(np.repeat(oe[op], 4))
+        if not nxt_c:
+            break
+        cur = np.concatenate(nxt_c)
+        p = np.concatenate(nxt_p)
+        own = np.concatenate(nxt_o)
+    return out
+
+
+def _form_factors(sol, x, n, pi, code):
+    """Unoccluded point form factors (dimensionless) of (point, sender) pairs: exact
+    point-to-triangle for elements, :func:`_sender_sum` for clusters. Needs no exitance."""
+    return _sender_sum(sol, x, n, pi, code, weighted=False)
+
+
+def _irradiance(sol, x, n, pi, code):
+    """Unoccluded irradiance [lux] each (point, sender) pair delivers, every part of the sender
+    with its own exitance (:func:`_sender_sum`)."""
+    return _sender_sum(sol, x, n, pi, code, weighted=True)
+
+
+def _leaf_exitance(sol, e, uv):
+    """Exitance [lm/m^2] of the leaf element under each sample point: ``e`` (K,) elements,
+    ``uv`` (K, 2) the point's coordinates as :meth:`Elements.sample_points` reads them (folded
+    into the triangle). Walks each point down its element's quadtree by barycentrics."""
+    elem = sol.elements
+    a, b = uv[:, 0], uv[:, 1]
+    f = a + b > 1
+    l1, l2 = np.where(f, 1 - a, a), np.where(f, 1 - b, b)
+    l0 = 1.0 - l1 - l2
+    e = np.asarray(e, np.int64).copy()
+    live = np.flatnonzero(elem.child[e] >= 0)
+    while len(live):
+        L0, L1, L2 = l0[live], l1[live], l2[live]
+        # midpoint split: corner children 0, 1, 2 where that barycentric exceeds 1/2, else the
+        # middle child 3 (vertices m01, m12, m20); barycentrics in the child
+        k = np.where(L0 > 0.5, 0, np.where(L1 > 0.5, 1, np.where(L2 > 0.5, 2, 3)))
+        n0 = np.choose(k, [2 * L0 - 1, 2 * L0, 2 * L0, 1 - 2 * L2])
+        n1 = np.choose(k, [2 * L1, 2 * L1 - 1, 2 * L1, 1 - 2 * L0])
+        l0[live], l1[live], l2[live] = n0, n1, 1.0 - n0 - n1
+        e[live] = elem.child[e[live]] + k
+        live = live[elem.child[e[live]] >= 0]
+    return np.asarray(sol.B_elem)[e]
+
+
+def _visibility(sol, x, n, pi, code, n_rays, weighted=False):
+    """Visible fraction (k,) of (point, sender) pairs: ``n_rays`` segments from the point to a
+    fixed stratified pattern of points on the sender, weighted by ``cos cos / r^2`` -- and with
+    ``weighted`` also by the exitance of the leaf element under each sample point, so that it is
+    the visible share of the *light* (a bright block top seen past a dim floor), matching
+    :func:`_irradiance` -- an unweighted fraction where every weight is 0. The pattern depends on
+    the sender only, so it is built once per distinct sender; segments of weight 0 are not
+    traced."""
     tree, elem = sol.clusters, sol.elements
     k = len(pi)
     base = STRATA[n_rays]
-    uv = np.broadcast_to(base[None], (k, n_rays, 2))
-    q = np.zeros((k, n_rays, 3))
-    nq = np.zeros((k, n_rays, 3))
-    el = code >= 0
-    if el.any():
-        q[el] = elem.sample_points(code[el], uv[el])
-        nq[el] = elem.normal[code[el]][:, None]
-    if (~el).any():
-        u = np.broadcast_to(((base[:, 0] * 0.618034 + base[:, 1]) % 1.0)[None], (int((~el).sum()), n_rays))
-        qq, nn, _ = tree.sample(-1 - code[~el], u, uv[~el])
-        q[~el] = qq
-        nq[~el] = nn
-    p = np.broadcast_to(x[pi][:, None], q.shape)
-    npp = np.broadcast_to(n[pi][:, None], q.shape)
-    d = q - p
+    # sample pattern per distinct sender (sorted codes: clusters first, then elements)
+    uniq, inv = np.unique(code, return_inverse=True)
+    nc = int(np.searchsorted(uniq, 0))
+    Q = np.empty((len(uniq), n_rays, 3))
+    NQ = np.empty((len(uniq), n_rays, 3))
+    BQ = np.ones((len(uniq), n_rays)) if weighted else None
+    uv = np.broadcast_to(base[None], (len(uniq), n_rays, 2))
+    if nc:
+        u = np.broadcast_to(((base[:, 0] * 0.618034 + base[:, 1]) % 1.0)[None], (nc, n_rays))
+        Q[:nc], NQ[:nc], pid = tree.sample(-1 - uniq[:nc], u, uv[:nc])
+        if weighted:
+            BQ[:nc] = _leaf_exitance(sol, pid.reshape(-1), uv[:nc].reshape(-1, 2)).reshape(nc, n_rays)
+    if nc < len(uniq):
+        ue = uniq[nc:]
+        Q[nc:] = elem.sample_points(ue, uv[nc:])
+        NQ[nc:] = elem.normal[ue][:, None]
+        if weighted:
+            BQ[nc:] = _leaf_exitance(sol, np.repeat(ue, n_rays), uv[nc:].reshape(-1, 2)).reshape(-1, n_rays)
+    q, nq = Q[inv], NQ[inv]
+    xp = x[pi]
+    npp = n[pi]
+    d = q - xp[:, None]
     r2 = np.maximum(np.einsum("lsc,lsc->ls", d, d), 1e-300)
-    w = (np.maximum(0.0, np.einsum("lsc,lsc->ls", npp, d))
+    w = (np.maximum(0.0, np.einsum("lc,lsc->ls", npp, d))
          * np.maximum(0.0, -np.einsum("lsc,lsc->ls", nq, d)) / (r2 * r2))
-    blocked = sol.occluders.occluded(p.reshape(-1, 3), q.reshape(-1, 3), npp.reshape(-1, 3),
-                                     nq.reshape(-1, 3)).reshape(k, n_rays)
+    if weighted:
+        w = w * BQ[inv]
     ws = w.sum(1)
+    trace = (w > 0) | (ws <= 0)[:, None]
+    if trace.all():
+        blocked = sol.occluders.occluded(np.repeat(xp, n_rays, 0), q.reshape(-1, 3),
+                                         np.repeat(npp, n_rays, 0), nq.reshape(-1, 3))
+        blocked = blocked.reshape(k, n_rays)
+    else:
+        li, si = np.nonzero(trace)
+        blocked = np.zeros((k, n_rays), bool)
+        blocked[li, si] = sol.occluders.occluded(xp[li], q[li, si], npp[li], nq[li, si])
     return np.where(ws > 0, (w * ~blocked).sum(1) / np.where(ws > 0, ws, 1.0), (~blocked).mean(1))
 
 
 def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_rays: int = 8,
-           vis_refine: int = 2, chunk: int = 1024) -> np.ndarray:
+           vis_refine: int = 2, chunk: int = 256) -> np.ndarray:
     """Indirect illuminance [lux] at ``points`` (k, 3) [m] with unit ``normals`` (k, 3).
 
-    ``theta``: opening ratio; ``n_rays``: shadow rays per sender (1, 2, 4, 8 or 16);
-    ``vis_refine``: how many times partly visible senders are opened and traced again.
+    ``theta``: opening ratio (of what is traced as one sender; form factors are resolved finer,
+    :data:`FF_THETA`); ``n_rays``: shadow rays per sender (1, 2, 4, 8 or 16; a sender all of
+    whose rays are blocked is re-tested with ``max(16, 4 n_rays)``); ``vis_refine``: how many
+    times partly visible senders are opened and traced again. ``chunk``: points per batch.
     """
     x_all = np.asarray(points, float).reshape(-1, 3)
     n_all = np.asarray(normals, float).reshape(-1, 3)
@@ -171,6 +472,7 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
         raise ValueError(f"gather: n_rays must be one of {sorted(STRATA)}")
     tree = sol.clusters
     root_code = tree.patch[0] if tree.left[0] < 0 else -1
+    retest = min(m for m in STRATA if m >= max(16, 4 * n_rays))
     out = np.zeros(len(x_all))
     for s in range(0, len(x_all), chunk):
         x = x_all[s:s + chunk]
@@ -182,17 +484,20 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
             pi, code = _traverse(sol, x, n, pi, code, theta)
             if not len(pi):
                 break
-            F = _form_factors(sol, x, n, pi, code)
-            live = F > 0
-            pi, code, F = pi[live], code[live], F[live]
+            E = _irradiance(sol, x, n, pi, code)
+            live = E > 0
+            pi, code, E = pi[live], code[live], E[live]
             vis = np.ones(len(pi))
             if sol.occluders is not None and len(pi):
-                vis = _visibility(sol, x, n, pi, code, n_rays)
-            B = np.where(code >= 0, sol.B_elem[np.maximum(code, 0)],
-                         sol.B_node[np.maximum(-1 - code, 0)])
+                vis = _visibility(sol, x, n, pi, code, n_rays, weighted=True)
+                # all rays blocked is the least certain verdict (a sender half hidden behind a
+                # block can hide its visible half from a few rays): re-test with more rays
+                z = np.flatnonzero(vis <= 0)
+                if len(z):
+                    vis[z] = _visibility(sol, x, n, pi[z], code[z], retest, weighted=True)
             openable = (code < 0) | (sol.elements.child[np.maximum(code, 0)] >= 0)
             redo = (vis > 0) & (vis < 1) & openable & (rnd < vis_refine)
-            np.add.at(H, pi[~redo], (F * vis * B)[~redo])
+            H += np.bincount(pi[~redo], (E * vis)[~redo], len(x))
             pi, code = _open(sol, pi[redo], code[redo])
         out[s:s + chunk] = H
     return out

@@ -1,0 +1,231 @@
+"""Final gather (radiosity.hr.gather) against independent references: the brute-force sum over
+every leaf element (exact form factors, the solved exitances), the closure identity of a closed
+enclosure, and a near-exact gather (theta -> 0, more rays) past an occluding block.
+
+The scene is the Slater room in small: a closed 4 x 3 x 2.8 m box (floor 0.2, walls 0.3, ceiling
+0.7) lit by four downlights 5 cm under the ceiling, so exitance varies strongly between and
+within surfaces -- the case where a sender cluster's mean exitance (area-weighted over patches
+facing every way) and its one-point form factor both read low.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from radiosity.hr import SolverMesh, solve_indirect
+from radiosity.hr.formfactor import point_triangle, subdivide_triangles, QUAD_BARY
+from radiosity.hr.gather import (_leaf_exitance, _packed, _point_triangle_clear, _three_point,
+                                 gather)
+
+from helpers import rect_grid  # noqa: E402
+
+
+def room(L, W, H, per_m, rho=(0.2, 0.7, 0.3)):
+    """Inward-facing closed box [m]; ``per_m`` grid cells per metre; rho floor, ceiling, walls."""
+    X, Y, Z = np.eye(3) * [L, W, H]
+    o = np.zeros(3)
+    nx, ny, nz = (max(1, int(round(per_m * s))) for s in (L, W, H))
+    faces = [(rect_grid(o, X, Y, nx, ny), rho[0]), (rect_grid(o + Z, Y, X, ny, nx), rho[1]),
+             (rect_grid(o, Z, X, nz, nx), rho[2]), (rect_grid(o + Y, X, Z, nx, nz), rho[2]),
+             (rect_grid(o, Y, Z, ny, nz), rho[2]), (rect_grid(o + X, Z, Y, nz, ny), rho[2])]
+    return (np.concatenate([f for f, _ in faces]),
+            np.concatenate([np.full(len(f), r) for f, r in faces]))
+
+
+def downlights(pos, I0, occluders=None):
+    """Point sources of ``I0 cos(g)`` cd below the horizon (g from nadir), dark above [lux]."""
+    pos = np.asarray(pos, float)
+
+    def direct(p, n):
+        e = np.zeros(len(p))
+        for q in pos:
+            d = p - q
+            r = np.linalg.norm(d, axis=1)
+            ei = I0 * np.maximum(0.0, -d[:, 2] / r) * np.maximum(0.0, -(n * d).sum(1) / r) / r ** 2
+            if occluders is not None:
+                ei = np.where(occluders.occluded(p, np.broadcast_to(q, p.shape), n, None), 0.0, ei)
+            e += ei
+        return e
+
+    return direct
+
+
+def mesh_of(tri, rho):
+    return SolverMesh(tri=tri, rho=rho, material=np.zeros(len(tri), int),
+                      flipped=np.zeros(len(tri), bool), target_length=0.0)
+
+
+LIGHTS = [[x, y, 2.75] for x in (1.0, 3.0) for y in (1.0, 2.0)]
+
+
+@pytest.fixture(scope="module")
+def slater_small():
+    tri, rho = room(4.0, 3.0, 2.8, 1.0)
+    sol = solve_indirect(mesh_of(tri, rho), downlights(LIGHTS, 300.0), None, error_target=0.05,
+                         seed=0)
+    return tri, sol
+
+
+def query_points(tri, rng):
+    """A 7 x 5 sensor grid at 0.75 m facing up, 40 interior points facing anywhere (these see
+    clusters straddling their tangent plane), 60 points on the surfaces."""
+    gx, gy = np.meshgrid(np.linspace(0.3, 3.7, 7), np.linspace(0.3, 2.7, 5))
+    sp = np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, 0.75)], 1)
+    sn = np.tile([0.0, 0.0, 1.0], (len(sp), 1))
+    ip = rng.uniform([0.1, 0.1, 0.1], [3.9, 2.9, 2.7], (40, 3))
+    inn = rng.normal(size=(40, 3))
+    inn /= np.linalg.norm(inn, axis=1)[:, None]
+    ti = rng.integers(0, len(tri), 60)
+    u = rng.random((60, 2))
+    f = u.sum(1) > 1
+    u[f] = 1 - u[f]
+    t = tri[ti]
+    qp = t[:, 0] + u[:, :1] * (t[:, 1] - t[:, 0]) + u[:, 1:] * (t[:, 2] - t[:, 0])
+    qn = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    qn /= np.linalg.norm(qn, axis=1)[:, None]
+    return np.concatenate([sp, ip, qp]), np.concatenate([sn, inn, qn])
+
+
+def brute_force(sol, x, n):
+    """sum over every leaf element of its exact point form factor times its exitance [lux]."""
+    lv = sol.leaves
+    out = np.zeros(len(x))
+    for i in range(len(x)):
+        f = point_triangle(np.broadcast_to(x[i], (len(lv), 3)), np.broadcast_to(n[i], (len(lv), 3)),
+                           sol.elements.verts[lv])
+        out[i] = (f * sol.B_elem[lv]).sum()
+    return out
+
+
+def test_default_theta_matches_the_leaf_sum(slater_small):
+    tri, sol = slater_small
+    x, n = query_points(tri, np.random.default_rng(0))
+    ref = brute_force(sol, x, n)
+    g = gather(sol, x, n)                       # default theta 0.3
+    r = g / ref - 1
+    # what remains is the far-field one-point error of sub-clusters at r/d < FF_THETA = 0.1
+    # (O((r/d)^2) ~ 1e-2 of a node holding a few % of the light), the degree-2 rule's
+    # < 4e-3 on single elements, and the linear exitance model inside split elements: a few
+    # 1e-4 per point. Accepting clusters whole (mean exitance, one point) read -0.5 % mean,
+    # -1.5 % worst here.
+    assert abs(r.mean()) < 1.5e-3
+    assert np.abs(r).max() < 3e-3
+    # and the opening ratio no longer matters for an unoccluded scene
+    g05 = gather(sol, x, n, theta=0.05)
+    assert abs(g.mean() / g05.mean() - 1) < 1.5e-3
+    assert np.abs(g05 / ref - 1).max() < 1e-3
+
+
+def test_closed_box_gathers_all_the_light_that_leaves(slater_small):
+    """Closure: in a closed enclosure every lumen leaving a surface lands on one, so the
+    irradiance integrated over all surfaces equals the total exitance, sum A B -- whatever B the
+    solver found (reciprocity A_j F_ji = A_i F_ij and sum_i F_ji = 1). A test of the gather
+    alone."""
+    tri, sol = slater_small
+    sub = subdivide_triangles(tri, 1)                                    # 4 per root patch
+    pts = np.einsum("qj,kjc->kqc", QUAD_BARY, sub).reshape(-1, 3)        # degree-2 rule
+    nrm = np.cross(sub[:, 1] - sub[:, 0], sub[:, 2] - sub[:, 0])
+    area = 0.5 * np.linalg.norm(nrm, axis=1)
+    nrm = np.repeat(nrm / (2 * area)[:, None], 3, axis=0)
+    g = gather(sol, pts, nrm)
+    received = float((g.reshape(-1, 3).mean(1) * area).sum())
+    lv = sol.leaves
+    sent = float((sol.elements.area[lv] * sol.B_elem[lv]).sum())
+    # quadrature error of the irradiance field (smooth but for the log-type bend at the
+    # creases) is ~1e-3 at this resolution (2e-4 with 16 pieces per patch)
+    assert received == pytest.approx(sent, rel=2e-3)
+
+
+def test_visibility_past_a_block_agrees_with_a_near_exact_gather():
+    """A 1 x 1 x 0.8 m block on the floor under the lights: ceiling and floor points see its
+    bright top and the dark floor behind it within one cluster. A cluster all of whose rays hit
+    the block is re-tested with more rays instead of being believed dark: believed dark, the
+    ceiling read 10 % low on average (15 % at the 95th percentile)."""
+    from radiosity.visibility import Occluders
+
+    tri_r, rho_r = room(4.0, 3.0, 2.7, 2.0)
+    lo, hi = np.array([1.5, 1.0, 0.0]), np.array([2.5, 2.0, 0.8])
+    X, Y, Z = np.eye(3) * (hi - lo)
+    blk = np.concatenate([rect_grid(lo + Z, X, Y, 2, 2), rect_grid(lo, Z, X, 2, 2)[:, [0, 2, 1]],
+                          rect_grid(lo + Y, X, Z, 2, 2)[:, [0, 2, 1]],
+                          rect_grid(lo, Y, Z, 2, 2)[:, [0, 2, 1]],
+                          rect_grid(lo + X, Z, Y, 2, 2)[:, [0, 2, 1]]])
+    tri = np.concatenate([tri_r, blk])
+    rho = np.concatenate([rho_r, np.full(len(blk), 0.5)])
+    pts = tri.reshape(-1, 3)
+    occ = Occluders(pts, np.arange(len(pts)).reshape(-1, 3))
+    light = downlights([[2.0, 1.5, 2.65], [0.8, 0.8, 2.65]], 300.0, occ)
+    sol = solve_indirect(mesh_of(tri, rho), light, occ, error_target=0.1, seed=0)
+    rng = np.random.default_rng(1)
+    k = 150
+    ceil = np.stack([rng.uniform(0.1, 3.9, k), rng.uniform(0.1, 2.9, k), np.full(k, 2.7)], 1)
+    floor = np.stack([rng.uniform(0.1, 3.9, k), rng.uniform(0.1, 2.9, k), np.zeros(k)], 1)
+    floor = floor[~((np.abs(floor[:, 0] - 2.0) < 0.5) & (np.abs(floor[:, 1] - 1.5) < 0.5))]
+    x = np.concatenate([ceil, floor])
+    n = np.concatenate([np.tile([0.0, 0.0, -1.0], (k, 1)), np.tile([0.0, 0.0, 1.0], (len(floor), 1))])
+    ref = gather(sol, x, n, theta=0.03, n_rays=16)
+    g = gather(sol, x, n, theta=0.3, n_rays=4)
+    r = g / ref - 1
+    # 4 stratified rays per accepted sender leave a spread of ~1.5 % (95th percentile) and a
+    # small positive mean (+0.6 % on the ceiling): an all-visible verdict is not re-tested, so a
+    # sender whose hidden part no ray found counts as wholly visible
+    assert abs(g[:k].mean() / ref[:k].mean() - 1) < 0.01
+    assert abs(g[k:].mean() / ref[k:].mean() - 1) < 0.01
+    assert np.percentile(np.abs(r), 95) < 0.025
+
+
+def test_three_point_rule_and_clear_contour_against_point_triangle():
+    rng = np.random.default_rng(4)
+    k = 4000
+    c = rng.normal(size=(k, 3))
+    c[:, 2] = np.abs(c[:, 2]) + 0.2
+    c /= np.linalg.norm(c, axis=1)[:, None]
+    scale = rng.uniform(0.01, 0.15, k)[:, None, None]
+    tri = c[:, None, :] + scale * rng.normal(size=(k, 3, 3))
+    ns = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    back = np.einsum("kc,kc->k", ns, -tri[:, 0]) < 0
+    tri[back] = tri[back][:, [0, 2, 1]]
+    keep = tri[:, :, 2].min(1) > 0                            # wholly above the plane z = 0
+    tri = tri[keep]
+    x = np.zeros((len(tri), 3))
+    n = np.tile([0.0, 0.0, 1.0], (len(tri), 1))
+    from radiosity.hr.elements import Elements
+
+    elem = Elements(tri, np.full(len(tri), 0.5))
+    z = np.zeros((1, 3))
+    view = SimpleNamespace(elements=elem, clusters=SimpleNamespace(center=z, hi=z, lo=z, centroid=z,
+                                                                    radius=np.zeros(1)))
+    _, EP = _packed(view)
+    exact = point_triangle(x, n, tri)
+    np.testing.assert_allclose(_point_triangle_clear(EP, x, n), exact, rtol=1e-9, atol=1e-15)
+    rd = elem.radius / np.linalg.norm(elem.centroid, axis=1)
+    small = rd < 0.1
+    assert small.sum() > 500
+    err = _three_point(EP[small], x[small], n[small]) / exact[small] - 1
+    assert np.abs(err).max() < 1e-3 and abs(err.mean()) < 1e-5
+
+
+def test_leaf_exitance_finds_the_leaf_under_a_point(slater_small):
+    _, sol = slater_small
+    elem = sol.elements
+    rng = np.random.default_rng(2)
+    e = rng.integers(0, elem.n_roots, 300)
+    uv = rng.random((300, 2))
+    p = elem.sample_points(e, uv[:, None])[:, 0]
+    b = _leaf_exitance(sol, e, uv)
+    lv = sol.leaves
+    for i in range(len(e)):
+        cand = lv[elem.root[lv] == e[i]]
+        t = elem.verts[cand]
+        # barycentrics of p in every candidate leaf: exactly one contains it (up to rounding)
+        v0, v1, v2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0], p[i] - t[:, 0]
+        d00, d01, d11 = (v0 * v0).sum(1), (v0 * v1).sum(1), (v1 * v1).sum(1)
+        d20, d21 = (v2 * v0).sum(1), (v2 * v1).sum(1)
+        den = d00 * d11 - d01 * d01
+        bv, bw = (d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den
+        inside = (bv >= -1e-9) & (bw >= -1e-9) & (bv + bw <= 1 + 1e-9)
+        assert inside.any()
+        assert np.any(sol.B_elem[cand[inside]] == b[i])
