@@ -25,7 +25,8 @@ def _solved(tmp_path, camera=True):
     stage_path = make_stage(tmp_path / "s.usda", size=4.0, light=(ies, tuple(LIGHT)),
                             extra=cam if camera else None)
     out = tmp_path / "o.usda"
-    res = run("solve", stage_path, "-o", out, "--texel-size", "0.05", "--quality", "draft", "-q")
+    res = run("solve", stage_path, "-o", out, "--texel-size", "0.05", "--quality", "draft", "-q",
+              "--bounces", "0")
     assert res.exit_code == 0, res.stderr
     return out
 

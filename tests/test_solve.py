@@ -10,6 +10,7 @@ the measured rotational downlight).
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import time
 from pathlib import Path
@@ -42,7 +43,12 @@ TILT=NONE
 
 # ------------------------------------------------------------------------------ helpers
 def run(*args):
-    return CliRunner().invoke(cli, [str(a) for a in args], catch_exceptions=False)
+    """``usdgonio ARGS``; this module checks the direct light against analytic truth, so
+    ``solve`` runs with ``--bounces 0`` unless the test asks otherwise."""
+    args = [str(a) for a in args]
+    if args[:1] == ["solve"] and "--bounces" not in args:
+        args += ["--bounces", "0"]
+    return CliRunner().invoke(cli, args, catch_exceptions=False)
 
 
 def assert_one_line_error(result, *needles):
@@ -548,3 +554,35 @@ def test_progress_bar_one_line_per_phase():
     quiet = io.StringIO()
     PhaseProgress(quiet, enabled=False)("read", 0, 1)
     assert quiet.getvalue() == ""
+
+
+def test_default_solve_adds_indirect_light_and_sensors_only_agrees(tmp_path):
+    """By default ``solve`` adds the interreflected light (every bounce); ``--no-lightmaps``
+    (sensors only, importance-driven) gives the sensors the same values."""
+    src = ROOT / "stages" / "slater_room.usda"
+    full, only = tmp_path / "full.usda", tmp_path / "only.usda"
+    res = CliRunner().invoke(cli, ["solve", str(src), "-o", str(full), "--quality", "draft",
+                                   "-q", "--report", str(tmp_path / "r.json")],
+                             catch_exceptions=False)
+    assert res.exit_code == 0, res.stderr
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["bounces"] == 1 and report["indirect"]["converged"]
+    assert report["indirect"]["error_estimate"] <= 0.05
+    res = CliRunner().invoke(cli, ["solve", str(src), "-o", str(only), "--quality", "draft",
+                                   "-q", "--no-lightmaps"], catch_exceptions=False)
+    assert res.exit_code == 0, res.stderr
+    assert not (tmp_path / "only.lightmaps").exists()
+
+    def grid(path):
+        stage = Usd.Stage.Open(str(path))
+        prim = stage.GetPrimAtPath("/Room/Grid")
+        return [np.asarray(prim.GetAttribute(f"gonio:sensor:illuminance{k}").Get(), float)
+                for k in ("", "Direct", "Indirect")]
+
+    tot, dire, ind = grid(full)
+    tot2, dire2, ind2 = grid(only)
+    assert np.all(ind > 0.02 * tot)
+    np.testing.assert_allclose(tot, dire + ind, rtol=1e-6)
+    np.testing.assert_allclose(dire2, dire, rtol=1e-6)
+    # the importance-driven solve reaches the same target for the sensors it was asked for
+    assert np.abs(ind2 / ind - 1).mean() < 0.02

@@ -82,9 +82,9 @@ class PhaseProgress:
               help="Also write the summary as JSON.")
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Seed of every random choice (same seed, same bytes).")
-@click.option("--bounces", type=click.IntRange(min=0), default=0, show_default=True,
-              help="0 = direct light only; >0 = add interreflected light (hierarchical "
-                   "radiosity to the quality's error target; slow on large stages).")
+@click.option("--bounces", type=click.IntRange(min=0), default=1, show_default=True,
+              help="0 = direct light only; >0 = direct + interreflected light (hierarchical "
+                   "radiosity to the quality's error target, every bounce).")
 @click.option("--error-target", "error_target", type=float, default=None, metavar="E",
               help="Relative error target of the indirect light, e.g. 0.02 (default: the "
                    "quality's: draft 0.05, default 0.02, high 0.005).")
@@ -99,7 +99,8 @@ class PhaseProgress:
 def solve_command(stage: Path, output: Path, texel_size, quality, sensors, sensors_out,
                   report_path, seed, bounces, error_target, lightmaps, max_texels, no_preview,
                   quiet) -> None:
-    """Solve STAGE's direct illuminance: lightmaps (EXR, lux), a baked stage, sensor values."""
+    """Solve STAGE's illuminance (direct + interreflected): lightmaps (EXR, lux), a baked
+    stage, sensor values."""
     from .report import format_report, write_report_json
     from .solve import SolveOptions, solve
 

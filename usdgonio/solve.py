@@ -19,8 +19,10 @@ Units: every engine quantity is in metres, Z-up, world space (the stage's ``mete
 Indirect light plugs in at :func:`compute_indirect` only: it returns, per baked mesh, the
 indirect illuminance of each texel (``MeshBake.texels`` order) and, per sensor, its indirect
 illuminance; the rest of the pipeline adds it to the direct part (texels -> images and vertex
-values via ``MeshBake.image_from``; sensors -> ``E_indirect`` column). With ``bounces = 0`` (the
-default until the hierarchical radiosity solver of ``radiosity.hr`` is finished) it is zero.
+values via ``MeshBake.image_from``; sensors -> ``E_indirect`` column). It is the hierarchical
+radiosity solver of ``radiosity.hr`` (default ``bounces = 1``: every bounce); ``bounces = 0``
+gives direct light only. ``lightmaps = False`` skips the texels and lets the sensors' importance
+drive the solve.
 
 Distant lights (UsdLux DistantLight) are evaluated as point sources placed far away along the
 light's direction (:func:`distant_as_point`): at ``1e5`` scene radii the illuminance differs from
@@ -79,7 +81,8 @@ class SolveOptions:
     quality : ``draft | default | high`` (:data:`radiosity.bake.QUALITY`).
     seed : seeds every random choice (shadow-edge samples); a solve is deterministic per seed.
     sensors, sensors_out : sensors CSV in (BRIEF §5) and results CSV out (both or neither).
-    bounces : 0 = direct light only; > 0 asks for interreflection (:func:`compute_indirect`).
+    bounces : 0 = direct light only; > 0 (default) adds the interreflected light, all bounces
+        (:func:`compute_indirect`).
     max_texels : cap on the total atlas texels (default: the quality's, and what fits in memory).
     uv_set : name of the lightmap UV primvar.
     preview : write the preview layer (grey-ramp displayColor, preview material binding).
@@ -94,7 +97,7 @@ class SolveOptions:
     seed: int = 0
     sensors: Path | None = None
     sensors_out: Path | None = None
-    bounces: int = 0
+    bounces: int = 1
     max_texels: int | None = None
     uv_set: str = "lightmapUV"
     preview: bool = True

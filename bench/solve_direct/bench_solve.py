@@ -70,7 +70,7 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             for _ in range(args.repeat):
                 reps.append(solve(ROOT / "stages" / name, Path(tmp) / "out.usda",
-                                  SolveOptions(quality=args.quality)))
+                                  SolveOptions(quality=args.quality, bounces=0)))
             res = reps[0]
             rep = res.report
             med = {k: statistics.median(r.report["seconds"][k] for r in reps)

@@ -17,8 +17,15 @@ cluster link lands on a surface with a definite normal; a sender cluster is desc
 References: Smits, Arvo & Greenberg 1994 (clustering for hierarchical radiosity); Sillion 1995
 (volume clusters); Barnes & Hut 1986 (opening criterion).
 
-The tree is a balanced binary split of the patches sorted along a 3-D Morton curve of their
-centroids (deterministic). Node 0 is the root; leaves hold exactly one patch.
+The tree is a balanced binary split (deterministic; node 0 is the root, leaves hold exactly one
+patch): every node's patches are split at the median of their centroids along the longest axis of
+the centroids' bounding box (``split="median"``, the default), ties broken by a 3-D Morton order.
+Compact nodes matter: the number of cluster links per receiver and tree level grows with a
+node's ``radius^2 / area``, and the former split -- the median of the Morton order itself
+(``split="morton"``), whose nodes are unions of octree cells strung along the curve -- gave
+nodes of 2-3x that ratio and, on a 8 x 6 x 3 m room with objects, 212 initial links per patch at
+3.3 k patches growing to 319 at 31.5 k, against 83 and 76 (and 76 at 243 k) for the median split
+(``bench/scaling``).
 """
 
 from __future__ import annotations
@@ -69,6 +76,8 @@ class ClusterTree:
     Parameters
     ----------
     tri : (k, 3, 3) root patch vertices [m]; normal (k, 3) unit; area (k,) [m^2].
+    split : ``"median"`` (longest-axis median split, default) or ``"morton"`` (median of the
+        Morton order; the former behaviour, kept for comparison) -- module doc.
 
     Attributes
     ----------
@@ -79,11 +88,14 @@ class ClusterTree:
     levels : list of node-id arrays, root level first.
     """
 
-    def __init__(self, tri: np.ndarray, normal: np.ndarray, area: np.ndarray):
+    def __init__(self, tri: np.ndarray, normal: np.ndarray, area: np.ndarray,
+                 split: str = "median"):
         tri = np.asarray(tri, float)
         k = len(tri)
         if k == 0:
             raise ValueError("cluster tree: no patches")
+        if split not in ("median", "morton"):
+            raise ValueError(f"cluster tree: split must be 'median' or 'morton', got {split!r}")
         cen = tri.mean(axis=1)
         self.perm = morton_order(cen)
         starts, ends, lefts, rights, levels = [np.array([0])], [np.array([k])], [], [], []
@@ -100,6 +112,8 @@ class ClusterTree:
                 lefts.append(lf)
                 rights.append(rt)
                 break
+            if split == "median":
+                self._sort_longest_axis(cen, cur_s[inner], cur_e[inner])
             mid = (cur_s[inner] + cur_e[inner]) // 2
             lf[inner] = next_id + 2 * np.arange(m)
             rt[inner] = lf[inner] + 1
@@ -159,6 +173,19 @@ class ClusterTree:
         self.cum_area = np.concatenate([[0.0], np.cumsum(area[self.perm])])
         self._tri = tri
         self._normal = normal
+
+    def _sort_longest_axis(self, cen: np.ndarray, s: np.ndarray, e: np.ndarray) -> None:
+        """Reorder ``perm[s_i:e_i]`` of every node i by its patches' centroid coordinate along
+        the longest axis of their bounding box (stable: ties keep the Morton order)."""
+        length = e - s
+        seg = np.repeat(np.arange(len(s)), length)
+        first = np.concatenate([[0], np.cumsum(length)[:-1]])
+        pos = np.arange(int(length.sum())) - np.repeat(first, length) + np.repeat(s, length)
+        c = cen[self.perm[pos]]
+        ext = np.maximum.reduceat(c, first, axis=0) - np.minimum.reduceat(c, first, axis=0)
+        axis = np.argmax(ext, axis=1)
+        order = np.lexsort((c[np.arange(len(pos)), axis[seg]], seg))
+        self.perm[pos] = self.perm[pos[order]]
 
     # ------------------------------------------------------------------ light
     def pull(self, value_of_patch: np.ndarray, area_of_patch: np.ndarray):
