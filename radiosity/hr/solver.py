@@ -5,13 +5,19 @@ shadowed ``direct`` callable), indirect illuminance ``H`` [lux], exitance ``B = 
 [lm/m^2]. Light is gathered over links (see :mod:`.links`), pushed down the element quadtrees and
 pulled up (area-weighted means) to elements and clusters.
 
-The linear system on the leaves, ``(I - K) B = rho Ed`` with ``K = rho . Push . G . Pull``, is
-solved by restarted GMRES (scipy) -- a Krylov method, so reflectance 0.95 converges in tens of
-matrix-vector products instead of the hundreds a Jacobi / Gauss-Seidel sweep would need.
+The linear system on the leaves, ``(I - K) B = rho Ed`` with ``K = rho . R Push . G . Pull C``,
+is solved by restarted GMRES (scipy) in the area inner product -- a Krylov method, so
+reflectance 0.95 converges in tens of matrix-vector products instead of the hundreds a
+Jacobi / Gauss-Seidel sweep would need. Cluster links move light per (node, normal bin)
+(:mod:`.transport`). ``R`` and ``C`` are diagonal row and column scales that make the transport
+of *enclosed* leaves (every hemisphere ray hits the scene) sum to one both ways -- the exact
+identities of a closed room, so the quadrature's net error is not amplified by ``1 / (1 - rho)``
+and absorbed = emitted (:func:`_normalise`).
 
-Loop: link (clusters, Barnes-Hut) -> solve -> error bounds (:mod:`.oracle`) -> refine the largest
-errors (open cluster links, split the larger element of element links, split elements whose
-direct light varies) -> solve ... until ``estimate <= error_target`` or nothing can be refined.
+Loop: link (clusters, Barnes-Hut) -> solve -> error bounds (:mod:`.oracle`), combined per
+receiver as a root sum of squares -> refine the largest errors (open cluster links, split the
+larger element of element links, split elements whose direct light varies) -> solve ... until
+``estimate <= error_target`` or nothing can be refined.
 
 With ``importance_points`` (sensor positions and normals) the error of each link is weighted by
 the importance of its receiver (Smits, Arvo & Salesin 1992): how much the sensors' indirect

@@ -1,0 +1,167 @@
+"""Sensor workload, measured in one run: ``usdgonio solve --no-lightmaps`` against Radiance.
+
+    python bench/solve/sensor_sweep.py [--repeats 3]
+
+The 169 sensors of ``stages/slater_room.usda``'s grid. Ours: the whole ``usdgonio solve``
+process (start-up, read, direct, the importance-driven radiosity solve, final gather, write),
+sensors only (``--no-lightmaps``), at a sweep of ``--error-target``, on the stage as authored
+(``kernel`` model) and on its ``bilinear`` variant (the same luminaire interpolation as Radiance's
+``ies2rad`` / ``source.cal``). Radiance: ``rtrace -I`` pure Monte Carlo with ``-lw 0.5/ad`` at
+a sweep of ``-ad`` (the fastest family in ``results.md``), the same points, ``-n 1``. Both are
+timed here, alternately, so they share the machine's load; medians over ``--repeats``. Errors:
+mean and max relative |E_total - ref| / ref per sensor against the converged reference of
+``run.py`` (``-ab 8 -ad 4096 -aa 0 -lw 1e-5 -dt 0``, cached in ``out/radiance_runs.json``).
+
+Writes ``results_sensors.{md,json}`` and ``pareto_sensors.png`` next to this file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parents[1]
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(ROOT))
+
+from radiance_scene import export_stage, rtrace_irradiance, to_lux  # noqa: E402
+from run import OUT, REFERENCE, bilinear_variant, sensors_of  # noqa: E402
+
+STAGE = ROOT / "stages" / "slater_room.usda"
+TARGETS = (1.0, 0.5, 0.2, 0.05, 0.02, 0.005)
+RADIANCE = [["-ab", "8", "-ad", str(n), "-aa", "0", "-lw", f"{0.5 / n:.3g}"]
+            for n in (8, 16, 32, 64, 256)]
+
+
+def ours(stage: Path, target: float, tag: str) -> tuple[np.ndarray, float, dict]:
+    """(E_total at the grid (169,), wall time [s] of the whole process, report)."""
+    from pxr import Usd
+
+    out = OUT / f"sweep_{tag}.usda"
+    rep = OUT / f"sweep_{tag}.json"
+    cmd = ["usdgonio", "solve", str(stage), "-o", str(out), "--no-lightmaps",
+           "--error-target", f"{target:g}", "--report", str(rep), "-q"]
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    stage_out = Usd.Stage.Open(str(out))
+    prim = stage_out.GetPrimAtPath("/Room/Grid")
+    e = np.asarray(prim.GetAttribute("gonio:sensor:illuminance").Get(), float)
+    return e, wall, json.loads(rep.read_text())
+
+
+def errors(e: np.ndarray, ref: np.ndarray) -> dict:
+    rel = np.abs(e / ref - 1)
+    return {"mean_rel": float(rel.mean()), "max_rel": float(rel.max()),
+            "bias_rel": float(e.mean() / ref.mean() - 1)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    runs = json.loads((OUT / "radiance_runs.json").read_text())
+    ref = np.array(runs[" ".join(REFERENCE)]["E"])
+    pts, nrm = sensors_of(STAGE)
+    scene = export_stage(STAGE, OUT / "radiance")
+    variants = {"kernel": STAGE, "bilinear": bilinear_variant(STAGE)}
+    rows = []
+    load0 = os.getloadavg()[0]
+    for rep in range(args.repeats):
+        for opts in RADIANCE:
+            rgb, wall = rtrace_irradiance(scene, pts, nrm, opts)
+            rows.append({"method": "radiance", "settings": " ".join(opts), "wall": wall,
+                         **errors(to_lux(rgb), ref)})
+            print(f"  rtrace {' '.join(opts)}: {wall:.2f} s, {rows[-1]['mean_rel']:.4%}", flush=True)
+        for name, stage in variants.items():
+            for t in TARGETS:
+                e, wall, report = ours(stage, t, f"{name}_{t:g}")
+                ind = report["indirect"]
+                rows.append({"method": f"usdgonio ({name})", "settings": f"--error-target {t:g}",
+                             "wall": wall, "elements": ind["elements"], "links": ind["links"],
+                             "rays": ind["rays"], "estimate": ind["error_estimate"],
+                             "peak_mb": report["peak_memory_mb"], **errors(e, ref)})
+                print(f"  ours {name} {t:g}: {wall:.2f} s, {rows[-1]['mean_rel']:.4%}", flush=True)
+    table = []
+    for key in dict.fromkeys((r["method"], r["settings"]) for r in rows):
+        same = [r for r in rows if (r["method"], r["settings"]) == key]
+        med = dict(same[0])
+        med["wall"] = statistics.median(r["wall"] for r in same)
+        med["repeats"] = len(same)
+        table.append(med)
+    result = {"stage": str(STAGE.relative_to(ROOT)), "sensors": len(ref),
+              "reference": " ".join(REFERENCE), "load_average": [load0, os.getloadavg()[0]],
+              "rows": table}
+    (HERE / "results_sensors.json").write_text(json.dumps(result, indent=1))
+    write_markdown(result, HERE / "results_sensors.md")
+    plot(result, HERE / "pareto_sensors.png")
+
+
+def fastest_at(table, method_prefix: str, err: float):
+    ok = [r for r in table if r["method"].startswith(method_prefix) and r["mean_rel"] <= err]
+    return min(ok, key=lambda r: r["wall"]) if ok else None
+
+
+def write_markdown(result: dict, path: Path) -> None:
+    t = result["rows"]
+    lines = [f"# bench/solve: {result['stage']}, sensor workload ({result['sensors']} sensors), "
+             "one run", "",
+             "Generated by `python bench/solve/sensor_sweep.py`. Wall time of the whole process "
+             "(ours: `usdgonio solve --no-lightmaps`, start-up included; Radiance: `rtrace -n 1`,"
+             f" scene load included), median of {t[0]['repeats']} alternating repeats; load "
+             f"average {result['load_average'][0]:.1f} at the start, "
+             f"{result['load_average'][1]:.1f} at the end. Error of E_total per sensor against "
+             f"`rtrace -I {result['reference']}`.", "",
+             "| method | settings | wall [s] | mean rel | max rel | bias | links | estimate |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for r in t:
+        extra = (f"{r['links']:,} | {r['estimate']:.3g}" if "links" in r else "- | -")
+        lines.append(f"| {r['method']} | `{r['settings']}` | {r['wall']:.2f} | "
+                     f"{r['mean_rel']:.3%} | {r['max_rel']:.3%} | {r['bias_rel']:+.3%} | {extra} |")
+    lines += ["", "## At equal error", "",
+              "| mean error ≤ | Radiance fastest | ours (bilinear) fastest | ratio ours / Radiance |",
+              "|---:|---|---|---:|"]
+    for err in (0.01, 0.005, 0.002, 0.001, 0.0005):
+        rad = fastest_at(t, "radiance", err)
+        us = fastest_at(t, "usdgonio (bilinear)", err)
+        fmt = (lambda r: f"`{r['settings']}` {r['wall']:.2f} s" if r else "not reached")
+        ratio = f"{us['wall'] / rad['wall']:.2f}" if rad and us else "-"
+        lines.append(f"| {err:.2%} | {fmt(rad)} | {fmt(us)} | {ratio} |")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def plot(result: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for method, style in (("radiance", "o-"), ("usdgonio (bilinear)", "s-"),
+                          ("usdgonio (kernel)", "^--")):
+        r = [x for x in result["rows"] if x["method"] == method]
+        if r:
+            ax.loglog([x["wall"] for x in r], [100 * x["mean_rel"] for x in r], style,
+                      label=method if method != "radiance" else "Radiance rtrace -ab 8 -aa 0 -lw 0.5/ad")
+    ax.set_xlabel("wall time [s] (whole process, median)")
+    ax.set_ylabel("mean |error| of E_total [%]")
+    ax.set_title(f"{result['stage']}: {result['sensors']} sensors")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=120)
+    os.replace(tmp, path)
+
+
+if __name__ == "__main__":
+    main()
