@@ -61,8 +61,11 @@ def radiance_env() -> dict:
     return env
 
 
-def _run(cmd: list[str], cwd: Path, env: dict, stdin: bytes | None = None) -> bytes:
-    proc = subprocess.run(cmd, cwd=cwd, env=env, input=stdin, capture_output=True)
+def _run(cmd: list[str], cwd: Path, env: dict, stdin: bytes | None = None,
+         timeout: float | None = None) -> bytes:
+    """Run ``cmd``; :class:`subprocess.TimeoutExpired` after ``timeout`` s (the child is killed)."""
+    proc = subprocess.run(cmd, cwd=cwd, env=env, input=stdin, capture_output=True,
+                          timeout=timeout)
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}): "
                            f"{proc.stderr.decode(errors='replace').strip()}")
@@ -170,15 +173,17 @@ def export_stage(stage_path: str | Path, out_dir: str | Path) -> RadianceScene:
 
 
 def rtrace_irradiance(scene: RadianceScene, points: np.ndarray, normals: np.ndarray,
-                      options: list[str], nproc: int = 1) -> tuple[np.ndarray, float]:
+                      options: list[str], nproc: int = 1,
+                      timeout: float | None = None) -> tuple[np.ndarray, float]:
     """``rtrace -h -I+`` at world points [m] facing unit ``normals``; returns (RGB irradiance
-    (n, 3) [W/m²], wall time [s] of the rtrace process, start-up included)."""
+    (n, 3) [W/m²], wall time [s] of the rtrace process, start-up included). With ``timeout``
+    [s], a longer run is killed and :class:`subprocess.TimeoutExpired` raised."""
     env = radiance_env()
     rays = np.hstack([np.asarray(points, float), np.asarray(normals, float)])
     text = "\n".join(" ".join(f"{v:.9g}" for v in row) for row in rays) + "\n"
     cmd = ["rtrace", "-h", "-I+", "-n", str(nproc), *options, scene.octree.name]
     t0 = time.perf_counter()
-    out = _run(cmd, scene.directory, env, text.encode())
+    out = _run(cmd, scene.directory, env, text.encode(), timeout)
     wall = time.perf_counter() - t0
     values = np.array(out.split(), dtype=float).reshape(-1, 3)
     if len(values) != len(rays):

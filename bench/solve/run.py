@@ -1,6 +1,7 @@
 """Speed against error on the Slater-like room, sensor workload (issue 5 §3, first part).
 
     python bench/solve/run.py [--stage stages/slater_room.usda] [--run-ours] [--fresh]
+    python bench/solve/run.py --workload lightmap [--run-ours] [--fresh]   # see lightmap.py
 
 At the 169 sensors of the stage's ``GonioSensorGrid`` (0.75 m, facing +Z):
 
@@ -180,9 +181,36 @@ def main() -> None:
     ap.add_argument("--stage", default=str(ROOT / "stages" / "slater_room.usda"))
     ap.add_argument("--run-ours", action="store_true")
     ap.add_argument("--fresh", action="store_true")
-    ap.add_argument("--budget", type=float, default=100.0,
-                    help="stop a Radiance sweep family after a run longer than this [s]")
+    ap.add_argument("--budget", type=float, default=None,
+                    help="stop a Radiance sweep family after a run longer than this [s] "
+                         "(default 100 for sensors, 600 for lightmap)")
+    ap.add_argument("--workload", choices=("sensor", "lightmap"), default="sensor",
+                    help="sensor: the stage's 169-sensor grid (default); lightmap: texel points "
+                         "covering every surface (lightmap.py)")
+    ap.add_argument("--timeout", type=float, default=900.0,
+                    help="lightmap workload: kill a Radiance sweep run after this many seconds "
+                         "(recorded as not finished)")
+    ap.add_argument("--points", type=int, default=None,
+                    help="lightmap workload: number of texel points (default lightmap.N_POINTS)")
+    ap.add_argument("--reference-points", type=int, default=None,
+                    help="lightmap workload: points of the converged reference "
+                         "(default lightmap.N_REFERENCE)")
+    ap.add_argument("--repeats", type=int, default=0,
+                    help="lightmap workload: timing pass of K rounds interleaving our solves "
+                         "and the cheap Radiance runs (same load; medians reported)")
+    ap.add_argument("--retime-below", type=float, default=150.0,
+                    help="lightmap workload: Radiance runs re-timed by --repeats are those that "
+                         "took at most this many seconds [s]")
     args = ap.parse_args()
+    if args.workload == "lightmap":
+        import lightmap
+
+        if args.budget is None:
+            args.budget = 600.0
+        lightmap.main(args)
+        return
+    if args.budget is None:
+        args.budget = 100.0
     stage = Path(args.stage).resolve()
     OUT.mkdir(exist_ok=True)
 

@@ -1,0 +1,771 @@
+"""Speed against error on the Slater-like room, **lightmap workload** (issue 5 §3, first bullet).
+
+    python bench/solve/run.py --workload lightmap [--run-ours] [--fresh] [--budget S]
+
+Illuminance at points covering every surface of the room at texel density:
+
+1. **Ours.** ``usdgonio.solve.solve`` (what ``usdgonio solve`` runs) with ``--bounces 1
+   --quality draft|default --texel-size 0.025`` on the stage as authored (``gonio:model
+   kernel``) and on the bilinear variant of the sensor workload (the luminaire exactly as
+   Radiance's ``ies2rad`` + ``source.cal`` interpolate it). Each solve runs in a fresh process
+   (``python lightmap.py ours ...``) so its ``peak_memory_mb`` is its own; its time is the
+   report's ``seconds.total``: the **whole** solve, which computes *every* texel (~235 000 at
+   2.5 cm), not only the benchmark's points. The texel size is fixed at draft's automatic size
+   (2.5 cm) for both qualities so that both give values at the *same* texel centres (default's
+   automatic 2 cm would move every texel); the texel sets of all runs are checked identical.
+   E_total per texel is read back from the written EXR lightmaps (float32, the file a user gets)
+   at the texel's ``(row, col)``; E_direct from the bake.
+2. **Points.** ``N`` texels drawn uniformly without replacement (seed 0) from the texels whose
+   centre lies inside their triangle (``distance == 0``: there the texel value is the field at
+   the centre, ``position_centre``; the one-texel ring outside each chart is gutter support and
+   excluded). Uniform in texels is uniform in area: floor, ceiling and the four walls all get
+   points in proportion to their area.
+3. **Radiance** (``rtrace -I -n 1``) at exactly those points and normals: ``-ab 0 -dt 0`` on
+   all ``N`` (direct-light check of the export), a converged reference on a random subset of
+   ``M`` of them (``-ab 8 -ad 4096 -aa 0 -lw 1e-5 -dt 0``, convergence shown by ``-ad 2048``),
+   and the sweeps of the sensor workload on all ``N`` points: ambient cache (``-ab 2 -ad 512
+   -aa 0.2`` and up) and pure Monte Carlo with ``-lw 0.5/ad``. A family stops after a run longer
+   than ``--budget`` seconds. Pure MC with the default ``-lw 1e-4`` is not swept: on the sensor
+   workload it was ~10x slower than ``-lw 0.5/ad`` at the same error.
+
+Errors: relative error of E_total per point against the reference, on the ``M`` reference
+points, for every method: mean |e|, max |e|, and the bias (mean E / mean E_ref - 1). Excluded
+(for every method, and counted in the results): points whose reference is below 1e-3 x the
+median reference (none are expected in a closed room, where the ceiling gets interreflected
+light only), and points within 0.1 mm of a surface of another orientation - texel centres lying
+exactly on an edge of the room (xatlas puts chart borders on texel centres), where part of
+Radiance's hemisphere leaks through the edge while the texel holds the limit from inside.
+
+Timing (``--repeats K``): the first pass runs Radiance, then ours, at whatever load the shared
+machine has; a timing pass then re-runs our four solves and every Radiance setting that took
+<= ``--retime-below`` s in K interleaved rounds, and the medians are reported, so that the
+ratios that decide the goal are measured under the same load. Radiance samples with fresh
+random numbers in every run (``-u+``, its default): a re-run setting's errors are the median
+over its runs.
+
+Writes ``results_lightmap.json``, ``results_lightmap.md`` (with ``verdict_lightmap.md`` if
+present) and ``pareto_lightmap.png`` next to this file; Radiance runs are cached in
+``out/lightmap/radiance_runs.json`` keyed by the points' hash and the option string.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parents[1]
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from radiance_scene import export_stage, rtrace_irradiance, to_lux  # noqa: E402
+
+OUT = HERE / "out" / "lightmap"
+#: texel edge [m] of every run (draft's automatic size on the Slater room)
+TEXEL_SIZE = 0.025
+N_POINTS = 20_000
+N_REFERENCE = 500
+#: the convergence check (-ad 2048) runs on a random subset of this many reference points
+N_CHECK = 150
+SEED = 0
+QUALITIES = ("draft", "default")
+VARIANTS = {"ours_bilinear": "gonio:model overridden to bilinear (as Radiance)",
+            "ours": "stage as authored (gonio:model kernel)"}
+REFERENCE = ["-ab", "8", "-ad", "4096", "-aa", "0", "-lw", "1e-5", "-dt", "0"]
+REFERENCE_CHECK = ["-ab", "8", "-ad", "2048", "-aa", "0", "-lw", "1e-5", "-dt", "0"]
+CACHE_SWEEP = [
+    ["-ab", "2", "-ad", "512", "-as", "256", "-aa", "0.2", "-ar", "256"],
+    # not in the sensor sweep: -ab 2 misses the ceiling's higher bounces (100 % indirect there)
+    ["-ab", "4", "-ad", "512", "-as", "256", "-aa", "0.2", "-ar", "256"],
+    ["-ab", "3", "-ad", "1024", "-as", "512", "-aa", "0.15", "-ar", "512"],
+    ["-ab", "4", "-ad", "2048", "-as", "1024", "-aa", "0.1", "-ar", "512"],
+    ["-ab", "5", "-ad", "4096", "-as", "2048", "-aa", "0.07", "-ar", "1024"],
+]
+MC_LW_SWEEP = [["-ab", "8", "-ad", str(n), "-aa", "0", "-lw", f"{0.5 / n:.3g}"]
+               for n in (16, 32, 64, 256, 1024)]
+FAMILIES = {"radiance ambient cache": CACHE_SWEEP, "radiance pure MC -lw 0.5/ad": MC_LW_SWEEP}
+#: reference values below this fraction of the median are excluded from relative errors
+TINY_REFERENCE = 1e-3
+#: points closer than this [m] to a surface of another orientation lie on an edge of the room
+#: (xatlas puts chart borders on texel centres): excluded from the errors (module doc)
+EDGE_DISTANCE = 1e-4
+#: issue 5 §3: the mean-error range over which we must be 10x faster than Radiance
+GOAL_ERRORS = (0.05, 0.02, 0.01, 0.005)
+GOAL_SPEEDUP = 10.0
+
+
+# ------------------------------------------------------------------------------ our side
+def surface_of(mesh_path: str, normal: np.ndarray) -> str:
+    """``floor | ceiling | walls`` of a texel, from its mesh name (the benchmark stage names its
+    meshes Floor, Ceiling, Walls) or else from its normal (Z-up)."""
+    low = mesh_path.lower()
+    for name in ("floor", "ceiling", "wall"):
+        if name in low:
+            return "walls" if name == "wall" else name
+    return "floor" if normal[2] > 0.7 else "ceiling" if normal[2] < -0.7 else "walls"
+
+
+def ours_worker(stage: Path, prefix: Path, quality: str, texel_size: float) -> None:
+    """One solve (fresh process): writes ``<prefix>.usda`` (+ layers, EXRs), ``<prefix>.json``
+    (the solve's report) and ``<prefix>.texels.npz`` (per texel: mesh index, row, col,
+    ``position_centre`` [m], normal, ``distance`` [texels], E_direct from the bake and E_total
+    read back from the EXR [lux])."""
+    import usdgonio  # noqa: F401
+    from usdgonio.report import write_report_json
+    from usdgonio.solve import SolveOptions, solve
+    from usdgonio.stage.lightmap_io import read_lightmap_exr
+
+    options = SolveOptions(texel_size=texel_size, quality=quality, bounces=1, seed=SEED)
+    load = os.getloadavg()[0]
+    result = solve(stage, prefix.with_suffix(".usda"), options)
+    # which solver was measured (other files change while the benchmark is developed)
+    result.report["bench_load_before"] = load
+    result.report["bench_source_sha1"] = {
+        str(f.relative_to(ROOT)): hashlib.sha1(f.read_bytes()).hexdigest()[:12]
+        for f in sorted([*(ROOT / "radiosity" / "hr").glob("*.py"),
+                         ROOT / "usdgonio" / "solve.py"])}
+    write_report_json(prefix.with_suffix(".json"), result.report)
+    records = [r for r in result.geometry.meshes if r.writable]
+    cols: dict[str, list] = {k: [] for k in ("mesh", "row", "col", "position", "normal",
+                                             "distance", "direct", "total")}
+    names = []
+    for i, (mb, rec) in enumerate(zip(result.bake.meshes, records)):
+        tx = mb.texels
+        names.append(rec.path)
+        if not len(tx):
+            continue
+        image, meta = read_lightmap_exr(result.lightmaps[rec.path])
+        if meta["prim"] and meta["prim"] != rec.path:
+            raise SystemExit(f"{result.lightmaps[rec.path]}: lightmap of {meta['prim']}, "
+                             f"expected {rec.path}")
+        cols["mesh"].append(np.full(len(tx), i))
+        cols["row"].append(tx.rows)
+        cols["col"].append(tx.cols)
+        cols["position"].append(tx.position_centre)
+        cols["normal"].append(tx.normal)
+        cols["distance"].append(tx.distance)
+        cols["direct"].append(mb.direct)
+        cols["total"].append(image[tx.rows, tx.cols])
+    arrays = {k: np.concatenate(v) for k, v in cols.items()}
+    tmp = prefix.with_name(prefix.name + ".tmp.npz")
+    np.savez(tmp, mesh_paths=np.array(names), **arrays)
+    os.replace(tmp, prefix.with_name(prefix.name + ".texels.npz"))
+
+
+def run_ours(stage: Path, prefix: str, quality: str) -> None:
+    cmd = [sys.executable, str(Path(__file__).resolve()), "ours", str(stage),
+           str(OUT / f"{prefix}_{quality}"), quality, repr(TEXEL_SIZE)]
+    print("  " + " ".join(cmd), flush=True)
+    subprocess.run(cmd, check=True)
+
+
+def read_ours(prefix: str, quality: str):
+    rep, npz = OUT / f"{prefix}_{quality}.json", OUT / f"{prefix}_{quality}.texels.npz"
+    if not (rep.exists() and npz.exists()):
+        return None
+    with np.load(npz) as f:
+        data = {k: f[k] for k in f.files}
+    return data, json.loads(rep.read_text())
+
+
+# ------------------------------------------------------------------------------ points
+def choose_points(texels: dict, n: int, m: int, seed: int = SEED) -> tuple[np.ndarray, np.ndarray]:
+    """``(indices of n texels, indices into those n of the m reference points)``, both drawn
+    uniformly without replacement with ``seed``, among texels whose centre is on its triangle."""
+    inside = np.flatnonzero(texels["distance"] == 0)
+    if len(inside) < n:
+        raise SystemExit(f"only {len(inside)} texels with their centre on the surface, "
+                         f"asked for {n} points")
+    rng = np.random.default_rng(seed)
+    pick = np.sort(rng.choice(inside, size=n, replace=False))
+    ref = np.sort(rng.choice(n, size=m, replace=False))
+    return pick, ref
+
+
+def distance_to_other_surfaces(points: np.ndarray, normals: np.ndarray, scene,
+                               chunk: int = 256) -> np.ndarray:
+    """(n,) distance [m] from each point to the nearest triangle of ``scene`` (a
+    :class:`radiosity.geometry.Scene`) whose plane is not parallel to the point's own surface
+    (``|n_t . n| < 0.99``): ~0 for a point on an edge between a wall and the ceiling."""
+    from radiosity.texels import closest_point_barycentric
+
+    tri = np.concatenate([m.points[m.triangles] for m in scene])           # (t, 3, 3)
+    tn = np.concatenate([m.normals for m in scene])
+    good = np.linalg.norm(tn, axis=1) > 0
+    tri, tn = tri[good], tn[good]
+    out = np.full(len(points), np.inf)
+    for s in range(0, len(points), chunk):
+        p, n = points[s:s + chunk], normals[s:s + chunk]
+        k, t = len(p), len(tri)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            _, dist, _ = closest_point_barycentric(
+                np.repeat(p, t, axis=0), np.tile(tri[:, 0], (k, 1)),
+                np.tile(tri[:, 1], (k, 1)), np.tile(tri[:, 2], (k, 1)))
+        dist = dist.reshape(k, t)
+        dist[np.abs(n @ tn.T) >= 0.99] = np.inf
+        out[s:s + chunk] = dist.min(axis=1)
+    return out
+
+
+def points_hash(pts: np.ndarray, nrm: np.ndarray) -> str:
+    h = hashlib.sha1(np.ascontiguousarray(np.hstack([pts, nrm]), dtype=np.float64).tobytes())
+    return h.hexdigest()[:12]
+
+
+class Runs:
+    """Cache of rtrace runs keyed by ``<points hash>:<options>`` (written atomically). A run
+    killed after ``timeout`` s is cached as such (``E = None``) unless a larger timeout is
+    given later."""
+
+    def __init__(self, path: Path, fresh: bool, timeout: float | None = None):
+        self.path = path
+        self.timeout = timeout
+        self.data = {} if fresh or not path.exists() else json.loads(path.read_text())
+
+    def rtrace(self, scene, pts, nrm, opts) -> tuple[np.ndarray | None, float, float]:
+        """``(lux (n,) or None if killed, wall [s], load average before)``."""
+        key = f"{points_hash(pts, nrm)}:{' '.join(opts)}"
+        rec = self.data.get(key)
+        if rec is None or (rec["E"] is None and (self.timeout is None
+                                                 or self.timeout > rec["seconds"])):
+            load = os.getloadavg()[0]
+            print(f"  rtrace {' '.join(opts)} on {len(pts)} points ...", flush=True)
+            try:
+                rgb, wall = rtrace_irradiance(scene, pts, nrm, opts, timeout=self.timeout)
+                E = to_lux(rgb).tolist()
+            except subprocess.TimeoutExpired:
+                E, wall = None, float(self.timeout)
+            self.data[key] = rec = {"E": E, "seconds": wall, "load_before": load,
+                                    "points": len(pts)}
+            tmp = self.path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(self.data))
+            os.replace(tmp, self.path)
+            print(f"    {wall:.1f} s (load {load:.1f})" + ("" if E is not None else
+                                                          ": killed, not finished"), flush=True)
+        E = None if rec["E"] is None else np.array(rec["E"])
+        return E, rec["seconds"], rec["load_before"]
+
+
+def errors(E: np.ndarray, ref: np.ndarray, keep: np.ndarray | None = None) -> dict:
+    """Relative errors of ``E`` against ``ref`` over ``keep`` (bool mask, default all)."""
+    E, ref = np.asarray(E, float), np.asarray(ref, float)
+    if keep is not None:
+        E, ref = E[keep], ref[keep]
+    rel = E / ref - 1.0
+    return {"mean_rel": float(np.abs(rel).mean()), "max_rel": float(np.abs(rel).max()),
+            "bias_rel": float(E.mean() / ref.mean() - 1.0),
+            "mean_signed_rel": float(rel.mean()), "n": int(len(E))}
+
+
+# ------------------------------------------------------------------------------ main
+def main(args) -> None:
+    """The lightmap workload (module doc); ``args`` from run.py (stage, run_ours, fresh,
+    budget)."""
+    import run as sensor_bench  # the sensor workload's helpers (bilinear variant)
+
+    t_start = time.perf_counter()
+    stage = Path(args.stage).resolve()
+    OUT.mkdir(parents=True, exist_ok=True)
+    sensor_bench.OUT.mkdir(exist_ok=True)
+    variant_stage = {"ours": stage, "ours_bilinear": sensor_bench.bilinear_variant(stage)}
+
+    # 1. ours (each solve in its own process)
+    ours: dict = {}
+    for prefix in VARIANTS:
+        for q in QUALITIES:
+            if args.run_ours or read_ours(prefix, q) is None:
+                run_ours(variant_stage[prefix], prefix, q)
+            got = read_ours(prefix, q)
+            if got is not None:
+                ours[(prefix, q)] = got
+    base = ours[("ours_bilinear", "draft")][0]
+    for (prefix, q), (data, _) in ours.items():
+        if not same_texels(data, base):
+            raise SystemExit(f"{prefix} {q}: its texels differ from ours_bilinear draft's")
+
+    # 2. points
+    n_points = getattr(args, "points", None) or N_POINTS
+    n_ref = getattr(args, "reference_points", None) or N_REFERENCE
+    pick, ref_idx = choose_points(base, n_points, n_ref)
+    pts, nrm = base["position"][pick], base["normal"][pick]
+    mesh_paths = [str(p) for p in base["mesh_paths"]]
+    surface = np.array([surface_of(mesh_paths[k], n) for k, n in zip(base["mesh"][pick], nrm)])
+    np.savetxt(OUT / "points.csv", np.hstack([pts, nrm]), delimiter=",",
+               header="x,y,z,nx,ny,nz", comments="", fmt="%.9g")
+    r_pts, r_nrm = pts[ref_idx], nrm[ref_idx]
+    r_surface = surface[ref_idx]
+    import usdgonio  # noqa: F401
+    from usdgonio.stage import read_scene
+    from usdgonio.usd import open_stage
+
+    on_edge = distance_to_other_surfaces(pts, nrm, read_scene(open_stage(stage)).to_scene()) \
+        < EDGE_DISTANCE
+    r_edge = on_edge[ref_idx]
+
+    scene = export_stage(stage, sensor_bench.OUT / "radiance")
+    runs = Runs(OUT / "radiance_runs.json", args.fresh, getattr(args, "timeout", None))
+    interior = int((base["distance"] == 0).sum())
+    results: dict = {
+        "stage": str(stage.relative_to(ROOT)), "texel_size_m": TEXEL_SIZE,
+        "texels_total": int(len(base["distance"])), "texels_centre_on_surface": interior,
+        "points": n_points, "reference_points": n_ref, "seed": SEED,
+        "points_per_surface": {s: int((surface == s).sum()) for s in np.unique(surface)},
+        "points_on_edges": int(on_edge.sum()), "reference_points_on_edges": int(r_edge.sum()),
+        "reference_points_per_surface": {s: int((r_surface == s).sum())
+                                         for s in np.unique(r_surface)},
+        "radiance_polygons": scene.n_polygons, "load_average_at_start": os.getloadavg(),
+    }
+
+    # 3a. direct light check on all N points
+    e0, t0, l0 = runs.rtrace(scene, pts, nrm, ["-ab", "0", "-dt", "0"])
+    results["direct_validation"] = {"radiance_ab0_seconds": t0, "radiance_ab0_mean": float(e0.mean())}
+    for prefix in VARIANTS:
+        d = ours[(prefix, "draft")][0]["direct"][pick]
+        lit = e0 > 1e-3 * np.median(e0[e0 > 0])
+        results["direct_validation"][prefix] = {
+            "mean": float(d.mean()), "lit_points": int(lit.sum()),
+            "max_abs_unlit_lux": float(np.abs(d[~lit]).max()) if (~lit).any() else 0.0,
+            "radiance_max_abs_unlit_lux": float(np.abs(e0[~lit]).max()) if (~lit).any() else 0.0,
+            **errors(d, e0, lit)}
+    print("direct:", json.dumps(results["direct_validation"]), flush=True)
+
+    # 3b. reference on the M subset and its convergence
+    runs.timeout, timeout = None, runs.timeout  # the reference always runs to the end
+    ref, t_ref, l_ref = runs.rtrace(scene, r_pts, r_nrm, REFERENCE)
+    # the check: a random subset of the reference points (they are sorted by mesh)
+    c_idx = np.sort(np.random.default_rng(SEED + 1).choice(n_ref, size=min(N_CHECK, n_ref),
+                                                           replace=False))
+    chk, t_chk, l_chk = runs.rtrace(scene, r_pts[c_idx], r_nrm[c_idx], REFERENCE_CHECK)
+    runs.timeout = timeout
+    keep = (ref > TINY_REFERENCE * np.median(ref)) & ~r_edge
+    c_keep, c_surface = keep[c_idx], r_surface[c_idx]
+    e0_ref = e0[ref_idx]
+    results["reference"] = {
+        "options": " ".join(REFERENCE), "seconds": t_ref, "load_before": l_ref,
+        "mean_lux": float(ref.mean()), "mean_indirect_lux": float((ref - e0_ref).mean()),
+        "min_lux": float(ref.min()),
+        "excluded_tiny": int((ref <= TINY_REFERENCE * np.median(ref)).sum()),
+        "excluded_on_edges": int(r_edge.sum()),
+        "on_edge_points": [{"point": r_pts[i].tolist(), "normal": r_nrm[i].tolist(),
+                            "reference_lux": float(ref[i])} for i in np.flatnonzero(r_edge)],
+        "check_options": " ".join(REFERENCE_CHECK), "check_seconds": t_chk,
+        "check_points": int(min(N_CHECK, n_ref)),
+        "check_vs_reference": errors(chk, ref[c_idx], c_keep),
+        "check_vs_reference_by_surface": {
+            s: errors(chk, ref[c_idx], c_keep & (c_surface == s))
+            for s in np.unique(c_surface)},
+        "indirect_fraction_by_surface": {
+            s: float(((ref - e0_ref)[r_surface == s]).mean() / ref[r_surface == s].mean())
+            for s in np.unique(r_surface)},
+    }
+    print("reference:", json.dumps(results["reference"]), flush=True)
+
+    # 3c. sweeps on all N points, errors on the M subset
+    for family, sweep in FAMILIES.items():
+        rows = []
+        for opts in sweep:
+            e, t, load = runs.rtrace(scene, pts, nrm, opts)
+            if e is None:
+                rows.append({"options": " ".join(opts), "seconds": t, "load_before": load,
+                             "killed": True})
+                break
+            rows.append({"options": " ".join(opts), "seconds": t, "load_before": load,
+                         "seconds_per_point": t / len(pts), **errors(e[ref_idx], ref, keep),
+                         "by_surface": {s: errors(e[ref_idx], ref, keep & (r_surface == s))
+                                        for s in np.unique(r_surface)}})
+            if t > args.budget:
+                break
+        results[family] = rows
+
+    # 3d. timing pass (--repeats K): ours and the cheap Radiance runs interleaved, K rounds,
+    # so that both sides see the same machine load; their medians replace the first-pass times
+    timing = timing_pass(args, ours, variant_stage, scene, pts, nrm, results,
+                         lambda E: errors(E[ref_idx], ref, keep))
+    results["timing_pass"] = timing
+    for family in FAMILIES:
+        for r in results[family]:
+            reps = timing.get("radiance", {}).get(r["options"])
+            if reps and not r.get("killed"):
+                # times: median of the timing rounds; errors: median over all the runs
+                r["seconds_first_pass"] = r["seconds"]
+                r["seconds"] = float(np.median([x["seconds"] for x in reps]))
+                r["seconds_per_point"] = r["seconds"] / len(pts)
+                r["load_before"] = float(np.median([x["load"] for x in reps]))
+                r["repeats"] = len(reps)
+                for k in ("mean_rel", "max_rel", "bias_rel"):
+                    every = [r[k]] + [x[k] for x in reps]
+                    r[f"{k}_first_pass"] = r[k]
+                    r[k] = float(np.median(every))
+                    r[f"{k}_range"] = [float(min(every)), float(max(every))]
+
+    # 4. ours at the reference points
+    rows = []
+    for (prefix, q), (data, report) in ours.items():
+        tot = data["total"][pick][ref_idx]
+        dire = data["direct"][pick][ref_idx]
+        ind = tot - dire
+        ref_ind = ref - e0_ref
+        rows.append({
+            "variant": prefix, "quality": q, "seconds": _ours_seconds(timing, prefix, q, report),
+            "seconds_last_run": report["seconds"]["total"],
+            "load_before": _ours_load(timing, prefix, q, report),
+            "repeats": len(timing.get("ours", {}).get(f"{prefix} {q}", [])) or 1,
+            "seconds_indirect": report["seconds"].get("indirect"),
+            "peak_memory_mb": report.get("peak_memory_mb"), "rays": report.get("rays"),
+            "texels": report.get("texels"), "indirect_stats": report.get("indirect"),
+            "source_sha1": report.get("bench_source_sha1"),
+            "mean_direct_lux": float(dire.mean()), "mean_indirect_lux": float(ind.mean()),
+            "direct_vs_radiance_ab0": errors(dire, e0_ref, e0_ref > 1e-3 * np.median(e0_ref)),
+            "indirect_vs_reference_indirect": errors(ind, ref_ind, (ref_ind > 0) & keep),
+            "on_edge_lux": tot[r_edge].tolist(),
+            "indirect_vs_reference_indirect_by_surface": {
+                s: errors(ind, ref_ind, (ref_ind > 0) & keep & (r_surface == s))
+                for s in np.unique(r_surface)},
+            **errors(tot, ref, keep),
+            "by_surface": {s: errors(tot, ref, keep & (r_surface == s))
+                           for s in np.unique(r_surface)}})
+    results["ours"] = rows
+    results["goal"] = goal_table(results)
+    results["load_average_at_end"] = os.getloadavg()
+    results["bench_seconds"] = time.perf_counter() - t_start
+
+    tmp = HERE / ".results_lightmap.json.tmp"
+    tmp.write_text(json.dumps(results, indent=1))
+    os.replace(tmp, HERE / "results_lightmap.json")
+    plot(results, HERE / "pareto_lightmap.png")
+    write_markdown(results, HERE / "results_lightmap.md")
+    print(f"wrote {HERE / 'results_lightmap.md'}, {HERE / 'pareto_lightmap.png'} "
+          f"({results['bench_seconds']:.0f} s)")
+
+
+def same_texels(a: dict, b: dict) -> bool:
+    """Whether two texel dumps hold the same texels (mesh, row, col, position to 1 nm)."""
+    return (len(a["position"]) == len(b["position"]) and np.array_equal(a["mesh"], b["mesh"])
+            and np.array_equal(a["row"], b["row"]) and np.array_equal(a["col"], b["col"])
+            and np.allclose(a["position"], b["position"], rtol=0, atol=1e-9))
+
+
+def _ours_load(timing: dict, prefix: str, q: str, report: dict):
+    reps = timing.get("ours", {}).get(f"{prefix} {q}")
+    return float(np.median([x["load"] for x in reps])) if reps else report.get("bench_load_before")
+
+
+def _ours_seconds(timing: dict, prefix: str, q: str, report: dict) -> float:
+    reps = timing.get("ours", {}).get(f"{prefix} {q}")
+    return float(np.median([x["seconds"] for x in reps])) if reps else report["seconds"]["total"]
+
+
+def timing_pass(args, ours: dict, variant_stage: dict, scene, pts, nrm, results,
+                score) -> dict:
+    """``--repeats K``: K rounds of (every solve of ours, every finished Radiance sweep run that
+    took <= ``--retime-below`` s), each timed with the load average before it. Radiance samples
+    with fresh random numbers in every run (``-u+``, its default), so each repeat is also scored
+    (``score(E) -> errors``); ours are checked against the previous round
+    (``identical_to_previous``). The pass is saved in ``out/lightmap/timing.json`` and reused
+    (for the same points) when not asked again."""
+    path = OUT / "timing.json"
+    key = points_hash(pts, nrm)
+    k_rounds = int(getattr(args, "repeats", 0) or 0)
+    if not k_rounds:
+        if path.exists():
+            saved = json.loads(path.read_text())
+            if saved.get("points_hash") == key:
+                return saved
+        return {}
+    limit = float(getattr(args, "retime_below", 150.0))
+    cheap = [r["options"] for f in FAMILIES for r in results[f]
+             if not r.get("killed") and r["seconds"] <= limit]
+    out: dict = {"points_hash": key, "rounds": k_rounds, "retime_below_s": limit,
+                 "ours": {}, "radiance": {}}
+    for k in range(k_rounds):
+        for prefix, q in list(ours):
+            load = os.getloadavg()[0]
+            run_ours(variant_stage[prefix], prefix, q)
+            data, report = read_ours(prefix, q)
+            if not same_texels(data, ours[(prefix, q)][0]):
+                raise SystemExit(f"{prefix} {q}: the re-run's texels differ from the first run's")
+            same = bool(np.array_equal(data["total"], ours[(prefix, q)][0]["total"]))
+            ours[(prefix, q)] = (data, report)
+            out["ours"].setdefault(f"{prefix} {q}", []).append(
+                {"seconds": report["seconds"]["total"], "load": load,
+                 "identical_to_previous": same})
+        for opts in cheap:
+            load = os.getloadavg()[0]
+            print(f"  rtrace {opts} (timing round {k + 1}/{k_rounds}) ...", flush=True)
+            rgb, wall = rtrace_irradiance(scene, pts, nrm, opts.split())
+            err = score(to_lux(rgb))
+            out["radiance"].setdefault(opts, []).append(
+                {"seconds": wall, "load": load, "mean_rel": err["mean_rel"],
+                 "max_rel": err["max_rel"], "bias_rel": err["bias_rel"]})
+            print(f"    {wall:.1f} s (load {load:.1f})", flush=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(out, indent=1))
+    os.replace(tmp, path)
+    return out
+
+
+def goal_table(results: dict) -> list[dict]:
+    """Per target mean error: the fastest Radiance run reaching it, our fastest (like-for-like
+    bilinear variant), and the speed-up."""
+    rad = [r | {"family": f} for f in FAMILIES for r in results.get(f, []) if "mean_rel" in r]
+    ours = [r for r in results.get("ours", []) if r["variant"] == "ours_bilinear"]
+    out = []
+    best_rad = min(rad, key=lambda r: r["mean_rel"]) if rad else None
+    targets = list(GOAL_ERRORS) + sorted({r["mean_rel"] for r in ours}, reverse=True)
+    for target in targets:
+        r_ok = [r for r in rad if r["mean_rel"] <= target]
+        o_ok = [r for r in ours if r["mean_rel"] <= target]
+        best_r = min(r_ok, key=lambda r: r["seconds"]) if r_ok else None
+        best_o = min(o_ok, key=lambda r: r["seconds"]) if o_ok else None
+        row = {"target_mean_rel": target, "goal_range": target in GOAL_ERRORS,
+               "radiance_most_accurate": None if best_rad is None else
+               {"family": best_rad["family"], "options": best_rad["options"],
+                "seconds": best_rad["seconds"], "mean_rel": best_rad["mean_rel"]},
+               "radiance": None if best_r is None else
+               {"family": best_r["family"], "options": best_r["options"],
+                "seconds": best_r["seconds"], "mean_rel": best_r["mean_rel"]},
+               "ours": None if best_o is None else
+               {"quality": best_o["quality"], "seconds": best_o["seconds"],
+                "mean_rel": best_o["mean_rel"]}}
+        if best_r and best_o:
+            row["speedup"] = best_r["seconds"] / best_o["seconds"]
+            row["met"] = row["speedup"] >= GOAL_SPEEDUP
+        else:
+            row["speedup"], row["met"] = None, False
+        out.append(row)
+    return out
+
+
+def plot(results: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 5))
+    styles = {"radiance ambient cache": ("s-", "tab:blue"),
+              "radiance pure MC -lw 0.5/ad": ("^-", "tab:olive")}
+    for family, (marker, colour) in styles.items():
+        rows = [r for r in results.get(family, []) if "mean_rel" in r]
+        for r in results.get(family, []):
+            if r.get("killed"):
+                ax.axvline(r["seconds"], color=colour, lw=0.8, ls="--")
+                ax.annotate(f"{r['options']}: killed at {r['seconds']:.0f} s",
+                            (r["seconds"], 0.98), xycoords=("data", "axes fraction"),
+                            rotation=90, fontsize=6, color=colour, ha="right", va="top")
+        if rows:
+            t = [r["seconds"] for r in rows]
+            ax.plot(t, [100 * r["mean_rel"] for r in rows], marker, color=colour,
+                    label=f"{family}, {results['points']} pts (mean)")
+            ax.plot(t, [100 * r["max_rel"] for r in rows], marker, color=colour, alpha=0.35,
+                    label=f"{family} (max)")
+    for prefix, colour in (("ours_bilinear", "tab:purple"), ("ours", "tab:red")):
+        ours = [r for r in results.get("ours", []) if r["variant"] == prefix]
+        if not ours:
+            continue
+        label = "usdgonio solve, all texels" + (" (bilinear)" if prefix == "ours_bilinear"
+                                                else " (kernel)")
+        t = [r["seconds"] for r in ours]
+        ax.plot(t, [100 * r["mean_rel"] for r in ours], "D-", color=colour, label=f"{label} mean")
+        ax.plot(t, [100 * r["max_rel"] for r in ours], "D-", color=colour, alpha=0.35,
+                label=f"{label} max")
+        for r in ours:
+            ax.annotate(r["quality"], (r["seconds"], 100 * r["mean_rel"]), fontsize=8,
+                        xytext=(4, 4), textcoords="offset points")
+    for g in GOAL_ERRORS:
+        ax.axhline(100 * g, color="grey", lw=0.5, ls=":")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("wall time [s] (shared 2-core machine; Radiance -n 1)")
+    ax.set_ylabel("relative error of E_total vs reference [%]")
+    ax.set_title(f"{results['stage']}, lightmap workload: Radiance on {results['points']} texel "
+                 f"points, ours = the whole solve ({results['texels_total']} texels)\nerrors on "
+                 f"{results['reference_points']} of the points against rtrace "
+                 f"{results['reference']['options']}", fontsize=8)
+    lo, hi = ax.get_xlim()
+    ax.set_xlim(lo, hi * 1.5)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def _range(r: dict) -> str:
+    lo_hi = r.get("mean_rel_range")
+    return "" if not lo_hi else f" ({100 * lo_hi[0]:.2f}-{100 * lo_hi[1]:.2f})"
+
+
+def _load(r: dict) -> str:
+    if r.get("load_before") is None:
+        return "?"
+    return f"{r['load_before']:.1f}" + (f" x{r['repeats']}" if r.get("repeats", 1) > 1 else "")
+
+
+def _timing_note(results: dict) -> str:
+    t = results.get("timing_pass") or {}
+    if not t.get("rounds"):
+        return ("All times from one pass (Radiance first, ours later: the load column says "
+                "what each saw).")
+    return (f"Our solves and every Radiance run that took <= {t['retime_below_s']:g} s were "
+            f"re-run in {t['rounds']} interleaved rounds (same machine load for both sides); "
+            "their medians are shown (`xN` in the load column); the slower Radiance runs are "
+            "from the single first pass. Radiance draws fresh random numbers in every run "
+            "(`-u+`, its default), so a re-run Radiance setting's errors are the median over "
+            "its runs, with their range in brackets (by-surface figures: first pass).")
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.2f} %"
+
+
+def write_markdown(results: dict, path: Path) -> None:
+    ref = results["reference"]
+    d = results["direct_validation"]
+    n, m = results["points"], results["reference_points"]
+    ps = results["points_per_surface"]
+    lines = [
+        f"# bench/solve: {results['stage']}, lightmap workload ({n} texel points)", "",
+        "Generated by `python bench/solve/run.py --workload lightmap`; see "
+        "`results_lightmap.json` and `lightmap.py`. Wall times on a shared 2-core machine "
+        f"(load average at start {results['load_average_at_start'][0]:.1f}, at the end "
+        f"{results['load_average_at_end'][0]:.1f}); rtrace runs one process (`-n 1`), scene "
+        "load included.", "",
+        f"**Points.** {n} texel centres drawn uniformly (seed {results['seed']}) from the "
+        f"{results['texels_centre_on_surface']} texels of the {results['texel_size_m'] * 100:g} cm "
+        f"lightmaps whose centre lies on the surface ({results['texels_total']} texels in all, "
+        "with the one-texel gutter ring): "
+        + ", ".join(f"{v} {k}" for k, v in ps.items()) + ". Radiance gets exactly these points "
+        f"and normals. Errors are relative errors of E_total on a random subset of {m} of them "
+        "(" + ", ".join(f"{v} {k}" for k, v in results["reference_points_per_surface"].items())
+        + f") against the reference; {ref['excluded_tiny']} points excluded as ~0 "
+        f"(reference < {TINY_REFERENCE:g} x median; the smallest reference is "
+        f"{ref['min_lux']:.2f} lux) and {ref['excluded_on_edges']} as lying on an edge of the "
+        f"room (within {EDGE_DISTANCE * 1e3:g} mm of a surface of another orientation; "
+        f"{results['points_on_edges']} of the {n} points): xatlas puts chart borders on texel "
+        "centres, and at a point exactly on an edge of a wall (with the ceiling, the floor or the "
+        "next wall) part of Radiance's hemisphere leaks through the edge, while our texel holds "
+        "the limit from inside the room"
+        + ("" if not ref["on_edge_points"] else " (" + "; ".join(
+            f"({', '.join(f'{v:g}' for v in e['point'])}): reference {e['reference_lux']:.2f} lux, "
+            + ", ".join(f"{r['variant']} {r['quality']} {r['on_edge_lux'][i]:.2f}"
+                        for r in results.get("ours", []) if r["variant"] == "ours_bilinear")
+            for i, e in enumerate(ref["on_edge_points"])) + ")") + ".", "",
+        "**Times.** Ours = the whole `usdgonio solve --bounces 1` (read, bake, radiosity, final "
+        f"gather of **all {results['texels_total']} texels**, EXR write); Radiance = rtrace on "
+        f"the {n} points only, i.e. {results['texels_total'] / n:.1f}x fewer points than the "
+        "lightmap has (the last column extrapolates linearly to every texel, for information "
+        "only: right for pure MC, whose cost per point is constant, an over-estimate for the "
+        "ambient cache, which amortises; the verdict uses measured times). "
+        + _timing_note(results), "",
+        "## Direct light at the points (`rtrace -I -ab 0 -dt 0`, all points)", "",
+        "| variant | mean E_direct [lux] | lit points | mean rel | max rel | bias |",
+        "|---|---|---|---|---|---|",
+        f"| Radiance ies2rad + source.cal | {d['radiance_ab0_mean']:.2f} | | | | |"]
+    for prefix in VARIANTS:
+        r = d[prefix]
+        lines.append(f"| {prefix} draft | {r['mean']:.2f} | {r['lit_points']} | "
+                     f"{_pct(r['mean_rel'])} | {_pct(r['max_rel'])} | {100 * r['bias_rel']:+.3f} % |")
+    c = ref["check_vs_reference"]
+    lines += ["", "## Reference", "",
+              f"`rtrace -I {ref['options']}` on the {m} points: mean E_total {ref['mean_lux']:.2f} "
+              f"lux (indirect {ref['mean_indirect_lux']:.2f} lux = reference minus `-ab 0`), "
+              f"{ref['seconds']:.0f} s. Convergence: `{ref['check_options']}` on a random "
+              f"{ref['check_points']} of them ({ref['check_seconds']:.0f} s) differs from it by "
+              f"{_pct(c['mean_rel'])} mean, "
+              f"{_pct(c['max_rel'])} max, {100 * c['bias_rel']:+.3f} % in the mean; by surface "
+              + ", ".join(f"{s} {_pct(v['mean_rel'])} / {_pct(v['max_rel'])}"
+                          for s, v in ref["check_vs_reference_by_surface"].items())
+              + ". Indirect share of E_total: "
+              + ", ".join(f"{s} {100 * v:.0f} %" for s, v in ref["indirect_fraction_by_surface"].items())
+              + ".", "",
+              "## Speed against error", "",
+              "| method | settings | wall [s] | load avg | mean rel | max rel | bias | s / point | "
+              "Radiance on all texels [s], extrapolated |", "|---|---|---|---|---|---|---|---|---|"]
+    for family in FAMILIES:
+        for r in results.get(family, []):
+            if r.get("killed"):
+                lines.append(f"| {family} | `{r['options']}` | > {r['seconds']:.0f} (killed, "
+                             f"not finished) | {r['load_before']:.1f} | | | | | |")
+                continue
+            lines.append(f"| {family} | `{r['options']}` | {r['seconds']:.1f} | "
+                         f"{_load(r)} | {_pct(r['mean_rel'])}{_range(r)} | {_pct(r['max_rel'])} | "
+                         f"{100 * r['bias_rel']:+.2f} % | {r['seconds_per_point'] * 1e3:.1f} ms | "
+                         f"~{r['seconds_per_point'] * results['texels_total']:.0f} |")
+    for r in results.get("ours", []):
+        lines.append(f"| usdgonio solve, {VARIANTS[r['variant']]} | `--quality {r['quality']} "
+                     f"--bounces 1 --texel-size {results['texel_size_m']:g}` | {r['seconds']:.1f} | "
+                     f"{_load(r)} | {_pct(r['mean_rel'])} | {_pct(r['max_rel'])} | {100 * r['bias_rel']:+.2f} % "
+                     f"| (all texels) | |")
+    lines += ["", "### By surface (mean rel / max rel / mean signed rel of E_total)", "",
+              "| method | " + " | ".join(sorted(results["reference_points_per_surface"])) + " |",
+              "|---|" + "---|" * len(results["reference_points_per_surface"])]
+    surfaces = sorted(results["reference_points_per_surface"])
+
+    def cell(b):
+        return f"{_pct(b['mean_rel'])} / {_pct(b['max_rel'])} / {100 * b['mean_signed_rel']:+.2f} %"
+    for family in FAMILIES:
+        for r in results.get(family, []):
+            if r.get("killed"):
+                continue
+            lines.append(f"| `{r['options']}` | " + " | ".join(cell(r["by_surface"][s])
+                                                              for s in surfaces) + " |")
+    for r in results.get("ours", []):
+        lines.append(f"| {r['variant']} {r['quality']} | " + " | ".join(
+            cell(r["by_surface"][s]) for s in surfaces) + " |")
+    lines += ["", "### usdgonio solve in detail", "",
+              "| variant | quality | total [s], last run | indirect [s], last run | peak MB | "
+              "rays | mean E_dir | "
+              "mean E_ind | E_dir vs ab0 (mean/max) | E_ind vs ref indirect (mean/max, bias) | "
+              "E_ind bias by surface |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in results.get("ours", []):
+        dd, ii = r["direct_vs_radiance_ab0"], r["indirect_vs_reference_indirect"]
+        bs = ", ".join(f"{s} {100 * v['bias_rel']:+.1f} %"
+                       for s, v in r["indirect_vs_reference_indirect_by_surface"].items())
+        lines.append(f"| {r['variant']} | {r['quality']} | {r['seconds_last_run']:.1f} | "
+                     f"{r['seconds_indirect']:.1f} | {r['peak_memory_mb']:.0f} | {r['rays']} | "
+                     f"{r['mean_direct_lux']:.2f} | {r['mean_indirect_lux']:.2f} | "
+                     f"{_pct(dd['mean_rel'])} / {_pct(dd['max_rel'])} | {_pct(ii['mean_rel'])} / "
+                     f"{_pct(ii['max_rel'])}, {100 * ii['bias_rel']:+.1f} % | {bs} |")
+    lines += ["", "## Goal: at equal mean error, >= 10x faster than Radiance's fastest setting",
+              "", "| mean error target | fastest Radiance reaching it | ours (bilinear) | speed-up |",
+              "|---|---|---|---|"]
+    for g in results["goal"]:
+        rr, oo, ma = g["radiance"], g["ours"], g["radiance_most_accurate"]
+        label = _pct(g["target_mean_rel"]) + ("" if g["goal_range"] else " (ours' own error)")
+        lines.append(
+            f"| {label} | "
+            + (f"`{rr['options']}` {rr['seconds']:.1f} s ({_pct(rr['mean_rel'])})" if rr
+               else "none in the sweep" + (f" (most accurate: `{ma['options']}` "
+                                           f"{ma['seconds']:.1f} s, {_pct(ma['mean_rel'])})"
+                                           if ma else "")) + " | "
+            + (f"{oo['quality']} {oo['seconds']:.1f} s ({_pct(oo['mean_rel'])})" if oo
+               else "not reached") + " | "
+            + (f"{g['speedup']:.2f}x {'(met)' if g['met'] else '(not met)'}"
+               if g["speedup"] is not None else "-") + " |")
+    verdict = HERE / "verdict_lightmap.md"
+    lines += ["", "![error against time](pareto_lightmap.png)", "", "## Verdict", "",
+              verdict.read_text().strip() if verdict.exists()
+              else "(no verdict written yet: `bench/solve/verdict_lightmap.md`)", ""]
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text("\n".join(lines))
+    os.replace(tmp, path)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 6 and sys.argv[1] == "ours":
+        ours_worker(Path(sys.argv[2]), Path(sys.argv[3]), sys.argv[4], float(sys.argv[5]))
+    else:
+        raise SystemExit("run the lightmap workload with: python bench/solve/run.py "
+                         "--workload lightmap (lightmap.py ours ... is its worker)")
