@@ -523,11 +523,6 @@ def test_lightmap_texels_along_the_floor_match_the_exact_gather(tjunction, floor
     assert np.abs(tex[row] / exact - 1).max() < DRAFT
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "gather.py: lightmap texels within 2 texels of the box's base read the open floor's light: "
-    "up to +45 % (median 11 %) against the exact gather (17.4 vs 12.0 lux 1 cm from the box): "
-    "the modified-Shepard blend of samples 22 cm apart cannot follow the indirect contact "
-    "shadow that falls off within a few cm of the base (task C report)."))
 def test_lightmap_texels_next_to_the_box_match_the_exact_gather(tjunction, floor_texels):
     p, n, _, _, tex = floor_texels
     lo, hi = BLOCK_LO[:2] - 2 * TEXEL, BLOCK_HI[:2] + 2 * TEXEL

@@ -1,10 +1,15 @@
-"""Texel final gather (sparse exact gather + in-chart interpolation) against the exact gather,
-on a closed two-room box split by a thin full-height wall that the floor runs under."""
+"""Texel final gather (sparse exact gather + refinement + in-chart interpolation) against the
+exact gather, on a closed two-room box split by a thin full-height wall that the floor runs
+under; and the interpolant against analytic fields (a stubbed exact gather)."""
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
+
+import radiosity.hr.gather as gather_module
 
 from radiosity.hr import SolverMesh, solve_indirect
 from radiosity.hr.gather import _pick_samples, gather, gather_texels
@@ -64,11 +69,11 @@ def test_interpolated_texels_match_exact_gather_and_do_not_leak(two_rooms):
     exact = gather(sol, p[pick], n[pick], n_rays=4)
     local = exact + direct(p[pick], n[pick])
     err = np.abs(fast[pick] - exact) / local
-    # Shepard interpolation is first order: it flattens the steep fall-off at the wall bases,
-    # so the worst texels (next to walls) are looser than the bulk
-    assert np.median(err) < 0.01
-    assert np.percentile(err, 95) < 0.05
-    assert err.max() < 0.15
+    # measured 0.13 %, 0.50 %, 1.3 %; the modified-Shepard blend of the lattice alone (the
+    # interpolant before the linear one and the refinement): 0.57 %, 4.5 %, 8.3 %
+    assert np.median(err) < 0.005
+    assert np.percentile(err, 95) < 0.015
+    assert err.max() < 0.03
     # the dark room gets no light at all: its floor must stay black right up to the wall
     ref = fast[lit].mean()
     assert ref > 1.0
@@ -106,3 +111,110 @@ def test_gather_texels_bad_input(two_rooms):
         gather_texels(sol, p, n, rows[:-1], cols, np.zeros(len(p), int))
     with pytest.raises(ValueError, match="spacing"):
         gather_texels(sol, p, n, rows, cols, np.zeros(len(p), int), spacing=0)
+
+
+def _line(p, rows, row, lo=0.1, hi=0.9):
+    """Texels of image row ``row`` with lo < x < hi [m] (the lit room, clear of its walls)."""
+    return np.flatnonzero((rows == row) & (p[:, 0] > lo) & (p[:, 0] < hi))
+
+
+def test_no_staircase_along_a_smoothly_lit_floor(two_rooms):
+    """Modified Shepard is flat at every sample: along a line the texels step with the sample
+    spacing (measured 1.6 % at 6 texels, 5.9 % at 12). The linear interpolant of the same
+    samples follows the slope between them."""
+    sol, _, p, n, rows, cols = two_rooms
+    g = np.zeros(len(p), int)
+    line = _line(p, rows, 24)                                   # y = 0.49 m, x = 0.1 .. 0.9 m
+    exact = gather(sol, p[line], n[line], n_rays=4)
+    shepard = gather_texels(sol, p, n, rows, cols, g, spacing=6, interpolant="shepard",
+                            refine=False)
+    linear = gather_texels(sol, p, n, rows, cols, g, spacing=6, refine=False)
+    e_lin = np.abs(linear[line] / exact - 1).max()
+    e_shep = np.abs(shepard[line] / exact - 1).max()
+    assert e_lin < 0.007                                        # measured 0.34 %
+    assert e_shep > 2 * 0.007                                   # the bound the old one fails
+    # with its refinement the default holds the bound even on a sparse lattice (25 cm)
+    full = gather_texels(sol, p, n, rows, cols, g, spacing=12)
+    coarse = gather_texels(sol, p, n, rows, cols, g, spacing=12, interpolant="shepard",
+                           refine=False)
+    assert np.abs(full[line] / exact - 1).max() < 0.01          # measured 0.49 %
+    assert np.abs(coarse[line] / exact - 1).max() > 0.03        # measured 5.9 %
+
+
+def test_texels_at_the_foot_of_the_thin_wall(two_rooms):
+    """Within 4 texels of the wall standing on the floor (the contact shadow of the indirect
+    light) against the exact gather: the lattice alone is extrapolated there."""
+    sol, _, p, n, rows, cols = two_rooms
+    g = np.zeros(len(p), int)
+    foot = np.flatnonzero((p[:, 0] < 0.999) & (p[:, 0] > 0.999 - 4 * H))
+    exact = gather(sol, p[foot], n[foot], n_rays=4)
+    info = {}
+    tex = gather_texels(sol, p, n, rows, cols, g, spacing=6, info=info)
+    old = gather_texels(sol, p, n, rows, cols, g, spacing=6, interpolant="shepard", refine=False)
+    assert np.abs(tex[foot] / exact - 1).max() < 0.03          # measured 1.1 %
+    assert np.abs(old[foot] / exact - 1).max() > 0.1           # measured 14 %
+    # the refinement stays local: still well under one texel in twenty gathered
+    assert 0 < info["refined"] and info["samples"] < len(p) / 20
+
+
+def _stub(monkeypatch, field):
+    """A solution without occluders whose exact gather is ``field(points)`` [lux]."""
+    calls = []
+
+    def fake(sol, points, normals, **kw):
+        calls.append(len(points))
+        return field(np.asarray(points, float))
+
+    monkeypatch.setattr(gather_module, "gather", fake)
+    return SimpleNamespace(occluders=None), calls
+
+
+def _chart(nr=40, nc=60, h=0.05):
+    rows, cols = (a.ravel() for a in np.mgrid[0:nr, 0:nc])
+    p = np.stack([cols * h, rows * h, np.zeros(len(rows))], 1)
+    return p, np.tile([0.0, 0.0, 1.0], (len(p), 1)), rows, cols
+
+
+def test_linear_fields_are_reproduced(monkeypatch):
+    """E = 10 + 4 x - 3 y lux (x, y in m) on a 60 x 40 chart: the linear interpolant reproduces
+    it (up to the gradient fit's ridge, 1e-3 relative on the slope), Shepard does not, and a
+    linear field asks for no bisection (only the chart's rim gets extra samples)."""
+    p, n, rows, cols = _chart()
+    sol, _ = _stub(monkeypatch, lambda q: 10.0 + 4.0 * q[:, 0] - 3.0 * q[:, 1])
+    truth = 10.0 + 4.0 * p[:, 0] - 3.0 * p[:, 1]
+    g = np.zeros(len(p), int)
+    info = {}
+    lin = gather_texels(sol, p, n, rows, cols, g, spacing=8, info=info)
+    assert np.abs(lin / truth - 1).max() < 1e-3
+    rim_only = info["samples"]
+    shep = gather_texels(sol, p, n, rows, cols, g, spacing=8, interpolant="shepard")
+    assert np.abs(shep / truth - 1).max() > 1e-2
+    # a curved field (10 .. 100 lux across the chart) is bisected where the blend would miss
+    # it: measured 0.85 % with tolerance 0.002 (2011 samples of 2400), 21 % without bisection
+    info2 = {}
+    curved = lambda q: 10.0 + 40.0 * (q[:, 0] - 1.5) ** 2              # noqa: E731
+    sol, calls = _stub(monkeypatch, curved)
+    out = gather_texels(sol, p, n, rows, cols, g, spacing=8, info=info2, tolerance=0.002,
+                        budget=100.0)
+    assert info2["samples"] > rim_only
+    assert sum(calls) == info2["samples"]                       # every sample gathered once
+    assert np.abs(out / curved(p) - 1).max() < 0.01
+    flat = gather_texels(sol, p, n, rows, cols, g, spacing=8, tolerance=0.0)
+    assert np.abs(flat / curved(p) - 1).max() > 0.05
+    # the budget caps the bisection at that many times the lattice's samples
+    i0 = {}
+    gather_texels(sol, p, n, rows, cols, g, spacing=8, refine=False, info=i0)
+    capped = {}
+    gather_texels(sol, p, n, rows, cols, g, spacing=8, tolerance=0.002, budget=1.0, info=capped)
+    assert 0 < capped["bisected"] <= i0["samples"] < info2["bisected"]
+
+
+def test_gather_texels_bad_options(two_rooms):
+    sol, _, p, n, rows, cols = two_rooms
+    g = np.zeros(len(p), int)
+    with pytest.raises(ValueError, match="interpolant"):
+        gather_texels(sol, p, n, rows, cols, g, interpolant="cubic")
+    with pytest.raises(ValueError, match="tolerance"):
+        gather_texels(sol, p, n, rows, cols, g, tolerance=-1.0)
+    with pytest.raises(ValueError, match="budget"):
+        gather_texels(sol, p, n, rows, cols, g, budget=float("nan"))

@@ -30,20 +30,42 @@ Lightmap texels (:func:`gather_texels`)
 ---------------------------------------
 A lightmap has 10^5..10^6 texels and :func:`gather` costs about a millisecond per point, so
 texels take the *sparse gather + interpolation* path. Indirect light varies slowly (direct light,
-computed per texel elsewhere, carries the shadows):
+computed per texel elsewhere, carries the shadows) -- except where a surface meets another:
+at the foot of a box on a floor it falls by a third within a few centimetres.
 
-1. **Samples.** The texels on a lattice of ``spacing`` texels (rows and columns multiple of it);
+1. **Lattice.** The texels on a lattice of ``spacing`` texels (rows and columns multiple of it);
    then, coarse to fine (lattices ``spacing/2, spacing/4 .. 1``), every lattice texel with no
    sample of its own group within ``spacing`` texels -- so narrow charts and chart borders get
    samples too. Samples get the exact :func:`gather`.
-2. **Interpolation** in texel coordinates (columns, rows), only between texels of the **same
-   group** (the caller passes the lightmap chart of each texel): modified Shepard (Franke & Little)
-   over the ``neighbours`` nearest samples, ``w = ((R - d) / (R d))^2`` with ``R`` the distance to
-   the next-nearest sample (capped at ``3 spacing``) -- continuous, exact at the samples.
-3. **No leaks.** A neighbour counts only if its normal is within ``max_normal_angle`` of the
+2. **Refinement**, where the light changes fast (texel counts relative to ``spacing``):
+   * chart rims (a wall's foot, a room's corner) get a sample within ``spacing / 2`` of every
+     rim texel;
+   * geometry standing on a chart is found by the interpolation rays themselves (step 4: a texel
+     cut off from one of its lattice samples), its foot as the texels next to a blocked
+     neighbour; the foot gets a sample within ``spacing / 3`` of every foot texel, and every
+     foot texel where the foot line turns (a box's corner) is sampled -- except on the dark side
+     (under a closed box). Samples within ``spacing`` of such geometry use twice the shadow
+     rays (4 rays per sender scatter there by ~1 %, up to 4 %);
+   * then, up to 8 times, each pair of neighbouring samples whose linear extension (below)
+     misses the other by more than ``4 tolerance`` (for a quadratic: ``tolerance`` at the
+     midpoint) gets a sample at its midpoint -- down to neighbouring texels near standing
+     geometry, to pairs ``spacing / 3`` apart elsewhere (finer pairs would chase the noise of
+     the exact gather, ~1 % per texel under a desk), and at most ``budget`` times the
+     lattice's samples (each pass at most half of what is left, the worst-resolved pairs
+     first, so the finer pairs of a sharp contact are not starved by many mild ones).
+3. **Interpolation** in texel coordinates (columns, rows), only between texels of the **same
+   group** (the caller passes the lightmap chart of each texel): each sample carries a gradient
+   fitted by least squares to its 12 nearest usable samples, and a texel blends the linear
+   extensions ``E_i + g_i . (t - t_i)`` of its ``neighbours`` nearest samples with the modified
+   Shepard weights of Franke & Little, ``w = ((R - d) / (R d))^2``, ``R`` the distance to the
+   next-nearest sample (capped at ``3 spacing``). It is continuous, exact at the samples and
+   reproduces linear variation -- plain Shepard (``interpolant="shepard"``) is flat at every
+   sample, which shows as a staircase with the sample spacing.
+4. **No leaks.** A neighbour counts only if its normal is within ``max_normal_angle`` of the
    texel's and the straight segment between the two surface points is unoccluded (one Embree ray
-   per pair): a partition standing on a floor chart cuts the floor's interpolation. A texel left
-   with no usable neighbour gets its own exact gather.
+   per pair, both ends lifted off the surface): a partition standing on a floor chart cuts the
+   floor's interpolation. A texel left with no usable neighbour tries 4x the neighbours, then
+   gets its own exact gather.
 """
 
 from __future__ import annotations
@@ -564,10 +586,281 @@ def _pick_samples(rows, cols, group, spacing, big):
     return sample
 
 
+# ------------------------------------------------------------------- texel interpolation
+#: Refinement (module doc, step 2). Chart rims get a sample within ``RIM_RADIUS * spacing``
+#: texels of every rim texel, the foot of geometry standing on a chart one within
+#: ``FOOT_RADIUS * spacing`` (and every foot texel where the foot line turns -- a box's corner);
+#: then pairs of neighbouring samples the linear interpolant does not resolve to ``tolerance``
+#: are bisected, at most ``MAX_PASSES`` times, away from standing geometry only while they are
+#: more than ``MIN_PAIR * spacing`` texels apart.
+RIM_RADIUS = 0.5
+FOOT_RADIUS = 1 / 3
+MAX_PASSES = 8
+MIN_PAIR = 1 / 3
+#: Samples added within ``spacing`` texels of geometry standing on the surface are gathered with
+#: this many times the shadow rays of the lattice samples (up to 16): there many senders are
+#: partly hidden, and 4 rays per sender scatter by ~1 % (up to 4 %) against 8 or 16.
+NEAR_GEOMETRY_RAYS = 2
+#: Samples a sample's gradient is fitted to (:func:`_sample_gradients`).
+GRADIENT_NEIGHBOURS = 12
+#: Ridge of the gradient fit, relative to the trace of its normal matrix: a direction the
+#: neighbours do not span (a row of samples along a narrow chart) gets no slope.
+GRADIENT_RIDGE = 1e-3
+
+#: The 8 neighbours of a texel (row, column offsets): 4 edge neighbours first.
+_RING8 = np.array([(0, 1), (1, 0), (0, -1), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1)])
+
+
+class _TexelIndex:
+    """Texel lookup by (group, row, col): :meth:`find` returns texel indices, -1 where none."""
+
+    def __init__(self, rows, cols, group):
+        self.r0, self.c0, self.g0 = rows.min(), cols.min(), group.min()
+        self.nr = int(rows.max() - self.r0) + 3
+        self.nc = int(cols.max() - self.c0) + 3
+        key = self._key(rows, cols, group)
+        self.order = np.argsort(key, kind="stable")
+        self.keys = key[self.order]
+
+    def _key(self, rows, cols, group):
+        return ((group - self.g0) * self.nr + (rows - self.r0 + 1)) * self.nc + (cols - self.c0 + 1)
+
+    def find(self, rows, cols, group):
+        ok = ((rows >= self.r0 - 1) & (rows - self.r0 + 1 < self.nr)
+              & (cols >= self.c0 - 1) & (cols - self.c0 + 1 < self.nc))
+        key = self._key(np.where(ok, rows, self.r0), np.where(ok, cols, self.c0), group)
+        i = np.minimum(np.searchsorted(self.keys, key), len(self.keys) - 1)
+        return np.where(ok & (self.keys[i] == key), self.order[i], -1)
+
+
+class _PairVisibility:
+    """Whether texels ``a`` and ``b`` see each other along their surface: the segment between
+    them, both ends lifted off the surface by the same small height (16 ray epsilons), so that
+    it runs parallel to it and only geometry standing on the surface blocks it. Pairs already
+    traced are remembered (the refinement passes re-test the same sample pairs)."""
+
+    def __init__(self, sol, x, n):
+        self.occ = sol.occluders
+        self.x, self.n = x, n
+        self.h = 16.0 * float(getattr(self.occ, "epsilon", 0.0)) if self.occ is not None else 0.0
+        self.T = len(x)
+        self.keys = np.zeros(0, np.int64)
+        self.vals = np.zeros(0, bool)
+        self.rays = 0
+
+    def trace(self, a, b):
+        """Blocked (k,) for texel index arrays ``a``, ``b`` (k,), without memory."""
+        if self.occ is None or not len(a):
+            return np.zeros(len(a), bool)
+        x, n, h = self.x, self.n, self.h
+        self.rays += len(a)
+        return self.occ.occluded(x[a] + h * n[a], x[b] + h * n[b], n[a], n[b])
+
+    def blocked(self, a, b):
+        """Blocked (k,), remembered per unordered pair."""
+        if self.occ is None or not len(a):
+            return np.zeros(len(a), bool)
+        key = np.minimum(a, b).astype(np.int64) * self.T + np.maximum(a, b)
+        out = np.zeros(len(a), bool)
+        known = np.zeros(len(a), bool)
+        if len(self.keys):
+            i = np.minimum(np.searchsorted(self.keys, key), len(self.keys) - 1)
+            known = self.keys[i] == key
+            out[known] = self.vals[i[known]]
+        new = np.flatnonzero(~known)
+        if len(new):
+            uk, first = np.unique(key[new], return_index=True)
+            res = self.trace(a[new[first]], b[new[first]])
+            out[new] = res[np.searchsorted(uk, key[new])]
+            keys = np.concatenate([self.keys, uk])
+            vals = np.concatenate([self.vals, res])
+            order = np.argsort(keys, kind="stable")
+            self.keys, self.vals = keys[order], vals[order]
+        return out
+
+
+def _knn(tree, sid, xyz, q, k, cap):
+    """The ``k`` nearest samples of texels ``q`` (m,): sample texels (m, k), their distances
+    (m, k) [texels] and the Shepard radius R (m,): the distance to the next-nearest sample,
+    capped at ``cap``."""
+    kq = min(k + 1, len(sid))
+    d, j = tree.query(xyz[q], k=kq)
+    d = np.asarray(d, float).reshape(len(q), kq)
+    j = np.asarray(j).reshape(len(q), kq)
+    if kq > k:
+        R = np.minimum(d[:, -1], cap)
+        d, j = d[:, :-1], j[:, :-1]
+    else:
+        R = np.full(len(q), float(cap))
+    return sid[j], d, R
+
+
+def _shepard_weights(vis, n, group, q, s, d, R, cos_max):
+    """Modified-Shepard weights (m, k) of samples ``s`` (m, k) at texels ``q`` (m,),
+    ``((R - d) / (R d))^2``: zero for a sample of another group, one whose normal differs by
+    more than the limit, or one the texel does not see along the surface (``vis``, a
+    :class:`_PairVisibility`); and ``cut`` (m,): an otherwise usable sample was hidden --
+    geometry stands on the surface within reach."""
+    d = np.maximum(d, 1e-12)
+    w = (np.maximum(R[:, None] - d, 0.0) / (R[:, None] * d)) ** 2
+    w[np.einsum("mc,mkc->mk", n[q], n[s]) < cos_max] = 0.0
+    w[group[s] != group[q][:, None]] = 0.0
+    cut = np.zeros(len(q), bool)
+    ti, kj = np.nonzero(w > 0)
+    if len(ti):
+        blocked = vis.trace(q[ti], s[ti, kj])
+        w[ti[blocked], kj[blocked]] = 0.0
+        cut[ti[blocked]] = True
+    return w, cut
+
+
+def _sample_gradients(vis, xyz, n, group, sid, E, tree, cos_max):
+    """Gradient (S, 2) [lux / texel] of the indirect illuminance at each sample ``sid`` (S,) in
+    texel coordinates (columns, rows): weighted least squares (weights ``1 / d^2``, a ridge of
+    :data:`GRADIENT_RIDGE`) over its :data:`GRADIENT_NEIGHBOURS` nearest samples that are
+    usable neighbours (same group, normal within the limit, visible along the surface). Also
+    returns those neighbours (S, M) as texel indices and their usability (S, M)."""
+    S = len(sid)
+    kq = min(GRADIENT_NEIGHBOURS + 1, S)
+    g = np.zeros((S, 2))
+    if kq < 2:
+        return g, np.zeros((S, 0), np.int64), np.zeros((S, 0), bool)
+    d, j = tree.query(xyz[sid], k=kq)
+    d, j = d[:, 1:], j[:, 1:]                               # the first is the sample itself
+    b = sid[j]                                              # (S, M) texels
+    ok = (group[b] == group[sid][:, None]) & (d > 0)
+    ok &= np.einsum("sc,smc->sm", n[sid], n[b]) >= cos_max
+    si, mj = np.nonzero(ok)
+    ok[si, mj] = ~vis.blocked(sid[si], b[si, mj])
+    D = xyz[b, :2] - xyz[sid, None, :2]                     # (S, M, 2) texel offsets
+    dE = E[b] - E[sid][:, None]
+    om = np.where(ok, 1.0 / np.maximum(d, 1e-12) ** 2, 0.0)
+    nxx = (om * D[..., 0] ** 2).sum(1)
+    nxy = (om * D[..., 0] * D[..., 1]).sum(1)
+    nyy = (om * D[..., 1] ** 2).sum(1)
+    rx = (om * D[..., 0] * dE).sum(1)
+    ry = (om * D[..., 1] * dE).sum(1)
+    lam = GRADIENT_RIDGE * (nxx + nyy)
+    axx, ayy = nxx + lam, nyy + lam
+    det = axx * ayy - nxy * nxy
+    good = det > 0
+    dg = np.where(good, det, 1.0)
+    g[:, 0] = np.where(good, (ayy * rx - nxy * ry) / dg, 0.0)
+    g[:, 1] = np.where(good, (axx * ry - nxy * rx) / dg, 0.0)
+    return g, b, ok
+
+
+def _unresolved_midpoints(xyz, rows, cols, group, index, sid, E, g, b, ok, tree, tol, floor,
+                          min_dist):
+    """Texels at the midpoints of pairs of neighbouring samples (``b``, ``ok`` from
+    :func:`_sample_gradients`) that the linear interpolant does not resolve: the first's linear
+    extension misses the second by more than ``4 tol`` of the larger value plus ``floor`` [lux]
+    (for a quadratic the blend's error at the midpoint is a quarter of that miss), the two are
+    more than ``min_dist`` (T,) texels apart (the larger of the pair's two), and no sample lies
+    within a quarter of their distance of the midpoint (a shorter pair resolves it). Returns the
+    texels (unique) and each one's largest miss over its threshold."""
+    if not b.shape[1]:
+        return sid[:0], np.zeros(0)
+    a = np.broadcast_to(sid[:, None], b.shape)
+    D = xyz[b, :2] - xyz[a, :2]
+    miss = np.abs(E[a] + np.einsum("smc,sc->sm", D, g) - E[b])
+    dist = np.sqrt((D ** 2).sum(-1))
+    ratio = miss / (4.0 * tol * np.maximum(E[a], E[b]) + floor)
+    bad = ok & (dist > np.maximum(min_dist[a], min_dist[b])) & (ratio > 1.0)
+    si, mj = np.nonzero(bad)
+    if not len(si):
+        return sid[:0], np.zeros(0)
+    pa, pb = a[si, mj], b[si, mj]
+    t = index.find(np.rint(0.5 * (rows[pa] + rows[pb])).astype(np.int64),
+                   np.rint(0.5 * (cols[pa] + cols[pb])).astype(np.int64), group[pa])
+    keep = t >= 0
+    t, dd, rr = t[keep], dist[si, mj][keep], ratio[si, mj][keep]
+    if len(t):
+        near, _ = tree.query(xyz[t], k=1)
+        keep = near >= np.maximum(0.75, 0.25 * dd)
+        t, rr = t[keep], rr[keep]
+    order = np.lexsort((-rr, t))                    # by texel, largest ratio first
+    t, rr = t[order], rr[order]
+    first = np.ones(len(t), bool)
+    first[1:] = t[1:] != t[:-1]
+    return t[first], rr[first]
+
+
+def _rim_texels(n, rows, cols, group, index, cos_max):
+    """Texels on the rim of their group: one of their 4 edge neighbours is missing, of another
+    group, or faces a direction beyond the normal limit."""
+    rim = np.zeros(len(rows), bool)
+    for dr, dc in _RING8[:4]:
+        nb = index.find(rows + dr, cols + dc, group)
+        bad = nb < 0
+        ok = ~bad
+        bad[ok] = np.einsum("kc,kc->k", n[ok], n[nb[ok]]) < cos_max
+        rim |= bad
+    return np.flatnonzero(rim)
+
+
+def _foot_texels(vis, n, rows, cols, group, index, cand, cos_max):
+    """The texels among ``cand`` at the foot of geometry standing on their surface -- the
+    segment to one of their 8 neighbour texels (same group, normal within the limit) is
+    blocked -- and how many of the 8 are blocked (3 along a straight wall on the texel grid)."""
+    t = np.repeat(cand, len(_RING8))
+    o = np.tile(_RING8, (len(cand), 1))
+    nb = index.find(rows[t] + o[:, 0], cols[t] + o[:, 1], group[t])
+    ok = nb >= 0
+    t, nb = t[ok], nb[ok]
+    ok = np.einsum("kc,kc->k", n[t], n[nb]) >= cos_max
+    t, nb = t[ok], nb[ok]
+    if not len(t):
+        return cand[:0], cand[:0]
+    blocked = vis.trace(t, nb)
+    return np.unique(t[blocked], return_counts=True)
+
+
+def _visibly_covered(vis, xyz, t, pool, r):
+    """Bool (len(t),): texel ``t`` is in ``pool`` or sees one of its texels within ``r``
+    texels along the surface."""
+    from scipy.spatial import cKDTree
+
+    cov = np.zeros(len(t), bool)
+    if not len(t) or not len(pool):
+        return cov
+    k = min(8, len(pool))
+    d, j = cKDTree(xyz[pool]).query(xyz[t], k=k, distance_upper_bound=r + 1e-9)
+    d = np.asarray(d).reshape(len(t), k)
+    j = np.asarray(j).reshape(len(t), k)
+    ti, kj = np.nonzero(np.isfinite(d))
+    other = pool[j[ti, kj]]
+    free = other == t[ti]
+    m = ~free
+    free[m] = ~vis.trace(t[ti[m]], other[m])
+    cov[ti[free]] = True
+    return cov
+
+
+def _cover(vis, xyz, cand, sid, r):
+    """A subset of the texels ``cand`` such that each of them sees a sample -- one of ``sid`` or
+    of the subset -- within ``r`` texels (greedy in index order, so deterministic)."""
+    from scipy.spatial import cKDTree
+
+    cand = np.unique(np.asarray(cand, np.int64))
+    cand = cand[~_visibly_covered(vis, xyz, cand, sid, r)]
+    chosen = []
+    while len(cand):
+        pairs = cKDTree(xyz[cand]).query_pairs(r + 1e-9, output_type="ndarray")
+        lose = np.zeros(len(cand), bool)
+        if len(pairs):
+            lose[pairs.max(1)] = True
+        chosen.append(cand[~lose])
+        drop = cand[lose]
+        cand = drop[~_visibly_covered(vis, xyz, drop, np.concatenate(chosen), r)]
+    return np.concatenate(chosen) if chosen else cand
+
+
 def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray,
                   cols: np.ndarray, group: np.ndarray, spacing: int = 8, neighbours: int = 4,
                   max_normal_angle: float = 30.0, info: dict | None = None,
-                  **gather_kw) -> np.ndarray:
+                  interpolant: str = "linear", refine: bool = True, tolerance: float = 0.01,
+                  budget: float = 2.0, **gather_kw) -> np.ndarray:
     """Indirect illuminance [lux] at lightmap texels by sparse gather + interpolation (module doc).
 
     Parameters
@@ -577,10 +870,21 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
     rows, cols (T,) int: the texel's image coordinates; group (T,) int: its interpolation group
         (the lightmap chart); values are interpolated only between texels of one group.
     spacing : sample lattice step [texels] (1 = exact gather at every texel).
-    neighbours : samples per texel in the Shepard interpolation.
+    neighbours : samples blended per texel.
     max_normal_angle : [deg] neighbours whose normal differs more are not used.
-    info : optional dict receiving ``samples``, ``orphans`` (texels gathered exactly because no
-        neighbour was usable) and ``rays`` (interpolation visibility rays).
+    info : optional dict receiving ``samples`` (exact gathers at samples, refinement included),
+        ``refined`` (of them, added by the refinement: ``rim`` + ``foot`` + ``bisected``),
+        ``orphans`` (texels gathered exactly because no neighbour was usable) and ``rays``
+        (interpolation visibility rays).
+    interpolant : ``"linear"`` (default): each sample's value extended by its fitted gradient,
+        so linear variation is reproduced; ``"shepard"``: the samples' values alone (modified
+        Shepard: flat at every sample, a staircase with the sample spacing; no bisection).
+    refine : add samples at chart rims, at the foot of geometry standing on the surface and
+        where neighbouring samples disagree (module doc, step 2); False: the lattice only.
+    tolerance : relative error of the linear blend at which a pair of samples is bisected
+        (estimated from the samples' gradients); 0 turns bisection off.
+    budget : bisection adds at most ``budget`` times the lattice's samples (the worst-resolved
+        pairs first), so noise in the exact gather cannot make the cost run away.
     gather_kw : passed to :func:`gather` for the samples (default ``n_rays=4``).
     """
     from scipy.spatial import cKDTree
@@ -599,8 +903,16 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
         raise ValueError(f"gather_texels: spacing must be >= 1, got {spacing}")
     if neighbours < 1:
         raise ValueError(f"gather_texels: neighbours must be >= 1, got {neighbours}")
+    if interpolant not in ("linear", "shepard"):
+        raise ValueError(f"gather_texels: interpolant must be 'linear' or 'shepard', "
+                         f"got {interpolant!r}")
+    if not (tolerance >= 0):
+        raise ValueError(f"gather_texels: tolerance must be >= 0, got {tolerance!r}")
+    if not (budget >= 0):
+        raise ValueError(f"gather_texels: budget must be >= 0, got {budget!r}")
     gather_kw.setdefault("n_rays", 4)
-    stats = {"samples": T, "orphans": 0, "rays": 0}
+    stats = {"samples": T, "refined": 0, "rim": 0, "foot": 0, "bisected": 0, "orphans": 0,
+             "rays": 0}
     if T == 0 or spacing == 1:
         out = gather(sol, x, n, **gather_kw) if T else np.zeros(0)
         if info is not None:
@@ -610,50 +922,142 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
     if ln.min() <= 0 or not np.all(np.isfinite(ln)):
         raise ValueError("gather_texels: zero or non-finite normal")
     n = n / ln[:, None]
+    cos_max = np.cos(np.radians(max_normal_angle))
+    cap = 3.0 * spacing
+    vis = _PairVisibility(sol, x, n)
 
     big = 8.0 * (float(max(np.ptp(rows), np.ptp(cols))) + 4.0 * spacing + 1.0)
+    xyz = _group_coords(rows, cols, group, big)
     sample = _pick_samples(rows, cols, group, spacing, big)
     sid = np.flatnonzero(sample)
+    n_lattice = len(sid)
     out = np.zeros(T)
     out[sid] = gather(sol, x[sid], n[sid], **gather_kw)
+    tree = cKDTree(xyz[sid])
 
-    other = np.flatnonzero(~sample)
-    if len(other):
-        xyz = _group_coords(rows, cols, group, big)
-        kq = min(neighbours + 1, len(sid))
-        d, j = cKDTree(xyz[sid]).query(xyz[other], k=kq)
-        d = d.reshape(len(other), kq)
-        j = j.reshape(len(other), kq)
-        cap = 3.0 * spacing
-        if kq > neighbours:
-            R = np.minimum(d[:, -1], cap)
-            d, j = d[:, :-1], j[:, :-1]
-        else:
-            R = np.full(len(other), cap)
-        s = sid[j]                                                  # (m, K) sample texels
-        d = np.maximum(d, 1e-12)
-        w = (np.maximum(R[:, None] - d, 0.0) / (R[:, None] * d)) ** 2
-        cos_max = np.cos(np.radians(max_normal_angle))
-        w[np.einsum("mc,mkc->mk", n[other], n[s]) < cos_max] = 0.0
-        w[group[s] != group[other][:, None]] = 0.0
-        live = w > 0
-        if sol.occluders is not None and live.any():
-            ti, kj = np.nonzero(live)
-            a, b = other[ti], s[ti, kj]
-            # both ends lifted off their (common) surface by the same small height, so the
-            # segment runs parallel to it: only geometry standing on the surface blocks it
-            h = 16.0 * float(getattr(sol.occluders, "epsilon", 0.0))
-            blocked = sol.occluders.occluded(x[a] + h * n[a], x[b] + h * n[b], n[a], n[b])
-            stats["rays"] = int(len(a))
-            w[ti[blocked], kj[blocked]] = 0.0
+    # every texel's neighbours among the lattice samples; a texel cut off from one of them has
+    # geometry standing on its surface within reach
+    q0 = np.flatnonzero(~sample)
+    s0, d0, R0 = _knn(tree, sid, xyz, q0, neighbours, cap)
+    w0, cut = _shepard_weights(vis, n, group, q0, s0, d0, R0, cos_max)
+    flagged = q0[cut]
+
+    near_geometry = np.zeros(T, bool)
+    if len(flagged):
+        dd, _ = cKDTree(xyz[flagged]).query(xyz, k=1, distance_upper_bound=spacing + 1e-9)
+        near_geometry = np.isfinite(dd)
+    fine_kw = dict(gather_kw, n_rays=min(16, NEAR_GEOMETRY_RAYS * int(gather_kw["n_rays"])))
+    refined = 0
+
+    def add(new, why):
+        """Exact samples at texels ``new``; counted in ``stats[why]``."""
+        nonlocal sid, tree, refined
+        new = new[~sample[new]]
+        stats[why] += int(len(new))
+        if not len(new):
+            return
+        fine = near_geometry[new]
+        for sel, kw in ((new[fine], fine_kw), (new[~fine], gather_kw)):
+            if len(sel):
+                out[sel] = gather(sol, x[sel], n[sel], **kw)
+        sample[new] = True
+        refined += len(new)
+        sid = np.flatnonzero(sample)
+        tree = cKDTree(xyz[sid])
+
+    index = _TexelIndex(rows, cols, group) if refine else None
+    if refine:
+        # chart rims: the light changes fastest where a surface meets another (a wall's foot)
+        rim = _rim_texels(n, rows, cols, group, index, cos_max)
+        add(_cover(vis, xyz, rim, sid, max(1, int(round(RIM_RADIUS * spacing)))), "rim")
+    if refine and len(flagged):
+        # the foot of geometry standing on the surface: texels next to a blocked neighbour,
+        # among those within one texel of a cut-off texel
+        t = np.repeat(flagged, len(_RING8) + 1)
+        o = np.tile(np.vstack([[0, 0], _RING8]), (len(flagged), 1))
+        near = index.find(rows[t] + o[:, 0], cols[t] + o[:, 1], group[t])
+        foot, count = _foot_texels(vis, n, rows, cols, group, index,
+                                   np.unique(near[near >= 0]), cos_max)
+        # the dark side (under a closed box) needs no samples: drop foot texels whose usable
+        # first-pass neighbours are all dark
+        floor = 1e-3 * float(np.median(out[sample]))
+        pos = np.full(T, -1, np.int64)
+        pos[q0] = np.arange(len(q0))
+        pf = pos[foot]
+        m = pf >= 0
+        wf, sf = w0[pf[m]], s0[pf[m]]
+        dark = np.zeros(len(foot), bool)
+        dark[m] = (wf > 0).any(1) & (np.where(wf > 0, out[sf], 0.0).max(1) <= floor)
+        foot, count = foot[~dark], count[~dark]
+        # where the foot line turns (a box's corner) the light changes within a texel
+        add(_cover(vis, xyz, foot[count != 3], sid, 1), "foot")
+        add(_cover(vis, xyz, foot, sid, max(1, int(round(FOOT_RADIUS * spacing)))), "foot")
+
+    g = None
+    # bisection: down to neighbouring texels near geometry standing on the surface (contact
+    # shadows are sharp there), to MIN_PAIR * spacing elsewhere (the light's own gradients are
+    # no sharper, and finer pairs would chase the exact gather's noise); at most ``budget``
+    # times the lattice's samples
+    min_pair = np.where(near_geometry, 1.5, max(1.5, MIN_PAIR * spacing))
+    most = int(np.ceil(budget * n_lattice))
+    if interpolant == "linear":
+        for it in range(MAX_PASSES + 1):
+            g, b, okb = _sample_gradients(vis, xyz, n, group, sid, out, tree, cos_max)
+            if not refine or tolerance <= 0 or it == MAX_PASSES:
+                break
+            floor = 1e-3 * float(np.median(out[sid]))
+            new, ratio = _unresolved_midpoints(xyz, rows, cols, group, index, sid, out, g, b,
+                                               okb, tree, tolerance, floor, min_pair)
+            keep = ~sample[new]
+            new, ratio = new[keep], ratio[keep]
+            room = most - stats["bisected"]
+            if it < MAX_PASSES - 1:
+                room = (room + 1) // 2              # keep half for the finer pairs
+            if len(new) > room:                     # the worst-resolved first
+                new = new[np.argsort(-ratio, kind="stable")[:max(room, 0)]]
+            if not len(new):
+                break
+            add(new, "bisected")
+
+    def blend(q, s, w):
+        val = out[s]
+        if g is not None:
+            pos = np.full(T, -1, np.int64)
+            pos[sid] = np.arange(len(sid))
+            off = xyz[q, None, :2] - xyz[s, :2]                   # (m, k, 2) texel offsets
+            val = np.maximum(val + np.einsum("mkc,mkc->mk", g[pos[s]], off), 0.0)
         ws = w.sum(1)
         ok = ws > 0
-        out[other[ok]] = (w[ok] * out[s[ok]]).sum(1) / ws[ok]
-        orphan = other[~ok]
+        out[q[ok]] = (w[ok] * val[ok]).sum(1) / ws[ok]
+        return q[~ok]
+
+    # final blend over the final samples; texels whose neighbours did not change keep their
+    # first-pass weights
+    q = np.flatnonzero(~sample)
+    if len(q):
+        if refined:
+            s, d, R = _knn(tree, sid, xyz, q, neighbours, cap)
+            pos = np.full(T, -1, np.int64)
+            pos[q0] = np.arange(len(q0))
+            same = np.all(s0[pos[q]] == s, axis=1)
+            w = np.zeros(s.shape)
+            w[same] = w0[pos[q[same]]]
+            ch = np.flatnonzero(~same)
+            if len(ch):
+                w[ch], _ = _shepard_weights(vis, n, group, q[ch], s[ch], d[ch], R[ch], cos_max)
+        else:
+            s, w = s0, w0
+        orphan = blend(q, s, w)
+        if len(orphan) and len(sid) > neighbours:
+            # second chance with more neighbours (dense samples across a wall can crowd out
+            # the usable ones), then the exact gather
+            s, d, R = _knn(tree, sid, xyz, orphan, min(4 * neighbours, len(sid) - 1), 4.0 * cap)
+            w, _ = _shepard_weights(vis, n, group, orphan, s, d, R, cos_max)
+            orphan = blend(orphan, s, w)
         if len(orphan):
             out[orphan] = gather(sol, x[orphan], n[orphan], **gather_kw)
         stats["orphans"] = int(len(orphan))
-    stats["samples"] = int(len(sid))
+    stats.update(samples=int(sample.sum()), refined=int(refined), rays=int(vis.rays))
     if info is not None:
         info.update(stats)
     return out
