@@ -3,6 +3,11 @@
     nice -n 10 python3 bench/scaling/run.py [--exponents 3,4,5,6,3.5,4.5,5.5] [--series fixed,follow]
         [--error-target 0.1] [--budget 1000] [--follow-ratio 0.25] [--follow-cap 60000]
         [--occluders solver|input] [--timeout 600] [--mem-cap-gb 12] [--total-budget 2700]
+        [--radiosity DIR] [--chunk-rays N] [--merge] [--out DIR] [--report-only]
+
+The published results: ``--radiosity <git archive of radiosity/ at 5b73e1c>`` (a frozen copy,
+since the engine was being edited during the run), the defaults, then
+``--exponents 5.5,6 --series follow --follow-cap 125000 --merge`` (about 17 + 17 min).
 
 Time and peak memory of the indirect solve against the number of *input* triangles
 (10^3 ... 10^6) on the synthetic room of :mod:`scene` (fixed room, 12 objects whose tessellation
@@ -274,7 +279,8 @@ def write_markdown(meta: dict, runs: list[dict], summ: dict) -> str:
          f"{meta['error_target']}, seed 0, occluders of the solve: {meta['occluders']}.", "",
          "Scene: fixed 8 x 6 x 3 m room (12 triangles), 6 geodesic spheres + 6 tessellated "
          "cubes floating in a 4 x 3 grid, one isotropic 1000 cd point source 0.3 m under the "
-         "ceiling; only the objects' tessellation grows.", ""]
+         "ceiling; only the objects' tessellation grows. Bottlenecks, bugs and profiles found "
+         "by this run: `findings.md`.", ""]
     titles = {"fixed": f"Series 1: fixed solver-mesh budget ({meta['budget']} root patches)",
               "follow": f"Series 2: budget follows the input ({meta['follow_ratio']} x input, "
                         f"capped at {meta['follow_cap']})",

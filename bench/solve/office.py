@@ -27,15 +27,18 @@ below by tracing rays in the Radiance export).
    uses ``-ds 0.02`` (source subdivision): at the default ``-ds 0.2`` the 0.6 m source is cut
    into 2-3 pieces and the penumbra beside the desk is wrong by up to 16 % (reported);
    ``-ds 0.005`` against ``-ds 0.02`` shows the area quadrature converged.
-4. **References** ``-ab 12 -ad 8192 -aa 0 -lw 1e-8 -dt 0 -ds 0.02`` on each scene
-   (``-n 2``), convergence by ``-ad 4096`` (run.py's ``-ab 8 -ad 4096 -lw 1e-5`` is also run
-   on the area scene and compared: it was not converged here, see REFERENCE); indirect reference = reference - ``-ab 0`` of the same scene
+4. **References** ``-ab 12 -lr 12 -ad 16384 -as 0 -aa 0 -lw 1e-8 -dt 0 -ds 0.02`` on each
+   scene (``-n 2``), convergence by ``-ad 8192``. Not run.py's ``-ab 8 -ad 4096 -lw 1e-5``:
+   Radiance's adaptive super-sampling (default ``-as 512``) biases pure MC low by about
+   1.3/sqrt(ad) of the indirect light here (see ``UNBIASED``); run.py's setting is run once on
+   the area scene and compared. Indirect reference = reference - ``-ab 0`` of the same scene
    with the same ``-ds`` (as run.py; the sensor's own direct term is the same deterministic
    calculation in both).
-5. **Radiance sweeps** (``-n 1``, wall time of the rtrace process, scene load included):
-   pure MC ``-ab 8 -ad 16/32/64/256 -aa 0 -lw 0.5/ad`` and the ambient cache
-   ``-ab 2|4 -ad 512 -as 256 -aa 0.2 -ar 256`` (run.py's cache settings), ``-ds 0.02``, on
-   both scenes.
+5. **Radiance sweeps** (``-n 1``, wall time of the rtrace process, scene load included), all
+   with ``-ds 0.02``, on both scenes: the brief's pure MC ``-ab 8 -ad 16/32/64/256 -aa 0
+   -lw 0.5/ad`` (Radiance's defaults otherwise, so super-sampled), the reference's own
+   estimator at ``-ad 64/256/1024/4096`` (``-as 0 -lr 12``), and the ambient cache
+   ``-ab 2|4 -ad 512 -as 256 -aa 0.2 -ar 256`` (run.py's cache settings).
 6. **Ours** ``usdgonio solve --no-lightmaps --error-target E`` for E in 0.2 ... 0.005 and the
    full solve (lightmaps) at ``--quality draft|default``, on the stage as authored (kernel)
    and on run.py's :func:`bilinear_variant`. Wall time and peak RSS of the whole process
@@ -44,10 +47,11 @@ below by tracing rays in the Radiance export).
 
 Errors are relative errors per sensor, mean |e| and max |e| (and the bias of the mean). With
 ``--repeats K`` (default 2) the cheap timed runs (our sensor-only solves and the Radiance
-sweeps) are run K more times, interleaved (same load); times are medians. Radiance 6.0a's
-sampling is not repeatable (six runs of one ``-ad 64`` command gave six results), so a sweep
-row's errors are medians over its runs too (each run's errors are in the JSON); our solves
-are seeded and every repeat's sensor CSV is checked byte-identical. Radiance results are cached in ``out/office/radiance_runs.json`` (key:
+sweep runs up to ``RETIME_BELOW`` = 30 s) are run K more times, interleaved (same load);
+times are medians. Radiance 6.0a's sampling is not repeatable (six runs of one ``-ad 64``
+command gave six results), so a sweep row's errors are medians over its runs too (each run's
+errors are in the JSON); our solves are seeded and every repeat's sensor CSV is checked
+byte-identical. Radiance results are cached in ``out/office/radiance_runs.json`` (key:
 scene, points hash, options); our solves' outputs stay in ``out/office`` and are re-read
 unless ``--rerun-ours``. Writes ``results_office.md``, ``results_office.json`` and
 ``pareto_office.png`` next to this file (atomically).
@@ -82,22 +86,33 @@ OUT = HERE / "out" / "office"
 #: 2-3 pieces and gets the penumbra beside the desk wrong by up to 16 %; -ds 0.02 costs nothing
 #: measurable here); the point scene is unaffected
 DS = ["-ds", "0.02"]
-#: the reference: -ab 8 -ad 4096 -lw 1e-5 (run.py's) was not converged here: -ad 2048 differed
-#: from it by 0.68 % mean, 4.2 % max, -0.55 % in the mean indirect (the weight limit cuts paths
-#: after a number of bounces that depends on -ad; the ceiling's 0.75 keeps bounces alive).
-#: -ab 12 with -lw 1e-8 follows every path to 12 bounces (0.5^12 of the indirect left out).
-REFERENCE = ["-ab", "12", "-ad", "8192", "-aa", "0", "-lw", "1e-8", "-dt", "0", *DS]
-REFERENCE_CHECK = ["-ab", "12", "-ad", "4096", "-aa", "0", "-lw", "1e-8", "-dt", "0", *DS]
-#: the brief's / run.py's reference setting, run once on the area scene for comparison
+#: Radiance's pure Monte Carlo irradiance is biased low by its adaptive super-sampling
+#: (``-as``, default 512, used whenever 4 sqrt(ad) <= as: every -ad up to 16384; ambcomp.c says
+#: "introduces bias"): measured here on the point scene, the mean indirect of
+#: ``-ab 12 -ad N -aa 0 -lw 1e-8`` rose by 1.9 / 1.0 / 0.4 % from N = 2048 / 4096 / 8192 to
+#: 16384, and ``-as 0`` at N = 1024 already read 0.6 % above N = 16384 with super-sampling.
+#: The reference therefore turns it off, and follows every path to 12 reflections
+#: (``-lr 12 -lw 1e-8``: no weight cut-off, no roulette; 0.5^12 of the indirect left out).
+UNBIASED = ["-ab", "12", "-lr", "12", "-as", "0", "-aa", "0", "-lw", "1e-8", "-dt", "0", *DS]
+REFERENCE = ["-ad", "16384", *UNBIASED]
+REFERENCE_CHECK = ["-ad", "8192", *UNBIASED]
+#: run.py's reference setting (with -ds 0.02), run once on the area scene for comparison
 BRIEF_REFERENCE = ["-ab", "8", "-ad", "4096", "-aa", "0", "-lw", "1e-5", "-dt", "0", *DS]
 AB0 = ["-ab", "0", "-dt", "0", *DS]
 AB0_FINE = ["-ab", "0", "-dt", "0", "-ds", "0.005"]
 AB0_DEFAULT_DS = ["-ab", "0", "-dt", "0"]
+#: the brief's pure MC sweep (Radiance defaults otherwise: -as 512, -lr -10 roulette)
 MC_SWEEP = [["-ab", "8", "-ad", str(n), "-aa", "0", "-lw", f"{0.5 / n:.3g}", *DS]
             for n in (16, 32, 64, 256)]
+#: the reference's estimator at fewer divisions: Radiance's pure MC without its biases
+MC_UNBIASED_SWEEP = [["-ad", str(n), *UNBIASED] for n in (64, 256, 1024, 4096)]
 CACHE_SWEEP = [["-ab", str(b), "-ad", "512", "-as", "256", "-aa", "0.2", "-ar", "256", *DS]
                for b in (2, 4)]
-FAMILIES = {"radiance pure MC -lw 0.5/ad": MC_SWEEP, "radiance ambient cache": CACHE_SWEEP}
+FAMILIES = {"radiance pure MC -lw 0.5/ad": MC_SWEEP,
+            "radiance pure MC -as 0 -lr 12": MC_UNBIASED_SWEEP,
+            "radiance ambient cache": CACHE_SWEEP}
+#: sweep runs up to this long [s] are re-timed by --repeats
+RETIME_BELOW = 30.0
 ERROR_TARGETS = (0.2, 0.1, 0.05, 0.02, 0.005)
 QUALITIES = ("draft", "default")
 VARIANTS = {"kernel": "stage as authored (gonio:model kernel)",
@@ -478,7 +493,8 @@ def main() -> None:
                                                   False, retime=True)
         for tag, scene in scenes.items():
             for _, opts in sweep_jobs:
-                if runs.count(tag, pts, nrm, opts) < target:
+                _, t = runs.rtrace(tag, scene, pts, nrm, opts, 1)
+                if runs.count(tag, pts, nrm, opts) < target and t["seconds"] <= RETIME_BELOW:
                     runs.rtrace(tag, scene, pts, nrm, opts, 1, retime=True)
 
     # Radiance sweep rows
@@ -598,7 +614,8 @@ def plot(results: dict, path: Path) -> None:
                       "(our point source's near-field error included)",
               "point": "like for like: Radiance with a point source\n(ies2rad, opening 0)"}
     for ax, tag in zip(axes, ("area", "point")):
-        for fam, (mk, col) in zip(FAMILIES, (("^-", "tab:olive"), ("s-", "tab:blue"))):
+        for fam, (mk, col) in zip(FAMILIES, (("^-", "tab:olive"), ("v-", "tab:green"),
+                                             ("s-", "tab:blue"))):
             rows = results[f"{fam} [{tag}]"]
             t = [r["seconds"] for r in rows]
             ax.plot(t, [100 * r["mean_rel"] for r in rows], mk, color=col, label=f"{fam} mean")
@@ -652,8 +669,9 @@ def markdown(results: dict) -> str:
          "`results_office.json`. Errors: relative error per sensor, mean |e| / max |e|.",
          f"Shared 2-core machine, load average {results['load_average_at_start'][0]:.1f} at "
          f"the start, {results['load_average_at_end'][0]:.1f} at the end; the runs recorded "
-         f"(all repeats) took {results['recorded_run_seconds'] / 60:.0f} min. Wall times are whole processes "
-         "(rtrace `-n 1`, scene load included; `usdgonio solve` from Python start-up); the "
+         f"(all repeats) took {results['recorded_run_seconds'] / 60:.0f} min. Wall times are "
+         "whole processes (rtrace `-n 1`, scene load included; `usdgonio solve` from Python "
+         "start-up); the "
          "cheap runs are medians of the repeats shown.", "",
          f"Sensors (`{s['csv']}`, cm, Y-up; 1 mm in front of their surface): {s['desk']} on "
          f"the desk top (9 x 9), {s['floor']} on the floor (8 x 6, 8 in the desk's shadow), "
@@ -685,7 +703,7 @@ def markdown(results: dict) -> str:
         f"{_mm(ref['area']['ab0_default_ds_vs_0.02'])} (penumbra beside the desk)."
         f" Indirect, point against area: {_mm(av['indirect'])}; total {_mm(av['total'])}.", "",
         "## References", "", "| scene | mean E_total | mean indirect (ref - ab0) | time "
-        "(-n 2) | `-ad 2048` vs it: total mean / max | indirect mean / max |",
+        "(-n 2) | check `-ad 8192` vs it: total mean / max | indirect mean / max |",
         "|---|---|---|---|---|---|"]
     for tag in ("area", "point"):
         r = ref[tag]
