@@ -393,6 +393,22 @@ def fastest_reaching(err: float, rows: list[dict], key: str = "mean_rel") -> dic
     return min(ok, key=lambda r: r["seconds"]) if ok else None
 
 
+def interpolated_seconds(err: float, rows: list[dict]) -> float | None:
+    """Time [s] a Radiance family needs for mean error ``err``: log-log interpolation between
+    its cheapest setting reaching ``err`` and the setting before it (rows in sweep order);
+    the cheapest setting's time if the first already reaches it; None if none does."""
+    for i, r in enumerate(rows):
+        if r["mean_rel"] <= err:
+            if i == 0:
+                return r["seconds"]
+            p = rows[i - 1]
+            if p["mean_rel"] <= r["mean_rel"] or p["seconds"] >= r["seconds"]:
+                return r["seconds"]
+            f = np.log(p["mean_rel"] / err) / np.log(p["mean_rel"] / r["mean_rel"])
+            return float(p["seconds"] * (r["seconds"] / p["seconds"]) ** f)
+    return None
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--fresh", action="store_true", help="ignore cached Radiance runs")
@@ -448,6 +464,12 @@ def main() -> None:
                         "check_options": " ".join(REFERENCE_CHECK), "check_seconds":
                             t_chk["seconds"],
                         "check_vs_reference": rel_errors(chk, ref[tag]),
+                        # independent runs, variance ~ 1/ad: |chk - ref| has sqrt(3) times the
+                        # reference's standard deviation (conservative for stratified sampling)
+                        "reference_noise_estimate": {
+                            "total_mean_rel": rel_errors(chk, ref[tag])["mean_rel"] / 3 ** 0.5,
+                            "indirect_mean_rel": rel_errors(chk - ab0[tag], ind[tag])["mean_rel"]
+                            / 3 ** 0.5},
                         "check_indirect_vs_reference_indirect":
                             rel_errors(chk - ab0[tag], ind[tag]),
                         "ab0_ds_0.005_vs_0.02": rel_errors(fine, ab0[tag], lit),
@@ -581,16 +603,24 @@ def verdict(results: dict) -> dict:
                     continue
                 e = r[tag]["total"]["mean_rel"]
                 best = fastest_reaching(e, rad)
+                interp = [t for fam in FAMILIES
+                          if (t := interpolated_seconds(e, results[f"{fam} [{tag}]"])) is not None]
+                t_int = min(interp) if interp else None
                 table.append({"setting": r["setting"], "seconds": r["seconds"], "mean_rel": e,
                               "radiance": best and best["options"],
                               "radiance_seconds": best and best["seconds"],
                               "radiance_mean_rel": best and best["mean_rel"],
                               "ratio": best and r["seconds"] / best["seconds"],
-                              "cpu_ratio": best and r["cpu_seconds"] / best["cpu_seconds"]})
+                              "cpu_ratio": best and r["cpu_seconds"] / best["cpu_seconds"],
+                              "radiance_interpolated_seconds": t_int,
+                              "ratio_interpolated": t_int and r["seconds"] / t_int})
             ours_goal = [r for r in results["ours"] if r["variant"] == v and not r["lightmaps"]
                          and r[tag]["total"]["mean_rel"] <= GOAL_ERROR]
             og = min(ours_goal, key=lambda r: r["seconds"]) if ours_goal else None
             rg = fastest_reaching(GOAL_ERROR, rad)
+            gi = [t for fam in FAMILIES if (t := interpolated_seconds(
+                GOAL_ERROR, results[f"{fam} [{tag}]"])) is not None]
+            gi = min(gi) if gi else None
             out[f"{v} vs {tag} reference"] = {
                 "per_setting": table,
                 "goal_1pct": {"ours": og and {"setting": og["setting"], "seconds": og["seconds"],
@@ -598,7 +628,9 @@ def verdict(results: dict) -> dict:
                               "radiance": rg and {"options": rg["options"],
                                                   "seconds": rg["seconds"],
                                                   "mean_rel": rg["mean_rel"]},
-                              "ratio": og and rg and og["seconds"] / rg["seconds"]}}
+                              "ratio": og and rg and og["seconds"] / rg["seconds"],
+                              "radiance_interpolated_seconds": gi,
+                              "ratio_interpolated": og and gi and og["seconds"] / gi}}
     return out
 
 
@@ -637,6 +669,9 @@ def plot(results: dict, path: Path) -> None:
                         ax.annotate(r["setting"], (r["seconds"], 100 * r[tag]["total"]["mean_rel"]),
                                     fontsize=7, xytext=(3, 3), textcoords="offset points")
         ax.axhline(100 * GOAL_ERROR, color="grey", lw=0.8, ls=":")
+        noise = results["reference"][tag]["reference_noise_estimate"]["total_mean_rel"]
+        ax.axhline(100 * noise, color="black", lw=0.8, ls="--",
+                   label="the reference's own noise (estimated)" if tag == "point" else None)
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("wall time [s], whole process (shared 2-core machine)")
@@ -703,13 +738,16 @@ def markdown(results: dict) -> str:
         f"{_mm(ref['area']['ab0_default_ds_vs_0.02'])} (penumbra beside the desk)."
         f" Indirect, point against area: {_mm(av['indirect'])}; total {_mm(av['total'])}.", "",
         "## References", "", "| scene | mean E_total | mean indirect (ref - ab0) | time "
-        "(-n 2) | check `-ad 8192` vs it: total mean / max | indirect mean / max |",
-        "|---|---|---|---|---|---|"]
+        "(-n 2) | check `-ad 8192` vs it: total mean / max | indirect mean / max | est. noise of "
+        "the reference: total / indirect (mean) |",
+        "|---|---|---|---|---|---|---|"]
     for tag in ("area", "point"):
         r = ref[tag]
         L.append(f"| {tag} | {r['mean_lux']:.2f} | {r['mean_indirect_lux']:.2f} | "
                  f"{r['seconds']:.0f} s | {_mm(r['check_vs_reference'])} | "
-                 f"{_mm(r['check_indirect_vs_reference_indirect'])} |")
+                 f"{_mm(r['check_indirect_vs_reference_indirect'])} | "
+                 f"{_pct(r['reference_noise_estimate']['total_mean_rel'])} / "
+                 f"{_pct(r['reference_noise_estimate']['indirect_mean_rel'])} |")
     b = ref["area"]
     L += ["", f"`rtrace -I {b['options']}`. run.py's reference `{b['brief_options']}` "
           f"differs from it by {_mm(b['brief_vs_reference'])} (bias "
@@ -755,16 +793,21 @@ def markdown(results: dict) -> str:
                                                           ("desk", "floor", "walls", "ceiling"))
                      + " |")
     L += ["", "![error against time](pareto_office.png)", "", "## Verdict (computed)", "",
-          "Our wall time / the fastest Radiance setting (pure MC or ambient cache, same scene) "
-          "whose mean E_total error is at most ours:", "",
+          "Our wall time / the fastest Radiance setting (any family, same scene) whose mean "
+          "E_total error is at most ours; and / Radiance's time interpolated (log-log, between "
+          "the two settings of a family that bracket our error; the fastest family). Below the "
+          "reference's own noise (References) an error is not resolved.", "",
           "| comparison | ours | our mean error | Radiance fastest reaching it | its error | "
-          "wall ratio | CPU ratio |", "|---|---|---|---|---|---|---|"]
+          "wall ratio | CPU ratio | Radiance interpolated to our error | ratio |",
+          "|---|---|---|---|---|---|---|---|---|"]
     for name, v in results["verdict"].items():
         for r in v["per_setting"]:
             L.append(f"| {name} | {r['setting']}, {r['seconds']:.1f} s | {_pct(r['mean_rel'])} | "
                      + (f"`{r['radiance']}`, {r['radiance_seconds']:.1f} s | "
-                        f"{_pct(r['radiance_mean_rel'])} | {r['ratio']:.1f} | "
-                        f"{r['cpu_ratio']:.1f} |" if r["radiance"] else "none | - | - | - |"))
+                        f"{_pct(r['radiance_mean_rel'])} | {r['ratio']:.2g} | "
+                        f"{r['cpu_ratio']:.2g} | {r['radiance_interpolated_seconds']:.1f} s | "
+                        f"{r['ratio_interpolated']:.2g} |"
+                        if r["radiance"] else "none | - | - | - | - | - |"))
     L += [""]
     for name, v in results["verdict"].items():
         gl = v["goal_1pct"]
@@ -775,7 +818,9 @@ def markdown(results: dict) -> str:
                                     f"{gl['radiance']['seconds']:.1f} s "
                                     f"({_pct(gl['radiance']['mean_rel'])})"
                                     if gl["radiance"] else "none")
-                 + (f"; ratio {gl['ratio']:.1f}" if gl["ratio"] else ""))
+                 + (f"; ratio {gl['ratio']:.2g} (Radiance interpolated to 1 %: "
+                    f"{gl['radiance_interpolated_seconds']:.1f} s, ratio "
+                    f"{gl['ratio_interpolated']:.2g})" if gl["ratio"] else ""))
     return "\n".join(L) + "\n"
 
 
