@@ -210,12 +210,12 @@ def inspect(file: Path, as_json: bool) -> None:
 @_MODEL
 def plot(file: Path, output: Path, model_name: str) -> None:
     """Plot FILE: polar diagram of C0-C180 / C90-C270 and a gamma x C map, as PNG."""
-    from .fileio import check_output_path, ensure_not_input
+    from .fileio import ensure_not_input, prepare_output_path
     from .photometry.plot import plot_photometry, save_figure_png
 
     ensure_not_input(output, file)
-    check_output_path(output)
     p = _load(file)
+    prepare_output_path(output)
     fig = plot_photometry(p, _build(p, model_name), model_name=model_name)
     save_figure_png(fig, output)
 
@@ -230,13 +230,13 @@ def plot(file: Path, output: Path, model_name: str) -> None:
 @_MODEL
 def sample(file: Path, directions_csv: Path, output: Path, model_name: str) -> None:
     """Evaluate FILE's intensity [cd] in the directions of a CSV (light-local frame)."""
-    from .fileio import (UNIT_TOLERANCE, check_output_path, ensure_not_input,
+    from .fileio import (UNIT_TOLERANCE, ensure_not_input, prepare_output_path,
                          read_directions_csv, write_sampled_csv)
 
     ensure_not_input(output, file, directions_csv)
-    check_output_path(output)
     _input_file(file)
     dirs = read_directions_csv(_input_file(directions_csv))
+    prepare_output_path(output)
     p = _load(file)
     if dirs.n_normalised:
         warn(directions_csv, f"{dirs.n_normalised} direction(s) not of unit length "

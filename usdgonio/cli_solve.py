@@ -104,16 +104,16 @@ def solve_command(stage: Path, output: Path, texel_size, quality, sensors, senso
     from .report import format_report, write_report_json
     from .solve import SolveOptions, solve
 
-    if report_path is not None:
-        from .fileio import check_output_path
+    if stage.is_file():  # `-o out/room.usda --report out/r.json` works in a fresh folder
+        from .fileio import prepare_output_path
 
-        check_output_path(report_path)
+        for path in (output, report_path, sensors_out):
+            if path is not None:
+                prepare_output_path(path)
     options = SolveOptions(texel_size=texel_size, quality=quality, seed=seed, sensors=sensors,
                            sensors_out=sensors_out, bounces=bounces, max_texels=max_texels,
                            preview=not no_preview, error_target=error_target,
                            lightmaps=lightmaps)
-    if stage.is_file() and not output.parent.exists():
-        output.parent.mkdir(parents=True)  # `-o out/room.usda` works on a fresh checkout
     progress = PhaseProgress(enabled=not quiet and sys.stderr.isatty())
     try:
         result = solve(stage, output, options, progress)
@@ -144,8 +144,10 @@ def preview_command(stage: Path, output: Path, camera, width, height, scale, max
     """Draw a false-colour picture of a solved stage (illuminance, lux legend) as a PNG."""
     from .preview import render_preview
 
-    if stage.is_file() and not output.parent.exists():
-        output.parent.mkdir(parents=True)
+    if stage.is_file():
+        from .fileio import prepare_output_path
+
+        prepare_output_path(output)
 
     info = render_preview(stage, output, camera=camera, width=width, height=height,
                           scale=scale, max_lux=max_lux)

@@ -18,7 +18,8 @@ import numpy as np
 
 from .errors import UsdGonioError
 
-__all__ = ["CsvError", "atomic_write", "check_output_path", "ensure_not_input", "DirectionsCsv",
+__all__ = ["CsvError", "atomic_write", "check_output_path", "prepare_output_path",
+           "ensure_not_input", "DirectionsCsv",
            "read_directions_csv", "read_text_file", "write_sampled_csv", "DIRECTIONS_HEADER",
            "SAMPLED_HEADER", "UNIT_TOLERANCE"]
 
@@ -97,6 +98,21 @@ def check_output_path(path: str | os.PathLike) -> Path:
     if not parent.is_dir():
         raise UsdGonioError(f"{target}: cannot write: directory {parent} does not exist")
     return target
+
+
+def prepare_output_path(path: str | os.PathLike) -> Path:
+    """Create the missing folders of an output file (like ``mkdir -p``), then
+    :func:`check_output_path`. Call it once the inputs are known to exist, so a run that fails
+    on its input leaves no empty folders behind. A path component that is a file raises
+    :class:`UsdGonioError`."""
+    target = Path(path)
+    parent = target.parent if str(target.parent) else Path(".")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsdGonioError(f"{target}: cannot create directory {parent}: "
+                            f"{exc.strerror or exc}") from None
+    return check_output_path(target)
 
 
 def ensure_not_input(output: str | os.PathLike, *inputs: str | os.PathLike) -> None:

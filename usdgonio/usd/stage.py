@@ -96,7 +96,7 @@ class EditSession:
 
     def __init__(self, input_path: str | os.PathLike, output: str | os.PathLike | None = None,
                  in_place: bool = False):
-        from ..fileio import check_output_path, ensure_not_input
+        from ..fileio import ensure_not_input, prepare_output_path
 
         self.input_path = Path(input_path)
         if in_place == (output is not None):
@@ -105,11 +105,12 @@ class EditSession:
         self.output_path = self.input_path if in_place else Path(output)
         if not in_place:
             ensure_not_input(self.output_path, self.input_path)
-            check_output_path(self.output_path)
         if self.output_path.suffix.lower() not in USD_SUFFIXES:
             raise StageError(f"{self.output_path}: not a USD file name "
                              f"(use one of {', '.join(USD_SUFFIXES)})")
         self._source = open_stage(self.input_path)
+        if not in_place:
+            prepare_output_path(self.output_path)
         self.stage = None
         self.layer = None
 
