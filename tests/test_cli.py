@@ -330,7 +330,8 @@ def test_sample_missing_inputs(tiny, tmp_path):
 
 def test_sample_unwritable_output(tiny, tmp_path):
     d_csv = write_directions(tmp_path / "d.csv", DIRS)
-    out = tmp_path / "no" / "such" / "dir" / "out.csv"
+    (tmp_path / "plain").write_text("a file, not a folder")
+    out = tmp_path / "plain" / "dir" / "out.csv"   # missing folders are created, not this one
     assert_one_line_error(run("photometry", "sample", tiny, "--directions", d_csv, "-o", out),
                           str(out))
     assert_one_line_error(run("photometry", "sample", tiny, "--directions", d_csv,
