@@ -3,18 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import pytest
 
 # --- photometry corpus (shared/photometry beside the repo clone; override: USDGONIO_PHOTOMETRY)
 
-
-def photometry_corpus_root() -> Path:
-    """Directory of the measured photometry corpus (manifest.json, ies/, ldt/)."""
-    env = os.environ.get("USDGONIO_PHOTOMETRY")
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "photometry"
+from helpers import CORPUS_SKIP_REASON, photometry_corpus_root  # noqa: E402
 
 
 def _load_manifest() -> dict | None:
@@ -27,7 +22,7 @@ def corpus_dir() -> Path:
     """The corpus directory; skips the test when it is absent."""
     root = photometry_corpus_root()
     if not (root / "manifest.json").is_file():
-        pytest.skip(f"photometry corpus not found at {root} (set USDGONIO_PHOTOMETRY)")
+        pytest.skip(CORPUS_SKIP_REASON.format(root=root))
     return root
 
 

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
+import pytest
 
 from radiosity.gonio.table import AngularTable
 from usdgonio.photometry.model import Photometry
@@ -31,3 +35,33 @@ def rect_grid(o, u, v, nu, nv) -> np.ndarray:
     a = (o + s[..., None] * u + t[..., None] * v).reshape(-1, 3)
     b, c, d = a + u / nu, a + u / nu + v / nv, a + v / nv
     return np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+
+
+# --- photometry files: the generated corpus (always there) and the measured one (an extra)
+
+#: tests/data/photometry, written by tests/photometry_corpus.py
+GENERATED_PHOTOMETRY = Path(__file__).resolve().parent / "data" / "photometry"
+
+
+def photometry_corpus_root() -> Path:
+    """Directory of the measured photometry corpus (manifest.json, ies/, ldt/): shared/photometry
+    beside the repository clone, or ``USDGONIO_PHOTOMETRY``."""
+    env = os.environ.get("USDGONIO_PHOTOMETRY")
+    return Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "photometry"
+
+
+CORPUS_SKIP_REASON = ("real-corpus extra: the measured photometry corpus is not at {root} (set "
+                      "USDGONIO_PHOTOMETRY to run it); the generated corpus tests/data/photometry "
+                      "covers every format variant")
+
+
+def photometry_files(generated: list[str], corpus: list[str]) -> list:
+    """``pytest.param`` paths: generated-corpus files, then measured-corpus files (those skip
+    with :data:`CORPUS_SKIP_REASON` when the measured corpus is absent)."""
+    root = photometry_corpus_root()
+    present = (root / "manifest.json").is_file()
+    params = [pytest.param(GENERATED_PHOTOMETRY / rel, id=f"generated:{Path(rel).name}")
+              for rel in generated]
+    params += [pytest.param(root / rel, id=f"corpus:{Path(rel).name}", marks=pytest.mark.skipif(
+        not present, reason=CORPUS_SKIP_REASON.format(root=root))) for rel in corpus]
+    return params

@@ -15,6 +15,8 @@ from usdgonio.errors import PhotometryError
 from usdgonio.photometry import read_photometry
 from usdgonio.photometry.ies import read_ies, read_tilt
 
+from helpers import photometry_files  # noqa: E402
+
 FEET = 0.3048
 
 
@@ -109,8 +111,9 @@ def test_worst_flux_deviation_is_tiny(corpus_dir, manifest):
     assert abs(deviations[worst]) < 1e-4
 
 
-def test_read_photometry_dispatches_ies(corpus_dir):
-    path = corpus_dir / "ies" / "cucalc_1.IES"
+@pytest.mark.parametrize("path", photometry_files(["ies/c_2002_bilateral_90_270.ies"],
+                                                  ["ies/cucalc_1.IES"]))
+def test_read_photometry_dispatches_ies(path):
     assert read_photometry(path).flux_lm == pytest.approx(read_ies(path).flux_lm)
 
 
@@ -173,9 +176,11 @@ def test_trailing_end_and_ctrl_z_in_corpus(corpus_ies):
 
 # ---------------------------------------------------------------------------------- symmetry
 
-@pytest.mark.parametrize("name", ["02a7562c650498ebb301153dbbf59207.ies", "PMO_1_32_9LS_ASY.ies"])
-def test_symmetry_90_270_mirrors_about_the_90_270_plane(corpus_ies, name):
-    p = corpus_ies(name)
+@pytest.mark.parametrize("path", photometry_files(
+    ["ies/c_2002_bilateral_90_270.ies"],
+    ["ies/02a7562c650498ebb301153dbbf59207.ies", "ies/PMO_1_32_9LS_ASY.ies"]))
+def test_symmetry_90_270_mirrors_about_the_90_270_plane(path):
+    p = read_ies(path)
     assert p.symmetry == "bilateral 90-270"
     assert p.horizontal_deg[0] == 90 and p.horizontal_deg[-1] == 270
     model = BilinearModel(p.table)
@@ -204,8 +209,10 @@ def test_symmetry_quadrant_two_planes(corpus_ies):
                                    rtol=1e-9, atol=1e-9)
 
 
-def test_symmetry_rotational(corpus_ies):
-    p = corpus_ies("LTD_REFL_100M_SP.ies")
+@pytest.mark.parametrize("path", photometry_files(["ies/c_1986_rotational.ies"],
+                                                  ["ies/LTD_REFL_100M_SP.ies"]))
+def test_symmetry_rotational(path):
+    p = read_ies(path)
     assert p.symmetry == "rotational"
     model = BilinearModel(p.table)
     cd = stored_candela(p)[0]
@@ -213,8 +220,10 @@ def test_symmetry_rotational(corpus_ies):
         np.testing.assert_allclose(model(type_c_dirs(c, p.vertical_deg)), cd, rtol=1e-9)
 
 
-def test_symmetry_bilateral_0_180(corpus_ies):
-    p = corpus_ies("ASA_15M_R2.ies")
+@pytest.mark.parametrize("path", photometry_files(["ies/c_1995_bilateral_0_180.ies"],
+                                                  ["ies/ASA_15M_R2.ies"]))
+def test_symmetry_bilateral_0_180(path):
+    p = read_ies(path)
     assert p.symmetry == "bilateral 0-180" and p.horizontal_deg[-1] == 180
     model = BilinearModel(p.table)
     cd = stored_candela(p)
@@ -269,9 +278,11 @@ def test_maxwell_cie_and_iesna_exports_coincide_after_90_degrees(corpus_ies):
 
 # ------------------------------------------------------------------------------ Type B and A
 
-@pytest.mark.parametrize("name", ["cucalc_flood_2.2.ies", "OFL_150Q_120_LP_WH.ies"])
-def test_type_b_geometry(corpus_ies, name):
-    p = corpus_ies(name)
+@pytest.mark.parametrize("path", photometry_files(
+    ["ies/b_2002_lateral.ies", "ies/b_2019_none.ies"],
+    ["ies/cucalc_flood_2.2.ies", "ies/OFL_150Q_120_LP_WH.ies"]))
+def test_type_b_geometry(path):
+    p = read_ies(path)
     assert p.photometric_type == "B"
     model = BilinearModel(p.table)
     cd = stored_candela(p)

@@ -17,6 +17,7 @@ from usdgonio.photometry.ies import read_ies
 from usdgonio.photometry.model import Photometry
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures" / "ies"
+GENERATED = Path(__file__).resolve().parent / "data" / "photometry"
 
 JUNK = [b"nan", b"-1", b"1e999", b"0", b"999999999", b"1e9", b"abc", b"\x00", b"\x1a", b"END",
         b"TILT=NONE", b"TILT=INCLUDE", b"-0", b"1e-320", b"360", b"90", b"180", b"-90", b",",
@@ -53,8 +54,10 @@ def fuzz_pool(request, tmp_path_factory) -> tuple[list[bytes], Path]:
     except pytest.skip.Exception:
         files = []
     files += sorted(FIXTURES.glob("*.ies"))
+    files += sorted((GENERATED / "ies").glob("*.ies"))  # every edition, type and TILT form
     scratch = tmp_path_factory.mktemp("ies_fuzz")
     shutil.copytree(FIXTURES / "tilt", scratch / "tilt")
+    shutil.copy(GENERATED / "ies" / "c_1995.tilt", scratch)
     return [f.read_bytes() for f in files], scratch
 
 

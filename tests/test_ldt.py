@@ -14,6 +14,8 @@ from usdgonio.errors import PhotometryError
 from usdgonio.photometry import Photometry
 from usdgonio.photometry.ldt import ISYM_SYMMETRY, read_ldt, stored_plane_indices
 
+from helpers import photometry_files  # noqa: E402
+
 FIXTURES = Path(__file__).resolve().parent / "fixtures" / "ldt"
 
 # The synthetic Isym 3 luminaire of fixtures/ldt/make_fixtures.py.
@@ -134,8 +136,10 @@ def test_isym3_synthetic_is_read_from_c270():
     assert p.warnings == []
 
 
-def test_isym3_corpus_file_is_read_from_c270(corpus_dir):
-    p = corpus_ldt(corpus_dir, "eulumdatpy_sample6_TRILUX.ldt")
+@pytest.mark.parametrize("path", photometry_files(["ldt/isym3_90_270.ldt"],
+                                                  ["ldt/eulumdatpy_sample6_TRILUX.ldt"]))
+def test_isym3_file_is_read_from_c270(path):
+    p = read_ldt(path)
     assert p.symmetry == "bilateral 90-270"
     assert p.horizontal_deg[0] == 270 and p.horizontal_deg[-1] == 90
     stored = {float(c): row * p.scale for c, row in zip(p.horizontal_deg, p.values)}
@@ -147,8 +151,10 @@ def test_isym3_corpus_file_is_read_from_c270(corpus_dir):
     assert np.max(np.abs(stored[300.0] - stored[60.0])) > 0.05 * p.candela_max
 
 
-def test_isym4_quadrant(corpus_dir):
-    p = corpus_ldt(corpus_dir, "eulumdatpy_sample10_Waldmann.ldt")
+@pytest.mark.parametrize("path", photometry_files(["ldt/isym4_quadrant.ldt"],
+                                                  ["ldt/eulumdatpy_sample10_Waldmann.ldt"]))
+def test_isym4_quadrant(path):
+    p = read_ldt(path)
     assert p.symmetry == "quadrant" and keyword(p, "Mc") == "24"
     assert list(p.horizontal_deg) == [0, 15, 30, 45, 60, 75, 90]
     g = p.vertical_deg
@@ -193,8 +199,10 @@ def test_isym1_single_plane_dc_zero_negative_lamps(corpus_dir):
     assert keyword(p, "company") == "ERCO GmbH"   # BOM stripped
 
 
-def test_isym0_full_circle(corpus_dir):
-    p = corpus_ldt(corpus_dir, "rzb_basic_ball_311012_002.ldt")
+@pytest.mark.parametrize("path", photometry_files(["ldt/isym0_none.ldt"],
+                                                  ["ldt/rzb_basic_ball_311012_002.ldt"]))
+def test_isym0_full_circle(path):
+    p = read_ldt(path)
     assert p.symmetry == "none"
     assert list(p.horizontal_deg) == list(np.arange(0.0, 360.0, 15.0))
     assert list(p.table.plane_deg) == list(np.arange(0.0, 361.0, 15.0))
@@ -290,11 +298,12 @@ def test_extra_values_on_last_intensity_line_warned(tmp_path):
     assert any("2 value(s) after the last intensity" in w for w in p.warnings)
 
 
+@pytest.mark.parametrize("src", photometry_files(["ldt/isym2_non_equidistant_to_140.ldt"],
+                                                 ["ldt/TX045251.LDT"]))
 @pytest.mark.parametrize("transform", ["cr", "crlf_bom", "decimal_comma", "trailing_blank"])
-def test_corpus_file_lexical_variants(corpus_dir, tmp_path, transform):
-    src = corpus_dir / "ldt" / "TX045251.LDT"
+def test_file_lexical_variants(tmp_path, transform, src):
     ref = read_ldt(src)
-    text = src.read_bytes().decode("ascii")
+    text = src.read_bytes().decode("ascii").replace("\r\n", "\n")
     if transform == "cr":
         data = text.replace("\n", "\r").encode()
     elif transform == "crlf_bom":
@@ -413,9 +422,10 @@ def test_missing_file():
         read_ldt(FIXTURES / "does_not_exist.ldt")
 
 
-def test_read_photometry_dispatches_ldt(corpus_dir):
-    pytest.importorskip("usdgonio.photometry.ies")   # read_photometry imports both readers
+@pytest.mark.parametrize("path", photometry_files(["ldt/isym1_rotational.ldt"],
+                                                  ["ldt/TX045251.LDT"]))
+def test_read_photometry_dispatches_ldt(path):
     from usdgonio.photometry import read_photometry
 
-    p = read_photometry(corpus_dir / "ldt" / "TX045251.LDT")
+    p = read_photometry(path)
     assert p.format == "EULUMDAT"

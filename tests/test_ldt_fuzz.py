@@ -17,6 +17,7 @@ from usdgonio.photometry import Photometry
 from usdgonio.photometry.ldt import read_ldt
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures" / "ldt"
+GENERATED = Path(__file__).resolve().parent / "data" / "photometry" / "ldt"
 
 #: Small seeds: the synthetic Isym 3 file, plus small corpus files of each Isym when present.
 _CORPUS_SEEDS = ["TX045251.LDT", "eulumdatpy_sample5_ERCO.ldt",
@@ -27,6 +28,7 @@ _CORPUS_SEEDS = ["TX045251.LDT", "eulumdatpy_sample5_ERCO.ldt",
 def _seeds() -> list[bytes]:
     seeds = [(FIXTURES / "isym3_asymmetric.ldt").read_bytes(),
              (FIXTURES / "isym3_bom_crlf.ldt").read_bytes()]
+    seeds += [p.read_bytes() for p in sorted(GENERATED.glob("*.ldt"))]   # every Isym
     env = os.environ.get("USDGONIO_PHOTOMETRY")   # as tests/conftest.py
     root = Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "photometry"
     corpus = root / "ldt"
