@@ -255,13 +255,15 @@ def ldt_text(isym: int, factor: float, name: str, *, mc: int = 24, dc: float = 1
              second_set_lm: float | None = None) -> tuple[str, dict]:
     """(EULUMDAT text, manifest entry) of the Type C distribution of symmetry ``isym``: ``mc``
     planes ``dc`` apart (``dc`` 0: declared non-equidistant), the gamma list (``dg`` 0 likewise),
-    lamp set 1 sized for a light output ratio of 0.8, an optional second lamp set."""
+    lamp set 1 sized for a light output ratio (luminaire flux / lamp flux) of 0.8, an optional
+    second lamp set. Line 23 (LORL) holds flux / (lamp flux x conversion factor), as the reader
+    computes it."""
     symmetry = LDT_SYMMETRY[isym]
     gammas = np.asarray(gammas, dtype=float)
     entry = {"format": "LDT", "type": "C", "symmetry": symmetry,
              "vertical_range": [float(gammas[0]), float(gammas[-1])]}
     flux_lm = analytic_flux(entry)
-    flux = float(round(flux_lm / factor / LOR))
+    flux = float(round(flux_lm / LOR))
     planes = np.asarray(_ldt_stored_planes(isym, mc, dc))
     cd = type_c_intensity(symmetry, planes[:, None], gammas[None, :])
     per_klm = cd / (flux / 1000.0 * factor)

@@ -96,8 +96,9 @@ def test_ldt_stored_planes(entry):
     assert dict(p.keywords)["Mc"] == str(entry["mc"])
     assert p.values.shape == (entry["n_stored_planes"], entry["n_vert"])
     assert [p.horizontal_deg[0], p.horizontal_deg[-1]] == entry["stored_c_range"]
-    lor = 100 * p.flux_lm / (p.rated_lumens * p.multiplier)
-    assert lor == pytest.approx(100 * gen.LOR, abs=0.1)
+    assert p.flux_lm / p.rated_lumens == pytest.approx(gen.LOR, abs=1e-3)
+    lorl = 100 * p.flux_lm / (p.rated_lumens * p.multiplier)
+    assert float(dict(p.keywords)["LORL_percent"]) == pytest.approx(lorl, abs=0.05)
 
 
 @pytest.mark.parametrize("c,mirror", [(240.0, 300.0), (120.0, 60.0), (195.0, 345.0)])

@@ -183,22 +183,6 @@ def test_light_prim_and_usdlux_preview(tmp_path):
     assert validation_issues(stage) == []
 
 
-def test_eulumdat_light_has_no_ies_shaping(tmp_path, corpus_dir):
-    ldt = sorted((corpus_dir / "ldt").glob("*.ldt"))[0]
-    base = make_stage(tmp_path / "base.usda")
-    out = tmp_path / "out.usda"
-    with EditSession(base, output=out) as session:
-        prim, notes = add_light(session, ldt, prim_path="/World/L", model="bilinear")
-    assert any("shaping" in text for text in notes)
-    stage = open_stage(out)
-    prim = stage.GetPrimAtPath("/World/L")
-    assert not prim.HasAPI(UsdLux.ShapingAPI)
-    assert prim.GetAttribute("gonio:format").Get() == "eulumdat"
-    light = the_light(out)
-    p = read_photometry(ldt)
-    assert light.metadata["flux_lm"] == pytest.approx(p.flux_lm, rel=1e-12)
-
-
 # -------------------------------------------------------------------------------- frames
 @pytest.mark.parametrize("up, mpu", [("Z", 1.0), ("Y", 1.0), ("Z", 0.01), ("Y", 0.01)])
 def test_asymmetric_luminaire_hangs_down_in_every_frame(tmp_path, up, mpu):

@@ -12,7 +12,10 @@ or updates the light itself:
 * the renderer-facing UsdLux inputs: ``intensity`` 1, ``exposure`` 0, ``normalize`` on, and for
   IES files ``UsdLuxShapingAPI`` ``shaping:ies:file`` (same asset, ``ies:normalize`` off), so a
   renderer that knows only UsdLux shows the measured distribution; its absolute level is the
-  renderer's business (UsdLux leaves IES-to-luminance open). The solver reads ``gonio:*``;
+  renderer's business (UsdLux leaves IES-to-luminance open). A EULUMDAT file gets an IES
+  LM-63-2002 translation ``<stem>.ldt.ies`` written next to the edited layer
+  (:func:`write_ies_translation`), and ``shaping:ies:file`` points at it. The solver reads
+  ``gonio:*``;
 * its transform: ``position`` and ``aim`` are world points in stage units (``metersPerUnit``
   and ``upAxis`` of the stage apply). Without ``aim``/``rotate`` the light hangs straight down
   (Y-up stages get ``xformOp:rotateX:orientToStageUpAxis = -90``); ``aim`` turns it by the
@@ -31,7 +34,8 @@ from . import schema
 from .stage import LightError
 
 __all__ = ["LIGHT_TYPES", "POINT_RADIUS_M", "photometry_values", "apply_gonio_light",
-           "choose_light_type", "add_light", "default_light_path"]
+           "choose_light_type", "add_light", "default_light_path", "write_ies_translation",
+           "author_shaping"]
 
 #: ``light_type`` choices of :func:`add_light`.
 LIGHT_TYPES = ("auto", "point", "sphere", "disk", "rect")
@@ -142,17 +146,32 @@ def _author_light_inputs(prim, kind: str, size_m: dict, meters_per_unit: float) 
         rect.CreateHeightAttr(size_m["height"] * to_units)
 
 
-def _author_shaping(prim, asset_path: str | None, fmt: str) -> list[str]:
+def write_ies_translation(session, photometry, photometry_path) -> Path:
+    """Write the IES LM-63-2002 translation of EULUMDAT ``photometry`` next to the session's
+    edited layer as ``<stem>.ldt.ies`` (atomically; the same input gives the same bytes)."""
+    from ..fileio import ensure_not_input
+    from ..photometry.ies_write import photometry_to_ies, write_ies
+
+    target = session.anchor_dir / f"{Path(photometry_path).stem}.ldt.ies"
+    ensure_not_input(target, photometry_path)
+    return write_ies(target, photometry_to_ies(photometry))
+
+
+def author_shaping(prim, session, photometry, photometry_path) -> None:
+    """``UsdLuxShapingAPI`` ``shaping:ies:file`` for renderers that know only UsdLux: the IES
+    file itself, or the translation of a EULUMDAT file (:func:`write_ies_translation`)."""
+    if photometry.format == "EULUMDAT":
+        photometry_path = write_ies_translation(session, photometry, photometry_path)
+    _author_shaping(prim, session.asset_path(photometry_path))
+
+
+def _author_shaping(prim, asset_path: str) -> None:
     from pxr import Sdf, UsdLux
 
-    if asset_path is None or fmt != "IES":
-        return [f"{prim.GetPath()}: no UsdLux shaping:ies:file for a {fmt} file; renderers that "
-                f"know only UsdLux see an unshaped light"]
     shaping = UsdLux.ShapingAPI.Apply(prim)
     shaping.CreateShapingIesFileAttr(Sdf.AssetPath(asset_path))
     shaping.CreateShapingIesNormalizeAttr(False)
     shaping.CreateShapingIesAngleScaleAttr(0.0)
-    return []
 
 
 # ------------------------------------------------------------------------------- transform
@@ -312,7 +331,7 @@ def add_light(session, photometry_path: str | os.PathLike, *, prim_path: str | N
     asset = session.asset_path(photometry_path)
     apply_gonio_light(prim, photometry, asset, model=model, tilt_deg=tilt_deg,
                       multiplier=multiplier)
-    warnings += _author_shaping(prim, asset, photometry.format)
+    author_shaping(prim, session, photometry, photometry_path)
     if created or position is not None or aim is not None or rotate is not None:
         _author_transform(prim, stage, position=position, aim=aim, rotate=rotate,
                           time_parent=Usd.TimeCode.Default())

@@ -3,7 +3,9 @@
 
 The light's UsdLux inputs are left as they are, so :func:`~usdgonio.usd.read_lights` gives the
 same luminaire before and after the import (BRIEF §5: the file's absolute candela times
-``intensity * 2^exposure``); after it, the stage carries its own measured table.
+``intensity * 2^exposure``); after it, the stage carries its own measured table. A light whose
+``shaping:ies:file`` is a EULUMDAT file is pointed at an IES LM-63-2002 translation written next to
+the edited layer (renderers that know only UsdLux read IES, not LDT).
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ def import_ies_lights(session, *, model: str | None = None) -> tuple[list[Import
     """
     from ..errors import PhotometryError
     from ..photometry import read_photometry
-    from .lights_author import apply_gonio_light
+    from .lights_author import apply_gonio_light, author_shaping
 
     imported, warnings = [], []
     for prim in find_ies_lights(session.stage):
@@ -65,6 +67,8 @@ def import_ies_lights(session, *, model: str | None = None) -> tuple[list[Import
             raise LightError(f"{prim.GetPath()}: inputs:shaping:ies:file: {exc}") from None
         warnings += [f"{asset.resolvedPath}: {text}" for text in photometry.warnings]
         apply_gonio_light(prim, photometry, session.asset_path(asset.resolvedPath), model=model)
+        if photometry.format == "EULUMDAT":
+            author_shaping(prim, session, photometry, asset.resolvedPath)
         imported.append(ImportedLight(str(prim.GetPath()), asset.path, photometry.flux_lm,
                                       photometry.candela_max))
     return imported, warnings
