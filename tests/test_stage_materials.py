@@ -187,18 +187,24 @@ def test_preview_surface_without_diffuse_uses_spec_fallback():
     np.testing.assert_allclose(m.face_reflectance, PREVIEW_SURFACE_FALLBACK)
 
 
-def test_non_preview_surface_falls_back_to_display_color_with_warning():
+def test_unknown_surface_falls_back_to_display_color_with_one_warning():
     stage = new_stage()
-    mesh = two_quads(stage)
-    mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.constant).Set([(0.4, 0.4, 0.4)])
-    mat = UsdShade.Material.Define(stage, "/World/Looks/Mtlx")
-    shader = UsdShade.Shader.Define(stage, "/World/Looks/Mtlx/SS")
-    shader.CreateIdAttr("ND_standard_surface_surfaceshader")
-    mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
-    bind(mesh.GetPrim(), mat)
-    m, warnings = face_rho(stage)
-    np.testing.assert_allclose(m.face_reflectance, 0.4, rtol=1e-6)
-    assert any("not UsdPreviewSurface" in w for w in warnings)
+    for name in ("M", "N"):
+        mesh = two_quads(stage, f"/World/{name}")
+        mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.constant).Set([(0.4, 0.4, 0.4)])
+        mat = UsdShade.Material.Define(stage, f"/World/Looks/{name}")
+        shader = UsdShade.Shader.Define(stage, f"/World/Looks/{name}/SS")
+        shader.CreateIdAttr("arnold:standard_surface")
+        mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
+        bind(mesh.GetPrim(), mat)
+    scene = read_scene(stage)
+    for m in scene.meshes:
+        np.testing.assert_allclose(m.face_reflectance, 0.4, rtol=1e-6)
+    assert len(scene.warnings) == 1, scene.warnings
+    assert scene.warnings[0].startswith("2 mesh(es) with a material that cannot be read fell "
+                                        "back to displayColor")
+    assert "'arnold:standard_surface'" in scene.warnings[0] and "/World/N" in scene.warnings[0]
+    assert scene.materials["/World/Looks/M"]["reflectance"] is None
 
 
 def test_reflectance_of_one_or_more_is_clamped_with_warning():

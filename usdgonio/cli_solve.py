@@ -5,7 +5,7 @@
     usdgonio solve STAGE -o OUT [--texel-size M] [--quality draft|default|high]
                    [--sensors S.csv --sensors-out E.csv] [--report report.json] [--seed N]
                    [--bounces N] [--error-target E] [--no-lightmaps] [--max-texels N]
-                   [--no-preview-layer] [--quiet]
+                   [--time T] [--default-reflectance R] [--no-preview-layer] [--quiet]
     usdgonio preview OUT -o view.png [--camera PRIM] [--width N] [--height N] [--quantity ...]
 
 ``solve`` writes OUT (a new root layer over the untouched STAGE), its data and preview layers,
@@ -93,12 +93,18 @@ class PhaseProgress:
                    "interreflection solve then refines only what the sensors see.")
 @click.option("--max-texels", type=click.IntRange(min=4096), default=None,
               help="Cap on the total lightmap texels (default: the quality's).")
+@click.option("--time", "time_code", type=float, default=None, metavar="T",
+              help="Time code to read the stage at (default: its startTimeCode).")
+@click.option("--default-reflectance", "default_reflectance",
+              type=click.FloatRange(0.0, 0.99), default=None, metavar="R",
+              help="Reflectance of faces whose material cannot be read and that have no "
+                   "displayColor (default 0.5).")
 @click.option("--no-preview-layer", "no_preview", is_flag=True,
               help="Do not write the preview layer (displayColor + preview material binding).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bars and no warnings.")
 def solve_command(stage: Path, output: Path, texel_size, quality, sensors, sensors_out,
-                  report_path, seed, bounces, error_target, lightmaps, max_texels, no_preview,
-                  quiet) -> None:
+                  report_path, seed, bounces, error_target, lightmaps, max_texels, time_code,
+                  default_reflectance, no_preview, quiet) -> None:
     """Solve STAGE's illuminance (direct + interreflected): lightmaps (EXR, lux), a baked
     stage, sensor values."""
     from .report import format_report, write_report_json
@@ -113,14 +119,24 @@ def solve_command(stage: Path, output: Path, texel_size, quality, sensors, senso
     options = SolveOptions(texel_size=texel_size, quality=quality, seed=seed, sensors=sensors,
                            sensors_out=sensors_out, bounces=bounces, max_texels=max_texels,
                            preview=not no_preview, error_target=error_target,
-                           lightmaps=lightmaps)
+                           lightmaps=lightmaps, time_code=time_code,
+                           default_reflectance=default_reflectance)
+    from .usd.diagnostics import new_messages, usd_diagnostics
+
     progress = PhaseProgress(enabled=not quiet and sys.stderr.isatty())
-    try:
-        result = solve(stage, output, options, progress)
-    finally:
-        progress.close()
+    with usd_diagnostics() as diag:  # USD's warnings are printed as ours, never raw
+        try:
+            result = solve(stage, output, options, progress)
+        except Exception:
+            progress.close()
+            if not quiet:  # what USD said may be the cause (a sublayer that did not load)
+                for text in diag.messages:
+                    warn(stage, text)
+            raise
+        finally:
+            progress.close()
     if not quiet:
-        for text in result.messages:
+        for text in result.messages + new_messages(diag.messages, result.messages):
             warn(stage, text)
     if report_path is not None:
         write_report_json(report_path, result.report)

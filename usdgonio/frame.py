@@ -10,9 +10,13 @@ and +Z (toward the viewer) becomes -Y, handedness kept.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-__all__ = ["stage_to_engine", "axis_conversion", "to_engine_points", "to_engine_vectors",
+from .errors import UsdGonioError
+
+__all__ = ["StageMetricsError", "stage_metrics", "stage_to_engine", "axis_conversion", "to_engine_points", "to_engine_vectors",
            "to_engine_rotation"]
 
 _Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0],
@@ -29,12 +33,37 @@ def axis_conversion(up_axis: str) -> np.ndarray:
     raise ValueError(f"unsupported upAxis {up_axis!r} (USD allows 'Y' or 'Z')")
 
 
-def stage_to_engine(stage) -> np.ndarray:
-    """4x4 row-vector matrix: stage world coordinates -> metres, Z-up."""
+class StageMetricsError(UsdGonioError):
+    """A stage whose ``metersPerUnit`` or ``upAxis`` cannot be honoured (names file and field)."""
+
+
+def stage_metrics(stage) -> tuple[float, str]:
+    """``(metersPerUnit, upAxis)`` as USD resolves them (fallbacks included), checked.
+
+    :class:`StageMetricsError` (one line naming the root layer and the field) for a
+    ``metersPerUnit`` that is not a positive finite number, or an ``upAxis`` other than ``"Y"``
+    or ``"Z"`` (the only values UsdGeom defines): either would make every length or direction
+    meaningless, so there is no fallback.
+    """
     from pxr import UsdGeom
 
+    layer = stage.GetRootLayer()
+    label = layer.realPath or layer.identifier
     meters = float(UsdGeom.GetStageMetersPerUnit(stage))
+    if not (math.isfinite(meters) and meters > 0.0):
+        raise StageMetricsError(f"{label}: metersPerUnit = {meters:g} is not a positive finite "
+                                f"number of metres per stage unit")
     up = str(UsdGeom.GetStageUpAxis(stage))
+    if up not in ("Y", "Z"):
+        raise StageMetricsError(f"{label}: upAxis = {up!r} is not 'Y' or 'Z' (the only values "
+                                f"UsdGeom defines)")
+    return meters, up
+
+
+def stage_to_engine(stage) -> np.ndarray:
+    """4x4 row-vector matrix: stage world coordinates -> metres, Z-up (:func:`stage_metrics`
+    checks the stage's metrics first)."""
+    meters, up = stage_metrics(stage)
     m = np.eye(4)
     m[:3, :3] = meters * axis_conversion(up)
     return m

@@ -14,6 +14,9 @@ Keys of :func:`build_report`'s dict::
     quality, seed, bounces         what was asked
     illuminance_lux                min / mean / max over the lightmap texels and per sensor set
     messages                       warnings of the run, one line each
+    not_solved                     emitters the solver does not solve yet: {prim, kind, detail}
+                                   (DomeLight, mesh lights, emissive materials)
+    materials                      per material: {reflectance (None: fell back), source}
 
 Times are wall-clock seconds (``time.perf_counter``); memory is ``ru_maxrss`` (kB on Linux).
 """
@@ -29,7 +32,8 @@ import numpy as np
 
 from .fileio import atomic_write
 
-__all__ = ["build_report", "format_report", "write_report_json", "peak_memory_mb"]
+__all__ = ["build_report", "format_report", "write_report_json", "peak_memory_mb",
+           "not_solved_text"]
 
 
 def peak_memory_mb() -> float:
@@ -48,7 +52,8 @@ def _stats(values) -> dict:
 
 def build_report(*, geometry, lights, bake, sensor_sets, seconds: dict, extra_rays: int,
                  options, output, messages, indirect: dict | None = None,
-                 texel_totals: list | None = None) -> dict:
+                 texel_totals: list | None = None, not_solved: list | None = None,
+                 materials: dict | None = None) -> dict:
     """The summary dict of one solve (module doc); ``texel_totals``: total lux per texel of each
     baked mesh (default: their direct light)."""
     bs = bake.stats
@@ -81,6 +86,8 @@ def build_report(*, geometry, lights, bake, sensor_sets, seconds: dict, extra_ra
         "illuminance_lux": {"texels": _stats(texel_values),
                             **{s.path: _stats(s.e_total) for s in sensor_sets}},
         "messages": list(messages),
+        "not_solved": [dict(item) for item in (not_solved or [])],
+        "materials": {k: dict(v) for k, v in (materials or {}).items()},
         # the interreflection solver: elements, links, rays, error estimate, stop reason...
         "indirect": _plain(indirect or {}),
     }
@@ -99,6 +106,13 @@ def _plain(stats: dict) -> dict:
         else:
             out[key] = value
     return out
+
+
+def not_solved_text(items: list, limit: int = 5) -> str:
+    """``"2 emitter(s): /World/Dome (DomeLight), /World/Screen (emissive material)"``."""
+    shown = ", ".join(f"{it['prim']} ({it['kind']})" for it in items[:limit])
+    more = f" and {len(items) - limit} more" if len(items) > limit else ""
+    return f"{len(items)} emitter(s): {shown}{more}"
 
 
 def _n(x) -> str:

@@ -88,6 +88,9 @@ class SolveOptions:
     preview : write the preview layer (grey-ramp displayColor, preview material binding).
     error_target : relative error target of the indirect light (default: the quality's,
         :data:`radiosity.hr.QUALITY`).
+    time_code : the time code the stage is read at (default: its ``startTimeCode``).
+    default_reflectance : reflectance of faces whose material cannot be read and that have no
+        ``displayColor`` (default :data:`usdgonio.stage.materials.DEFAULT_REFLECTANCE`).
     lightmaps : False = sensors only: no lightmaps are baked, and the interreflection solve is
         driven by the sensors' importance (it refines only what the sensors see).
     """
@@ -103,6 +106,8 @@ class SolveOptions:
     preview: bool = True
     error_target: float | None = None
     lightmaps: bool = True
+    time_code: float | None = None
+    default_reflectance: float | None = None
 
 
 @dataclass
@@ -149,15 +154,21 @@ class SolveResult:
 
 
 # ----------------------------------------------------------------------------------- read
-def read_stage_scene(path: Path):
-    """``(stage, SceneGeometry)``: the composed stage and its renderable meshes (metres, Z-up).
+def read_stage_scene(path: Path, time_code: float | None = None,
+                     default_reflectance: float | None = None):
+    """``(stage, SceneGeometry)``: the composed stage and its renderable meshes (metres, Z-up),
+    read at ``time_code`` (default: the stage's start time code). USD's own warnings while
+    opening (missing sublayers, payloads...) are lines of ``SceneGeometry.warnings``.
 
     Raises :class:`~usdgonio.stage.StageError` for a stage that does not open or holds no mesh.
     """
     from .stage import open_stage, read_scene
+    from .usd.diagnostics import new_messages, usd_diagnostics
 
-    stage = open_stage(path)
-    geometry = read_scene(stage)
+    with usd_diagnostics() as diag:
+        stage = open_stage(path)
+        geometry = read_scene(stage, time_code, default_reflectance=default_reflectance)
+    geometry.warnings[:0] = new_messages(diag.messages, geometry.warnings)
     return stage, geometry
 
 
@@ -200,13 +211,21 @@ def read_solve_lights(stage, geometry, progress: Progress | None = None) -> tupl
 
     lo, hi = geometry.bounds()
     size = float(np.linalg.norm(hi - lo))
+    skipped: list = []
     with _warnings.catch_warnings(record=True) as caught:
         _warnings.simplefilter("always", LightWarning)
-        lights = read_lights(stage, scene_size_m=size if size > 0 else None)
+        lights = read_lights(stage, geometry.time, scene_size_m=size if size > 0 else None,
+                             not_solved=skipped)
     messages = [str(w.message) for w in caught if issubclass(w.category, LightWarning)]
+    geometry.not_solved[:0] = skipped
     if not lights:
+        from .report import not_solved_text
+
+        unsolved = ""
+        if geometry.not_solved:
+            unsolved = f"; not solved yet: {not_solved_text(geometry.not_solved)}"
         raise SolveError(f"{geometry.source}: no light in the stage (UsdLux lights, measured or "
-                         f"plain, visible, of purpose default or render)")
+                         f"plain, visible, of purpose default or render){unsolved}")
     if progress:
         progress("lights", 0, len(lights))
     fast_lights(lights)
@@ -294,7 +313,7 @@ def _is_float(text: str) -> bool:
         return False
 
 
-def read_sensor_grids(stage, stage_to_engine: np.ndarray) -> list[SensorSet]:
+def read_sensor_grids(stage, stage_to_engine: np.ndarray, time=None) -> list[SensorSet]:
     """Every ``GonioSensorGrid`` prim of the stage as a :class:`SensorSet` (engine frame).
 
     ``points`` are local to the prim (stage units); normals default to the prim's local +Z
@@ -305,16 +324,18 @@ def read_sensor_grids(stage, stage_to_engine: np.ndarray) -> list[SensorSet]:
 
     from .frame import to_engine_points, to_engine_vectors
     from .stage.writeback import SENSOR_GRID_TYPE
+    from .usd.stage import read_time
 
     grids = []
-    cache = UsdGeom.XformCache(Usd.TimeCode.Default())
+    time = read_time(stage, time)
+    cache = UsdGeom.XformCache(time)
     for prim in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
         if prim.GetTypeName() != SENSOR_GRID_TYPE:
             continue
-        pts = prim.GetAttribute("points").Get() if prim.GetAttribute("points") else None
+        pts = prim.GetAttribute("points").Get(time) if prim.GetAttribute("points") else None
         pts = np.asarray(pts if pts is not None else [], float).reshape(-1, 3)
         nattr = prim.GetAttribute("normals")
-        nrm = nattr.Get() if nattr and nattr.HasValue() else None
+        nrm = nattr.Get(time) if nattr and nattr.HasValue() else None
         if nrm is None or len(nrm) == 0:
             nrm = np.tile([0.0, 0.0, 1.0], (len(pts), 1))
             up = UsdGeom.GetStageUpAxis(stage)
@@ -646,6 +667,12 @@ def _check_paths(source: Path, out: Path, options: SolveOptions) -> None:
                 raise SolveError(f"{options.sensors_out}: would overwrite the baked stage {p}")
     if options.bounces < 0:
         raise SolveError(f"--bounces must be >= 0, got {options.bounces}")
+    if options.default_reflectance is not None and not (0 <= options.default_reflectance
+                                                         <= 0.99):
+        raise SolveError(f"--default-reflectance must be in [0, 0.99], got "
+                         f"{options.default_reflectance!r}")
+    if options.time_code is not None and not math.isfinite(options.time_code):
+        raise SolveError(f"--time must be a finite time code, got {options.time_code!r}")
     if options.error_target is not None and not (0 < options.error_target <= 1):
         raise SolveError(f"--error-target must be in (0, 1] (a relative error), got "
                          f"{options.error_target!r}")
@@ -673,7 +700,7 @@ def solve(stage_path, out_path, options: SolveOptions | None = None,
     t = time.perf_counter()
     if progress:
         progress("read", 0, 1)
-    stage, geometry = read_stage_scene(source)
+    stage, geometry = read_stage_scene(source, options.time_code, options.default_reflectance)
     messages = list(geometry.warnings)
     if progress:
         progress("read", 1, 1)
@@ -685,7 +712,7 @@ def solve(stage_path, out_path, options: SolveOptions | None = None,
 
     sensors = (read_sensors_csv(options.sensors, geometry.stage_to_engine)
                if options.sensors is not None else None)
-    grids = read_sensor_grids(stage, geometry.stage_to_engine)
+    grids = read_sensor_grids(stage, geometry.stage_to_engine, geometry.time)
     sensor_sets = ([sensors] if sensors is not None else []) + grids
     t = lap("sensors", t)
 
@@ -726,13 +753,18 @@ def solve(stage_path, out_path, options: SolveOptions | None = None,
         finals.append((image, lum_image, vertex))
     t = lap("compose", t)
 
-    files, lightmaps = write_outputs(source, out, bake, records, finals, instancers, lights,
-                                     sensors, grids, options, messages, progress)
+    from .usd.diagnostics import new_messages, usd_diagnostics
+
+    with usd_diagnostics() as diag:  # the written root re-composes the input: same warnings
+        files, lightmaps = write_outputs(source, out, bake, records, finals, instancers, lights,
+                                         sensors, grids, options, messages, progress)
+    messages += new_messages(diag.messages, messages)
     t = lap("write", t)
     seconds["total"] = time.perf_counter() - t_start
     report = build_report(geometry=geometry, lights=lights, bake=bake, sensor_sets=sensor_sets,
                           seconds=seconds, extra_rays=extra_rays, options=options, output=out,
                           messages=messages, indirect=indirect_stats,
+                          not_solved=geometry.not_solved, materials=geometry.materials,
                           texel_totals=[mb.direct + ind for mb, ind in zip(bake.meshes,
                                                                            texel_ind)])
     return SolveResult(source, out, files, lightmaps, geometry, lights, bake, sensors, grids,

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..frame import stage_to_engine, to_engine_points
+from ..frame import stage_metrics, stage_to_engine, to_engine_points
 from .errors import StageError
 from .materials import ReflectanceResolver
 from .triangulate import triangulate
@@ -129,7 +129,14 @@ class SceneGeometry:
     meters_per_unit, up_axis : the stage's metrics as USD resolves them (fallbacks included).
     stage_to_engine : (4, 4) row-vector matrix stage world -> engine frame.
     meshes : the records, in traversal order.
-    warnings : one line each, naming the prim.
+    warnings : one line each, naming the prim (USD's own warnings as ``"USD: ..."``).
+    time : the time code attributes were read at (NaN for USD's default time).
+    materials : per bound material path, ``{"reflectance": float | None, "source": str}``
+        (``None``: it could not be read and its meshes fell back; ``source`` says why).
+    not_solved : light emitters the solver does not solve yet, ``{"prim", "kind", "detail"}``
+        each (meshes with an emissive material here; the solve adds the lights
+        :func:`usdgonio.usd.read_lights` skips: DomeLight, mesh lights...). A solve names them in
+        its summary; a light-source reader that learns to solve one removes it from this list.
     """
 
     source: str
@@ -138,6 +145,9 @@ class SceneGeometry:
     stage_to_engine: np.ndarray
     meshes: list[MeshRecord]
     warnings: list[str] = field(default_factory=list)
+    time: float = float("nan")
+    materials: dict = field(default_factory=dict)
+    not_solved: list = field(default_factory=list)
 
     @property
     def n_triangles(self) -> int:
@@ -192,29 +202,39 @@ def open_stage(path):
 
 
 # ----------------------------------------------------------------------------- reading
-def read_scene(stage, time=None, *, require_meshes: bool = True) -> SceneGeometry:
+def read_scene(stage, time=None, *, require_meshes: bool = True,
+               default_reflectance: float | None = None) -> SceneGeometry:
     """Read every renderable mesh of a composed stage (a ``Usd.Stage`` or a path to open).
 
-    ``time`` is a ``Usd.TimeCode`` (default: the default time). Raises :class:`StageError` when
-    the stage holds no renderable mesh (unless ``require_meshes`` is False) or a mesh has bad
-    topology.
+    ``time`` — a number or a ``Usd.TimeCode`` — is when attributes are read; by default the
+    stage's start time code (:func:`usdgonio.usd.stage.read_time`), so meshes whose points are
+    only time-sampled are read at their first frame. ``default_reflectance`` replaces
+    :data:`~.materials.DEFAULT_REFLECTANCE` for faces whose material cannot be read. USD's own
+    warnings while reading become lines of :attr:`SceneGeometry.warnings` (``"USD: ..."``).
+    Raises :class:`StageError` when the stage holds no renderable mesh (unless
+    ``require_meshes`` is False) or a mesh has bad topology.
     """
-    from pxr import Usd, UsdGeom
+    from pxr import Usd
 
-    if not isinstance(stage, Usd.Stage):
-        stage = open_stage(stage)
-    if time is None:
-        time = Usd.TimeCode.Default()
-    reader = _Reader(stage, time)
-    reader.run()
+    from ..usd.diagnostics import new_messages, usd_diagnostics
+    from ..usd.stage import read_time
+
+    with usd_diagnostics() as diag:
+        if not isinstance(stage, Usd.Stage):
+            stage = open_stage(stage)
+        reader = _Reader(stage, read_time(stage, time), default_reflectance)
+        reader.run()
     if require_meshes and not reader.meshes:
+        cause = f"; {diag.messages[0]}" if diag.messages else ""
         raise StageError(f"{reader.label}: no renderable mesh in the stage "
-                         f"(visible UsdGeomMesh prims of purpose default or render)")
-    return SceneGeometry(source=reader.label,
-                         meters_per_unit=float(UsdGeom.GetStageMetersPerUnit(stage)),
-                         up_axis=str(UsdGeom.GetStageUpAxis(stage)),
+                         f"(visible UsdGeomMesh prims of purpose default or render){cause}")
+    meters, up = stage_metrics(stage)
+    return SceneGeometry(source=reader.label, meters_per_unit=meters, up_axis=up,
                          stage_to_engine=reader.s2e, meshes=reader.meshes,
-                         warnings=reader.warnings)
+                         warnings=new_messages(diag.messages, reader.warnings) + reader.warnings,
+                         time=reader.time.GetValue(),
+                         materials=reader.resolver.summary(),
+                         not_solved=reader.resolver.emitters())
 
 
 @dataclass
@@ -233,7 +253,7 @@ class _Topology:
 
 
 class _Reader:
-    def __init__(self, stage, time):
+    def __init__(self, stage, time, default_reflectance=None):
         from pxr import UsdGeom
 
         self.stage = stage
@@ -243,7 +263,7 @@ class _Reader:
         self.xcache = UsdGeom.XformCache(time)
         self.meshes: list[MeshRecord] = []
         self.warnings: list[str] = []
-        self.resolver = ReflectanceResolver(self.warnings)
+        self.resolver = ReflectanceResolver(self.warnings, default_reflectance)
         self._subdiv: list[str] = []
         self._other_gprims: list[str] = []
         self._topology_cache: dict[str, _Topology | None] = {}
@@ -291,6 +311,7 @@ class _Reader:
                                  f"error(s)")
 
     def _summary_warnings(self) -> None:
+        self.resolver.finish()
         if self._subdiv:
             listed = ", ".join(self._subdiv[:_MAX_LISTED])
             more = f" and {len(self._subdiv) - _MAX_LISTED} more" if len(self._subdiv) > \

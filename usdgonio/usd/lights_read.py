@@ -135,11 +135,83 @@ class _ModelCache:
         return self._models[key]
 
 
+# ---------------------------------------------------------------------------- validation
+#: Light attributes that must be finite when authored; those in _NON_NEGATIVE also >= 0.
+_CHECKED = ("inputs:intensity", "inputs:exposure", "inputs:diffuse", "inputs:color",
+            "inputs:colorTemperature", "inputs:radius", "inputs:width", "inputs:height",
+            "inputs:length", "inputs:angle", "inputs:shaping:focus", "inputs:shaping:cone:angle",
+            "inputs:shaping:cone:softness", "gonio:multiplier", "gonio:opening",
+            "gonio:tilt:angle", "gonio:tilt:angles", "gonio:tilt:factors",
+            "gonio:table:polarAngles", "gonio:table:planeAngles", "gonio:table:candela",
+            "gonio:kernel:support")
+_NON_NEGATIVE = ("inputs:intensity", "inputs:diffuse", "inputs:color", "inputs:radius",
+                 "inputs:width", "inputs:height", "inputs:length", "gonio:multiplier",
+                 "gonio:tilt:factors", "gonio:table:candela")
+#: Largest peak intensity accepted [cd]: beyond any luminaire, and 1 mm away it would already be
+#: 1e26 lux, near the float32 range of the lightmaps.
+MAX_CANDELA = 1e20
+
+
+def _shown(value) -> str:
+    text = " ".join(str(value).split())
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def check_light_values(prim, time) -> None:
+    """:class:`LightError` naming the prim and the attribute when an authored photometric or
+    size attribute of a light (:data:`_CHECKED`) is NaN or infinite, or one that cannot be
+    negative is (no fallback: any guess would be a silent wrong answer)."""
+    for name in _CHECKED:
+        attr = prim.GetAttribute(name)
+        if not attr or not attr.HasValue():
+            continue
+        value = attr.Get(time)
+        try:
+            array = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            continue
+        if not np.all(np.isfinite(array)):
+            raise LightError(f"{prim.GetPath()}: {name} = {_shown(value)} is not finite")
+        if name in _NON_NEGATIVE and np.any(array < 0):
+            raise LightError(f"{prim.GetPath()}: {name} = {_shown(value)} is negative")
+
+
+def _bad_xform_op(prim, time) -> str:
+    """``"<prim>.<xformOp> = <value>"`` of the first non-finite transform op on ``prim`` or an
+    ancestor (``"its transform"`` when none is found)."""
+    from pxr import UsdGeom
+
+    while prim and not prim.IsPseudoRoot():
+        xformable = UsdGeom.Xformable(prim)
+        if xformable:
+            for op in xformable.GetOrderedXformOps():
+                value = op.Get(time)
+                if value is not None and not np.all(np.isfinite(_np(value))):
+                    return f"{prim.GetPath()}.{op.GetOpName()} = {_shown(value)}"
+        prim = prim.GetParent()
+    return "its transform"
+
+
+def _check_scale(prim, scale: float, peak: float | None, what: str) -> None:
+    if not math.isfinite(scale) or scale < 0:
+        raise LightError(f"{prim.GetPath()}: {what} = {scale:g} is not a finite non-negative "
+                         f"number")
+    if peak is not None and not (peak <= MAX_CANDELA):
+        raise LightError(f"{prim.GetPath()}: peak intensity {peak:.3g} cd ({what} = {scale:.3g}) "
+                         f"exceeds {MAX_CANDELA:g} cd, beyond any luminaire")
+
+
 # ------------------------------------------------------------------------------ geometry
-def _engine_frame(prim, xform_cache, to_engine: np.ndarray):
+def _engine_frame(prim, xform_cache, to_engine: np.ndarray, time=None):
     from ..frame import to_engine_rotation
 
     local_to_world = _np(xform_cache.GetLocalToWorldTransform(prim))
+    if not np.all(np.isfinite(local_to_world)):
+        raise LightError(f"{prim.GetPath()}: light transform is not finite "
+                         f"({_bad_xform_op(prim, time)})")
+    if abs(np.linalg.det(local_to_world[:3, :3])) < 1e-300:
+        raise LightError(f"{prim.GetPath()}: light transform is singular (a zero scale): its "
+                         f"orientation is undefined")
     local_to_engine = local_to_world @ to_engine
     rotation = to_engine_rotation(local_to_engine)
     mirrored = np.linalg.det(local_to_engine[:3, :3]) < 0
@@ -267,8 +339,13 @@ def _ies_light(prim, time, cache: _ModelCache, model_name: str) -> dict:
 
 
 def read_lights(stage, time=None, *, scene_size_m: float | None = None,
-                model: str | None = None) -> list:
-    """Every emitting light of ``stage`` at ``time`` (default: ``Usd.TimeCode.Default()``).
+                model: str | None = None, not_solved: list | None = None) -> list:
+    """Every emitting light of ``stage`` at ``time`` (a number or ``Usd.TimeCode``; default: the
+    stage's start time code, :func:`usdgonio.usd.stage.read_time`).
+
+    ``not_solved``, if given, receives ``{"prim", "kind", "detail"}`` for each light skipped
+    because its type is not solved yet (DomeLight, PortalLight, GeometryLight, mesh lights), so
+    a solve can name them in its summary.
 
     ``scene_size_m`` [m] sets the far-field check (default: the stage's bounds). ``model``, if
     given, replaces every light's reconstruction (e.g. ``"bilinear"`` for a quick look);
@@ -280,17 +357,18 @@ def read_lights(stage, time=None, *, scene_size_m: float | None = None,
     carries ``metadata`` with ``prim``, ``kind`` (``gonio``, ``ies``, ``sphere``, ``disk``,
     ``rect``, ``cylinder``, ``distant``), ``file``, ``flux_lm`` (scaled) and ``candela_max``
     (scaled; point luminaires), ``shadow_enable`` and the UsdLux inputs used. Raises
-    :class:`LightError` on a light whose photometry cannot be read.
+    :class:`LightError` on a light whose photometry cannot be read, or whose values or
+    transform are not finite (:func:`check_light_values`), one line naming prim and attribute.
     """
     from pxr import Usd, UsdGeom, UsdLux
 
     from radiosity.gonio import DEFAULT_MODEL
 
     from ..frame import stage_to_engine
+    from .stage import read_time
 
     ies_model = model or DEFAULT_MODEL
-    if time is None:
-        time = Usd.TimeCode.Default()
+    time = read_time(stage, time)
     to_engine = stage_to_engine(stage)
     xform_cache = UsdGeom.XformCache(time)
     models = _ModelCache()
@@ -312,9 +390,14 @@ def read_lights(stage, time=None, *, scene_size_m: float | None = None,
                                           or prim.HasAPI(UsdLux.MeshLightAPI)
                                           or type_name == "Mesh"):
             _warn(path, f"{type_name or 'mesh'} lights are not supported yet; skipped")
+            if not_solved is not None:
+                kind = "MeshLightAPI" if prim.HasAPI(UsdLux.MeshLightAPI) else type_name
+                not_solved.append({"prim": path, "kind": kind or "mesh light",
+                                   "detail": "light type not solved yet"})
             continue
+        check_light_values(prim, time)
         local_to_engine, position, rotation, mirrored = _engine_frame(prim, xform_cache,
-                                                                      to_engine)
+                                                                      to_engine, time)
         if mirrored:
             _warn(path, "the light's transform mirrors space; its proper rotation is used")
         light_link, shadow_link, shadow_enabled = _links(prim, time)
@@ -324,6 +407,9 @@ def read_lights(stage, time=None, *, scene_size_m: float | None = None,
                     else _ies_light(prim, time, models, ies_model))
             lum, parts = luminance_factor(prim, time, with_color=False)
             scale = lum * info["factor"]
+            _check_scale(prim, scale, scale * info["table"].candela_max,
+                         "inputs:intensity x 2^inputs:exposure x inputs:diffuse"
+                         + (" x gonio:multiplier x tilt factor" if gonio else ""))
             meta.update(parts)
             meta.update(kind=info["kind"], file=info["file"], model=info["model_name"],
                         tilt_factor=info["tilt_factor"], multiplier=info["multiplier"],
@@ -338,9 +424,17 @@ def read_lights(stage, time=None, *, scene_size_m: float | None = None,
         emitter = plain_emitter(prim, time, local_to_engine)
         if emitter is None:
             _warn(path, f"light type {type_name or '(none)'} is not supported; skipped")
+            if not_solved is not None:
+                not_solved.append({"prim": path, "kind": type_name or "(untyped light)",
+                                   "detail": "light type not supported"})
             continue
         for text in emitter["warnings"]:
             _warn(path, text)
+        if emitter["kind"] == "distant":
+            _check_scale(prim, emitter["illuminance_lux"], None, "illuminance [lux]")
+        else:
+            _check_scale(prim, emitter["scale"], None, "luminance [nit]")
+            _check_scale(prim, emitter["flux_lm"], None, "flux [lm]")
         meta.update(emitter["parts"])
         meta.update(kind=emitter["kind"], file=None)
         if emitter["kind"] == "distant":

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from ..errors import UsdGonioError
 
-__all__ = ["StageError", "LightError", "USD_SUFFIXES", "open_stage", "EditSession"]
+__all__ = ["StageError", "LightError", "USD_SUFFIXES", "open_stage", "EditSession", "read_time"]
 
 #: File extensions the USD file formats of usd-core write.
 USD_SUFFIXES = (".usda", ".usdc", ".usd")
@@ -64,6 +64,30 @@ def open_stage(path: str | os.PathLike, load_all: bool = True):
     if stage is None:
         raise StageError(f"{p}: cannot open stage")
     return stage
+
+
+def read_time(stage, time=None):
+    """The ``Usd.TimeCode`` a stage's attributes are read at.
+
+    ``time`` — a number or a ``Usd.TimeCode`` — when given; otherwise the stage's
+    ``startTimeCode`` (USD's fallback 0 when unauthored). Reading at a numeric time rather than
+    the default time means an attribute that has only time samples (an animated or cached mesh's
+    ``points``) resolves to its sample there instead of to nothing; attributes without samples
+    give their default value either way. NaN stands for USD's default time (it is
+    ``Usd.TimeCode.Default().GetValue()``).
+    """
+    from pxr import Usd
+
+    if time is None:
+        return Usd.TimeCode(stage.GetStartTimeCode())
+    if isinstance(time, Usd.TimeCode):
+        return time
+    value = float(time)
+    if value != value:
+        return Usd.TimeCode.Default()
+    if value in (float("inf"), float("-inf")):
+        raise StageError(f"time code {time!r} is not a finite number")
+    return Usd.TimeCode(value)
 
 
 def _replace_atomically(write_tmp, target: Path) -> None:
