@@ -133,6 +133,8 @@ def format_report(report: dict) -> str:
                  + (f" ({report['rays_per_second'] / 1e6:.2f} M/s)"
                     if report.get("rays_per_second") else "")),
     ]
+    if report.get("not_solved"):
+        rows.append(("not solved", not_solved_text(report["not_solved"])))
     for phase, sec in report["seconds"].items():
         if phase != "total":
             rows.append((f"time {phase}", f"{sec:.2f} s"))

@@ -272,6 +272,8 @@ class ReflectanceResolver:
             value *= float(np.asarray(weight, float).reshape(-1)[0])
             sources.append(w_src)
         self._check_emission(material, shader, kind)
+        if not np.isfinite(value):
+            raise _Unreadable(f"{shader_id} diffuse albedo not finite ({' x '.join(sources)})")
         return value, f"{shader_id} " + " x ".join(sources)
 
     def _check_emission(self, material, shader, kind: _Surface) -> None:
@@ -360,7 +362,14 @@ class ReflectanceResolver:
 
     # ----------------------------------------------------------------- results
     def finish(self) -> None:
-        """Append the one warning listing the meshes whose material could not be read."""
+        """Append the one warning listing the meshes whose material could not be read, and the
+        one naming the meshes whose material emits light (not solved yet)."""
+        glowing = list(dict.fromkeys(mesh for mesh, _ in self._emitting))
+        if glowing:
+            listed = ", ".join(glowing[:_MAX_LISTED])
+            more = f" and {len(glowing) - _MAX_LISTED} more" if len(glowing) > _MAX_LISTED else ""
+            self.warnings.append(f"{len(glowing)} mesh(es) with an emissive material: their "
+                                 f"emission is not solved yet (reflectance only): {listed}{more}")
         meshes = list(dict.fromkeys(m for ms in self._fallbacks.values() for m in ms))
         if not meshes:
             return

@@ -44,6 +44,9 @@ from .triangulate import triangulate
 __all__ = ["MeshRecord", "SceneGeometry", "read_scene", "open_stage", "stage_label"]
 
 _MAX_LISTED = 5
+#: Largest engine-frame coordinate accepted [m]: squared distances of float32 coordinates
+#: overflow long before float32's 3.4e38, and nothing lit is 1e15 m (0.1 light-year) across.
+MAX_COORDINATE_M = 1e15
 
 
 @dataclass(eq=False)
@@ -345,6 +348,11 @@ class _Reader:
         if topo is None:
             return
         l2w = np.array(self.xcache.GetLocalToWorldTransform(prim), dtype=float)
+        if not np.all(np.isfinite(l2w)):
+            from ..usd.stage import bad_xform_op
+
+            raise StageError(f"{self.label}: {prim.GetPath()}: transform is not finite "
+                             f"({bad_xform_op(prim, self.time)})")
         roots = tuple(str(p.GetPath()) for p in _instance_ancestors(prim))
         self.meshes.append(self._record(prim, topo, l2w @ self.s2e, roots=roots))
 
@@ -369,6 +377,9 @@ class _Reader:
                                  f"instancer skipped")
             return
         xforms = np.asarray(xforms, dtype=float).reshape(-1, 4, 4)
+        if not np.all(np.isfinite(xforms)):
+            raise StageError(f"{self.label}: {prim.GetPath()}: instance transforms are not finite"
+                             f" (positions, orientations or scales hold NaN or infinity)")
         mask = pi.ComputeMaskAtTime(self.time)
         keep = ~bad if not mask else (~bad & np.asarray(mask, dtype=bool))
         instancer_l2e = np.array(self.xcache.GetLocalToWorldTransform(prim), dtype=float) @ self.s2e
@@ -509,6 +520,12 @@ class _Reader:
         corners = np.ascontiguousarray(corners)
         triangles = topo.indices[corners]
         points = to_engine_points(topo.local_points, l2e)
+        reach = float(np.abs(points).max(initial=0.0))
+        if not reach <= MAX_COORDINATE_M:
+            raise StageError(f"{self.label}: {prim.GetPath()}: points reach {reach:.3g} m from the "
+                             f"origin, beyond the {MAX_COORDINATE_M:g} m the solver's single-"
+                             f"precision ray tracing can represent (check points, transforms "
+                             f"and metersPerUnit)")
         degenerate = degenerate_triangles(points, triangles)
         if degenerate.any() and str(prim.GetPath()) not in self._warned_degenerate:
             self._warned_degenerate.add(str(prim.GetPath()))

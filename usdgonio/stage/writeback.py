@@ -370,15 +370,16 @@ class _Writer:
         self.reference_lux = ref if ref > 0 else 1.0
 
     def _write_mesh(self, path: str, bake: MeshBake) -> np.ndarray:
-        from pxr import Gf, Sdf, UsdGeom, Vt
+        from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
         prim = self._prim(path, "lightmap")
         if not prim.IsA(UsdGeom.Mesh):
             raise WritebackError(f"{path}: is a {prim.GetTypeName() or 'typeless prim'}, not a "
                                  f"Mesh; lightmaps go on meshes")
         mesh = UsdGeom.Mesh(prim)
-        n_corners = len(mesh.GetFaceVertexIndicesAttr().Get() or [])
-        n_points = len(mesh.GetPointsAttr().Get() or [])
+        first = Usd.TimeCode.EarliestTime()  # time-sampled-only topology has no default value
+        n_corners = len(mesh.GetFaceVertexIndicesAttr().Get(first) or [])
+        n_points = len(mesh.GetPointsAttr().Get(first) or [])
         uv = np.asarray(bake.uv, dtype=np.float64).reshape(-1, 2)
         idx = np.asarray(bake.uv_indices, dtype=np.int64).reshape(-1)
         vert = np.asarray(bake.vertex_illuminance, dtype=np.float64).reshape(-1)

@@ -45,7 +45,7 @@ import numpy as np
 from radiosity.lights import DistantLuminaire, PointLuminaire
 
 from . import schema
-from .stage import LightError
+from .stage import LightError, bad_xform_op
 from .usdlux import luminance_factor, plain_emitter
 
 __all__ = ["read_lights", "LightWarning", "FAR_FIELD_RATIO", "gonio_table", "stage_size_m"]
@@ -150,6 +150,8 @@ _NON_NEGATIVE = ("inputs:intensity", "inputs:diffuse", "inputs:color", "inputs:r
 #: Largest peak intensity accepted [cd]: beyond any luminaire, and 1 mm away it would already be
 #: 1e26 lux, near the float32 range of the lightmaps.
 MAX_CANDELA = 1e20
+#: Largest |inputs:exposure| [stops] accepted (2^1000 is near the float64 range).
+MAX_EXPOSURE = 1000.0
 
 
 def _shown(value) -> str:
@@ -174,22 +176,9 @@ def check_light_values(prim, time) -> None:
             raise LightError(f"{prim.GetPath()}: {name} = {_shown(value)} is not finite")
         if name in _NON_NEGATIVE and np.any(array < 0):
             raise LightError(f"{prim.GetPath()}: {name} = {_shown(value)} is negative")
-
-
-def _bad_xform_op(prim, time) -> str:
-    """``"<prim>.<xformOp> = <value>"`` of the first non-finite transform op on ``prim`` or an
-    ancestor (``"its transform"`` when none is found)."""
-    from pxr import UsdGeom
-
-    while prim and not prim.IsPseudoRoot():
-        xformable = UsdGeom.Xformable(prim)
-        if xformable:
-            for op in xformable.GetOrderedXformOps():
-                value = op.Get(time)
-                if value is not None and not np.all(np.isfinite(_np(value))):
-                    return f"{prim.GetPath()}.{op.GetOpName()} = {_shown(value)}"
-        prim = prim.GetParent()
-    return "its transform"
+        if name == "inputs:exposure" and abs(float(array)) > MAX_EXPOSURE:
+            raise LightError(f"{prim.GetPath()}: {name} = {_shown(value)} is beyond "
+                             f"+-{MAX_EXPOSURE:g} stops (2^exposure overflows)")
 
 
 def _check_scale(prim, scale: float, peak: float | None, what: str) -> None:
@@ -208,7 +197,7 @@ def _engine_frame(prim, xform_cache, to_engine: np.ndarray, time=None):
     local_to_world = _np(xform_cache.GetLocalToWorldTransform(prim))
     if not np.all(np.isfinite(local_to_world)):
         raise LightError(f"{prim.GetPath()}: light transform is not finite "
-                         f"({_bad_xform_op(prim, time)})")
+                         f"({bad_xform_op(prim, time)})")
     if abs(np.linalg.det(local_to_world[:3, :3])) < 1e-300:
         raise LightError(f"{prim.GetPath()}: light transform is singular (a zero scale): its "
                          f"orientation is undefined")

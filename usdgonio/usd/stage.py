@@ -22,7 +22,8 @@ from pathlib import Path
 
 from ..errors import UsdGonioError
 
-__all__ = ["StageError", "LightError", "USD_SUFFIXES", "open_stage", "EditSession", "read_time"]
+__all__ = ["StageError", "LightError", "USD_SUFFIXES", "open_stage", "EditSession", "read_time",
+           "bad_xform_op"]
 
 #: File extensions the USD file formats of usd-core write.
 USD_SUFFIXES = (".usda", ".usdc", ".usd")
@@ -88,6 +89,30 @@ def read_time(stage, time=None):
     if value in (float("inf"), float("-inf")):
         raise StageError(f"time code {time!r} is not a finite number")
     return Usd.TimeCode(value)
+
+
+def bad_xform_op(prim, time) -> str:
+    """``"<prim>.<xformOp> = <value>"`` of the first transform op holding NaN or infinity on
+    ``prim`` or an ancestor, for a one-line error (``"its transform"`` when none is found)."""
+    import math
+
+    from pxr import UsdGeom
+
+    while prim and not prim.IsPseudoRoot():
+        xformable = UsdGeom.Xformable(prim)
+        if xformable:
+            for op in xformable.GetOrderedXformOps():
+                value = op.Get(time)
+                flat = str(value).replace("(", " ").replace(")", " ").replace(",", " ").split()
+                try:
+                    finite = all(math.isfinite(float(x)) for x in flat)
+                except ValueError:
+                    finite = True
+                if value is not None and not finite:
+                    shown = " ".join(str(value).split())
+                    return f"{prim.GetPath()}.{op.GetOpName()} = {shown[:60]}"
+        prim = prim.GetParent()
+    return "its transform"
 
 
 def _replace_atomically(write_tmp, target: Path) -> None:
