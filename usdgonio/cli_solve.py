@@ -101,10 +101,14 @@ class PhaseProgress:
                    "displayColor (default 0.5).")
 @click.option("--no-preview-layer", "no_preview", is_flag=True,
               help="Do not write the preview layer (displayColor + preview material binding).")
+@click.option("--look", type=click.Choice(("authored", "lightmap")), default="authored",
+              show_default=True,
+              help="gonioLook variant selected in OUT: the user's materials for final renders, "
+                   "or the lightmap for every purpose (for DCCs that ignore preview bindings).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bars and no warnings.")
 def solve_command(stage: Path, output: Path, texel_size, quality, sensors, sensors_out,
                   report_path, seed, bounces, error_target, lightmaps, max_texels, time_code,
-                  default_reflectance, no_preview, quiet) -> None:
+                  default_reflectance, no_preview, look, quiet) -> None:
     """Solve STAGE's illuminance (direct + interreflected): lightmaps (EXR, lux), a baked
     stage, sensor values."""
     from .report import format_report, write_report_json
@@ -120,7 +124,7 @@ def solve_command(stage: Path, output: Path, texel_size, quality, sensors, senso
                            sensors_out=sensors_out, bounces=bounces, max_texels=max_texels,
                            preview=not no_preview, error_target=error_target,
                            lightmaps=lightmaps, time_code=time_code,
-                           default_reflectance=default_reflectance)
+                           default_reflectance=default_reflectance, look=look)
     from .usd.diagnostics import new_messages, usd_diagnostics
 
     progress = PhaseProgress(enabled=not quiet and sys.stderr.isatty())

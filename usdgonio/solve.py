@@ -93,6 +93,8 @@ class SolveOptions:
         ``displayColor`` (default :data:`usdgonio.stage.materials.DEFAULT_REFLECTANCE`).
     lightmaps : False = sensors only: no lightmaps are baked, and the interreflection solve is
         driven by the sensors' importance (it refines only what the sensors see).
+    look : the ``gonioLook`` variant selected in OUT: ``authored`` (the user's materials for
+        final renders) or ``lightmap`` (the lightmap material for every purpose).
     """
 
     texel_size: float | None = None
@@ -108,6 +110,7 @@ class SolveOptions:
     lightmaps: bool = True
     time_code: float | None = None
     default_reflectance: float | None = None
+    look: str = "authored"
 
 
 @dataclass
@@ -636,7 +639,8 @@ def write_outputs(source: Path, out: Path, bake, records, finals, instancers, li
                             solver="direct" if options.bounces <= 0 else "hierarchical",
                             output_directory=directory)
     files = write_baked_stage(source, out, bakes, settings, sensor_grids=grid_bakes,
-                              preview=options.preview, warnings=messages) + files
+                              preview=options.preview, look=options.look,
+                              warnings=messages) + files
     if sensors is not None and options.sensors_out is not None:
         write_sensors_csv(options.sensors_out, sensors)
         files.append(Path(options.sensors_out))
@@ -673,6 +677,9 @@ def _check_paths(source: Path, out: Path, options: SolveOptions) -> None:
                          f"{options.default_reflectance!r}")
     if options.time_code is not None and not math.isfinite(options.time_code):
         raise SolveError(f"--time must be a finite time code, got {options.time_code!r}")
+    if options.look != "authored" and not options.preview:
+        raise SolveError(f"--look {options.look} lives in the preview layer: do not combine it "
+                         f"with --no-preview-layer")
     if options.error_target is not None and not (0 < options.error_target <= 1):
         raise SolveError(f"--error-target must be in (0, 1] (a relative error), got "
                          f"{options.error_target!r}")

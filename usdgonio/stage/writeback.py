@@ -31,6 +31,16 @@ illuminances, written as ``gonio:preview:referenceIlluminance`` on the BakeSetti
 Final-quality renders (``full`` purpose) keep the user's materials; muting the preview layer
 removes the look and keeps the data.
 
+The preview layer also gives each baked mesh the **variant set** ``gonioLook`` for DCCs that
+follow only the all-purpose binding (Blender's importer, most final renderers): ``authored``
+(the default selection, empty: the user's materials) and ``lightmap``, which binds the lightmap
+material for every purpose. A variant's opinion is weaker than any local opinion of the layer
+stack, so a direct ``material:binding`` there would lose to the input's own binding; the variant
+therefore holds a **collection-based** binding ``material:binding:collection:gonioLightmap`` on
+the mesh (collection ``gonioLightmap`` = the mesh and its subsets, ``strongerThanDescendants``):
+UsdShade resolves collection bindings before the direct binding of the same prim, and the
+strength beats the subsets' own bindings. ``look="lightmap"`` authors the selection in OUT.
+
 Every layer is exported to a temporary file in OUT's directory and moved into place with
 :func:`os.replace` (the root last). The input is only ever opened for reading.
 """
@@ -54,7 +64,7 @@ from .errors import WritebackError
 
 __all__ = ["MeshBake", "InstancerBake", "SensorGridBake", "BakeSettings", "write_baked_stage",
            "write_sensor_grid", "baked_layer_paths", "LIGHTMAP_API", "LIGHTMAPS_SCOPE",
-           "SENSOR_GRID_TYPE", "BAKE_SETTINGS_TYPE"]
+           "SENSOR_GRID_TYPE", "BAKE_SETTINGS_TYPE", "LOOK_VARIANT_SET", "LOOKS"]
 
 LIGHTMAP_API = "GonioLightmapAPI"
 BAKE_SETTINGS_TYPE = "GonioBakeSettings"
@@ -63,6 +73,11 @@ SENSOR_GRID_TYPE = "GonioSensorGrid"
 LIGHTMAPS_SCOPE = "GonioLightmaps"
 #: Percentile of baked illuminance mapped to white in the preview displayColor.
 PREVIEW_PERCENTILE = 99.0
+#: Variant set on baked meshes selecting the look, its variants (first = default) and the name of
+#: the collection (and binding) the ``lightmap`` variant authors.
+LOOK_VARIANT_SET = "gonioLook"
+LOOKS = ("authored", "lightmap")
+LOOK_COLLECTION = "gonioLightmap"
 
 
 @dataclass(eq=False)
@@ -145,15 +160,23 @@ def baked_layer_paths(out_path) -> tuple[Path, Path, Path]:
 def write_baked_stage(source_path, out_path, bakes: Mapping[str, MeshBake | InstancerBake],
                       settings: BakeSettings | None = None, *,
                       sensor_grids: Sequence[SensorGridBake] = (), preview: bool = True,
+                      look: str = "authored",
                       warnings: list[str] | None = None) -> list[Path]:
     """Write the baked root ``out_path`` and its layers; returns the files written (root
     first). ``bakes`` maps prim paths to :class:`MeshBake` (meshes, instance proxies included)
-    or :class:`InstancerBake` (PointInstancers). Raises :class:`WritebackError` (one line) when
-    a bake does not match its prim or an output would overwrite the input."""
+    or :class:`InstancerBake` (PointInstancers). ``look`` (one of :data:`LOOKS`) is the
+    ``gonioLook`` selection authored in the root (``lightmap`` needs the preview layer).
+    Raises :class:`WritebackError` (one line) when a bake does not match its prim or an output
+    would overwrite the input."""
     from pxr import Sdf, Tf, Usd, Vt
 
     settings = settings or BakeSettings()
     warnings = warnings if warnings is not None else []
+    if look not in LOOKS:
+        raise WritebackError(f"unknown look {look!r}; choose one of {', '.join(LOOKS)}")
+    if look != LOOKS[0] and not preview:
+        raise WritebackError(f"the {look!r} look lives in the preview layer: do not combine it "
+                             f"with --no-preview-layer")
     src = Path(source_path)
     root_path, preview_path, data_path = baked_layer_paths(out_path)
     check_output_path(root_path)
@@ -172,16 +195,16 @@ def write_baked_stage(source_path, out_path, bakes: Mapping[str, MeshBake | Inst
 
     ext = root_path.suffix
     data = Sdf.Layer.CreateAnonymous(f"gonio_data{ext}")
-    look = Sdf.Layer.CreateAnonymous(f"gonio_preview{ext}")
+    look_layer = Sdf.Layer.CreateAnonymous(f"gonio_preview{ext}")
     root = Sdf.Layer.CreateAnonymous(f"gonio_root{ext}")
     _copy_root_metadata(src_layer, root, warnings, src)
-    root.subLayerPaths = ([look.identifier] if preview else []) + [data.identifier,
+    root.subLayerPaths = ([look_layer.identifier] if preview else []) + [data.identifier,
                                                                   src_layer.identifier]
     stage = Usd.Stage.Open(root)
     default_prim = _default_prim(stage, root, src, warnings)
     scope = default_prim.GetPath().AppendChild(LIGHTMAPS_SCOPE)
 
-    writer = _Writer(stage, data, look, scope, settings, out_dir, warnings, src)
+    writer = _Writer(stage, data, look_layer, scope, settings, out_dir, warnings, src)
     writer.deinstance(bakes)
     writer.write_data(bakes, sensor_grids)
     if preview:
@@ -195,13 +218,18 @@ def write_baked_stage(source_path, out_path, bakes: Mapping[str, MeshBake | Inst
     rel_src = _relative(src.resolve(), out_dir)
     final.subLayerPaths = ([f"./{preview_path.name}"] if preview else []) + \
         [f"./{data_path.name}", rel_src]
+    if look != LOOKS[0]:
+        for path, bake in bakes.items():
+            if isinstance(bake, MeshBake):
+                spec = Sdf.CreatePrimInLayer(final, Sdf.Path(path))
+                spec.variantSelections[LOOK_VARIANT_SET] = look
     if sensor_grids:
         fallbacks = dict(final.pseudoRoot.GetInfo("fallbackPrimTypes") or {}) if \
             final.pseudoRoot.HasInfo("fallbackPrimTypes") else {}
         fallbacks.setdefault(SENSOR_GRID_TYPE, Vt.TokenArray(["Points"]))
         final.pseudoRoot.SetInfo("fallbackPrimTypes", fallbacks)
 
-    written = [(data, data_path)] + ([(look, preview_path)] if preview else []) + \
+    written = [(data, data_path)] + ([(look_layer, preview_path)] if preview else []) + \
         [(final, root_path)]
     temps: list[tuple[str, Path]] = []
     try:
@@ -522,6 +550,25 @@ class _Writer:
             for subset in UsdShade.MaterialBindingAPI(prim).GetMaterialBindSubsets():
                 UsdShade.MaterialBindingAPI.Apply(subset.GetPrim()).Bind(
                     material, UsdShade.Tokens.fallbackStrength, UsdShade.Tokens.preview)
+            self._look_variants(prim, material)
+
+    def _look_variants(self, prim, material) -> None:
+        """The ``gonioLook`` variant set (module doc): ``authored`` selected, ``lightmap`` binding
+        ``material`` for all purposes through a collection binding on the mesh."""
+        from pxr import Usd, UsdShade
+
+        vset = prim.GetVariantSets().AddVariantSet(LOOK_VARIANT_SET)
+        for name in LOOKS:
+            vset.AddVariant(name)
+        vset.SetVariantSelection("lightmap")
+        with vset.GetVariantEditContext():
+            collection = Usd.CollectionAPI.Apply(prim, LOOK_COLLECTION)
+            collection.CreateIncludesRel().SetTargets([prim.GetPath()])
+            collection.CreateExpansionRuleAttr(Usd.Tokens.expandPrims)
+            UsdShade.MaterialBindingAPI.Apply(prim).Bind(
+                collection, material, LOOK_COLLECTION, UsdShade.Tokens.strongerThanDescendants,
+                UsdShade.Tokens.allPurpose)
+        vset.SetVariantSelection(LOOKS[0])
 
     # -- settings
     def finish_settings(self, src: Path) -> None:
