@@ -264,7 +264,7 @@ CASES = [
                             "                uniform token info:id = \"UsdUVTexture\"\n"
                             "                asset inputs:file = @./none.png@\n"
                             "                float3 outputs:rgb"), OK,
-     "fell back to 0.5"),
+     "fell back to reflectance 0.5"),
 ]
 
 
@@ -334,3 +334,33 @@ def test_time_sampled_mesh_read_at_start_or_given_time(tmp_path, capfd):
     assert result.exit_code == 0, result.stderr
     assert "no points" not in result.stderr
     assert json.loads(report.read_text())["meshes"] == 5
+
+
+def test_default_reflectance_and_not_solved_emitters_in_the_report(tmp_path, capfd):
+    """A look in a .mtlx file (usd-core cannot open it) on the floor, a DomeLight and an emissive
+    wall: the floor gets --default-reflectance, the summary names what is not solved."""
+    (tmp_path / "look.mtlx").write_text('<?xml version="1.0"?>\n<materialx version="1.38"/>\n')
+    text = chain(
+        add_prims('    def Scope "Mtlx" (prepend references = @./look.mtlx@</MaterialX>) {}\n'
+                  + _EMISSIVE),
+        sub("rel material:binding = </Room/Looks/Grey>", "rel material:binding = </Room/Mtlx/M>"),
+        sub("rel material:binding = </Room/Looks/Grey>", "rel material:binding = </Room/Glow>"))(
+        room_text(), tmp_path)
+    result, raw, report = _run(tmp_path, capfd, text, "--default-reflectance", "0.25")
+    assert result.exit_code == 0, result.stderr
+    summary = json.loads(report.read_text())
+    assert summary["materials"]["/Room/Mtlx/M"] == {
+        "reflectance": None, "source": "MaterialX look ./look.mtlx (usd-core has no .mtlx file "
+                                       "format)"}
+    assert summary["materials"]["/Room/Glow"]["reflectance"] == pytest.approx(0.18)
+    assert [(e["prim"], e["kind"]) for e in summary["not_solved"]] == [
+        ("/Room/Sky", "DomeLight"), ("/Room/Geom/Ceiling", "emissive material")]
+    assert re.search(r"\nnot solved +2 emitter\(s\): /Room/Sky \(DomeLight\), /Room/Geom/Ceiling "
+                     r"\(emissive material\)\n", result.output), result.output
+    fell = [m for m in summary["messages"] if "fell back" in m]
+    assert len(fell) == 1 and "reflectance 0.25" in fell[0] and "/Room/Geom/Floor" in fell[0]
+    from usdgonio.stage import read_scene
+
+    floor = {m.path: m for m in read_scene(tmp_path / "room.usda",
+                                           default_reflectance=0.25).meshes}["/Room/Geom/Floor"]
+    assert floor.face_reflectance.tolist() == [0.25]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -259,3 +261,254 @@ class Xform "Proto" (prepend apiSchemas = ["MaterialBindingAPI"])
     m = read_scene(path).meshes[0]
     assert m.path == "/World/A/Body"
     np.testing.assert_allclose(m.face_reflectance, luminance((0.1, 0.2, 0.7)))
+
+
+# --------------------------------------------------------------- materials as they come (issue 9)
+TEAPOT = Path(__file__).resolve().parents[2] / "shared" / "assets" / "Teapot" / "Teapot.usd"
+
+
+def srgb_decode_reference(v):
+    """IEC 61966-2-1 decoding written out independently of the module under test."""
+    v = np.asarray(v, dtype=np.float64)
+    low = v / 12.92
+    high = ((v + 0.055) / 1.055) ** 2.4
+    return np.where(v <= 0.04045, low, high)
+
+
+def test_teapot_fancy_texture_mean_independent_decode(tmp_path):
+    """The Fancy teapot's diffuseColor is a 2k sRGB JPEG (sourceColorSpace unauthored = auto):
+    its reflectance is the luminance of the mean decoded texel, here recomputed with Pillow."""
+    if not TEAPOT.is_file():
+        pytest.skip(f"shared asset not found: {TEAPOT} (../shared/assets/Teapot)")
+    from PIL import Image
+
+    stage_path = tmp_path / "teapot.usda"
+    stage_path.write_text(f'''#usda 1.0
+(
+    defaultPrim = "World"
+    metersPerUnit = 1
+    upAxis = "Y"
+)
+def Xform "World"
+{{
+    def "Teapot" (prepend references = @{TEAPOT}@
+                  variants = {{ string modelVariant = "Fancy" }})
+    {{
+    }}
+}}
+''')
+    scene = read_scene(stage_path)
+    texture = TEAPOT.parent / "textures" / "tea_set_01_diff_2k.jpg"
+    rgb = np.asarray(Image.open(texture).convert("RGB"), dtype=np.float64) / 255.0
+    expected = float(srgb_decode_reference(rgb).reshape(-1, 3).mean(axis=0) @ np.array(LUMA))
+    mesh = scene.meshes[0]
+    assert mesh.materials == ("/World/Teapot/Materials/PorcelainFlowers",)
+    # two JPEG decoders (OIIO's and Pillow's) may round a few texels differently (1e-11 here)
+    np.testing.assert_allclose(mesh.face_reflectance, expected, rtol=1e-4)
+    info = scene.materials["/World/Teapot/Materials/PorcelainFlowers"]
+    assert info["reflectance"] == pytest.approx(expected, rel=1e-4)
+    assert "texture mean" in info["source"]
+    assert not [w for w in scene.warnings if "material" in w or "texture" in w], scene.warnings
+
+
+def write_image(path, pixels: np.ndarray, fmt):
+    import OpenImageIO as oiio
+
+    h, w, c = pixels.shape
+    buf = oiio.ImageBuf(oiio.ImageSpec(w, h, c, fmt))
+    buf.set_pixels(oiio.ROI(0, w, 0, h, 0, 1, 0, c), pixels)
+    assert buf.write(str(path)), buf.geterror()
+
+
+def textured_stage(tex_path, space=None, scale=None, bias=None, output="rgb"):
+    stage = new_stage()
+    mesh = two_quads(stage)
+    mat, shader = preview_material(stage, "/World/Looks/T")
+    tex = UsdShade.Shader.Define(stage, "/World/Looks/T/Tex")
+    tex.CreateIdAttr("UsdUVTexture")
+    tex.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath(str(tex_path)))
+    if space is not None:
+        tex.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set(space)
+    if scale is not None:
+        tex.CreateInput("scale", Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(*scale))
+    if bias is not None:
+        tex.CreateInput("bias", Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(*bias))
+    out_type = Sdf.ValueTypeNames.Float3 if output == "rgb" else Sdf.ValueTypeNames.Float
+    shader.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).ConnectToSource(
+        tex.CreateOutput(output, out_type))
+    bind(mesh.GetPrim(), mat)
+    return stage
+
+
+@pytest.mark.parametrize("space", ["sRGB", "raw", "auto", None])
+def test_uv_texture_colour_space_scale_and_bias(tmp_path, space):
+    import OpenImageIO as oiio
+
+    rng = np.random.default_rng(7)
+    codes = rng.integers(0, 256, size=(8, 16, 3), dtype=np.uint8)
+    write_image(tmp_path / "c.png", codes, oiio.UINT8)
+    scale, bias = (0.5, 0.8, 0.25, 1.0), (0.05, 0.0, 0.1, 0.0)
+    m, warnings = face_rho(textured_stage(tmp_path / "c.png", space, scale, bias))
+    v = codes.astype(float) / 255.0
+    if space != "raw":  # sRGB, and auto / unauthored on an 8-bit image
+        v = srgb_decode_reference(v)
+    rgb = v.reshape(-1, 3).mean(axis=0) * np.array(scale[:3]) + np.array(bias[:3])
+    # scale and bias are authored as float4 (float32): 1e-6
+    np.testing.assert_allclose(m.face_reflectance, rgb @ np.array(LUMA), rtol=1e-6)
+    assert warnings == []
+
+
+def test_float_texture_auto_is_linear_and_single_channel_output(tmp_path):
+    import OpenImageIO as oiio
+
+    rng = np.random.default_rng(3)
+    lin = rng.uniform(0.0, 0.9, size=(4, 8, 3)).astype(np.float32)
+    write_image(tmp_path / "c.exr", lin, oiio.FLOAT)
+    m, _ = face_rho(textured_stage(tmp_path / "c.exr"))
+    np.testing.assert_allclose(m.face_reflectance, lin.reshape(-1, 3).mean(0) @ np.array(LUMA),
+                               rtol=1e-6)
+    m, _ = face_rho(textured_stage(tmp_path / "c.exr", output="g", bias=(0, 0.1, 0, 0)))
+    np.testing.assert_allclose(m.face_reflectance, lin[..., 1].mean() + 0.1, rtol=1e-6)
+
+
+def mtlx_material(stage, path, shader_id, inputs: dict):
+    mat = UsdShade.Material.Define(stage, path)
+    shader = UsdShade.Shader.Define(stage, f"{path}/Surface")
+    shader.CreateIdAttr(shader_id)
+    for name, value in inputs.items():
+        if isinstance(value, tuple):
+            shader.CreateInput(name, Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(*value))
+        else:
+            shader.CreateInput(name, Sdf.ValueTypeNames.Float).Set(value)
+    mat.CreateSurfaceOutput("mtlx").ConnectToSource(shader.ConnectableAPI(), "out")
+    return mat, shader
+
+
+@pytest.mark.parametrize("shader_id,inputs,expected", [
+    ("ND_open_pbr_surface_surfaceshader", {}, 0.8),                      # 0.8 grey x 1
+    ("ND_open_pbr_surface_surfaceshader", {"base_color": (0.2, 0.4, 0.6), "base_weight": 0.5},
+     0.5 * (0.2 * LUMA[0] + 0.4 * LUMA[1] + 0.6 * LUMA[2])),
+    ("ND_standard_surface_surfaceshader", {}, 0.8),
+    ("ND_standard_surface_surfaceshader", {"base_color": (0.9, 0.1, 0.1), "base": 0.6},
+     0.6 * (0.9 * LUMA[0] + 0.1 * LUMA[1] + 0.1 * LUMA[2])),
+    ("ND_UsdPreviewSurface_surfaceshader", {}, 0.18),
+    ("ND_gltf_pbr_surfaceshader", {"base_color": (0.3, 0.3, 0.3)}, 0.3),
+])
+def test_materialx_surfaces_base_colour_times_weight(shader_id, inputs, expected):
+    stage = new_stage()
+    mesh = two_quads(stage)
+    mat, _ = mtlx_material(stage, "/World/Looks/X", shader_id, inputs)
+    bind(mesh.GetPrim(), mat)
+    m, warnings = face_rho(stage)
+    np.testing.assert_allclose(m.face_reflectance, expected, rtol=1e-6)
+    assert warnings == []
+
+
+def test_openpbr_base_colour_from_an_srgb_mtlx_image(tmp_path):
+    import OpenImageIO as oiio
+
+    rng = np.random.default_rng(11)
+    codes = rng.integers(0, 256, size=(4, 4, 3), dtype=np.uint8)
+    write_image(tmp_path / "b.png", codes, oiio.UINT8)
+    stage = new_stage()
+    mesh = two_quads(stage)
+    mat, shader = mtlx_material(stage, "/World/Looks/X", "ND_open_pbr_surface_surfaceshader",
+                                {"base_weight": 0.75})
+    image = UsdShade.Shader.Define(stage, "/World/Looks/X/Image")
+    image.CreateIdAttr("ND_image_color3")
+    file_input = image.CreateInput("file", Sdf.ValueTypeNames.Asset)
+    file_input.Set(Sdf.AssetPath(str(tmp_path / "b.png")))
+    file_input.GetAttr().SetColorSpace("srgb_texture")
+    shader.CreateInput("base_color", Sdf.ValueTypeNames.Color3f).ConnectToSource(
+        image.CreateOutput("out", Sdf.ValueTypeNames.Color3f))
+    bind(mesh.GetPrim(), mat)
+    m, warnings = face_rho(stage)
+    rgb = srgb_decode_reference(codes / 255.0).reshape(-1, 3).mean(axis=0)
+    np.testing.assert_allclose(m.face_reflectance, 0.75 * rgb @ np.array(LUMA), rtol=1e-6)
+    assert warnings == []
+    file_input.GetAttr().SetColorSpace("lin_rec709")  # a linear colour space: texels as they are
+    m, _ = face_rho(stage)
+    rgb = (codes / 255.0).reshape(-1, 3).mean(axis=0)
+    np.testing.assert_allclose(m.face_reflectance, 0.75 * rgb @ np.array(LUMA), rtol=1e-6)
+
+
+def test_mtlx_file_look_and_unknown_nodes_fall_back_in_one_warning(tmp_path):
+    (tmp_path / "look.mtlx").write_text('<?xml version="1.0"?>\n<materialx version="1.38">'
+                                        '</materialx>\n')
+    path = tmp_path / "s.usda"
+    path.write_text('''#usda 1.0
+(
+    metersPerUnit = 1
+    upAxis = "Z"
+)
+def Xform "World"
+{
+    def Scope "Looks" (prepend references = @./look.mtlx@</MaterialX>) {}
+    def Scope "Own"
+    {
+        def Material "Mixed"
+        {
+            token outputs:mtlx:surface.connect = </World/Own/Mixed/S.outputs:out>
+            def Shader "S"
+            {
+                uniform token info:id = "ND_standard_surface_surfaceshader"
+                color3f inputs:base_color.connect = </World/Own/Mixed/Mix.outputs:out>
+                token outputs:out
+            }
+            def Shader "Mix"
+            {
+                uniform token info:id = "ND_mix_color3"
+                color3f outputs:out
+            }
+        }
+    }
+    def Mesh "A" (prepend apiSchemas = ["MaterialBindingAPI"])
+    {
+        int[] faceVertexCounts = [3]
+        int[] faceVertexIndices = [0, 1, 2]
+        point3f[] points = [(0, 0, 0), (1, 0, 0), (0, 1, 0)]
+        uniform token subdivisionScheme = "none"
+        rel material:binding = </World/Looks/Materials/M_red>
+    }
+    def Mesh "B" (prepend apiSchemas = ["MaterialBindingAPI"])
+    {
+        int[] faceVertexCounts = [3]
+        int[] faceVertexIndices = [0, 1, 2]
+        point3f[] points = [(0, 0, 1), (1, 0, 1), (0, 1, 1)]
+        uniform token subdivisionScheme = "none"
+        rel material:binding = </World/Own/Mixed>
+        color3f[] primvars:displayColor = [(0.2, 0.2, 0.2)]
+    }
+}
+''')
+    scene = read_scene(path, default_reflectance=0.3)
+    rho = {m.path: m.face_reflectance for m in scene.meshes}
+    np.testing.assert_allclose(rho["/World/A"], 0.3)   # no displayColor: the chosen default
+    np.testing.assert_allclose(rho["/World/B"], 0.2)   # its displayColor
+    fell = [w for w in scene.warnings if "fell back" in w]
+    assert len(fell) == 1, scene.warnings
+    assert fell[0].startswith("2 mesh(es) with a material that cannot be read fell back to "
+                              "displayColor or reflectance 0.3")
+    assert "MaterialX look ./look.mtlx" in fell[0] and "'ND_mix_color3'" in fell[0]
+    assert scene.materials["/World/Looks/Materials/M_red"]["reflectance"] is None
+    assert not any(w.startswith("USD: ") for w in scene.warnings)  # said once, by us
+
+
+def test_emissive_materials_are_listed_not_solved():
+    stage = new_stage()
+    glow = two_quads(stage, "/World/Glow")
+    mat, shader = preview_material(stage, "/World/Looks/Glow", (0.5, 0.5, 0.5))
+    shader.CreateInput("emissiveColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(2, 2, 2))
+    bind(glow.GetPrim(), mat)
+    pbr = two_quads(stage, "/World/Panel")
+    mat2, _ = mtlx_material(stage, "/World/Looks/Panel", "ND_open_pbr_surface_surfaceshader",
+                            {"emission_luminance": 500.0})
+    bind(pbr.GetPrim(), mat2)
+    dark = two_quads(stage, "/World/Dark")
+    mat3, _ = mtlx_material(stage, "/World/Looks/Dark", "ND_open_pbr_surface_surfaceshader",
+                            {"emission_color": (1.0, 1.0, 1.0)})  # luminance 0: no emission
+    bind(dark.GetPrim(), mat3)
+    scene = read_scene(stage)
+    assert [(e["prim"], e["kind"]) for e in scene.not_solved] == [
+        ("/World/Glow", "emissive material"), ("/World/Panel", "emissive material")]
+    assert any(w.startswith("2 mesh(es) with an emissive material") for w in scene.warnings)

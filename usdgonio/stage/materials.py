@@ -158,15 +158,22 @@ class ReflectanceResolver:
             mat, _ = UsdShade.MaterialBindingAPI(subset.GetPrim()).ComputeBoundMaterial(
                 UsdShade.Tokens.full)
             groups.append((mat, faces))
-        for mat, faces in groups:
+        for (mat, faces), holder in zip(groups, [prim] + [s.GetPrim() for s in
+                                                          binding.GetMaterialBindSubsets()]):
             sel = slice(None) if faces is None else faces
             value = self.material_reflectance(mat) if mat else None
             rho[sel] = np.nan if value is None else value
             path = str(mat.GetPath()) if mat and value is not None else None
             for f in (range(n_faces) if faces is None else faces.tolist()):
                 mat_of_face[f] = path
-            if mat and value is None and (faces is None or len(faces)):
+            if faces is not None and not len(faces):
+                continue
+            if mat and value is None:
                 unreadable.append(str(mat.GetPath()))
+            elif not mat:
+                missing = self._missing_material(holder)
+                if missing is not None:
+                    unreadable.append(missing)
             if mat and str(mat.GetPath()) in self._emissive and (faces is None or len(faces)):
                 self._emitting.append((str(prim.GetPath()), str(mat.GetPath())))
 
@@ -203,12 +210,12 @@ class ReflectanceResolver:
     def display_reflectance(self, prim, counts: np.ndarray, indices: np.ndarray,
                             time) -> tuple[np.ndarray, str]:
         """Per-face luminance of ``primvars:displayColor`` (interpolation honoured), else the
-        default reflectance; and which of the two (``"displayColor"`` or ``"<default>"``)."""
+        default reflectance; and which of the two (``"displayColor"`` or ``"reflectance R"``)."""
         from pxr import UsdGeom
 
         n_faces = len(counts)
         out = np.full(n_faces, self.default)
-        fallback = f"{self.default:g}"
+        fallback = f"reflectance {self.default:g}"
         pv = UsdGeom.Gprim(prim).GetDisplayColorPrimvar()
         if not pv or not pv.HasValue():
             return out, fallback
@@ -245,6 +252,33 @@ class ReflectanceResolver:
             self._material_cache[key] = value
             self._info[key] = {"reflectance": value, "source": source}
         return self._material_cache[key]
+
+    def _missing_material(self, prim) -> str | None:
+        """Path of a material bound (directly, ``full`` or all-purpose) to ``prim`` or an
+        ancestor that does not exist on the stage, registered with the reason; else ``None``."""
+        from pxr import UsdShade
+
+        stage, holder = prim.GetStage(), prim
+        while holder and not holder.IsPseudoRoot():
+            api = UsdShade.MaterialBindingAPI(holder)
+            for purpose in (UsdShade.Tokens.full, UsdShade.Tokens.allPurpose):
+                target = api.GetDirectBinding(purpose).GetMaterialPath()
+                if target.isEmpty:
+                    continue
+                key = str(target)
+                if key not in self._info:
+                    found = None
+                    ancestor = target
+                    while found is None and ancestor != ancestor.absoluteRootPath:
+                        there = stage.GetPrimAtPath(ancestor)
+                        found = _mtlx_reference(there) if there else None
+                        ancestor = ancestor.GetParentPath()
+                    why = (f"MaterialX look {found} (usd-core has no .mtlx file format)" if found
+                           else "bound material does not exist")
+                    self._info[key] = {"reflectance": None, "source": why}
+                return key
+            holder = holder.GetParent()
+        return None
 
     def _surface(self, material):
         for context in ("mtlx", ""):
@@ -378,8 +412,8 @@ class ReflectanceResolver:
         listed = ", ".join(meshes[:_MAX_LISTED])
         more = f" and {len(meshes) - _MAX_LISTED} more" if len(meshes) > _MAX_LISTED else ""
         self.warnings.append(f"{len(meshes)} mesh(es) with a material that cannot be read fell "
-                             f"back to {' or '.join(to)} (--default-reflectance sets the "
-                             f"latter): {why}; {listed}{more}")
+                             f"back to {' or '.join(to)} (without displayColor: the default "
+                             f"reflectance, --default-reflectance R): {why}; {listed}{more}")
 
     def summary(self) -> dict[str, dict]:
         """Per material path: ``reflectance`` (None when it fell back) and its ``source``."""

@@ -23,6 +23,7 @@ __all__ = ["UsdDiagnostics", "usd_diagnostics", "clean_message", "new_messages"]
 _CONTEXT = re.compile(r"\s*\((?:instantiating stage|recomposing stage)[^()]*(?:\([^()]*\)[^()]*)*"
                       r"\)\s*$")
 _ADDRESS = re.compile(r"\s*<0x[0-9a-fA-F]+>")
+_IN_PRIM = re.compile(r"^In <[^>]*>: ")
 
 
 def clean_message(text: str) -> str:
@@ -65,4 +66,5 @@ def new_messages(usd_messages: list[str], said: list[str]) -> list[str]:
     """The lines of ``usd_messages`` whose text none of ``said`` already holds (a composition
     error is both a USD warning and one of the scene reader's own lines)."""
     text = "\n".join(said)
-    return [m for m in usd_messages if m.removeprefix("USD: ") not in text]
+    return [m for m in usd_messages
+            if _IN_PRIM.sub("", m.removeprefix("USD: ")) not in text]
