@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .area import is_area
 from .atlas import BYTES_PER_TEXEL, MIN_PADDING, Atlas, TexelBudgetError, build_atlas
 from .direct import direct_illuminance, near_field_mask, unshadowed_illuminance
 from .geometry import MeshData, Scene
@@ -270,6 +271,7 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
     inset = 4.0 * occluders.epsilon
     results: list[MeshBake] = []
     near_total = 0
+    area_texels: dict[str, int] = {}  # per area light: texels integrated over its surface
     for mi, mesh in enumerate(scene):
         mstats: dict = {}
         rays_before = sum(o.rays_cast for o in all_occ)
@@ -299,8 +301,18 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
         edge_mask = np.zeros(T, bool)
         want_edges = per_side > 0 and T > 0
         # one light at a time: memory stays O(texels) whatever the number of lights
+        area_values: dict[int, np.ndarray] = {}  # area lights: soft shadows already in (area.py)
         for li in mesh_lights:
             L = lights[li]
+            if is_area(L):
+                e, n_area = L.direct(texels.position, texels.normal, occ_of_light[li], ds,
+                                     eval_points=texels.position_centre)
+                area_values[li] = e
+                area_texels[L.name] = area_texels.get(L.name, 0) + n_area
+                direct += e
+                if ds:
+                    back += e * behind(L)
+                continue
             e = unshadowed_illuminance(texels.position_centre, texels.normal, L, ds)
             lit = np.flatnonzero(e > 0)
             if not len(lit):
@@ -329,6 +341,11 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
             new_back = np.zeros(n_edge)
             for li in mesh_lights:
                 L = lights[li]
+                if li in area_values:
+                    new += area_values[li][edge]
+                    if ds:
+                        new_back += area_values[li][edge] * behind(L, edge)
+                    continue
                 e = unshadowed_illuminance(texels.position_centre[edge], texels.normal[edge], L, ds)
                 live = np.flatnonzero(e[owner_pos] > 0)
                 if not len(live):
@@ -374,6 +391,7 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
         "edge_texels": int(sum(r.stats["edge_texels"] for r in results)),
         "rays": int(sum(o.rays_cast for o in all_occ) - rays0),
         "texel_size_m": float(texel_size),
+        "area_texels": area_texels,
         "seconds": {k: round(v, 4) for k, v in times.items()},
     }
     return BakeResult(results, float(texel_size), quality, int(seed), stats, occluders, messages)

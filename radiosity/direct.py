@@ -77,10 +77,15 @@ def direct_per_light(points: np.ndarray, normals: np.ndarray, lights: Sequence[P
     from where shadow rays start (a lightmap texel's centre on its triangle's plane vs the centre
     clipped onto the triangle). ``occluders=None`` gives unshadowed illuminance.
     """
+    from .area import is_area
+
     x, n, ds = _prep(points, normals, receivers_double_sided)
     xe = x if eval_points is None else np.asarray(eval_points, dtype=float).reshape(x.shape)
     out = np.zeros((len(lights), len(x)))
     for i, light in enumerate(lights):
+        if is_area(light):  # integrated over its surface near it, soft shadows (area.py)
+            out[i] = light.direct(x, n, occluders, ds, eval_points=xe)[0]
+            continue
         e = light.illuminance(xe, _facing_normals(xe, n, ds, light))
         lit = np.flatnonzero(e > 0)
         if len(lit) and occluders is not None:
@@ -101,10 +106,13 @@ def direct_illuminance(points: np.ndarray, normals: np.ndarray, lights: Sequence
 
 def near_field_mask(points: np.ndarray, lights: Sequence[PointLuminaire],
                     factor: float = NEAR_FIELD_FACTOR) -> np.ndarray:
-    """True where a point is closer than ``factor`` x a light's luminous size to that light."""
+    """True where a point is closer than ``factor`` x a light's luminous size to that light
+    (area luminaires are integrated over their surface there, so they never count)."""
+    from .area import is_area
+
     x = np.asarray(points, dtype=float).reshape(-1, 3)
     near = np.zeros(len(x), dtype=bool)
     for light in lights:
-        if light.size_m > 0:
+        if light.size_m > 0 and not is_area(light):
             near |= np.linalg.norm(x - light.position, axis=1) < factor * light.size_m
     return near

@@ -17,6 +17,9 @@ Keys of :func:`build_report`'s dict::
     not_solved                     emitters the solver does not solve yet: {prim, kind, detail}
                                    (DomeLight, mesh lights, emissive materials)
     materials                      per material: {reflectance (None: fell back), source}
+    area_lights                    per light modelled with an emitting surface: its shape, the
+                                   texels and other receivers (sensors, solver points) integrated
+                                   over it, and the distance [m] beyond which it is a point
 
 Times are wall-clock seconds (``time.perf_counter``); memory is ``ru_maxrss`` (kB on Linux).
 """
@@ -88,9 +91,24 @@ def build_report(*, geometry, lights, bake, sensor_sets, seconds: dict, extra_ra
         "messages": list(messages),
         "not_solved": [dict(item) for item in (not_solved or [])],
         "materials": {k: dict(v) for k, v in (materials or {}).items()},
+        "area_lights": _area_lights(lights, bs.get("area_texels", {})),
         # the interreflection solver: elements, links, rays, error estimate, stop reason...
         "indirect": _plain(indirect or {}),
     }
+
+
+def _area_lights(lights, texels: dict) -> dict:
+    """Lights integrated over their surfaces: shape, receivers so integrated, switch distance."""
+    from radiosity.area import is_area
+
+    out = {}
+    for light in lights:
+        if is_area(light):
+            switch = light.switch_m
+            out[light.name] = {"shape": light.shape.name, "texels": int(texels.get(light.name, 0)),
+                               "receivers": int(light.area_receivers),
+                               "switch_m": float(switch) if np.isfinite(switch) else None}
+    return out
 
 
 def _plain(stats: dict) -> dict:
@@ -146,6 +164,11 @@ def format_report(report: dict) -> str:
                                  f"{_n(int(ind.get('links', 0)))} links, error estimate "
                                  + (f"{100 * est:.2g} %" if est is not None else "-")
                                  + f" ({ind.get('stop_reason') or 'converged'})"))
+    for name, info in (report.get("area_lights") or {}).items():
+        rows.append((f"area light {name}",
+                     f"{info['shape']}: {_n(info['texels'])} texels, {_n(info['receivers'])} "
+                     f"receivers in all integrated over it"
+                     + (f", a point beyond {info['switch_m']:.3g} m" if info['switch_m'] else "")))
     rows.append(("peak memory", f"{report['peak_memory_mb']:.0f} MB"))
     tex = report["illuminance_lux"].get("texels", {})
     if tex.get("n"):

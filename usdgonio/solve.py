@@ -715,6 +715,10 @@ def solve(stage_path, out_path, options: SolveOptions | None = None,
 
     lights, light_msgs = read_solve_lights(stage, geometry, progress)
     messages += light_msgs
+    if options.quality in QUALITIES:
+        from radiosity.area import set_targets
+
+        set_targets(lights, options.quality)  # near-field integration to the quality's target
     t = lap("lights", t)
 
     sensors = (read_sensors_csv(options.sensors, geometry.stage_to_engine)

@@ -13,12 +13,16 @@
   of the authored absolute table (read from ``gonio:file`` only if the table is not authored);
   ``scale = inputs:intensity * 2^inputs:exposure * gonio:multiplier * tiltFactor(gonio:tilt:angle)
   * inputs:diffuse`` (colour is ignored: the measurement is already photometric);
-  ``size_m`` = the largest dimension of ``gonio:opening``.
+  ``size_m`` = the largest dimension of ``gonio:opening``. A luminous opening that is not a
+  point (:mod:`usdgonio.photometry.opening`) makes it an :class:`radiosity.area.AreaLuminaire`
+  whose every point emits the distribution, normalised per direction like ``ies2rad``.
 * **UsdLux lights with ShapingAPI ``shaping:ies:file``** (kind ``"ies"``, BRIEF §5): the file's
   absolute candela with the same ``scale`` (``gonio:multiplier`` and tilt being 1).
   ``ies:normalize`` and a non-zero ``ies:angleScale`` are ignored with a warning.
 * **Plain UsdLux lights** (sphere, disk, rect, cylinder, distant): converted as
-  :mod:`usdgonio.usd.usdlux` documents (luminance x projected area). Dome, portal and mesh /
+  :mod:`usdgonio.usd.usdlux` documents (luminance x projected area); sphere (radius > 0, not
+  ``treatAsPoint``), disk, rect and cylinder lights are area luminaires emitting from their
+  surfaces. Dome, portal and mesh /
   geometry lights are skipped with a warning.
 * **Linking.** ``light_link`` / ``shadow_link`` are ``None`` (everything) for the default
   collections (``includeRoot``, no includes, excludes or expression), else predicates on prim
@@ -42,7 +46,10 @@ from pathlib import Path
 
 import numpy as np
 
+from radiosity.area import AreaLuminaire
 from radiosity.lights import DistantLuminaire, PointLuminaire
+
+from ..photometry.opening import opening_shape
 
 from . import schema
 from .stage import LightError, bad_xform_op
@@ -264,6 +271,17 @@ def _links(prim, time):
 
 
 # ---------------------------------------------------------------------------------- read
+def _luminaire(path, position, rotation, intensity, scale, size_m, light_link, shadow_link,
+               meta, shape):
+    """An :class:`AreaLuminaire` when the light has an emitting surface, else a point one."""
+    if shape is None:
+        return PointLuminaire(path, position, rotation, intensity, scale=scale, size_m=size_m,
+                              light_link=light_link, shadow_link=shadow_link, metadata=meta)
+    return AreaLuminaire(path, position, rotation, intensity, scale=scale,
+                         size_m=max(size_m, shape.size_m), light_link=light_link,
+                         shadow_link=shadow_link, metadata=meta, shape=shape)
+
+
 def _is_skipped(prim, time) -> bool:
     from pxr import UsdGeom
 
@@ -304,10 +322,16 @@ def _gonio_light(prim, time, cache: _ModelCache, override: str | None) -> dict:
     opening = _np(schema.get_value(prim, "gonio:opening", time))
     file_attr = prim.GetAttribute("gonio:file")
     asset = file_attr.Get(time) if file_attr else None
+    version = str(schema.get_value(prim, "gonio:formatVersion", time) or "")
+    fmt = str(schema.get_value(prim, "gonio:format", time) or "ies")
+    shape, shape_warnings = opening_shape(opening, version,
+                                          "EULUMDAT" if fmt == "eulumdat" else "IES", table)
+    for text in shape_warnings:
+        _warn(prim.GetPath(), text)
     return {"kind": "gonio", "table": table, "model": model, "model_name": model_name,
             "factor": multiplier * tilt_factor, "size_m": float(np.max(np.abs(opening))),
             "file": asset.path if asset is not None else None,
-            "tilt_factor": tilt_factor, "multiplier": multiplier}
+            "tilt_factor": tilt_factor, "multiplier": multiplier, "shape": shape}
 
 
 def _ies_light(prim, time, cache: _ModelCache, model_name: str) -> dict:
@@ -320,11 +344,15 @@ def _ies_light(prim, time, cache: _ModelCache, model_name: str) -> dict:
     if angle_scale and angle_scale.HasValue() and float(angle_scale.Get(time)) != 0.0:
         _warn(path, "shaping:ies:angleScale is not supported and is ignored")
     model = cache.get(prim, photometry.table, model_name, {})
+    shape, shape_warnings = opening_shape(photometry.opening_m, photometry.version,
+                                          photometry.format, photometry.table)
+    for text in shape_warnings:
+        _warn(path, text)
     return {"kind": "ies", "table": photometry.table, "model": model,
             "model_name": model_name, "factor": 1.0,
             "size_m": float(max(abs(x) for x in photometry.opening_m)),
             "file": prim.GetAttribute("inputs:shaping:ies:file").Get(time).path,
-            "tilt_factor": 1.0, "multiplier": 1.0}
+            "tilt_factor": 1.0, "multiplier": 1.0, "shape": shape}
 
 
 def read_lights(stage, time=None, *, scene_size_m: float | None = None,
@@ -404,9 +432,10 @@ def read_lights(stage, time=None, *, scene_size_m: float | None = None,
                         tilt_factor=info["tilt_factor"], multiplier=info["multiplier"],
                         flux_lm=scale * info["table"].flux(),
                         candela_max=scale * info["table"].candela_max)
-            lights.append(PointLuminaire(path, position, rotation, info["model"], scale=scale,
-                                         size_m=info["size_m"], light_link=light_link,
-                                         shadow_link=shadow_link, metadata=meta))
+            meta.update(shape=info["shape"].name if info["shape"] is not None else "point")
+            lights.append(_luminaire(path, position, rotation, info["model"], scale,
+                                     info["size_m"], light_link, shadow_link, meta,
+                                     info["shape"]))
             if info["size_m"] > 0:
                 sized.append((path, info["size_m"]))
             continue
@@ -436,11 +465,12 @@ def read_lights(stage, time=None, *, scene_size_m: float | None = None,
         peak = emitter["scale"] * float(getattr(emitter["intensity"], "value",
                                                 getattr(getattr(emitter["intensity"], "base",
                                                                 None), "value", 0.0)))
-        meta.update(flux_lm=emitter["flux_lm"], candela_max=peak)
-        lights.append(PointLuminaire(path, position, rotation, emitter["intensity"],
-                                     scale=emitter["scale"], size_m=emitter["size_m"],
-                                     light_link=light_link, shadow_link=shadow_link,
-                                     metadata=meta))
+        shape = emitter.get("shape")
+        meta.update(flux_lm=emitter["flux_lm"], candela_max=peak,
+                    shape=shape.name if shape is not None else "point")
+        lights.append(_luminaire(path, position, rotation, emitter["intensity"],
+                                 emitter["scale"], emitter["size_m"], light_link, shadow_link,
+                                 meta, shape))
         if emitter["size_m"] > 0:
             sized.append((path, emitter["size_m"]))
 

@@ -24,6 +24,12 @@ what the solver needs, in metres (sizes through the light's local-to-engine matr
 
   ``treatAsPoint`` sphere lights keep the power of their radius and have size 0 (a radius-0
   sphere light emits nothing unless normalised);
+* **the emitting surface** (``shape``, a :class:`radiosity.area.EmitterShape` in the light's
+  frame, metres): every other sphere, disk, rect and cylinder light emits from its surface with
+  the luminance above in every direction (times the shaping factor of that direction), i.e.
+  ``dI = L shaping(w) max(0, n . w) dA``; the solver integrates it near the light and uses the
+  intensity above (its far field) beyond the light's measured switch distance
+  (:mod:`radiosity.area`);
 * DistantLight: illuminance on a surface facing it, ``E = L * sizeFactor_distant`` with
   ``sizeFactor_distant = pi sin^2(theta_max)`` (``theta_max`` = half the angle; 1 when 0;
   ``(2 - sin^2) pi`` beyond 90 degrees), so with ``normalize`` on ``E = intensity`` in lux;
@@ -40,6 +46,7 @@ from typing import Callable
 
 import numpy as np
 
+from radiosity.area import cylinder_shape, disk_shape, rect_shape, sphere_shape
 from radiosity.lights import CylinderIntensity, IsotropicIntensity, LambertianIntensity
 
 __all__ = ["REC709_LUMINANCE", "color_luminance", "luminance_factor", "plain_emitter",
@@ -165,16 +172,19 @@ def plain_emitter(prim, time, local_to_engine: np.ndarray) -> dict | None:
         point = bool(_get(prim, "treatAsPoint", time, False))
         projected, area, flux_per_l = math.pi * r * r, 4 * math.pi * r * r, 4 * math.pi ** 2 * r * r
         base, size = IsotropicIntensity(projected), (0.0 if point else 2 * r)
+        shape = sphere_shape(r) if (not point and r > 0) else None
         kind = "sphere"
     elif type_name == "DiskLight":
         r = float(_get(prim, "inputs:radius", time, 0.5)) * math.sqrt(sx * sy)
         area = math.pi * r * r
         base, size, flux_per_l, kind = LambertianIntensity(area), 2 * r, math.pi * area, "disk"
+        shape = disk_shape(r) if r > 0 else None
     elif type_name == "RectLight":
         w = float(_get(prim, "inputs:width", time, 1.0)) * sx
         h = float(_get(prim, "inputs:height", time, 1.0)) * sy
         area = w * h
         base, size, flux_per_l, kind = LambertianIntensity(area), max(w, h), math.pi * area, "rect"
+        shape = rect_shape(w, h) if area > 0 else None
         tex = prim.GetAttribute("inputs:texture:file")
         if tex and tex.HasAuthoredValue() and tex.Get(time) and tex.Get(time).path:
             warnings.append("inputs:texture:file is ignored (uniform luminance assumed)")
@@ -184,6 +194,7 @@ def plain_emitter(prim, time, local_to_engine: np.ndarray) -> dict | None:
         area = 2 * math.pi * r * length
         base, size = CylinderIntensity(2 * r * length), max(length, 2 * r)
         flux_per_l, kind = 2 * math.pi ** 2 * r * length, "cylinder"
+        shape = cylinder_shape(r, length, axis="x", caps=False) if area > 0 else None
     else:
         return None
     if normalize:
@@ -198,4 +209,4 @@ def plain_emitter(prim, time, local_to_engine: np.ndarray) -> dict | None:
     warnings += more
     intensity = ShapedIntensity(base, **shaping) if shaping else base
     return {"kind": kind, "intensity": intensity, "scale": lum, "size_m": size,
-            "flux_lm": lum * flux_per_l, "warnings": warnings, "parts": parts}
+            "flux_lm": lum * flux_per_l, "warnings": warnings, "parts": parts, "shape": shape}
