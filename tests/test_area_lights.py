@@ -200,3 +200,52 @@ def test_double_sided_receivers_and_counts():
     assert e[0] > 0 and count >= 1
     e1, _ = light.direct(x, n, None, double_sided=False)
     assert np.all(e1 == 0)
+
+
+def test_usd_rect_light_is_an_area_source(tmp_path):
+    from pxr import Gf, Usd, UsdGeom, UsdLux
+
+    from usdgonio.usd import read_lights
+
+    stage = Usd.Stage.CreateInMemory()
+    UsdGeom.SetStageUpAxis(stage, "Z")
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    rect = UsdLux.RectLight.Define(stage, "/L")
+    rect.CreateWidthAttr(1.0)
+    rect.CreateHeightAttr(0.5)
+    rect.CreateIntensityAttr(2.0)
+    rect.CreateExposureAttr(1.0)
+    UsdGeom.Xformable(rect).AddTranslateOp().Set(Gf.Vec3d(0, 0, H))
+    sphere = UsdLux.SphereLight.Define(stage, "/P")
+    sphere.CreateTreatAsPointAttr(True)
+    lights = read_lights(stage, scene_size_m=10.0)
+    assert isinstance(lights[0], AreaLuminaire) and lights[0].shape.name == "rect"
+    assert not isinstance(lights[1], AreaLuminaire)  # treatAsPoint
+    x, n = _receivers(40, seed=9)
+    verts = np.array([[-.5, -.25, H], [.5, -.25, H], [.5, .25, H], [-.5, .25, H]])
+    ref = np.array([polygon_illuminance(p, q, verts, 4.0) for p, q in zip(x, n)])
+    e = direct_illuminance(x, n, lights[:1], None)
+    assert np.max(np.abs(e / ref - 1)) <= 2e-3
+
+
+@pytest.mark.parametrize("opening, version, fmt, name", [
+    ((0.3, 0.6, 0.0), "LM-63-2002", "IES", "rect"),
+    ((0.3, 0.6, 0.1), "LM-63-1995", "IES", "box"),
+    ((-0.2, 0.0, 0.0), "LM-63-1995", "IES", "disk"),
+    ((-0.2, -0.2, 0.0), "LM-63-2019", "IES", "disk"),
+    ((-0.2, 0.0, 0.3), "LM-63-1986", "IES", "cylinder"),
+    ((-0.2, -0.2, -0.2), "LM-63-2002", "IES", "sphere"),
+    ((-0.2, 0.0, -0.2), "LM-63-1995", "IES", "sphere"),
+    ((-0.1, 0.5, -0.1), "LM-63-2002", "IES", "cylinder"),
+    ((0.2, 0.0, 0.0), "EULUMDAT", "EULUMDAT", "disk"),
+    ((0.2, 0.6, 0.0), "EULUMDAT", "EULUMDAT", "rect"),
+    ((0.0, 0.0, 0.0), "LM-63-2002", "IES", None),
+])
+def test_luminous_opening_shapes(opening, version, fmt, name):
+    from usdgonio.photometry.opening import opening_shape
+
+    shape, _ = opening_shape(opening, version, fmt)
+    assert (shape.name if shape is not None else None) == name
+    if name == "rect" and fmt == "IES":  # length along X, width along Y
+        f = shape.faces[0]
+        assert (f.a, f.b) == (0.6, 0.3)

@@ -239,6 +239,13 @@ def test_measured_downlight_within_model_error(tmp_path):
 
     stage_path, sensors, pts_m, light_m, upv, mpu = _frame_case(tmp_path, "yup_m_parent",
                                                                 SOFT_ARROW)
+    # a point opening: this checks frames and the model against E = I cos / d^2; the file's
+    # round opening makes it an area source (tests/test_area_lights.py checks those)
+    from pxr import Gf, Usd
+
+    st = Usd.Stage.Open(str(stage_path))
+    st.GetPrimAtPath("/World/Lights/L").GetAttribute("gonio:opening").Set(Gf.Vec3d(0, 0, 0))
+    st.GetRootLayer().Save()
     p = read_photometry(SOFT_ARROW)
     res = run("solve", stage_path, "-o", tmp_path / "o.usda", "--quality", "draft", "--sensors",
               sensors, "--sensors-out", tmp_path / "E.csv", "-q")
