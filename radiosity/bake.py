@@ -31,18 +31,11 @@ from .direct import direct_illuminance, near_field_mask, unshadowed_illuminance
 from .geometry import MeshData, Scene
 from .lightmap import fill_gutters, sample_lightmap
 from .lights import PointLuminaire
+from .quality import Quality, preset
 from .texels import TexelSet, rasterize, texel_samples
 from .visibility import Occluders
 
-__all__ = ["QUALITY", "bake_direct", "BakeResult", "MeshBake", "auto_texel_size", "build_occluders"]
-
-#: Quality presets: target number of covered texels for the automatic texel size, shadow-edge
-#: samples per texel side, and the cap on total atlas texels.
-QUALITY: dict[str, dict] = {
-    "draft": {"target_texels": 250_000, "edge_samples_per_side": 0, "max_texels": 1 << 22},
-    "default": {"target_texels": 1_000_000, "edge_samples_per_side": 3, "max_texels": 1 << 24},
-    "high": {"target_texels": 4_000_000, "edge_samples_per_side": 5, "max_texels": 1 << 26},
-}
+__all__ = ["bake_direct", "BakeResult", "MeshBake", "auto_texel_size", "build_occluders"]
 
 Progress = Callable[[str, int, int], None]
 
@@ -189,7 +182,7 @@ def _edge_texels(texels: TexelSet, vis: np.ndarray) -> np.ndarray:
 
 
 def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
-                texel_size: float | None = None, quality: str = "default", seed: int = 0,
+                texel_size: float | None = None, quality: str | Quality = "default", seed: int = 0,
                 progress: Progress | None = None, *, max_texels: int | None = None,
                 on_budget: str = "reduce", padding: int = MIN_PADDING,
                 occluders: Occluders | None = None) -> BakeResult:
@@ -201,7 +194,8 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
     lights : point luminaires (``light_link`` restricts the receivers by mesh name,
         ``shadow_link`` the occluders).
     texel_size : metres per texel; ``None`` picks :func:`auto_texel_size` for the quality.
-    quality : ``"draft" | "default" | "high"`` (:data:`QUALITY`).
+    quality : a :class:`~radiosity.quality.Quality` preset or its name (``"draft" | "default" |
+        "high"``); the bake reads its texel budget and shadow-edge sampling.
     seed : seeds the stratified shadow-edge samples (results are deterministic for a seed).
     progress : optional ``progress(phase, done, total)``.
     max_texels : cap on the total atlas texels (default: the quality's); ``on_budget`` =
@@ -209,12 +203,10 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
         :class:`~radiosity.atlas.TexelBudgetError` saying how much memory it would need.
     occluders : reuse an already built :class:`Occluders` of the whole scene.
     """
-    if quality not in QUALITY:
-        raise ValueError(f"unknown quality {quality!r}; choose one of {', '.join(QUALITY)}")
-    q = QUALITY[quality]
+    q = preset(quality)
     scene = Scene(scene)
     lights = list(lights)
-    cap = int(max_texels if max_texels is not None else q["max_texels"])
+    cap = int(max_texels if max_texels is not None else q.max_texels)
     messages: list[str] = []
     times: dict[str, float] = {}
 
@@ -230,7 +222,7 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
     t = time.perf_counter()
     # --- texel size and budget
     if texel_size is None:
-        texel_size = auto_texel_size(scene, q["target_texels"])
+        texel_size = auto_texel_size(scene, q.target_texels)
     elif not (texel_size > 0 and math.isfinite(texel_size)):
         raise ValueError(f"texel size must be a positive number of metres, got {texel_size!r}")
     area = float(sum(m.areas[~m.degenerate].sum() for m in scene))
@@ -267,7 +259,7 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
     report("occluders", 1, 1)
     t = tick("occluders", t)
 
-    per_side = int(q["edge_samples_per_side"])
+    per_side = int(q.edge_samples_per_side)
     inset = 4.0 * occluders.epsilon
     results: list[MeshBake] = []
     near_total = 0
@@ -394,4 +386,4 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
         "area_texels": area_texels,
         "seconds": {k: round(v, 4) for k, v in times.items()},
     }
-    return BakeResult(results, float(texel_size), quality, int(seed), stats, occluders, messages)
+    return BakeResult(results, float(texel_size), q.name, int(seed), stats, occluders, messages)

@@ -8,13 +8,12 @@ Files are float32 EXR, zip-compressed, channels ``R, G, B, A``: R = G = B = the 
 illuminance), A = 1 on texels that carry a computed value and 0 on gutter texels filled by
 push-pull. Metadata: ``gonio:quantity``, ``gonio:units``, ``gonio:uvSet``, ``gonio:prim`` and any
 other ``gonio:*`` string/float/int attributes given. Writes are atomic (temporary file in the same
-directory, then ``os.replace``).
+directory, then ``os.replace``: :mod:`radiosity.atomic`).
 """
 
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,6 +21,8 @@ import numpy as np
 import OpenImageIO as oiio
 from OpenImageIO import ImageBuf
 from OpenImageIO import ImageBufAlgo as IBA
+
+from .atomic import atomic_path
 
 __all__ = ["fill_gutters", "write_lightmap", "read_lightmap", "sample_lightmap", "Lightmap",
            "uv_to_texel", "texel_centre_uv"]
@@ -53,14 +54,6 @@ def fill_gutters(image: np.ndarray, valid: np.ndarray) -> np.ndarray:
     out = filled.get_pixels(oiio.FLOAT)[..., 0].astype(np.float32)
     out[mask] = img[mask]  # exact (push-pull leaves alpha = 1 texels unchanged; be certain)
     return out
-
-
-def _atomic_target(path: Path):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix or ".exr",
-                               dir=str(path.parent))
-    os.close(fd)
-    return tmp
 
 
 def write_lightmap(path: str | os.PathLike, image: np.ndarray, valid: np.ndarray | None = None, *,
@@ -101,20 +94,15 @@ def write_lightmap(path: str | os.PathLike, image: np.ndarray, valid: np.ndarray
         else:
             spec.attribute(k, str(v))
     px = np.ascontiguousarray(np.dstack([data, data, data, mask.astype(np.float32)]))
-    tmp = _atomic_target(path)
-    try:
-        out = oiio.ImageOutput.create(tmp)
-        if out is None or not out.open(tmp, spec):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        out = oiio.ImageOutput.create(str(tmp))
+        if out is None or not out.open(str(tmp), spec):
             raise OSError(f"{path}: cannot write EXR: {oiio.geterror()}")
         ok = out.write_image(px)
         out.close()
         if not ok:
             raise OSError(f"{path}: cannot write EXR: {out.geterror()}")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path
 
 

@@ -38,7 +38,7 @@ import numpy as np
 from .atlas import Atlas
 from .geometry import MeshData
 
-__all__ = ["TexelSet", "SampleSet", "rasterize", "texel_samples", "closest_point_barycentric"]
+__all__ = ["TexelSet", "TexelSamples", "rasterize", "texel_samples", "closest_point_barycentric"]
 
 _CHUNK_PAIRS = 1 << 21
 _TOUCH = np.sqrt(0.5) + 1e-9  # a triangle farther than this from the centre cannot touch the texel
@@ -78,7 +78,7 @@ class TexelSet:
 
 
 @dataclass
-class SampleSet:
+class TexelSamples:
     """Sample points inside texels: ``owner`` indexes the :class:`TexelSet`."""
 
     owner: np.ndarray     #: (S,) int64 texel index
@@ -297,7 +297,7 @@ def rasterize(mesh: MeshData, atlas: Atlas, *, reach: float = np.sqrt(2.0), inse
 
 
 def texel_samples(mesh: MeshData, atlas: Atlas, texels: TexelSet, which: np.ndarray,
-                  per_side: int, seed: int, *, inset: float = 0.0) -> SampleSet:
+                  per_side: int, seed: int, *, inset: float = 0.0) -> TexelSamples:
     """``per_side**2`` stratified jittered samples in each texel ``which`` (indices into texels).
 
     Each sample is mapped onto the nearest triangle among those touching its texel (and the
@@ -307,7 +307,7 @@ def texel_samples(mesh: MeshData, atlas: Atlas, texels: TexelSet, which: np.ndar
     s = int(per_side) ** 2
     if len(which) == 0 or s == 0:
         z = np.zeros(0, np.int64)
-        return SampleSet(z, z, np.zeros((0, 3)), np.zeros((0, 3)))
+        return TexelSamples(z, z, np.zeros((0, 3)), np.zeros((0, 3)))
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7E1]))
     g = (np.arange(per_side)[:, None] + np.zeros(per_side)[None, :]).ravel()
     h = (np.zeros(per_side)[:, None] + np.arange(per_side)[None, :]).ravel()
@@ -346,4 +346,4 @@ def texel_samples(mesh: MeshData, atlas: Atlas, texels: TexelSet, which: np.ndar
     P = mesh.points[mesh.triangles[tri]]
     pos = np.einsum("ij,ijk->ik", bary[sel], P)
     pos = _inset(pos, P.mean(axis=1), inset, np.ones(len(tri), bool))
-    return SampleSet(owner, tri.astype(np.int64), pos, mesh.normals[tri])
+    return TexelSamples(owner, tri.astype(np.int64), pos, mesh.normals[tri])

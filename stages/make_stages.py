@@ -22,9 +22,7 @@ tobspr/RenderPipeline (MIT) and Autodesk/arnold-usd (Apache-2.0); see
 
 from __future__ import annotations
 
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +33,7 @@ sys.path.insert(0, str(HERE.parent))
 import usdgonio  # noqa: E402,F401  (registers the schema plugin before pxr is used)
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, Vt  # noqa: E402
 
+from radiosity.atomic import atomic_path  # noqa: E402
 from usdgonio.usd import EditSession, add_light  # noqa: E402
 
 PHOTOMETRY = HERE / "photometry"
@@ -131,17 +130,9 @@ def new_stage(doc: str, default_prim: str, meters_per_unit: float, up_axis: str)
 
 
 def save(stage, path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".usda", dir=path.parent)
-    os.close(fd)
-    try:
-        if not stage.GetRootLayer().Export(tmp):
+    with atomic_path(path) as tmp:
+        if not stage.GetRootLayer().Export(str(tmp)):
             raise SystemExit(f"cannot write {path}")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def lights(path: Path, specs) -> None:

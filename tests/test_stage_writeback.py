@@ -15,7 +15,7 @@ import pytest
 pytest.importorskip("pxr")
 from pxr import Sdf, Usd, UsdGeom, UsdShade  # noqa: E402
 
-from usdgonio.stage import (BakeSettings, InstancerBake, MeshBake, SensorGridBake,  # noqa: E402
+from usdgonio.stage import (BakeSettings, InstancerBake, MeshLightmap, SensorGridBake,  # noqa: E402
                             WritebackError, read_lightmap_exr, read_scene, sample_lightmap,
                             uv_to_texel, write_baked_stage, write_lightmap_exr, write_sensor_grid)
 from usdgonio.stage.lightmap_io import fill_gutters  # noqa: E402
@@ -167,9 +167,9 @@ def baked(tmp_path_factory):
                                  img * 0.5 / np.pi, quantity="luminance", units="nits",
                                  prim=m.path)
         vert = 10.0 + np.arange(len(m.points), dtype=float)
-        bakes[m.path] = MeshBake(uv=uv, uv_indices=np.arange(m.n_corners), vertex_illuminance=vert,
-                                 illuminance_file=ill, luminance_file=lum, resolution=RES,
-                                 texel_size=0.05)
+        bakes[m.path] = MeshLightmap(uv=uv, uv_indices=np.arange(m.n_corners),
+                                     vertex_illuminance=vert, illuminance_file=ill,
+                                     luminance_file=lum, resolution=RES, texel_size=0.05)
         expect[m.path] = (uv, vert)
     bakes["/World/Geom/Scatter"] = InstancerBake(np.array([1.0, 2.0, 3.0]))
     grid = SensorGridBake("/World/Sensors", np.array([(0.5, 0.5, 0.75), (1.5, 0.5, 0.75)]),
@@ -411,8 +411,8 @@ def test_sensor_grid_in_a_y_up_centimetre_stage():
 
 def test_bad_bakes_and_outputs_are_one_line_errors(baked, tmp_path):
     good = baked["bakes"]["/World/Geom/Floor"]
-    short = MeshBake(good.uv, good.uv_indices[:-1], good.vertex_illuminance,
-                     good.illuminance_file, good.luminance_file, RES, 0.05)
+    short = MeshLightmap(good.uv, good.uv_indices[:-1], good.vertex_illuminance,
+                         good.illuminance_file, good.luminance_file, RES, 0.05)
     out = tmp_path / "o.usda"
     with pytest.raises(WritebackError, match="/World/Geom/Floor: lightmap uv_indices has 7"):
         write_baked_stage(baked["src"], out, {"/World/Geom/Floor": short})

@@ -9,7 +9,8 @@
 Every user error (:class:`~usdgonio.errors.UsdGonioError`, an unreadable or unwritable file, a bad
 option) is one line on stderr, ``usdgonio: error: <message>``, with exit status 2; warnings are
 ``usdgonio: warning: <file>: <text>``. Outputs are written atomically; inputs are never modified.
-Groups ``light``, ``solve`` and ``report`` are to be added beside ``photometry``.
+The ``light`` group lives in :mod:`.cli_light`, ``solve`` and ``preview`` in :mod:`.cli_solve`;
+what they share with this module in :mod:`.cli_common`.
 """
 
 from __future__ import annotations
@@ -21,48 +22,16 @@ from pathlib import Path
 import click
 
 from . import __version__
+from .cli_common import (EXIT_ERROR, PROG, default_model, model_names, os_error_message,
+                         error_line, warn)
+from .cli_light import light
+from .cli_solve import preview_command, solve_command
 from .errors import UsdGonioError
 
-__all__ = ["cli", "main", "PROG"]
-
-PROG = "usdgonio"
-#: Exit status of every reported error (bad input, bad option, unreadable/unwritable file).
-EXIT_ERROR = 2
+__all__ = ["cli", "main", "PROG", "error_line", "warn"]
 
 
-def _model_names() -> tuple[str, ...]:
-    from radiosity.gonio import MODEL_NAMES
-
-    return MODEL_NAMES
-
-
-def _default_model() -> str:
-    from radiosity.gonio import DEFAULT_MODEL
-
-    return DEFAULT_MODEL
-
-
-def _one_line(text: str) -> str:
-    return "; ".join(part.strip() for part in str(text).splitlines() if part.strip())
-
-
-def error_line(message: str) -> str:
-    """The stderr line of an error."""
-    return f"{PROG}: error: {_one_line(message)}"
-
-
-def warn(path: str | Path, text: str) -> None:
-    """Print ``usdgonio: warning: <path>: <text>`` on stderr."""
-    click.echo(f"{PROG}: warning: {path}: {_one_line(text)}", err=True)
-
-
-def _os_error_message(exc: OSError) -> str:
-    reason = exc.strerror or str(exc)
-    if exc.filename is not None:
-        return f"{exc.filename}: {reason}"
-    return reason
-
-
+# ---------------------------------------------------------------------------------- group
 class UsdGonioGroup(click.Group):
     """A click group that reports every error as one line with exit status 2."""
 
@@ -86,7 +55,7 @@ class UsdGonioGroup(click.Group):
             click.echo(error_line(str(exc)), err=True)
             sys.exit(EXIT_ERROR)
         except OSError as exc:
-            click.echo(error_line(_os_error_message(exc)), err=True)
+            click.echo(error_line(os_error_message(exc)), err=True)
             sys.exit(EXIT_ERROR)
         sys.exit(result if isinstance(result, int) else 0)
 
@@ -120,8 +89,8 @@ def _build(photometry, model_name: str):
 
 
 _FILE = click.argument("file", type=click.Path(path_type=Path, dir_okay=True))
-_MODEL = click.option("--model", "model_name", type=click.Choice(_model_names()),
-                      default=_default_model(), show_default=True,
+_MODEL = click.option("--model", "model_name", type=click.Choice(model_names()),
+                      default=default_model(), show_default=True,
                       help="Reconstruction of the table evaluated between samples.")
 
 
@@ -245,9 +214,7 @@ def sample(file: Path, directions_csv: Path, output: Path, model_name: str) -> N
     write_sampled_csv(output, dirs.fields, candela)
 
 
-from .cli_light import light  # noqa: E402  (the light group needs the helpers above)
 cli.add_command(light)
-from .cli_solve import preview_command, solve_command  # noqa: E402
 cli.add_command(solve_command)
 cli.add_command(preview_command)
 

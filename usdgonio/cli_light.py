@@ -21,7 +21,7 @@ from pathlib import Path
 
 import click
 
-from .cli import _default_model, _model_names, warn
+from .cli_common import default_model, model_names, warn
 
 __all__ = ["light"]
 
@@ -33,7 +33,7 @@ _IN_PLACE = click.option("--in-place", is_flag=True,
 
 
 def _model_option(default):
-    return click.option("--model", "model_name", type=click.Choice(_model_names()),
+    return click.option("--model", "model_name", type=click.Choice(model_names()),
                         default=default, show_default=True,
                         help="Reconstruction of the table the solver evaluates (gonio:model).")
 
@@ -81,7 +81,7 @@ def light() -> None:
               help="Installed lamp tilt [deg] for files with TILT data.")
 @click.option("--multiplier", type=float, default=1.0, show_default=True,
               help="Extra factor on the candela table (gonio:multiplier, e.g. maintenance).")
-@_model_option(_default_model())
+@_model_option(default_model())
 @_OUTPUT
 @_IN_PLACE
 def add(stage, photometry_file, prim_path, position, aim, rotate, light_type, tilt_deg,
@@ -109,7 +109,7 @@ def add(stage, photometry_file, prim_path, position, aim, rotate, light_type, ti
 # ------------------------------------------------------------------------------- import
 @light.command("import")
 @_STAGE
-@_model_option(_default_model())
+@_model_option(default_model())
 @_OUTPUT
 @_IN_PLACE
 def import_(stage, model_name, output, in_place):

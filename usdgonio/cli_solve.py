@@ -23,7 +23,9 @@ from pathlib import Path
 
 import click
 
-from .cli import warn
+from radiosity.quality import DEFAULT as DEFAULT_QUALITY, NAMES as QUALITY_NAMES, PRESETS
+
+from .cli_common import warn
 
 __all__ = ["solve_command", "preview_command", "PhaseProgress"]
 
@@ -72,8 +74,10 @@ class PhaseProgress:
               help="Baked root layer to write (.usda/.usdc/.usd); it sublayers STAGE.")
 @click.option("--texel-size", type=float, default=None, metavar="M",
               help="Lightmap texel edge in metres (default: automatic for the quality).")
-@click.option("--quality", type=click.Choice(("draft", "default", "high")), default="default",
-              show_default=True, help="Texel budget and shadow-edge sampling preset.")
+@click.option("--quality", type=click.Choice(QUALITY_NAMES), default=DEFAULT_QUALITY,
+              show_default=True, help="Preset of texel budget, shadow-edge sampling and indirect "
+                                      "error target (" + "; ".join(
+                                          q.describe() for q in PRESETS.values()) + ").")
 @click.option("--sensors", "sensors", type=click.Path(path_type=Path), default=None,
               help="Sensors CSV: x,y,z,nx,ny,nz in stage units, world space.")
 @click.option("--sensors-out", "sensors_out", type=click.Path(path_type=Path), default=None,
@@ -87,7 +91,8 @@ class PhaseProgress:
                    "radiosity to the quality's error target, every bounce).")
 @click.option("--error-target", "error_target", type=float, default=None, metavar="E",
               help="Relative error target of the indirect light, e.g. 0.02 (default: the "
-                   "quality's: draft 0.05, default 0.02, high 0.005).")
+                   "quality's: " + ", ".join(f"{q.name} {q.error_target:g}"
+                                             for q in PRESETS.values()) + ").")
 @click.option("--lightmaps/--no-lightmaps", default=True, show_default=True,
               help="--no-lightmaps: sensors only (--sensors or GonioSensorGrid prims); the "
                    "interreflection solve then refines only what the sensors see.")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["UsdGonioError", "PhotometryError"]
+__all__ = ["UsdGonioError", "PhotometryError", "StageError"]
 
 
 class UsdGonioError(Exception):
@@ -21,3 +21,8 @@ class PhotometryError(UsdGonioError):
         self.message = message
         where = f"{self.path}:{line}" if line is not None else self.path
         super().__init__(f"{where}: {message}")
+
+
+class StageError(UsdGonioError):
+    """A stage that cannot be opened, read for the solver (no renderable mesh, bad topology) or
+    written. ``str(err)`` is ``"<file>: <problem>"`` or ``"<file>: <prim>: <problem>"``."""

@@ -7,14 +7,13 @@ file (or no file) behind. Inputs are only ever opened for reading.
 
 from __future__ import annotations
 
-import contextlib
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Iterator
 
 import numpy as np
+
+from radiosity.atomic import atomic_open
 
 from .errors import UsdGonioError
 
@@ -43,49 +42,16 @@ class CsvError(UsdGonioError):
 
 
 # --------------------------------------------------------------------------- atomic writes
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-@contextlib.contextmanager
 def atomic_write(path: str | os.PathLike, mode: str = "w", *, encoding: str | None = "utf-8",
-                 newline: str | None = "\n") -> Iterator[IO]:
-    """Open ``path`` for writing through a temporary file, replaced into place on success.
-
-    ``mode`` is ``"w"`` (text) or ``"wb"`` (binary). The temporary file lives in the same
-    directory (so :func:`os.replace` is atomic) and is deleted if the ``with`` block raises.
-    A directory that cannot be written raises :class:`UsdGonioError` naming ``path``.
-    """
-    if mode not in ("w", "wb"):
-        raise ValueError(f"atomic_write mode must be 'w' or 'wb', not {mode!r}")
+                 newline: str | None = "\n"):
+    """Open ``path`` for writing through a temporary file, replaced into place on success
+    (:func:`radiosity.atomic.atomic_open`); ``mode`` is ``"w"`` (text) or ``"wb"`` (binary).
+    A directory, or a directory that cannot be written, raises :class:`UsdGonioError` naming
+    ``path``."""
     target = Path(path)
     if target.is_dir():
         raise UsdGonioError(f"{target}: is a directory")
-    directory = target.parent
-    try:
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp",
-                                        dir=directory if str(directory) else ".")
-    except OSError as exc:
-        raise UsdGonioError(f"{target}: cannot write: {exc.strerror or exc}") from None
-    tmp = Path(tmp_name)
-    try:
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
-        binary = mode == "wb"
-        with os.fdopen(fd, mode, encoding=None if binary else encoding,
-                       newline=None if binary else newline) as handle:
-            fd = -1
-            yield handle
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        if fd != -1:
-            os.close(fd)
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
+    return atomic_open(target, mode, encoding=encoding, newline=newline, error=UsdGonioError)
 
 
 def check_output_path(path: str | os.PathLike) -> Path:

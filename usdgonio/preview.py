@@ -23,11 +23,11 @@ The PNG is written atomically (temporary file in the same directory, then ``os.r
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from radiosity.atomic import atomic_path
 
 from .errors import UsdGonioError
 
@@ -309,16 +309,8 @@ def _draw(out_png: Path, lux: np.ndarray, mesh_img: np.ndarray, top: float, scal
     bar.set_label("illuminance E [lux]")
     fig.text(0.01, 1.0 - 30 / (h + 40), f"{Path(str(title_path)).name}  (camera: {camera_name})",
              fontsize=9)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out_png.name}.", suffix=".png",
-                               dir=out_png.parent if str(out_png.parent) else ".")
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=dpi, metadata={"Software": "usdgonio preview"})
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, out_png)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        with atomic_path(out_png) as tmp:
+            fig.savefig(tmp, dpi=dpi, format="png", metadata={"Software": "usdgonio preview"})
     finally:
         plt.close(fig)

@@ -44,17 +44,17 @@ from pathlib import Path
 
 import numpy as np
 
+from radiosity.quality import preset
+
 from .errors import UsdGonioError
 from .fileio import CsvError, atomic_write, check_output_path, ensure_not_input, read_text_file
 
-__all__ = ["SolveError", "SolveOptions", "SolveResult", "SensorSet", "QUALITIES", "PHASES",
+__all__ = ["SolveError", "SolveOptions", "SolveResult", "SensorSet", "PHASES",
            "solve", "read_stage_scene", "read_solve_lights", "fast_lights", "distant_as_point",
            "read_sensors_csv", "read_sensor_grids", "bake_lightmaps", "sensor_direct",
            "compute_indirect", "write_outputs", "write_sensors_csv", "memory_available_bytes",
            "SENSORS_HEADER", "SENSORS_OUT_HEADER"]
 
-#: Quality presets accepted by ``--quality`` (those of :data:`radiosity.bake.QUALITY`).
-QUALITIES = ("draft", "default", "high")
 #: Phases in the order they run (keys of the report's ``seconds``).
 PHASES = ("read", "lights", "sensors", "bake", "direct", "indirect", "compose", "write")
 #: Header of the sensors CSV (BRIEF §5): stage units, world space, normal = where the meter faces.
@@ -78,7 +78,7 @@ class SolveOptions:
     """What ``usdgonio solve`` was asked for.
 
     texel_size : lightmap texel edge [m]; ``None`` = automatic for the quality.
-    quality : ``draft | default | high`` (:data:`radiosity.bake.QUALITY`).
+    quality : ``draft | default | high``, a :data:`radiosity.quality.PRESETS` name.
     seed : seeds every random choice (shadow-edge samples); a solve is deterministic per seed.
     sensors, sensors_out : sensors CSV in (BRIEF §5) and results CSV out (both or neither).
     bounces : 0 = direct light only; > 0 (default) adds the interreflected light, all bounces
@@ -86,8 +86,8 @@ class SolveOptions:
     max_texels : cap on the total atlas texels (default: the quality's, and what fits in memory).
     uv_set : name of the lightmap UV primvar.
     preview : write the preview layer (grey-ramp displayColor, preview material binding).
-    error_target : relative error target of the indirect light (default: the quality's,
-        :data:`radiosity.hr.QUALITY`).
+    error_target : relative error target of the indirect light (default: the quality's
+        :attr:`~radiosity.quality.Quality.error_target`).
     time_code : the time code the stage is read at (default: its ``startTimeCode``).
     default_reflectance : reflectance of faces whose material cannot be read and that have no
         ``displayColor`` (default :data:`usdgonio.stage.materials.DEFAULT_REFLECTANCE`).
@@ -378,10 +378,8 @@ def memory_available_bytes() -> int | None:
 
 def _texel_cap(options: SolveOptions) -> int:
     from radiosity.atlas import BYTES_PER_TEXEL
-    from radiosity.bake import QUALITY
-
     cap = int(options.max_texels if options.max_texels is not None
-              else QUALITY[options.quality]["max_texels"])
+              else preset(options.quality).max_texels)
     mem = memory_available_bytes()
     if mem is not None:
         cap = min(cap, max(int(MEMORY_FRACTION * mem / BYTES_PER_TEXEL), 4096))
@@ -417,9 +415,10 @@ def bake_lightmaps(geometry, lights: list, options: SolveOptions,
     from radiosity.bake import bake_direct, build_occluders
     from radiosity.geometry import Scene
 
-    if options.quality not in QUALITIES:
-        raise SolveError(f"unknown quality {options.quality!r}; choose one of "
-                         f"{', '.join(QUALITIES)}")
+    try:
+        quality = preset(options.quality)
+    except ValueError as exc:
+        raise SolveError(str(exc)) from None
     if options.texel_size is not None and not (options.texel_size > 0
                                                and math.isfinite(options.texel_size)):
         raise SolveError(f"--texel-size must be a positive number of metres, got "
@@ -434,7 +433,7 @@ def bake_lightmaps(geometry, lights: list, options: SolveOptions,
     occluders = build_occluders(full)
     try:
         result = bake_direct(scene, _engine_lights(lights, geometry), options.texel_size,
-                             options.quality, options.seed, progress, max_texels=cap,
+                             quality, options.seed, progress, max_texels=cap,
                              on_budget="raise" if options.texel_size is not None else "reduce",
                              occluders=occluders)
     except TexelBudgetError as exc:
@@ -520,7 +519,7 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
     if options.bounces <= 0:
         return texels, sensors, {}
     try:
-        from radiosity.hr import QUALITY as HR_QUALITY, solve_indirect
+        from radiosity.hr import solve_indirect
     except ImportError as exc:  # pragma: no cover - depends on the solver's state
         raise SolveError(f"--bounces {options.bounces}: the interreflection solver is not "
                          f"available ({exc})") from None
@@ -536,7 +535,7 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
     importance = ((np.concatenate(pts), np.concatenate([s.normals for s in sensor_sets if len(s)]))
                   if pts and not options.lightmaps else None)
     error_target = (options.error_target if options.error_target is not None
-                    else HR_QUALITY[options.quality])
+                    else preset(options.quality).error_target)
     if progress:
         progress("indirect", 0, 1)
     solution = solve_indirect(geometry.to_scene(), direct, occluders, error_target=error_target,
@@ -547,7 +546,7 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
         tx = mb.texels
         if len(tx):
             # texels: exact gather on a sparse lattice, interpolated within each chart
-            k = texel_spacing(solution, mb.atlas.texel_size, options.quality)
+            k = texel_spacing(solution, mb.atlas.texel_size, preset(options.quality))
             chart = np.asarray(mb.atlas.chart_of_triangle)[tx.triangle]
             args = (tx.rows, tx.cols, chart)
             texels[i] = gather_texels(solution, tx.position, tx.normal, *args, spacing=k)
@@ -596,8 +595,8 @@ def write_outputs(source: Path, out: Path, bake, records, finals, instancers, li
                   sensors: SensorSet | None, grids: list[SensorSet], options: SolveOptions,
                   messages: list[str], progress: Progress | None = None):
     """Write the EXRs, the baked stage and the sensors CSV; returns ``(files, lightmaps)``."""
-    from .stage import (BakeSettings, InstancerBake, MeshBake, SensorGridBake, write_baked_stage,
-                        write_lightmap_exr)
+    from .stage import (BakeSettings, InstancerBake, MeshLightmap, SensorGridBake,
+                        write_baked_stage, write_lightmap_exr)
 
     directory = lightmap_directory(out)
     if bake.meshes:
@@ -627,8 +626,8 @@ def write_outputs(source: Path, out: Path, bake, records, finals, instancers, li
                            uv_set=options.uv_set, prim=rec.path)
         files += [illum, lum]
         lightmaps[rec.path] = illum
-        bakes[rec.path] = MeshBake(mb.uv, mb.uv_index_per_corner, vertex, illum, lum,
-                                   (mb.atlas.width, mb.atlas.height), bake.texel_size)
+        bakes[rec.path] = MeshLightmap(mb.uv, mb.uv_index_per_corner, vertex, illum, lum,
+                                       (mb.atlas.width, mb.atlas.height), bake.texel_size)
     for path, values in instancers.items():
         bakes[path] = InstancerBake(values)
     grid_bakes = [SensorGridBake(g.path, g.points, g.normals, g.e_direct, g.e_indirect)

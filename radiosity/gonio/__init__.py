@@ -3,35 +3,62 @@
 ``build_model(name, table, **params)`` returns an :class:`IntensityModel` (light-frame unit
 directions in, candela out); :data:`MODEL_NAMES` lists the names, :data:`DEFAULT_MODEL` is the
 project's best model.
+
+The models' modules (scipy among them) are imported on first use, so that reading the names
+(the command line's ``--model`` choices) costs nothing.
 """
 
 from __future__ import annotations
 
-from .bilinear import BilinearModel
-from .kernels import KernelModel, KernelPaperModel
-from .mls import LocalPolynomialModel
-from .model import IntensityModel, integrate_sphere
-from .table import AngularTable
-from .tabulated import TabulatedModel
+import importlib
 
 __all__ = ["AngularTable", "IntensityModel", "BilinearModel", "KernelPaperModel", "KernelModel",
-           "LocalPolynomialModel", "TabulatedModel", "build_model", "MODEL_NAMES",
+           "LocalPolynomialModel", "TabulatedModel", "build_model", "model_class", "MODEL_NAMES",
            "DEFAULT_MODEL", "FAST_MODEL", "integrate_sphere"]
 
-_REGISTRY = {cls.name: cls for cls in (LocalPolynomialModel, TabulatedModel, BilinearModel,
-                                       KernelPaperModel, KernelModel)}
+#: Model name -> (module, class); each class's ``name`` equals its key (tested).
+_REGISTRY = {
+    "kernel": ("mls", "LocalPolynomialModel"),
+    "tabulated": ("tabulated", "TabulatedModel"),
+    "bilinear": ("bilinear", "BilinearModel"),
+    "kernel-paper": ("kernels", "KernelPaperModel"),
+    "kernel-fit": ("kernels", "KernelModel"),
+}
+#: Where the public names live (imported lazily).
+_WHERE = {cls: module for module, cls in _REGISTRY.values()} | {
+    "IntensityModel": "model", "integrate_sphere": "model", "AngularTable": "table"}
 
 MODEL_NAMES: tuple[str, ...] = tuple(_REGISTRY)
 #: The most accurate model (``bench/photometry``): what ``usdgonio photometry sample`` uses.
-DEFAULT_MODEL = LocalPolynomialModel.name
+DEFAULT_MODEL = "kernel"
 #: What the solver evaluates in its inner loop: the default model, tabulated.
-FAST_MODEL = TabulatedModel.name
+FAST_MODEL = "tabulated"
 
 
-def build_model(name: str, table: AngularTable, **params) -> IntensityModel:
-    """The reconstruction ``name`` of ``table``; ``params`` are the model's own options."""
+def model_class(name: str) -> type:
+    """The :class:`IntensityModel` subclass of model ``name``; :class:`ValueError` if unknown."""
     try:
-        cls = _REGISTRY[name]
+        module, cls = _REGISTRY[name]
     except KeyError:
         raise ValueError(f"unknown model {name!r}; choose one of {', '.join(_REGISTRY)}") from None
-    return cls(table, **params)
+    return getattr(importlib.import_module(f".{module}", __name__), cls)
+
+
+def build_model(name: str, table, **params):
+    """The reconstruction ``name`` of ``table`` (an :class:`AngularTable`); ``params`` are the
+    model's own options."""
+    return model_class(name)(table, **params)
+
+
+def __getattr__(name: str):
+    try:
+        module = _WHERE[name]
+    except KeyError:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -7,7 +7,7 @@ sensors, and carries ``stats`` and ``error_estimate``.
 
 from .formfactor import point_triangle, triangle_triangle
 from .mesh import SolverMesh, build_solver_mesh
-from .solver import QUALITY, RadiositySolution, SolveStats, solve_indirect
+from .solver import RadiositySolution, SolveStats, solve_indirect
 
-__all__ = ["solve_indirect", "RadiositySolution", "SolveStats", "QUALITY", "SolverMesh",
+__all__ = ["solve_indirect", "RadiositySolution", "SolveStats", "SolverMesh",
            "build_solver_mesh", "point_triangle", "triangle_triangle"]

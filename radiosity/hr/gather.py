@@ -72,11 +72,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..quality import preset
 from .formfactor import point_triangle
 from .cluster import normal_bins
 from .links import STRATA
 
-__all__ = ["gather", "gather_texels", "texel_spacing", "TEXEL_SPACING_FRACTION"]
+__all__ = ["gather", "gather_texels", "texel_spacing"]
 
 
 def _open(sol, pi, code):
@@ -525,21 +526,15 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
     return out
 
 
-#: Texel sample spacing per quality, as a fraction of the solver mesh's root-patch edge
-#: (:attr:`SolverMesh.target_length`): indirect light is resolved by the hierarchy at about that
-#: scale or finer where refinement asked for it.
-TEXEL_SPACING_FRACTION = {"draft": 1 / 3, "default": 1 / 4, "high": 1 / 6}
-
-
-def texel_spacing(sol, texel_size: float, quality: str = "default") -> int:
-    """Sample lattice step [texels] for :func:`gather_texels`: ``fraction(quality) x root-patch
-    edge / texel_size`` (``texel_size`` [m]), at least 1, at most 32."""
-    if quality not in TEXEL_SPACING_FRACTION:
-        raise ValueError(f"texel_spacing: unknown quality {quality!r}")
+def texel_spacing(sol, texel_size: float, quality="default") -> int:
+    """Sample lattice step [texels] for :func:`gather_texels`: the preset's
+    :attr:`~radiosity.quality.Quality.texel_spacing_fraction` x root-patch edge
+    (:attr:`SolverMesh.target_length`) / ``texel_size`` [m], at least 1, at most 32."""
+    fraction = preset(quality).texel_spacing_fraction
     if not (texel_size > 0):
         raise ValueError(f"texel_spacing: texel size must be > 0, got {texel_size!r}")
     edge = float(getattr(sol.mesh, "target_length", 0.0) or 0.0)
-    k = TEXEL_SPACING_FRACTION[quality] * edge / float(texel_size)
+    k = fraction * edge / float(texel_size)
     return int(np.clip(np.floor(k), 1, 32))
 
 

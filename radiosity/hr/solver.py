@@ -44,10 +44,7 @@ from .mesh import SolverMesh, build_solver_mesh
 from .oracle import CONFIRM_RAYS, link_error_parts, select_largest
 from .transport import N_BINS, bin_pull_matrix, cluster_pull_matrix
 
-__all__ = ["solve_indirect", "RadiositySolution", "SolveStats", "QUALITY"]
-
-#: ``--quality`` presets -> relative error target of the indirect light.
-QUALITY = {"draft": 0.05, "default": 0.02, "high": 0.005}
+__all__ = ["solve_indirect", "RadiositySolution", "SolveStats"]
 
 
 @dataclass
@@ -182,7 +179,8 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
         direct illuminance (all luminaires) on surfaces facing ``normals``.
     occluders : :class:`radiosity.visibility.Occluders` of the scene's geometry, or None when
         nothing can be occluded (a closed convex enclosure seen from inside).
-    error_target : relative error target of the indirect light (module :data:`QUALITY`).
+    error_target : relative error target of the indirect light (a preset's
+        :attr:`~radiosity.quality.Quality.error_target`).
     seed : seeds the stratified shadow-ray rotations (results are deterministic per seed).
     importance_points : optional ``(points (s,3), normals (s,3))`` of sensors: refinement is
         then driven by their importance.

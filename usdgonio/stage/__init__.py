@@ -10,10 +10,10 @@
 from .errors import StageError, WritebackError
 from .lightmap_io import read_lightmap_exr, sample_lightmap, uv_to_texel, write_lightmap_exr
 from .scene import MeshRecord, SceneGeometry, open_stage, read_scene
-from .writeback import (BakeSettings, InstancerBake, MeshBake, SensorGridBake, baked_layer_paths,
-                        write_baked_stage, write_sensor_grid)
+from .writeback import (BakeSettings, InstancerBake, MeshLightmap, SensorGridBake,
+                        baked_layer_paths, write_baked_stage, write_sensor_grid)
 
 __all__ = ["StageError", "WritebackError", "MeshRecord", "SceneGeometry", "open_stage",
-           "read_scene", "MeshBake", "InstancerBake", "SensorGridBake", "BakeSettings",
+           "read_scene", "MeshLightmap", "InstancerBake", "SensorGridBake", "BakeSettings",
            "write_baked_stage", "write_sensor_grid", "baked_layer_paths", "write_lightmap_exr",
            "read_lightmap_exr", "sample_lightmap", "uv_to_texel"]

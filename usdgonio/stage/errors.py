@@ -2,14 +2,9 @@
 
 from __future__ import annotations
 
-from ..errors import UsdGonioError
+from ..errors import StageError, UsdGonioError
 
 __all__ = ["StageError", "WritebackError"]
-
-
-class StageError(UsdGonioError):
-    """A stage that cannot be read for the solver: it does not open, holds no renderable mesh,
-    or a mesh has bad topology. ``str(err)`` is ``"<file>: <prim>: <message>"``."""
 
 
 class WritebackError(UsdGonioError):

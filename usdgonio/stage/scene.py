@@ -30,13 +30,12 @@ cages, unauthored stage metrics, composition errors, unreadable materials.
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from ..frame import stage_metrics, stage_to_engine, to_engine_points
+from ..usd.stage import open_stage
 from .errors import StageError
 from .materials import ReflectanceResolver
 from .triangulate import triangulate
@@ -176,32 +175,6 @@ def stage_label(stage) -> str:
     """The file a stage was opened from (root layer real path, else its identifier)."""
     layer = stage.GetRootLayer()
     return layer.realPath or layer.identifier
-
-
-def _tf_message(exc: Exception) -> str:
-    """The first quoted reason of a Tf error, without USD's C++ location noise."""
-    text = str(exc)
-    found = re.findall(r" : '(.*?)'\s*(?:\n|$)", text, flags=re.S)
-    message = found[0] if found else text.strip()
-    return " ".join(message.split())
-
-
-def open_stage(path):
-    """Open a USD stage read-only; :class:`StageError` (one line) if it does not open."""
-    from pxr import Tf, Usd
-
-    p = Path(path)
-    if not p.exists():
-        raise StageError(f"{p}: no such file")
-    if p.is_dir():
-        raise StageError(f"{p}: is a directory, not a USD stage")
-    try:
-        stage = Usd.Stage.Open(str(p))
-    except Tf.ErrorException as exc:
-        raise StageError(f"{p}: cannot open stage: {_tf_message(exc)}") from None
-    if stage is None:
-        raise StageError(f"{p}: cannot open stage")
-    return stage
 
 
 # ----------------------------------------------------------------------------- reading

@@ -51,18 +51,19 @@ import contextlib
 import math
 import os
 import re
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
 
+from radiosity.atomic import atomic_path
+
 from ..fileio import check_output_path, ensure_not_input
 from ..frame import stage_to_engine
 from .errors import WritebackError
 
-__all__ = ["MeshBake", "InstancerBake", "SensorGridBake", "BakeSettings", "write_baked_stage",
+__all__ = ["MeshLightmap", "InstancerBake", "SensorGridBake", "BakeSettings", "write_baked_stage",
            "write_sensor_grid", "baked_layer_paths", "LIGHTMAP_API", "LIGHTMAPS_SCOPE",
            "SENSOR_GRID_TYPE", "BAKE_SETTINGS_TYPE", "LOOK_VARIANT_SET", "LOOKS"]
 
@@ -81,8 +82,9 @@ LOOK_COLLECTION = "gonioLightmap"
 
 
 @dataclass(eq=False)
-class MeshBake:
-    """The baked result of one mesh, as the numeric bake produces it.
+class MeshLightmap:
+    """One mesh's written lightmap, as the stage writer needs it (the numeric bake itself is
+    :class:`radiosity.bake.MeshBake`).
 
     uv : (k, 2) float lightmap UVs in [0, 1] (UsdUVTexture convention: v = 0 at the image
         bottom).
@@ -157,13 +159,13 @@ def baked_layer_paths(out_path) -> tuple[Path, Path, Path]:
 
 
 # ------------------------------------------------------------------------------ main entry
-def write_baked_stage(source_path, out_path, bakes: Mapping[str, MeshBake | InstancerBake],
+def write_baked_stage(source_path, out_path, bakes: Mapping[str, MeshLightmap | InstancerBake],
                       settings: BakeSettings | None = None, *,
                       sensor_grids: Sequence[SensorGridBake] = (), preview: bool = True,
                       look: str = "authored",
                       warnings: list[str] | None = None) -> list[Path]:
     """Write the baked root ``out_path`` and its layers; returns the files written (root
-    first). ``bakes`` maps prim paths to :class:`MeshBake` (meshes, instance proxies included)
+    first). ``bakes`` maps prim paths to :class:`MeshLightmap` (meshes, instance proxies included)
     or :class:`InstancerBake` (PointInstancers). ``look`` (one of :data:`LOOKS`) is the
     ``gonioLook`` selection authored in the root (``lightmap`` needs the preview layer).
     Raises :class:`WritebackError` (one line) when a bake does not match its prim or an output
@@ -220,7 +222,7 @@ def write_baked_stage(source_path, out_path, bakes: Mapping[str, MeshBake | Inst
         [f"./{data_path.name}", rel_src]
     if look != LOOKS[0]:
         for path, bake in bakes.items():
-            if isinstance(bake, MeshBake):
+            if isinstance(bake, MeshLightmap):
                 spec = Sdf.CreatePrimInLayer(final, Sdf.Path(path))
                 spec.variantSelections[LOOK_VARIANT_SET] = look
     if sensor_grids:
@@ -231,17 +233,13 @@ def write_baked_stage(source_path, out_path, bakes: Mapping[str, MeshBake | Inst
 
     written = [(data, data_path)] + ([(look_layer, preview_path)] if preview else []) + \
         [(final, root_path)]
-    temps: list[tuple[str, Path]] = []
-    try:
-        for layer, path in written:
-            temps.append((_export_temp(layer, path), path))
-    except BaseException:
-        for tmp, _ in temps:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-        raise
-    for tmp, path in temps:  # the root last: it never points at layers not yet in place
-        os.replace(tmp, path)
+    # the root is entered first so it is moved into place last: it never points at layers not
+    # yet in place; a failed export leaves none of the three behind
+    with contextlib.ExitStack() as stack:
+        for layer, path in reversed(written):
+            tmp = stack.enter_context(atomic_path(path, error=WritebackError))
+            if not layer.Export(str(tmp)):
+                raise WritebackError(f"{path}: cannot write layer")
     return [root_path] + ([preview_path] if preview else []) + [data_path]
 
 
@@ -249,23 +247,6 @@ def write_baked_stage(source_path, out_path, bakes: Mapping[str, MeshBake | Inst
 def _relative(target: Path, start: Path) -> str:
     rel = os.path.relpath(target, start)
     return rel if rel.startswith("../") or rel.startswith("./") else f"./{rel}"
-
-
-def _export_temp(layer, path: Path) -> str:
-    """Export ``layer`` to a temporary file beside ``path`` (same extension); returns its name."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        if not layer.Export(tmp):
-            raise WritebackError(f"{path}: cannot write layer")
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    return tmp
 
 
 def _copy_root_metadata(src_layer, root, warnings: list[str], src: Path) -> None:
@@ -353,7 +334,7 @@ class _Writer:
     def deinstance(self, bakes) -> None:
         self._edit(self.data)
         for path, bake in bakes.items():
-            if not isinstance(bake, MeshBake):
+            if not isinstance(bake, MeshLightmap):
                 continue
             prim = self._prim(path, "lightmap")
             guard = 0
@@ -382,12 +363,12 @@ class _Writer:
         self.stage.DefinePrim(self.settings_path, BAKE_SETTINGS_TYPE)
         lux = []
         for path, bake in bakes.items():
-            if isinstance(bake, MeshBake):
+            if isinstance(bake, MeshLightmap):
                 lux.append(self._write_mesh(path, bake))
             elif isinstance(bake, InstancerBake):
                 lux.append(self._write_instancer(path, bake))
             else:
-                raise WritebackError(f"{path}: bake must be a MeshBake or an InstancerBake, "
+                raise WritebackError(f"{path}: bake must be a MeshLightmap or an InstancerBake, "
                                      f"not {type(bake).__name__}")
         for grid in sensor_grids:
             write_sensor_grid(self.stage, grid)
@@ -397,7 +378,7 @@ class _Writer:
         ref = float(np.percentile(values, PREVIEW_PERCENTILE)) if len(values) else 0.0
         self.reference_lux = ref if ref > 0 else 1.0
 
-    def _write_mesh(self, path: str, bake: MeshBake) -> np.ndarray:
+    def _write_mesh(self, path: str, bake: MeshLightmap) -> np.ndarray:
         from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
         prim = self._prim(path, "lightmap")
@@ -530,7 +511,7 @@ class _Writer:
         self._edit(self.look)
         for path, bake in bakes.items():
             prim = self._prim(path, "preview")
-            values = (bake.vertex_illuminance if isinstance(bake, MeshBake)
+            values = (bake.vertex_illuminance if isinstance(bake, MeshLightmap)
                       else bake.instance_illuminance)
             grey = np.clip(np.asarray(values, dtype=np.float64) / self.reference_lux, 0.0, 1.0)
             colors = np.repeat(grey.astype(np.float32)[:, None], 3, axis=1)
@@ -542,7 +523,7 @@ class _Writer:
                 pv.BlockIndices()
             pv.SetInterpolation(UsdGeom.Tokens.vertex)
             pv.Set(Vt.Vec3fArray.FromNumpy(colors))
-            if not isinstance(bake, MeshBake):
+            if not isinstance(bake, MeshLightmap):
                 continue
             material = self.materials[path]
             UsdShade.MaterialBindingAPI.Apply(prim).Bind(

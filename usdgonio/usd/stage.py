@@ -15,12 +15,12 @@ Asset paths authored in the edit layer are made relative to the layer's final di
 
 from __future__ import annotations
 
-import contextlib
 import os
-import tempfile
 from pathlib import Path
 
-from ..errors import UsdGonioError
+from radiosity.atomic import atomic_path
+
+from ..errors import StageError, UsdGonioError
 
 __all__ = ["StageError", "LightError", "USD_SUFFIXES", "open_stage", "EditSession", "read_time",
            "bad_xform_op"]
@@ -29,10 +29,6 @@ __all__ = ["StageError", "LightError", "USD_SUFFIXES", "open_stage", "EditSessio
 USD_SUFFIXES = (".usda", ".usdc", ".usd")
 _COPIED_METADATA = ("metersPerUnit", "upAxis", "timeCodesPerSecond", "framesPerSecond",
                     "startTimeCode", "endTimeCode", "fallbackPrimTypes")
-
-
-class StageError(UsdGonioError):
-    """A stage that cannot be opened or written (message: ``<path>: <problem>``)."""
 
 
 class LightError(UsdGonioError):
@@ -115,24 +111,6 @@ def bad_xform_op(prim, time) -> str:
     return "its transform"
 
 
-def _replace_atomically(write_tmp, target: Path) -> None:
-    """Call ``write_tmp(tmp_path)`` for a temporary file beside ``target``, then replace."""
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=target.suffix,
-                                    dir=target.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        write_tmp(tmp)
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)
-        os.replace(tmp, target)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-
-
 class EditSession:
     """Edits of a stage that end up in a new layer (``output``) or in the input (``in_place``).
 
@@ -211,12 +189,10 @@ class EditSession:
             layer.TransferContent(self.layer)
             layer.subLayerPaths[0] = rel if rel.startswith("../") else f"./{rel}"
 
-        def export(tmp: Path) -> None:
-            if not layer.Export(str(tmp)):
-                raise StageError(f"{target}: cannot write")
-
         try:
-            _replace_atomically(export, target)
+            with atomic_path(target, error=StageError) as tmp:
+                if not layer.Export(str(tmp)):
+                    raise StageError(f"{target}: cannot write")
         except OSError as exc:
             raise StageError(f"{target}: cannot write: {exc.strerror or exc}") from None
         cached = Sdf.Layer.Find(str(target))

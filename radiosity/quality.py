@@ -1,0 +1,68 @@
+"""Quality presets: one frozen object per ``--quality`` name, passed down to every phase.
+
+Each phase reads only its own fields (the bake its texel budget and shadow-edge sampling, the
+radiosity solver its error target, the texel gather its lattice spacing); the command line's
+``--quality`` choices and help are generated from :data:`PRESETS`. Importing this module is cheap
+(no numpy): the CLI builds its help from it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["Quality", "PRESETS", "NAMES", "DEFAULT", "preset"]
+
+
+@dataclass(frozen=True)
+class Quality:
+    """One quality preset.
+
+    Attributes
+    ----------
+    name : the ``--quality`` name.
+    target_texels : covered texels the automatic texel size aims at (over the scene's area).
+    max_texels : cap on the total atlas texels.
+    edge_samples_per_side : stratified shadow-edge samples per texel side (0: none; 3: 3 x 3).
+    error_target : relative error target of the indirect light (radiosity solver).
+    texel_spacing_fraction : texel gather lattice step as a fraction of the solver mesh's
+        root-patch edge (indirect light is resolved by the hierarchy at about that scale).
+    """
+
+    name: str
+    target_texels: int
+    max_texels: int
+    edge_samples_per_side: int
+    error_target: float
+    texel_spacing_fraction: float
+
+    def describe(self) -> str:
+        """One phrase for the command line's help."""
+        edge = (f"{self.edge_samples_per_side}x{self.edge_samples_per_side} shadow-edge samples"
+                if self.edge_samples_per_side else "no shadow-edge samples")
+        return (f"{self.name}: ~{self.target_texels / 1e6:g} M texels, {edge}, indirect error "
+                f"target {self.error_target:g}")
+
+
+#: The presets, by name, in increasing cost.
+PRESETS: dict[str, Quality] = {q.name: q for q in (
+    Quality("draft", target_texels=250_000, max_texels=1 << 22, edge_samples_per_side=0,
+            error_target=0.05, texel_spacing_fraction=1 / 3),
+    Quality("default", target_texels=1_000_000, max_texels=1 << 24, edge_samples_per_side=3,
+            error_target=0.02, texel_spacing_fraction=1 / 4),
+    Quality("high", target_texels=4_000_000, max_texels=1 << 26, edge_samples_per_side=5,
+            error_target=0.005, texel_spacing_fraction=1 / 6),
+)}
+#: The preset names, in increasing cost.
+NAMES: tuple[str, ...] = tuple(PRESETS)
+#: The name of the default preset.
+DEFAULT = "default"
+
+
+def preset(quality: str | Quality) -> Quality:
+    """The :class:`Quality` of a name (or the preset itself); :class:`ValueError` if unknown."""
+    if isinstance(quality, Quality):
+        return quality
+    try:
+        return PRESETS[quality]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown quality {quality!r}; choose one of {', '.join(NAMES)}") from None

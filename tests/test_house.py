@@ -1,0 +1,140 @@
+"""One of each: quality presets, model registry, stage errors, atomic writes; a cheap CLI import."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# ------------------------------------------------------------------------------- start-up
+def test_cli_import_does_not_load_the_engine():
+    """``usdgonio --help`` must not pay for numpy, scipy, OpenUSD's Usd, OIIO or Embree."""
+    code = ("import json, sys, usdgonio.cli; "
+            "print(json.dumps(sorted({m.split('.')[0] if not m.startswith('pxr.') else m "
+            "for m in sys.modules})))")
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         check=True, cwd=ROOT)
+    loaded = set(json.loads(out.stdout))
+    heavy = {"numpy", "scipy", "matplotlib", "OpenImageIO", "embreex", "pymeshlab", "xatlas",
+             "pxr.Usd", "pxr.Sdf", "pxr.UsdGeom"}
+    assert not heavy & loaded, sorted(heavy & loaded)
+
+
+# ------------------------------------------------------------------------- quality presets
+def test_quality_presets_are_one_frozen_object_and_drive_the_cli():
+    from click import Choice
+
+    from radiosity.quality import DEFAULT, NAMES, PRESETS, Quality, preset
+    from usdgonio.cli_solve import solve_command
+
+    assert NAMES == ("draft", "default", "high") and DEFAULT in PRESETS
+    q = preset("draft")
+    assert isinstance(q, Quality) and preset(q) is q
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        q.error_target = 1.0  # type: ignore[misc]
+    with pytest.raises(ValueError, match="unknown quality 'best'"):
+        preset("best")
+    # increasing cost: more texels, more edge samples, tighter target, finer gather lattice
+    seq = [PRESETS[n] for n in NAMES]
+    for a, b in zip(seq, seq[1:]):
+        assert a.target_texels < b.target_texels and a.max_texels < b.max_texels
+        assert a.edge_samples_per_side <= b.edge_samples_per_side
+        assert a.error_target > b.error_target
+        assert a.texel_spacing_fraction > b.texel_spacing_fraction
+    option = next(p for p in solve_command.params if p.name == "quality")
+    assert isinstance(option.type, Choice) and tuple(option.type.choices) == NAMES
+    assert option.default == DEFAULT
+    for name in NAMES:
+        assert PRESETS[name].describe() in option.help
+
+
+def test_bake_reads_the_preset(monkeypatch):
+    """A preset object passed down is what the bake uses (its texel budget here)."""
+    np = pytest.importorskip("numpy")
+    from radiosity.bake import bake_direct
+    from radiosity.geometry import MeshData
+    from radiosity.quality import preset
+
+    quad = MeshData("floor", np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float),
+                    np.array([[0, 1, 2], [0, 2, 3]]))
+    tiny = dataclasses.replace(preset("draft"), name="tiny", target_texels=100)
+    res = bake_direct([quad], [], quality=tiny)
+    assert res.quality == "tiny"
+    assert res.texel_size == pytest.approx(0.1)  # sqrt(1 m^2 / 100) rounded to 1-2-2.5-5
+
+
+# --------------------------------------------------------------------------- name registry
+def test_model_registry_names_match_the_classes():
+    import radiosity.gonio as gonio
+
+    for name in gonio.MODEL_NAMES:
+        assert gonio.model_class(name).name == name
+    assert gonio.DEFAULT_MODEL in gonio.MODEL_NAMES and gonio.FAST_MODEL in gonio.MODEL_NAMES
+    with pytest.raises(ValueError, match="unknown model 'nope'"):
+        gonio.model_class("nope")
+    with pytest.raises(AttributeError):
+        gonio.NoSuchThing  # noqa: B018
+
+
+def test_one_stage_error_and_one_open_stage(tmp_path):
+    import usdgonio.errors
+    import usdgonio.stage
+    import usdgonio.usd
+
+    assert usdgonio.stage.StageError is usdgonio.usd.StageError is usdgonio.errors.StageError
+    assert usdgonio.stage.open_stage is usdgonio.usd.open_stage
+    with pytest.raises(usdgonio.usd.StageError, match="no such file"):
+        usdgonio.stage.read_scene(tmp_path / "missing.usda")
+
+
+# ---------------------------------------------------------------------------- atomic files
+def test_atomic_path_replaces_on_success_only_and_innermost_first(tmp_path):
+    import contextlib
+
+    from radiosity.atomic import atomic_path
+
+    root, data = tmp_path / "root.usda", tmp_path / "data.usda"
+    root.write_text("old root")
+    with pytest.raises(RuntimeError):
+        with atomic_path(root) as tmp:
+            assert tmp.parent == tmp_path and tmp.suffix == ".usda"
+            tmp.write_text("new root")
+            raise RuntimeError("boom")
+    assert root.read_text() == "old root" and sorted(tmp_path.iterdir()) == [root]
+
+    order = []
+    real_replace = os.replace
+
+    def spy(a, b):
+        order.append(Path(b).name)
+        real_replace(a, b)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(os, "replace", spy)
+        with contextlib.ExitStack() as stack:
+            for target in (root, data):  # the root entered first is replaced last
+                stack.enter_context(atomic_path(target)).write_text(target.stem)
+    assert order == ["data.usda", "root.usda"]
+    assert root.read_text() == "root" and data.read_text() == "data"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["data.usda", "root.usda"]
+    mask = os.umask(0)
+    os.umask(mask)
+    assert data.stat().st_mode & 0o777 == 0o666 & ~mask
+
+
+def test_atomic_path_unwritable_directory_raises_the_given_error(tmp_path):
+    from radiosity.atomic import atomic_path
+    from usdgonio.errors import UsdGonioError
+
+    with pytest.raises(UsdGonioError, match="missing/out.exr: cannot write"):
+        with atomic_path(tmp_path / "missing" / "out.exr", error=UsdGonioError):
+            pass
