@@ -67,6 +67,7 @@ if str(HERE) not in sys.path:
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from common import OUT as SOLVE_OUT, bilinear_variant  # noqa: E402
 from radiance_scene import export_stage, rtrace_irradiance, to_lux  # noqa: E402
 
 OUT = HERE / "out" / "lightmap"
@@ -270,13 +271,12 @@ def errors(E: np.ndarray, ref: np.ndarray, keep: np.ndarray | None = None) -> di
 def main(args) -> None:
     """The lightmap workload (module doc); ``args`` from run.py (stage, run_ours, fresh,
     budget)."""
-    import run as sensor_bench  # the sensor workload's helpers (bilinear variant)
 
     t_start = time.perf_counter()
     stage = Path(args.stage).resolve()
     OUT.mkdir(parents=True, exist_ok=True)
-    sensor_bench.OUT.mkdir(exist_ok=True)
-    variant_stage = {"ours": stage, "ours_bilinear": sensor_bench.bilinear_variant(stage)}
+    SOLVE_OUT.mkdir(exist_ok=True)
+    variant_stage = {"ours": stage, "ours_bilinear": bilinear_variant(stage)}
 
     # 1. ours (each solve in its own process)
     ours: dict = {}
@@ -311,7 +311,7 @@ def main(args) -> None:
         < EDGE_DISTANCE
     r_edge = on_edge[ref_idx]
 
-    scene = export_stage(stage, sensor_bench.OUT / "radiance")
+    scene = export_stage(stage, SOLVE_OUT / "radiance")
     runs = Runs(OUT / "radiance_runs.json", args.fresh, getattr(args, "timeout", None))
     interior = int((base["distance"] == 0).sum())
     results: dict = {

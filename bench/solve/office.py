@@ -78,7 +78,7 @@ for _p in (str(HERE), str(ROOT)):
 
 from radiance_scene import (RadianceScene, export_stage, radiance_env,  # noqa: E402
                             to_lux)
-from run import bilinear_variant, errors  # noqa: E402
+from common import bilinear_variant, errors  # noqa: E402
 
 STAGE = ROOT / "stages" / "office.usda"
 OUT = HERE / "out" / "office"

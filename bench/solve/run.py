@@ -47,11 +47,10 @@ ROOT = HERE.parents[1]
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
+from common import (OUT, REFERENCE, REFERENCE_CHECK, bilinear_variant, errors,  # noqa: E402
+                    sensors_of, write_sensors_csv)
 from radiance_scene import RadianceScene, export_stage, rtrace_irradiance, to_lux  # noqa: E402
 
-OUT = HERE / "out"
-REFERENCE = ["-ab", "8", "-ad", "4096", "-aa", "0", "-lw", "1e-5", "-dt", "0"]
-REFERENCE_CHECK = ["-ab", "8", "-ad", "2048", "-aa", "0", "-lw", "1e-5", "-dt", "0"]
 CACHE_SWEEP = [
     ["-ab", "2", "-ad", "512", "-as", "256", "-aa", "0.2", "-ar", "256"],
     ["-ab", "3", "-ad", "1024", "-as", "512", "-aa", "0.15", "-ar", "512"],
@@ -66,38 +65,6 @@ MC_LW_SWEEP = [["-ab", "8", "-ad", str(n), "-aa", "0", "-lw", f"{0.5 / n:.3g}"]
                for n in (64, 256, 1024, 4096)]
 QUALITIES = ("draft", "default", "high")
 FAMILIES = ("radiance ambient cache", "radiance pure MC", "radiance pure MC -lw 0.5/ad")
-
-
-def sensors_of(stage_path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Points [m] and normals of the stage's first GonioSensorGrid (engine frame)."""
-    import usdgonio  # noqa: F401
-    from pxr import Usd
-
-    from usdgonio.frame import stage_to_engine
-
-    stage = Usd.Stage.Open(str(stage_path))
-    for prim in stage.Traverse():
-        if prim.GetTypeName() == "GonioSensorGrid":
-            m = stage_to_engine(stage)
-            pts = np.array(prim.GetAttribute("points").Get(), float) @ m[:3, :3]
-            nrm = np.array(prim.GetAttribute("normals").Get(), float) @ m[:3, :3]
-            nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-            if prim.GetAttribute("xformOpOrder") and prim.GetAttribute("xformOpOrder").Get():
-                raise SystemExit(f"{prim.GetPath()}: transformed sensor grids are not handled")
-            return pts, nrm
-    raise SystemExit(f"{stage_path}: no GonioSensorGrid")
-
-
-def write_sensors_csv(path: Path, stage_path: Path, pts_m: np.ndarray, nrm: np.ndarray) -> None:
-    """Sensors CSV in stage units (the benchmark stages are metres, Z-up: checked)."""
-    import usdgonio  # noqa: F401
-    from pxr import Usd, UsdGeom
-
-    stage = Usd.Stage.Open(str(stage_path))
-    if UsdGeom.GetStageMetersPerUnit(stage) != 1.0 or UsdGeom.GetStageUpAxis(stage) != "Z":
-        raise SystemExit(f"{stage_path}: run.py writes sensors for metre, Z-up stages only")
-    np.savetxt(path, np.hstack([pts_m, nrm]), delimiter=",", header="x,y,z,nx,ny,nz",
-               comments="", fmt="%.9g")
 
 
 class RunCache:
@@ -117,40 +84,6 @@ class RunCache:
             print(f"  rtrace {key}: {wall:.1f} s", flush=True)
         rec = self.data[key]
         return np.array(rec["E"]), rec["seconds"]
-
-
-def errors(E: np.ndarray, ref: np.ndarray) -> dict:
-    rel = np.abs(E / ref - 1.0)
-    return {"mean_rel": float(rel.mean()), "max_rel": float(rel.max()),
-            "bias_rel": float(E.mean() / ref.mean() - 1.0)}
-
-
-def bilinear_variant(stage: Path) -> Path:
-    """A layer in ``out/`` that sublayers ``stage`` and sets every light's ``gonio:model`` to
-    ``bilinear`` (the interpolation Radiance's ``source.cal`` uses): the input is not touched."""
-    import usdgonio  # noqa: F401
-    from pxr import Sdf, Usd
-
-    path = OUT / f"{stage.stem}.bilinear.usda"
-    from pxr import UsdGeom
-
-    source = Usd.Stage.Open(str(stage))
-    layer = Sdf.Layer.CreateAnonymous(".usda")
-    layer.subLayerPaths.append(str(stage))
-    over = Usd.Stage.Open(layer)
-    # stage metrics live on the root layer only: carry them over, else USD's fallbacks
-    # (centimetres, Y-up) would silently rescale the scene
-    UsdGeom.SetStageMetersPerUnit(over, UsdGeom.GetStageMetersPerUnit(source))
-    UsdGeom.SetStageUpAxis(over, UsdGeom.GetStageUpAxis(source))
-    for prim in source.Traverse():
-        if prim.HasAttribute("gonio:model"):
-            over.OverridePrim(prim.GetPath()).CreateAttribute(
-                "gonio:model", Sdf.ValueTypeNames.Token,
-                variability=Sdf.VariabilityUniform).Set("bilinear")
-    tmp = path.with_name(f".{path.name}.tmp.usda")
-    layer.Export(str(tmp))
-    os.replace(tmp, path)
-    return path
 
 
 #: name prefix of the output files -> (label, stage chooser)

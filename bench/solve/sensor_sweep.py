@@ -34,7 +34,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
 from radiance_scene import export_stage, rtrace_irradiance, to_lux  # noqa: E402
-from run import OUT, REFERENCE, bilinear_variant, sensors_of  # noqa: E402
+from common import OUT, REFERENCE, bilinear_variant, sensors_of  # noqa: E402
 
 STAGE = ROOT / "stages" / "slater_room.usda"
 TARGETS = (1.0, 0.5, 0.2, 0.05, 0.02, 0.005)
