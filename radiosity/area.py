@@ -45,7 +45,7 @@ import numpy as np
 from .lights import PointLuminaire
 
 __all__ = ["Face", "EmitterShape", "AreaLuminaire", "is_area", "gauss_order", "ORDER_CONSTANT",
-           "VISIBILITY_ORDER", "DEFAULT_TARGET", "QUALITY_TARGET", "set_targets", "rect_shape", "disk_shape", "sphere_shape",
+           "VISIBILITY_ORDER", "DEFAULT_TARGET", "set_targets", "rect_shape", "disk_shape", "sphere_shape",
            "cylinder_shape", "box_shape"]
 
 #: Measured constant of the Gauss error bound ``err <= C rho^(-2n)`` (relative to the face's
@@ -59,8 +59,6 @@ _ORDERS = np.array([1, 2, 3, 4, 5, 6, 8, 10, 12, 16, 20, 24, 32, 40, 48])
 VISIBILITY_ORDER = 16
 #: Default relative target of the near-field integration (the solve sets its quality's).
 DEFAULT_TARGET = 1e-3
-#: Relative target of the area integration and of the switch to the point model, per quality.
-QUALITY_TARGET = {"draft": 5e-3, "default": 1e-3, "high": 2e-4}
 #: Distances (in sizes) tried when measuring the switch to the point model.
 _SWITCH_STEPS = (1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0, 48.0, 64.0, 96.0, 128.0)
 #: Entries of a (receivers x nodes) block evaluated at once.
@@ -345,11 +343,15 @@ def box_shape(lx: float, ly: float, lz: float) -> EmitterShape:
     return EmitterShape("box", faces, False)
 
 
-def set_targets(lights, quality: str) -> None:
-    """Give every area luminaire of ``lights`` the target of ``quality`` (:data:`QUALITY_TARGET`)."""
+def set_targets(lights, quality) -> None:
+    """Give every area luminaire of ``lights`` the target of ``quality`` (a preset or its name:
+    :attr:`radiosity.quality.Quality.area_target`)."""
+    from .quality import preset
+
+    target = preset(quality).area_target
     for light in lights:
         if is_area(light):
-            light.target = QUALITY_TARGET[quality]
+            light.target = target
 
 
 def is_area(light) -> bool:

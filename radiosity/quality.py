@@ -26,6 +26,8 @@ class Quality:
     error_target : relative error target of the indirect light (radiosity solver).
     texel_spacing_fraction : texel gather lattice step as a fraction of the solver mesh's
         root-patch edge (indirect light is resolved by the hierarchy at about that scale).
+    area_target : relative target of the area luminaires' near-field integration and of their
+        switch to the point model (:mod:`radiosity.area`).
     """
 
     name: str
@@ -34,6 +36,7 @@ class Quality:
     edge_samples_per_side: int
     error_target: float
     texel_spacing_fraction: float
+    area_target: float
 
     def describe(self) -> str:
         """One phrase for the command line's help."""
@@ -46,11 +49,11 @@ class Quality:
 #: The presets, by name, in increasing cost.
 PRESETS: dict[str, Quality] = {q.name: q for q in (
     Quality("draft", target_texels=250_000, max_texels=1 << 22, edge_samples_per_side=0,
-            error_target=0.05, texel_spacing_fraction=1 / 3),
+            error_target=0.05, texel_spacing_fraction=1 / 3, area_target=5e-3),
     Quality("default", target_texels=1_000_000, max_texels=1 << 24, edge_samples_per_side=3,
-            error_target=0.02, texel_spacing_fraction=1 / 4),
+            error_target=0.02, texel_spacing_fraction=1 / 4, area_target=1e-3),
     Quality("high", target_texels=4_000_000, max_texels=1 << 26, edge_samples_per_side=5,
-            error_target=0.005, texel_spacing_fraction=1 / 6),
+            error_target=0.005, texel_spacing_fraction=1 / 6, area_target=2e-4),
 )}
 #: The preset names, in increasing cost.
 NAMES: tuple[str, ...] = tuple(PRESETS)

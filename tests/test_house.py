@@ -50,6 +50,7 @@ def test_quality_presets_are_one_frozen_object_and_drive_the_cli():
         assert a.edge_samples_per_side <= b.edge_samples_per_side
         assert a.error_target > b.error_target
         assert a.texel_spacing_fraction > b.texel_spacing_fraction
+        assert a.area_target > b.area_target
     option = next(p for p in solve_command.params if p.name == "quality")
     assert isinstance(option.type, Choice) and tuple(option.type.choices) == NAMES
     assert option.default == DEFAULT

@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from radiosity.quality import preset
+from radiosity.quality import PRESETS, preset
 
 from .errors import UsdGonioError
 from .fileio import CsvError, atomic_write, check_output_path, ensure_not_input, read_text_file
@@ -714,7 +714,7 @@ def solve(stage_path, out_path, options: SolveOptions | None = None,
 
     lights, light_msgs = read_solve_lights(stage, geometry, progress)
     messages += light_msgs
-    if options.quality in QUALITIES:
+    if options.quality in PRESETS:
         from radiosity.area import set_targets
 
         set_targets(lights, options.quality)  # near-field integration to the quality's target
