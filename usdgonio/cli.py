@@ -217,6 +217,8 @@ def sample(file: Path, directions_csv: Path, output: Path, model_name: str) -> N
 cli.add_command(light)
 cli.add_command(solve_command)
 cli.add_command(preview_command)
+from .cli_batch import batch_command  # noqa: E402
+cli.add_command(batch_command)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -5,7 +5,8 @@
     usdgonio solve STAGE -o OUT [--texel-size M] [--quality draft|default|high]
                    [--sensors S.csv --sensors-out E.csv] [--report report.json] [--seed N]
                    [--bounces N] [--error-target E] [--no-lightmaps] [--max-texels N]
-                   [--time T] [--default-reflectance R] [--no-preview-layer] [--quiet]
+                   [--time T] [--default-reflectance R] [--no-preview-layer]
+                   [--scheduler ADDRESS] [--quiet]
     usdgonio preview OUT -o view.png [--camera PRIM] [--width N] [--height N] [--quantity ...]
 
 ``solve`` writes OUT (a new root layer over the untouched STAGE), its data and preview layers,
@@ -110,10 +111,13 @@ class PhaseProgress:
               show_default=True,
               help="gonioLook variant selected in OUT: the user's materials for final renders, "
                    "or the lightmap for every purpose (for DCCs that ignore preview bindings).")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Dask scheduler (tcp://host:8786): split the texel final gather across its "
+                   "workers (same result as local).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bars and no warnings.")
 def solve_command(stage: Path, output: Path, texel_size, quality, sensors, sensors_out,
                   report_path, seed, bounces, error_target, lightmaps, max_texels, time_code,
-                  default_reflectance, no_preview, look, quiet) -> None:
+                  default_reflectance, no_preview, look, scheduler, quiet) -> None:
     """Solve STAGE's illuminance (direct + interreflected): lightmaps (EXR, lux), a baked
     stage, sensor values."""
     from .report import format_report, write_report_json
@@ -129,7 +133,8 @@ def solve_command(stage: Path, output: Path, texel_size, quality, sensors, senso
                            sensors_out=sensors_out, bounces=bounces, max_texels=max_texels,
                            preview=not no_preview, error_target=error_target,
                            lightmaps=lightmaps, time_code=time_code,
-                           default_reflectance=default_reflectance, look=look)
+                           default_reflectance=default_reflectance, look=look,
+                           scheduler=scheduler)
     from .usd.diagnostics import new_messages, usd_diagnostics
 
     progress = PhaseProgress(enabled=not quiet and sys.stderr.isatty())

@@ -95,6 +95,8 @@ class SolveOptions:
         driven by the sensors' importance (it refines only what the sensors see).
     look : the ``gonioLook`` variant selected in OUT: ``authored`` (the user's materials for
         final renders) or ``lightmap`` (the lightmap material for every purpose).
+    scheduler : a Dask scheduler address: the texel final gather is split in chunks across its
+        workers (:mod:`usdgonio.dgather`); ``None`` = local.
     """
 
     texel_size: float | None = None
@@ -111,6 +113,7 @@ class SolveOptions:
     time_code: float | None = None
     default_reflectance: float | None = None
     look: str = "authored"
+    scheduler: str | None = None
 
 
 @dataclass
