@@ -112,13 +112,26 @@ class Occluders:
         self.rays_cast = 0
         self._p0 = local  # float64 recentred copy for normals
         self._tri = t
+        self._commit()
+
+    def _commit(self) -> None:
+        """Build the Embree scene from ``_p0`` and ``_tri``."""
         self._scene = rtcs.EmbreeScene()
-        if len(t):
-            TriangleMesh(self._scene, np.ascontiguousarray(local, dtype=np.float32),
-                         np.ascontiguousarray(t, dtype=np.int32))
+        if len(self._tri):
+            TriangleMesh(self._scene, np.ascontiguousarray(self._p0, dtype=np.float32),
+                         np.ascontiguousarray(self._tri, dtype=np.int32))
         # commit now, on this thread (the lazy commit must not race between threads)
         self._scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32),
                         query="OCCLUDED", dists=np.float32(0.0))
+
+    def __getstate__(self) -> dict:
+        # picklable (Dask ships a radiosity solution to its workers): all but the Embree scene,
+        # rebuilt on load from the same float32 triangles, so every ray gives the same answer
+        return {k: v for k, v in self.__dict__.items() if k != "_scene"}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._commit()
 
     # ------------------------------------------------------------------ helpers
     def _ray_eps(self, local_origins: np.ndarray) -> np.ndarray:

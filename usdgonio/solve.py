@@ -545,6 +545,9 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
                               seed=options.seed, importance_points=importance)
     from radiosity.hr.gather import gather_texels, texel_spacing
 
+    from .dgather import open_gather
+
+    exact = open_gather(options.scheduler, solution)  # local, or split across Dask workers
     for i, mb in enumerate(bake.meshes):
         tx = mb.texels
         if len(tx):
@@ -552,19 +555,24 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
             k = texel_spacing(solution, mb.atlas.texel_size, preset(options.quality))
             chart = np.asarray(mb.atlas.chart_of_triangle)[tx.triangle]
             args = (tx.rows, tx.cols, chart)
-            texels[i] = gather_texels(solution, tx.position, tx.normal, *args, spacing=k)
+            texels[i] = gather_texels(solution, tx.position, tx.normal, *args, spacing=k,
+                                      exact=exact)
             if records[i].double_sided:  # both faces: a flipped normal gathers the back side
                 texels[i] = texels[i] + gather_texels(solution, tx.position, -tx.normal, *args,
-                                                      spacing=k)
+                                                      spacing=k, exact=exact)
     for j, s in enumerate(sensor_sets):
         if len(s):
             # the gather resolves each traced sender's light down to r < 0.1 d (gather.py), so
             # theta only sets how finely visibility is traced: 0.3 agrees with 0.05 to 0.01 %
-            sensors[j] = np.asarray(solution.gather(s.points, s.normals, theta=SENSOR_THETA),
+            sensors[j] = np.asarray(exact(solution, s.points, s.normals, theta=SENSOR_THETA),
                                     float)
+    exact.close()
     if progress:
         progress("indirect", 1, 1)
-    return texels, sensors, solution.stats.as_dict()
+    stats = solution.stats.as_dict()
+    if exact.stats:
+        stats["split_gather"] = exact.stats
+    return texels, sensors, stats
 
 
 # ---------------------------------------------------------------------------------- write

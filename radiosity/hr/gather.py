@@ -855,7 +855,7 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
                   cols: np.ndarray, group: np.ndarray, spacing: int = 8, neighbours: int = 4,
                   max_normal_angle: float = 30.0, info: dict | None = None,
                   interpolant: str = "linear", refine: bool = True, tolerance: float = 0.01,
-                  budget: float = 2.0, **gather_kw) -> np.ndarray:
+                  budget: float = 2.0, exact=None, **gather_kw) -> np.ndarray:
     """Indirect illuminance [lux] at lightmap texels by sparse gather + interpolation (module doc).
 
     Parameters
@@ -880,6 +880,8 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
         (estimated from the samples' gradients); 0 turns bisection off.
     budget : bisection adds at most ``budget`` times the lattice's samples (the worst-resolved
         pairs first), so noise in the exact gather cannot make the cost run away.
+    exact : the exact gather, ``exact(sol, points, normals, **gather_kw)`` (default
+        :func:`gather`; e.g. one split across Dask workers, :mod:`usdgonio.dgather`).
     gather_kw : passed to :func:`gather` for the samples (default ``n_rays=4``).
     """
     from scipy.spatial import cKDTree
@@ -906,10 +908,11 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
     if not (budget >= 0):
         raise ValueError(f"gather_texels: budget must be >= 0, got {budget!r}")
     gather_kw.setdefault("n_rays", 4)
+    exact = gather if exact is None else exact
     stats = {"samples": T, "refined": 0, "rim": 0, "foot": 0, "bisected": 0, "orphans": 0,
              "rays": 0}
     if T == 0 or spacing == 1:
-        out = gather(sol, x, n, **gather_kw) if T else np.zeros(0)
+        out = exact(sol, x, n, **gather_kw) if T else np.zeros(0)
         if info is not None:
             info.update(stats)
         return out
@@ -927,7 +930,7 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
     sid = np.flatnonzero(sample)
     n_lattice = len(sid)
     out = np.zeros(T)
-    out[sid] = gather(sol, x[sid], n[sid], **gather_kw)
+    out[sid] = exact(sol, x[sid], n[sid], **gather_kw)
     tree = cKDTree(xyz[sid])
 
     # every texel's neighbours among the lattice samples; a texel cut off from one of them has
@@ -954,7 +957,7 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
         fine = near_geometry[new]
         for sel, kw in ((new[fine], fine_kw), (new[~fine], gather_kw)):
             if len(sel):
-                out[sel] = gather(sol, x[sel], n[sel], **kw)
+                out[sel] = exact(sol, x[sel], n[sel], **kw)
         sample[new] = True
         refined += len(new)
         sid = np.flatnonzero(sample)
@@ -1050,7 +1053,7 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
             w, _ = _shepard_weights(vis, n, group, orphan, s, d, R, cos_max)
             orphan = blend(orphan, s, w)
         if len(orphan):
-            out[orphan] = gather(sol, x[orphan], n[orphan], **gather_kw)
+            out[orphan] = exact(sol, x[orphan], n[orphan], **gather_kw)
         stats["orphans"] = int(len(orphan))
     stats.update(samples=int(sample.sum()), refined=int(refined), rays=int(vis.rays))
     if info is not None:
