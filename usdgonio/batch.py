@@ -28,7 +28,8 @@ JOBS file (TOML; read with ``tomllib``, ``tomli`` on Python 3.10)::
     times = [0, 12, 24]
     name = "shot-{lightingVariant}-t{time}"   # optional; {stage}, {time}, {<variant set>}
 
-An option in a job (or matrix) wins over the command line's, which wins over the file's
+Jobs are listed in the order of the ``[[job]]`` tables, then of each ``[[matrix]]`` expanded
+(variant combinations in sorted set order, then times). An option in a job (or matrix) wins over the command line's, which wins over the file's
 ``[options]``. A variant selection applies to every prim holding a variant set of that name; it
 is authored in a new root layer ``<name>.input.usda`` of the job's folder that sublayers the
 untouched stage (the baked stage sublayers that one).
@@ -449,6 +450,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, retrie
     its share of the available memory. A worker that dies costs its task ``retries`` more
     attempts (``distributed.scheduler.allowed-failures``; an existing scheduler keeps its own)."""
     import logging
+    import warnings
 
     import dask
     from distributed import Client, LocalCluster
@@ -469,10 +471,12 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, retrie
             return
         n = int(workers or os.cpu_count() or 1)
         mem = memory_available_bytes()
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                          memory_limit=int(mem / n) if mem else "auto",
-                          dashboard_address=None, silence_logs=logging.CRITICAL) as cluster, \
-                Client(cluster) as client:
+        with warnings.catch_warnings():  # e.g. "port 8787 in use": Dask's, not the user's
+            warnings.simplefilter("ignore")
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   memory_limit=int(mem / n) if mem else "auto",
+                                   dashboard_address=None, silence_logs=logging.CRITICAL)
+        with cluster, Client(cluster) as client:
             yield client
 
 
