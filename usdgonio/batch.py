@@ -18,7 +18,7 @@ JOBS file (TOML; read with ``tomllib``, ``tomli`` on Python 3.10)::
     stage = "stages/room_downlight.usda"   # relative to the JOBS file
     name = "room"                # output name (default: stage stem + variants + time)
     variants = { lightingVariant = "optionB" }   # variant set name -> variant
-    time = 12.0                  # USD time code (default: the default time)
+    time = 12.0                  # USD time code (default: the stage's startTimeCode)
     texel_size = 0.05            # any solve option (SOLVE_OPTIONS)
     sensors = "sensors.csv"      # sensors CSV (results in <name>.sensors.csv)
 
@@ -297,6 +297,7 @@ def input_digest(job: Job, stage, skip_layer: str | None = None) -> str:
     from pxr import Sdf, Usd
 
     from . import __version__
+    from .usd.stage import read_time
 
     h = hashlib.sha256(json.dumps([DIGEST_VERSION, __version__, job.spec()],
                                   sort_keys=True).encode())
@@ -305,7 +306,7 @@ def input_digest(job: Job, stage, skip_layer: str | None = None) -> str:
         real = layer.realPath
         if real and real != skip_layer:
             files.add(real)
-    t = Usd.TimeCode.Default() if job.time is None else Usd.TimeCode(job.time)
+    t = read_time(stage, job.time)
     for prim in stage.Traverse(Usd.TraverseInstanceProxies(Usd.PrimAllPrimsPredicate)):
         for attr in prim.GetAttributes():
             if attr.GetTypeName() != Sdf.ValueTypeNames.Asset:
