@@ -58,17 +58,19 @@ def test_light_add_and_photometry_outputs_in_fresh_folders(tmp_path):
     ies = iso_file(tmp_path)
     stage = make_stage(tmp_path / "s.usda", size=2.0)
     lit = tmp_path / "lit" / "s.lit.usda"
-    res = run("light", "add", stage, "--photometry", ies, "-o", lit, "--position", 0, 0, 1)
+    res = run("light", "add", stage, "--photometry", ies, "-o", lit, "--position", 0, 0, 1,
+              "--model", "bilinear")
     assert res.exit_code == 0, res.stderr
     assert lit.is_file()
     # the light's file is referenced relative to the new layer's folder
     assert "@../iso.ies@" in lit.read_text()
-    res = run("photometry", "plot", ies, "-o", tmp_path / "plots" / "iso.png")
+    res = run("photometry", "plot", ies, "-o", tmp_path / "plots" / "iso.png", "--model",
+              "bilinear")
     assert res.exit_code == 0, res.stderr
     assert (tmp_path / "plots" / "iso.png").is_file()
     dirs = tmp_path / "d.csv"
     dirs.write_text("dx,dy,dz\n0,0,-1\n")
     res = run("photometry", "sample", ies, "--directions", dirs, "-o",
-              tmp_path / "samples" / "cd.csv")
+              tmp_path / "samples" / "cd.csv", "--model", "bilinear")
     assert res.exit_code == 0, res.stderr
     assert (tmp_path / "samples" / "cd.csv").read_text().splitlines()[1] == "0,0,-1,1000"

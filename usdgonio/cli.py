@@ -219,6 +219,8 @@ cli.add_command(solve_command)
 cli.add_command(preview_command)
 from .cli_batch import batch_command  # noqa: E402
 cli.add_command(batch_command)
+from .cli_report import report_command  # noqa: E402
+cli.add_command(report_command)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -114,19 +114,27 @@ class PhaseProgress:
 @click.option("--scheduler", default=None, metavar="ADDRESS",
               help="Dask scheduler (tcp://host:8786): split the texel final gather across its "
                    "workers (same result as local).")
+@click.option("--report-html", "report_html", type=click.Path(path_type=Path), default=None,
+              help="Also write the lighting report (as `usdgonio report`), .html or .pdf.")
+@click.option("--require", "requirements", multiple=True, metavar="[GRID=]EM:U0",
+              help="Requirement checked in --report-html (see `usdgonio report --help`).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bars and no warnings.")
 def solve_command(stage: Path, output: Path, texel_size, quality, sensors, sensors_out,
                   report_path, seed, bounces, error_target, lightmaps, max_texels, time_code,
-                  default_reflectance, no_preview, look, scheduler, quiet) -> None:
+                  default_reflectance, no_preview, look, scheduler, report_html, requirements,
+                  quiet) -> None:
     """Solve STAGE's illuminance (direct + interreflected): lightmaps (EXR, lux), a baked
     stage, sensor values."""
     from .report import format_report, write_report_json
     from .solve import SolveOptions, solve
 
+    from .report_html import parse_requirement
+
+    reqs = [parse_requirement(text) for text in requirements]
     if stage.is_file():  # `-o out/room.usda --report out/r.json` works in a fresh folder
         from .fileio import prepare_output_path
 
-        for path in (output, report_path, sensors_out):
+        for path in (output, report_path, sensors_out, report_html):
             if path is not None:
                 prepare_output_path(path)
     options = SolveOptions(texel_size=texel_size, quality=quality, seed=seed, sensors=sensors,
@@ -155,6 +163,11 @@ def solve_command(stage: Path, output: Path, texel_size, quality, sensors, senso
     if report_path is not None:
         write_report_json(report_path, result.report)
     click.echo(format_report(result.report))
+    if report_html is not None:
+        from .cli_report import print_verdicts
+        from .report_html import write_report
+
+        print_verdicts(write_report(output, report_html, reqs))
 
 
 @click.command("preview")

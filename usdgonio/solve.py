@@ -604,8 +604,11 @@ def write_sensors_csv(path, sensors: SensorSet) -> None:
 
 def write_outputs(source: Path, out: Path, bake, records, finals, instancers, lights,
                   sensors: SensorSet | None, grids: list[SensorSet], options: SolveOptions,
-                  messages: list[str], progress: Progress | None = None):
-    """Write the EXRs, the baked stage and the sensors CSV; returns ``(files, lightmaps)``."""
+                  messages: list[str], progress: Progress | None = None,
+                  summary: dict | None = None):
+    """Write the EXRs, the baked stage and the sensors CSV; returns ``(files, lightmaps)``.
+    A sensors CSV is recorded in the stage too (``GonioLightmaps/Sensors/<csv stem>``);
+    ``summary`` (:func:`solve_summary`) goes on the BakeSettings prim as ``gonio:bake:*``."""
     from .stage import (BakeSettings, InstancerBake, MeshLightmap, SensorGridBake,
                         write_baked_stage, write_lightmap_exr)
 
@@ -643,11 +646,16 @@ def write_outputs(source: Path, out: Path, bake, records, finals, instancers, li
         bakes[path] = InstancerBake(values)
     grid_bakes = [SensorGridBake(g.path, g.points, g.normals, g.e_direct, g.e_indirect)
                   for g in grids]
+    if sensors is not None:
+        name = re.sub(r"[^A-Za-z0-9_]", "_", Path(sensors.path).stem) or "sensors"
+        grid_bakes.append(SensorGridBake(f"Sensors/{'_' + name if name[0].isdigit() else name}",
+                                         sensors.points, sensors.normals, sensors.e_direct,
+                                         sensors.e_indirect))
     settings = BakeSettings(uv_set=options.uv_set, texel_size=bake.texel_size,
                             quality=options.quality, seed=options.seed, bounces=options.bounces,
                             lights=[L.name for L in lights],
                             solver="direct" if options.bounces <= 0 else "hierarchical",
-                            output_directory=directory)
+                            output_directory=directory, extra=dict(summary or {}))
     files = write_baked_stage(source, out, bakes, settings, sensor_grids=grid_bakes,
                               preview=options.preview, look=options.look,
                               warnings=messages) + files
@@ -657,6 +665,26 @@ def write_outputs(source: Path, out: Path, bake, records, finals, instancers, li
     if progress:
         progress("write", len(bake.meshes), len(bake.meshes))
     return files, lightmaps
+
+
+def solve_summary(options: SolveOptions, indirect: dict, seconds: float) -> dict:
+    """What ``usdgonio report`` shows about a solve, recorded on its BakeSettings prim: the
+    indirect light's error target and estimate (relative; -1 = no estimate), its stop reason,
+    elements and links, and the solve's wall time up to writing [s]."""
+    from radiosity.hr import QUALITY
+
+    indirect = indirect or {}
+    estimate = indirect.get("error_estimate")
+    target = options.error_target if options.error_target is not None else \
+        QUALITY.get(options.quality, 0.0)
+    finite = estimate is not None and math.isfinite(float(estimate))
+    return {"errorTarget": float(target) if options.bounces > 0 else 0.0,
+            "errorEstimate": float(estimate) if finite else -1.0,
+            "stopReason": str(indirect.get("stop_reason") or
+                              ("direct light only" if options.bounces <= 0 else "")),
+            "elements": int(indirect.get("elements", 0)),
+            "links": int(indirect.get("links", 0)),
+            "solveSeconds": float(seconds)}
 
 
 # ----------------------------------------------------------------------------------- main
@@ -778,7 +806,9 @@ def solve(stage_path, out_path, options: SolveOptions | None = None,
 
     with usd_diagnostics() as diag:  # the written root re-composes the input: same warnings
         files, lightmaps = write_outputs(source, out, bake, records, finals, instancers, lights,
-                                         sensors, grids, options, messages, progress)
+                                         sensors, grids, options, messages, progress,
+                                         summary=solve_summary(options, indirect_stats,
+                                                               time.perf_counter() - t_start))
     messages += new_messages(diag.messages, messages)
     t = lap("write", t)
     seconds["total"] = time.perf_counter() - t_start

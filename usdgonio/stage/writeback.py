@@ -117,7 +117,9 @@ class InstancerBake:
 
 @dataclass(eq=False)
 class SensorGridBake:
-    """Sensors with their results, authored as a ``GonioSensorGrid`` prim at ``path``.
+    """Sensors with their results, authored as a ``GonioSensorGrid`` prim at ``path`` (a path
+    not starting with ``/``, e.g. ``Sensors/desk``, is placed under the ``GonioLightmaps``
+    scope: how ``solve --sensors`` records a CSV's sensors in the baked stage).
 
     points, normals : (n, 3) engine frame (metres, Z-up, world); normals face the meter.
     e_direct, e_indirect : (n,) lux (``e_indirect`` None = 0, until interreflection exists).
@@ -371,6 +373,13 @@ class _Writer:
                 raise WritebackError(f"{path}: bake must be a MeshLightmap or an InstancerBake, "
                                      f"not {type(bake).__name__}")
         for grid in sensor_grids:
+            if not grid.path.startswith("/"):
+                path = self.scope.AppendPath(grid.path)
+                for parent in reversed(path.GetParentPath().GetPrefixes()):
+                    if not self.stage.GetPrimAtPath(parent):
+                        UsdGeom.Scope.Define(self.stage, parent)
+                grid = SensorGridBake(str(path), grid.points, grid.normals, grid.e_direct,
+                                      grid.e_indirect)
             write_sensor_grid(self.stage, grid)
             self.targets.append(grid.path)
         values = np.concatenate(lux) if lux else np.zeros(0)
