@@ -126,9 +126,8 @@ def solve_command(stage: Path, output: Path, texel_size, quality, sensors, senso
     """Solve STAGE's illuminance (direct + interreflected): lightmaps (EXR, lux), a baked
     stage, sensor values."""
     from .report import format_report, write_report_json
-    from .solve import SolveOptions, solve
-
     from .report_html import parse_requirement
+    from .solve import SolveOptions, solve
 
     reqs = [parse_requirement(text) for text in requirements]
     if stage.is_file():  # `-o out/room.usda --report out/r.json` works in a fresh folder

@@ -671,12 +671,10 @@ def solve_summary(options: SolveOptions, indirect: dict, seconds: float) -> dict
     """What ``usdgonio report`` shows about a solve, recorded on its BakeSettings prim: the
     indirect light's error target and estimate (relative; -1 = no estimate), its stop reason,
     elements and links, and the solve's wall time up to writing [s]."""
-    from radiosity.hr import QUALITY
-
     indirect = indirect or {}
     estimate = indirect.get("error_estimate")
     target = options.error_target if options.error_target is not None else \
-        QUALITY.get(options.quality, 0.0)
+        preset(options.quality).error_target
     finite = estimate is not None and math.isfinite(float(estimate))
     return {"errorTarget": float(target) if options.bounces > 0 else 0.0,
             "errorEstimate": float(estimate) if finite else -1.0,
