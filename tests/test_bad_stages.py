@@ -162,6 +162,23 @@ _EMISSIVE = '''    def Material "Glow"
     def DomeLight "Sky" {}
 '''
 
+_INSTANCER = '''    def PointInstancer "Many"
+    {{
+        point3f[] positions = [(0.5, 0.5, 0.5), {pos}]
+        int[] protoIndices = [{ids}]
+        rel prototypes = </Room/Many/Protos/Tri>
+        def Scope "Protos"
+        {{
+            def Mesh "Tri"
+            {{
+                int[] faceVertexCounts = [3]
+                int[] faceVertexIndices = [0, 1, 2]
+                point3f[] points = [(0, 0, 0), (0.1, 0, 0), (0, 0.1, 0)]
+                uniform token subdivisionScheme = "none"
+            }}
+        }}
+    }}'''
+
 OK, ERR = "ok", "error"
 #: (id, mutation, expected outcome, text the error line or a warning must contain)
 CASES = [
@@ -236,6 +253,26 @@ CASES = [
                                   '    def Xform "B" (prepend references = </Room/A>) {}'), OK,
      "Cycle"),
     ("not a USD file", sub("#usda 1.0", "this is not usda"), ERR, "cannot open stage"),
+    ("sublayer cycle", sub('upAxis = "Z"', 'upAxis = "Z"\n    subLayers = [@./room.usda@]'), OK,
+     None),
+    ("missing variant selection", add_prims(
+        '    def Xform "Prop" (variants = { string look = "Nope" }\n'
+        '                       prepend variantSets = "look") {}'), OK, None),
+    ("inherits a missing class", add_prims('    def Xform "Prop" (inherits = </Missing>) {}'), OK,
+     None),
+    ("missing defaultPrim", sub('defaultPrim = "Room"', 'defaultPrim = "Nowhere"'), OK, None),
+    ("instanceable with a missing reference", add_prims(
+        '    def Xform "Prop" (instanceable = true\n'
+        '                      prepend references = @gone.usda@) {}'), OK, "gone.usda"),
+    ("point instancer NaN position", add_prims(_INSTANCER.format(pos="(nan, 0.5, 0.5)", ids="0, 0")),
+     ERR, "/Room/Many: instance transforms are not finite"),
+    ("point instancer bad protoIndices", add_prims(_INSTANCER.format(pos="(1, 0.5, 0.5)",
+                                                                     ids="0, 3")),
+     OK, "protoIndices outside"),
+    ("sensor grid NaN", add_prims('    def GonioSensorGrid "Grid"\n    {\n'
+                                  '        point3f[] points = [(1, 1, 0.75), (nan, 1, 0.75)]\n'
+                                  '    }'),
+     ERR, "/Room/Grid: GonioSensorGrid points or normals are not finite"),
     ("no light", sub(_LAMP, '    def Xform "Lamp"'), ERR, "no light in the stage"),
     ("only a dome light", chain(sub(_LAMP, '    def Xform "Lamp"'),
                                 add_prims('    def DomeLight "Sky" {}')), ERR,
@@ -364,3 +401,78 @@ def test_default_reflectance_and_not_solved_emitters_in_the_report(tmp_path, cap
     floor = {m.path: m for m in read_scene(tmp_path / "room.usda",
                                            default_reflectance=0.25).meshes}["/Room/Geom/Floor"]
     assert floor.face_reflectance.tolist() == [0.25]
+
+
+@pytest.mark.parametrize("option,value,needle", [
+    ("--time", "nan", "--time must be a finite time code"),
+    ("--time", "inf", "--time must be a finite time code"),
+    ("--default-reflectance", "1.5", "--default-reflectance"),
+    ("--default-reflectance", "-0.1", "--default-reflectance"),
+])
+def test_bad_options_are_one_line(tmp_path, capfd, option, value, needle):
+    result, raw, _ = _run(tmp_path, capfd, room_text(), option, value)
+    errors = [ln for ln in result.stderr.splitlines() if ln.startswith("usdgonio: error: ")]
+    assert result.exit_code == 2 and len(errors) == 1 and needle in errors[0], result.stderr
+
+
+#: Lamp attributes a mutation may set (type, name, arity), and values a new user might type or a
+#: broken exporter might write.
+_LAMP_ATTRS = (("float", "inputs:intensity", 1), ("float", "inputs:exposure", 1),
+               ("float", "inputs:diffuse", 1), ("uniform double", "gonio:multiplier", 1),
+               ("uniform double", "gonio:tilt:angle", 1), ("float", "inputs:radius", 1),
+               ("color3f", "inputs:color", 3), ("uniform double3", "gonio:opening", 3),
+               ("double3", "xformOp:translate", 3), ("float3", "xformOp:scale", 3))
+_VALUES = ("nan", "inf", "-inf", "-1", "0", "1e-30", "1e30", "3e38", "1e6", "0.5")
+_AUTHORED = ("        uniform double gonio:multiplier = 1\n",
+             "        uniform double3 gonio:opening = (0.1, 0.1, 0)\n",
+             "        float inputs:intensity = 1\n", "        float inputs:radius = 0.05\n",
+             "        double3 xformOp:translate = (1, 1, 2.4)\n")
+
+
+def lamp_with(edits) -> str:
+    """The room with the lamp's attributes ``(attr, value)`` set (vectors: (v, 1, v) around the
+    lamp's own position for the translate)."""
+    text = room_text()
+    for line in _AUTHORED:
+        text = text.replace(line, "")
+    lines = {"xformOp:translate": "        double3 xformOp:translate = (1, 1, 2.4)\n"}
+    for (type_name, name, arity), value in edits:
+        shown = value if arity == 1 else (f"(1, {value}, 2.4)" if name == "xformOp:translate"
+                                          else f"({value}, 1, {value})")
+        lines[name] = f"        {type_name} {name} = {shown}\n"
+    for line in _AUTHORED:
+        name = line.split()[-3]
+        lines.setdefault(name, line)
+    order = '["xformOp:translate", "xformOp:scale"]' if "xformOp:scale" in lines else \
+        '["xformOp:translate"]'
+    text = text.replace('["xformOp:translate"]', order)
+    head = '    def DiskLight "Lamp" (prepend apiSchemas = ["GonioLightAPI", "ShapingAPI"])\n    {\n'
+    assert head in text
+    return text.replace(head, head + "".join(lines.values()))
+
+
+def test_fuzz_lamp_values(tmp_path_factory, capfd):
+    """Random lamp attributes set to random odd values (hypothesis, derandomised): a finished
+    solve with finite, non-negative lux, or one line naming the lamp."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    @settings(max_examples=25, deadline=None, derandomize=True, database=None,
+              suppress_health_check=[HealthCheck.function_scoped_fixture])
+    @given(st.lists(st.tuples(st.sampled_from(_LAMP_ATTRS), st.sampled_from(_VALUES)),
+                    min_size=1, max_size=3, unique_by=lambda t: t[0][1]))
+    def check(edits):
+        result, raw, report = _run(tmp_path_factory.mktemp("fuzz"), capfd, lamp_with(edits))
+        assert result.exception is None or isinstance(result.exception, SystemExit), \
+            (edits, repr(result.exception))
+        assert "Traceback" not in raw.err and "Warning: in " not in raw.err, (edits, raw.err)
+        errors = [ln for ln in result.stderr.splitlines() if ln.startswith("usdgonio: error: ")]
+        if result.exit_code == 0:
+            assert not errors
+            tex = json.loads(report.read_text())["illuminance_lux"]["texels"]
+            assert math.isfinite(tex["max"]) and tex["min"] >= 0, (edits, tex)
+        else:
+            assert result.exit_code == 2 and len(errors) == 1, (edits, result.stderr)
+            assert "/Room/Lamp" in errors[0], (edits, errors[0])
+
+    check()

@@ -160,11 +160,9 @@ def _fmt_num(x) -> str:
 @_STAGE
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON array on stdout.")
 @click.option("--time", "time_code", type=float, default=None,
-              help="Time code to read (default: the default time).")
+              help="Time code to read (default: the stage's startTimeCode).")
 def list_(stage, as_json, time_code):
     """List STAGE's lights: prim, kind, file, flux [lm], peak [cd], position [m], aim (Z-up)."""
-    from pxr import Usd
-
     from .usd.lights_read import read_lights
     from .usd.stage import open_stage
 
@@ -172,8 +170,7 @@ def list_(stage, as_json, time_code):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         # flux and peak come from the tables: no need to fit the lights' kernel models
-        lights = read_lights(usd_stage, Usd.TimeCode(time_code) if time_code is not None
-                             else Usd.TimeCode.Default(), model="bilinear")
+        lights = read_lights(usd_stage, time_code, model="bilinear")
     for item in caught:
         warn(stage, str(item.message))
     rows = _rows(lights)
