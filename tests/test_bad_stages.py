@@ -22,6 +22,9 @@ from usdgonio.cli import cli
 
 pytest.importorskip("pxr")
 
+# a numpy/Python warning reaching the user is a failure too: raised, so CliRunner reports it
+pytestmark = pytest.mark.filterwarnings("error")
+
 ROOT = Path(__file__).resolve().parents[1]
 IES = ROOT / "stages" / "photometry" / "rp_soft_arrow.ies"
 
