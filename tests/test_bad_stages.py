@@ -243,6 +243,11 @@ CASES = [
                                                            '\n    endTimeCode = 2')), OK, None),
     ("missing sublayer", sub('upAxis = "Z"', 'upAxis = "Z"\n    subLayers = [@missing.usda@]'), OK,
      "Could not load sublayer @missing.usda@"),
+    ("geometry only in a missing sublayer", chain(
+        sub('def Scope "Geom"', 'over "Geom"'),
+        sub('upAxis = "Z"', 'upAxis = "Z"\n    subLayers = [@geometry.usda@]')), ERR,
+     "no renderable mesh in the stage (visible UsdGeomMesh prims of purpose default or render); "
+     "composition error: Could not load sublayer @geometry.usda@"),
     ("garbage sublayer", with_file("junk.usda", "#usda 1.0\n def {{{ nonsense",
                                    sub('upAxis = "Z"', 'upAxis = "Z"\n    subLayers = [@junk.usda@]')),
      OK, "junk.usda"),

@@ -512,3 +512,20 @@ def test_emissive_materials_are_listed_not_solved():
     assert [(e["prim"], e["kind"]) for e in scene.not_solved] == [
         ("/World/Glow", "emissive material"), ("/World/Panel", "emissive material")]
     assert any(w.startswith("2 mesh(es) with an emissive material") for w in scene.warnings)
+
+
+def test_udim_texture_averages_its_tiles(tmp_path):
+    import OpenImageIO as oiio
+
+    (tmp_path / "tex").mkdir()
+    tiles = {1001: 40, 1002: 200, 1011: 90}
+    for tile, code in tiles.items():
+        write_image(tmp_path / "tex" / f"albedo.{tile}.png", np.full((4, 4, 3), code, np.uint8),
+                    oiio.UINT8)
+    (tmp_path / "tex" / "albedo.999.png").write_bytes(b"not a tile")  # not a UDIM tile number
+    stage = textured_stage("./tex/albedo.<UDIM>.png", space="raw")
+    stage.GetRootLayer().Export(str(tmp_path / "s.usda"))
+    scene = read_scene(tmp_path / "s.usda")
+    expected = np.mean([code / 255.0 for code in tiles.values()])
+    np.testing.assert_allclose(scene.meshes[0].face_reflectance, expected, rtol=1e-9)
+    assert scene.warnings == []

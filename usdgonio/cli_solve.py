@@ -145,17 +145,18 @@ def solve_command(stage: Path, output: Path, texel_size, quality, sensors, senso
     from .usd.diagnostics import new_messages, usd_diagnostics
 
     progress = PhaseProgress(enabled=not quiet and sys.stderr.isatty())
-    with usd_diagnostics() as diag:  # USD's warnings are printed as ours, never raw
-        try:
+    diag = None
+    try:
+        with usd_diagnostics() as diag:  # USD's warnings are printed as ours, never raw
             result = solve(stage, output, options, progress)
-        except Exception:
-            progress.close()
-            if not quiet:  # what USD said may be the cause (a sublayer that did not load)
-                for text in diag.messages:
-                    warn(stage, text)
-            raise
-        finally:
-            progress.close()
+    except Exception:
+        progress.close()
+        if not quiet and diag is not None:  # what USD said may be the cause of the error
+            for text in diag.messages:
+                warn(stage, text)
+        raise
+    finally:
+        progress.close()
     if not quiet:
         for text in result.messages + new_messages(diag.messages, result.messages):
             warn(stage, text)
@@ -191,7 +192,15 @@ def preview_command(stage: Path, output: Path, camera, width, height, scale, max
 
         prepare_output_path(output)
 
-    info = render_preview(stage, output, camera=camera, width=width, height=height,
-                          scale=scale, max_lux=max_lux)
+    from .usd.diagnostics import usd_diagnostics
+
+    diag = None
+    try:
+        with usd_diagnostics() as diag:  # USD's warnings as ours (a missing input sublayer...)
+            info = render_preview(stage, output, camera=camera, width=width, height=height,
+                                  scale=scale, max_lux=max_lux)
+    finally:
+        for text in diag.messages if diag is not None else []:
+            warn(stage, text)
     click.echo(f"wrote {output} ({info['width']}x{info['height']}, camera {info['camera']}, "
                f"{info['lux_min']:.4g}-{info['lux_max']:.4g} lux in view)")

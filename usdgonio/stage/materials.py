@@ -18,8 +18,9 @@ in order:
    once per file (cached across reads; keyed by path, size and modification time): texels decoded
    from sRGB when the colour space says so (UsdUVTexture ``sourceColorSpace`` ``sRGB``, or
    ``auto`` on an 8-bit image; MaterialX: the ``colorSpace`` of ``inputs:file`` naming sRGB, or
-   unset on an 8-bit image), then UsdUVTexture ``scale`` and ``bias`` applied; a texture that does
-   not resolve uses its ``fallback`` input when authored;
+   unset on an 8-bit image), then UsdUVTexture ``scale`` and ``bias`` applied; a ``<UDIM>`` path
+   averages its existing tiles; a texture that does not resolve uses its ``fallback`` input when
+   authored;
 2. else the mesh's ``primvars:displayColor`` (its interpolation honoured, averaged per face);
 3. else the default reflectance (0.5, or the caller's ``default_reflectance``:
    ``usdgonio solve --default-reflectance R``).
@@ -379,16 +380,19 @@ class ReflectanceResolver:
         file_input = node.GetInput("file")
         asset = file_input.Get() if file_input else None
         resolved = asset.resolvedPath if asset is not None else ""
+        files = [resolved] if resolved else []
+        if not files and asset is not None and "<UDIM>" in asset.path:
+            files = _udim_tiles(file_input.GetAttr(), asset.path)
         has_fallback = (_input_value(node, "fallback", None) is not None
                         or _input_value(node, "default", None) is not None)
-        if not resolved:
+        if not files:
             shown = asset.path if asset is not None else "(none)"
             why = f"texture file {shown!r} does not resolve"
         else:
-            try:
-                return texture_mean_rgba(resolved, space)
+            try:  # UDIM tiles cover equal areas of UV space: the plain mean of their means
+                return np.mean([texture_mean_rgba(f, space) for f in files], axis=0)
             except (OSError, ValueError, RuntimeError) as exc:
-                why = f"cannot read texture {resolved}: {' '.join(str(exc).split())}"
+                why = f"cannot read texture {files[0]}: {' '.join(str(exc).split())}"
         if has_fallback:
             self.warnings.append(f"{material.GetPath()}: {why}; {node.GetPath()} fallback used")
             return None
@@ -442,6 +446,23 @@ def _mtlx_reference(prim) -> str | None:
                         return item.assetPath
         prim = prim.GetParent()
     return None
+
+
+def _udim_tiles(attr, pattern: str) -> list[str]:
+    """The existing tiles (1001-1999) of a ``<UDIM>`` texture path, anchored to the layer that
+    authored it, in tile order."""
+    import glob
+    import re
+
+    stack = attr.GetPropertyStack()
+    if not stack:
+        return []
+    anchored = stack[0].layer.ComputeAbsolutePath(pattern)
+    head, _, tail = anchored.partition("<UDIM>")
+    tile = re.compile(re.escape(head) + r"(1\d{3})" + re.escape(tail) + "$")
+    found = [f for f in glob.glob(glob.escape(head) + "[1-9][0-9][0-9][0-9]" + glob.escape(tail))
+             if tile.match(f)]
+    return sorted(found)
 
 
 def _input_value(shader, name: str, default):

@@ -201,7 +201,8 @@ def read_scene(stage, time=None, *, require_meshes: bool = True,
         reader = _Reader(stage, read_time(stage, time), default_reflectance)
         reader.run()
     if require_meshes and not reader.meshes:
-        cause = f"; {diag.messages[0]}" if diag.messages else ""
+        said = reader.composition_errors + diag.messages  # the likely cause, if USD said one
+        cause = f"; {said[0]}" if said else ""
         raise StageError(f"{reader.label}: no renderable mesh in the stage "
                          f"(visible UsdGeomMesh prims of purpose default or render){cause}")
     meters, up = stage_metrics(stage)
@@ -244,6 +245,7 @@ class _Reader:
         self._other_gprims: list[str] = []
         self._topology_cache: dict[str, _Topology | None] = {}
         self._warned_degenerate: set[str] = set()
+        self.composition_errors: list[str] = []
 
     # -- traversal
     def run(self) -> None:
@@ -280,6 +282,8 @@ class _Reader:
             self.warnings.append(f"{self.label}: upAxis not authored; USD's fallback "
                                  f"{UsdGeom.GetStageUpAxis(self.stage)!r} used")
         errors = self.stage.GetCompositionErrors() or []
+        self.composition_errors = [f"composition error: {' '.join(str(e).split())}"
+                                   for e in errors]
         for err in errors[:_MAX_LISTED]:
             self.warnings.append(f"{self.label}: composition error: {' '.join(str(err).split())}")
         if len(errors) > _MAX_LISTED:
