@@ -530,7 +530,9 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
 
     engine = _engine_lights(lights, geometry)
 
-    def direct(points, normals):
+    def direct(points, normals, occluders=occluders):
+        # the solver passes the occluders of its own mesh for its elements (a remeshed chord
+        # of a curved surface lies inside the input surface); texels and sensors keep the input
         return direct_illuminance(points, normals, engine, occluders, False)
 
     # sensors alone: refine only what they see (importance); with lightmaps every surface counts

@@ -437,17 +437,23 @@ def _visibility(sol, x, n, pi, code, n_rays, weighted=False):
     nc = int(np.searchsorted(uniq, 0))
     Q = np.empty((len(uniq), n_rays, 3))
     NQ = np.empty((len(uniq), n_rays, 3))
+    dev = getattr(sol, "deviation", None)
+    DQ = np.zeros((len(uniq), n_rays)) if dev is not None else None
     BQ = np.ones((len(uniq), n_rays)) if weighted else None
     uv = np.broadcast_to(base[None], (len(uniq), n_rays, 2))
     if nc:
         u = np.broadcast_to(((base[:, 0] * 0.618034 + base[:, 1]) % 1.0)[None], (nc, n_rays))
         Q[:nc], NQ[:nc], pid = tree.sample(-1 - uniq[:nc], u, uv[:nc])
+        if dev is not None:
+            DQ[:nc] = dev[pid]
         if weighted:
             BQ[:nc] = _leaf_exitance(sol, pid.reshape(-1), uv[:nc].reshape(-1, 2)).reshape(nc, n_rays)
     if nc < len(uniq):
         ue = uniq[nc:]
         Q[nc:] = elem.sample_points(ue, uv[nc:])
         NQ[nc:] = elem.normal[ue][:, None]
+        if dev is not None:
+            DQ[nc:] = dev[elem.root[ue]][:, None]
         if weighted:
             BQ[nc:] = _leaf_exitance(sol, np.repeat(ue, n_rays), uv[nc:].reshape(-1, 2)).reshape(-1, n_rays)
     q, nq = Q[inv], NQ[inv]
@@ -461,6 +467,8 @@ def _visibility(sol, x, n, pi, code, n_rays, weighted=False):
         w = w * BQ[inv]
     ws = w.sum(1)
     trace = (w > 0) | (ws <= 0)[:, None]
+    if dev is not None:
+        q = _pull_back(q, nq, d, r2, DQ[inv])
     if trace.all():
         blocked = sol.occluders.occluded(np.repeat(xp, n_rays, 0), q.reshape(-1, 3),
                                          np.repeat(npp, n_rays, 0), nq.reshape(-1, 3))
@@ -470,6 +478,18 @@ def _visibility(sol, x, n, pi, code, n_rays, weighted=False):
         blocked = np.zeros((k, n_rays), bool)
         blocked[li, si] = sol.occluders.occluded(xp[li], q[li, si], npp[li], nq[li, si])
     return np.where(ws > 0, (w * ~blocked).sum(1) / np.where(ws > 0, ws, 1.0), (~blocked).mean(1))
+
+
+def _pull_back(q, nq, d, r2, dev):
+    """Sender sample points ``q`` (k, s, 3) moved toward the receiver so that the input
+    surface a remeshed sender patch stands for (within ``dev`` [m] of it, along its normal)
+    cannot block the segment: by ``dev / cos`` (cos floored at 0.2), at most half the way."""
+    if not (dev > 0).any():
+        return q
+    r = np.sqrt(r2)
+    cos = np.maximum(-np.einsum("lsc,lsc->ls", nq, d) / r, 0.2)
+    t = np.minimum(dev / cos, 0.5 * r) / r
+    return q - t[..., None] * d
 
 
 def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_rays: int = 8,

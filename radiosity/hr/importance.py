@@ -32,14 +32,16 @@ __all__ = ["sensor_weights", "element_importance"]
 
 
 def sensor_weights(elements, clusters, occluders, points: np.ndarray, normals: np.ndarray,
-                   theta: float = 0.3, n_rays: int = 4, vis_refine: int = 1):
+                   theta: float = 0.3, n_rays: int = 4, vis_refine: int = 1, deviation=None):
     """The sensors' gather as weights: ``(sensor (P,), sender code (P,), w (P,))`` with
     ``H_s = sum w B(code)`` -- element senders ``code >= 0``, cluster nodes ``-1 - code``.
 
     The same walk as :func:`radiosity.hr.gather.gather` (Barnes-Hut ``theta``, ``n_rays``
     visibility rays, partly visible senders opened ``vis_refine`` times) without the exitance.
+    ``occluders`` and ``deviation`` as the solution's (the sensors stand on the input).
     """
-    view = SimpleNamespace(elements=elements, clusters=clusters, occluders=occluders)
+    view = SimpleNamespace(elements=elements, clusters=clusters, occluders=occluders,
+                           deviation=deviation)
     x = np.asarray(points, float).reshape(-1, 3)
     n = np.asarray(normals, float).reshape(-1, 3)
     n = n / np.linalg.norm(n, axis=1)[:, None]

@@ -27,6 +27,7 @@ concentrates where the sensors look.
 
 from __future__ import annotations
 
+import inspect
 import resource
 import time
 from dataclasses import dataclass, field
@@ -38,6 +39,7 @@ from scipy.sparse.linalg import LinearOperator, gmres
 
 from .cluster import ClusterTree, initial_links
 from .elements import Elements
+from .formfactor import QUAD_BARY
 from .importance import element_importance, sensor_weights
 from .links import STRATA, LinkSet, evaluate_links, link_visibility
 from .mesh import SolverMesh, build_solver_mesh
@@ -115,7 +117,7 @@ class RadiositySolution:
     """
 
     def __init__(self, mesh, elem, clusters, links, leaves, Ed_leaf, H_leaf, B_elem, B_node,
-                 Bmin_elem, Bmax_elem, occluders, stats):
+                 Bmin_elem, Bmax_elem, occluders, stats, solver_occluders=None, deviation=None):
         self.mesh = mesh
         self.elements = elem
         self.clusters = clusters
@@ -127,7 +129,13 @@ class RadiositySolution:
         self.B_node = B_node
         self.Bmin_elem = Bmin_elem
         self.Bmax_elem = Bmax_elem
+        #: the exact input geometry: visibility of texels and sensors (the final gather)
         self.occluders = occluders
+        #: the solver mesh's own: visibility between its elements (links, their direct light)
+        self.solver_occluders = occluders if solver_occluders is None else solver_occluders
+        #: (n_roots,) [m] how far each root patch lies from the input surface it stands for
+        #: (:func:`patch_deviation`); the gather ignores input geometry that close to a sender
+        self.deviation = deviation
         self.stats = stats
 
     @property
@@ -163,9 +171,10 @@ def _as_mesh(scene, remesh: bool, target_patches: int) -> SolverMesh:
     return build_solver_mesh(scene, target_patches=target_patches, remesh=remesh)
 
 
-def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray], occluders,
+def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
                    error_target: float = 0.02, seed: int = 0, importance_points=None,
                    progress: Callable[[str], None] | None = None, *, remesh: bool = True,
+                   solver_occluders=None,
                    target_patches: int = 1000, theta: float = 0.5, n_rays: int = 4,
                    max_level: int = 8, min_radius: float | None = None, max_rounds: int = 40,
                    max_links: int = 30_000_000) -> RadiositySolution:
@@ -175,10 +184,18 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
     ----------
     scene : :class:`radiosity.geometry.Scene` (world metres, Z-up), a ConcatenatedScene, or a
         ready :class:`~radiosity.hr.mesh.SolverMesh`.
-    direct : callable ``(points (k,3) [m], unit normals (k,3)) -> lux (k,)``, the *shadowed*
-        direct illuminance (all luminaires) on surfaces facing ``normals``.
-    occluders : :class:`radiosity.visibility.Occluders` of the scene's geometry, or None when
-        nothing can be occluded (a closed convex enclosure seen from inside).
+    direct : callable ``(points (k,3) [m], unit normals (k,3)[, occluders]) -> lux (k,)``, the
+        *shadowed* direct illuminance (all luminaires) on surfaces facing ``normals``. If it
+        takes an ``occluders`` argument it is called with the solver's own (below): the
+        elements lie on the solver mesh, and a remeshed chord of a curved surface lies inside
+        the input surface, which would shadow it (a ball lit from outside: 4 % of a lamp's
+        flux lost, 9 % in a torus lit inside its tube).
+    occluders : :class:`radiosity.visibility.Occluders` of the scene's exact geometry, or None
+        when nothing can be occluded (a closed convex enclosure seen from inside). The final
+        gather (texels, sensors: points on the input surfaces) traces against it.
+    solver_occluders : Occluders for visibility between the solver's own elements (links,
+        direct light, enclosure test); default: built from the solver mesh when this call
+        builds it from a scene with ``remesh``, else ``occluders``.
     error_target : relative error target of the indirect light (a preset's
         :attr:`~radiosity.quality.Quality.error_target`).
     seed : seeds the stratified shadow-ray rotations (results are deterministic per seed).
@@ -209,6 +226,14 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
     if min_radius is None:
         min_radius = 1e-4 * diag
     stats.root_patches = elem.n_roots
+    gather_occ = occluders
+    deviation = None
+    if occluders is not None and solver_occluders is None and remesh \
+            and not isinstance(scene, SolverMesh):
+        solver_occluders = mesh_occluders(mesh)
+        deviation = patch_deviation(mesh, occluders)
+    occluders = occluders if solver_occluders is None else solver_occluders
+    direct = _with_occluders(direct, occluders)
     say(f"solver mesh: {elem.n_roots} root patches (target edge {mesh.target_length:.3g} m)")
 
     Ed = np.zeros(elem._cap)
@@ -408,7 +433,8 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
         else:
             # the sensors' importance (adjoint solve) carries every later bounce itself
             eta, y, norm = _importance(elem, clusters, tree, raw_gather_t, row_s, col_s, C_pull,
-                                       rho_l, area_l, B_elem, B_node, imp_pts, occluders)
+                                       rho_l, area_l, B_elem, B_node, imp_pts, gather_occ,
+                                       deviation)
             w_link = eta[links.recv]
             e_dir = rho_l * area_l * dEd[leaves] * 0.5 * eta[leaves]
             e_res = float((y * np.abs(resid)).sum())
@@ -539,7 +565,71 @@ def solve_indirect(scene, direct: Callable[[np.ndarray, np.ndarray], np.ndarray]
     say(f"solved: estimate {stats.error_estimate:.4g}, {stats.elements} elements, "
         f"{stats.links} links, {stats.rays} rays")
     return RadiositySolution(mesh, elem, clusters, links, tree.leaves, Ed[tree.leaves].copy(),
-                             H_leaf, B_elem, B_node, Bmin_e, Bmax_e, occluders, stats)
+                             H_leaf, B_elem, B_node, Bmin_e, Bmax_e, gather_occ, stats,
+                             solver_occluders=occluders, deviation=deviation)
+
+
+def _with_occluders(direct, occluders):
+    """``direct`` as a 2-argument callable, shadowed by ``occluders`` if it takes them."""
+    try:
+        takes = "occluders" in inspect.signature(direct).parameters
+    except (TypeError, ValueError):
+        takes = False
+    if not takes:
+        return direct
+    return lambda points, normals: direct(points, normals, occluders=occluders)
+
+
+def mesh_occluders(mesh: SolverMesh):
+    """An Embree scene of the solver mesh's own triangles (front copies once)."""
+    from radiosity.visibility import Occluders
+
+    tri = mesh.tri[~np.asarray(mesh.flipped, bool)]
+    return Occluders(tri.reshape(-1, 3), np.arange(3 * len(tri)).reshape(-1, 3))
+
+
+#: Largest deviation of a root patch from its input surface that :func:`patch_deviation`
+#: looks for, as a fraction of the target edge (the remesher keeps it under 0.05).
+DEVIATION_REACH = 0.1
+
+
+def patch_deviation(mesh: SolverMesh, occluders) -> np.ndarray:
+    """(n_patches,) [m]: how far each root patch lies from the input surface it stands for.
+
+    From the centroid, the three degree-2 points and three points next to the vertices of each
+    patch a ray is cast each way along its normal against the exact input (``occluders``); the
+    nearest hit within :data:`DEVIATION_REACH` of the target edge on a surface of the patch's
+    authored orientation (normals within 60 degrees) is a candidate. It is the patch's *own*
+    input surface only if it meets the patch at its vertices (the remesher puts them on the
+    input: a sphere's chord lies 0 from it at the corners, its sagitta at the centroid), so a
+    parallel surface nearby (the other plate of a gap, a slab over a floor) never counts. The
+    deviation is the largest candidate distance; 0 for patches on planar input.
+    """
+    tri = np.asarray(mesh.tri, float)
+    k = len(tri)
+    reach = DEVIATION_REACH * float(mesh.target_length)
+    if k == 0 or not (reach > 0) or occluders is None:
+        return np.zeros(k)
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
+    authored = np.where(np.asarray(mesh.flipped, bool)[:, None], -nrm, nrm)
+    corner = np.full((3, 3), 0.02) + 0.94 * np.eye(3)
+    bary = np.concatenate([[[1 / 3, 1 / 3, 1 / 3]], QUAD_BARY, corner])   # (7, 3)
+    m = len(bary)
+    p = np.einsum("qj,kjc->kqc", bary, tri).reshape(-1, 3)
+    nq = np.repeat(nrm, m, axis=0)
+    na = np.repeat(authored, m, axis=0)
+    dist = np.full(len(p), np.inf)
+    for sign in (1.0, -1.0):
+        hit = occluders.intersect(p, sign * nq, reach, origin_normals=sign * nq, full=True)
+        own = np.isfinite(hit.t) & (np.einsum("ij,ij->i", hit.normal, na) > 0.5)
+        dist = np.minimum(dist, np.where(own, hit.t, np.inf))
+    dist = dist.reshape(k, m)
+    centre = dist[:, 0]
+    at_corners = np.where(np.isfinite(dist[:, 4:]), dist[:, 4:], 0.0).max(axis=1)
+    own = np.isfinite(centre) & (at_corners <= 0.5 * centre)
+    inner = np.where(np.isfinite(dist[:, :4]), dist[:, :4], 0.0).max(axis=1)
+    return np.where(own, inner, 0.0)
 
 
 #: How the errors of the links into one receiver combine: "rss" (root sum of squares -- the
@@ -638,7 +728,7 @@ def _levels(elem: Elements):
 
 
 def _importance(elem, clusters, tree, gather_t, row_s, col_s, C_pull, rho_l, area_l, B_elem,
-                B_node, imp_pts, occluders):
+                B_node, imp_pts, occluders, deviation=None):
     """Importance density per element for the sensors ``imp_pts`` (:mod:`.importance`).
 
     Returns ``(eta (n_elem,) [1/lm], y (leaves,), S)``: ``S`` is the functional's value (the
@@ -647,7 +737,7 @@ def _importance(elem, clusters, tree, gather_t, row_s, col_s, C_pull, rho_l, are
     ``sum(e * eta) / S`` is a mean relative error over the sensors.
     """
     pts, nrm = imp_pts
-    sensor, code, w = sensor_weights(elem, clusters, occluders, pts, nrm)
+    sensor, code, w = sensor_weights(elem, clusters, occluders, pts, nrm, deviation=deviation)
     B = np.where(code >= 0, B_elem[np.maximum(code, 0)], B_node[np.maximum(-1 - code, 0)])
     H_s = np.bincount(sensor, w * B, minlength=len(pts))
     floor = 0.05 * float(H_s.mean()) if len(H_s) else 0.0

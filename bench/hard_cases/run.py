@@ -1,0 +1,93 @@
+"""Issue 10 hard cases, point by point, through the same calls ``usdgonio solve`` makes.
+
+``python3 bench/hard_cases/run.py [--cases sphere,torus,...] [--quality default]``
+
+Each case: input occluders of the exact scene (``radiosity.bake.build_occluders``), exact direct
+light at the sensors, ``radiosity.hr.solve_indirect`` on the scene (it builds its own solver
+mesh) at the quality's error target, ``solution.gather`` at the sensors (``theta`` 0.3 as
+``usdgonio solve``). Errors of E_total = E_direct + E_indirect against the case's reference,
+where the reference is >= 1e-3 of its maximum: mean and max relative error. Writes
+``results.md`` / ``results.json`` beside this file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parents[1] / "tests"))
+
+from hard_scenes import direct_of, sphere, torus  # noqa: E402
+
+from radiosity.bake import build_occluders  # noqa: E402
+from radiosity.hr import QUALITY, solve_indirect  # noqa: E402
+
+
+def point_errors(value, ref):
+    """(mean, max) relative error where ``ref >= 1e-3 max(ref)``."""
+    ref = np.asarray(ref, float)
+    ok = ref >= 1e-3 * ref.max()
+    e = np.abs(np.asarray(value, float)[ok] / ref[ok] - 1)
+    return float(e.mean()), float(e.max())
+
+
+def solve_case(case, error_target, seed=0, **kw):
+    """Solve ``case`` as ``usdgonio solve`` does; returns (solution, E_direct, E_indirect)."""
+    occ = build_occluders(case.scene)
+    direct = direct_of(case.lights, occ)
+    sol = solve_indirect(case.scene, direct, occ, error_target=error_target, seed=seed, **kw)
+    ed = direct(case.points, case.normals, occ)
+    ei = sol.gather(case.points, case.normals, theta=0.3)
+    return sol, ed, ei
+
+
+def closed_case_row(name, case, error_target, uniform):
+    t = time.perf_counter()
+    sol, ed, ei = solve_case(case, error_target)
+    wall = time.perf_counter() - t
+    truth = case.flux * case.rho / (case.area * (1 - case.rho))
+    row = {"case": name, "wall_s": round(wall, 1), "root_patches": sol.stats.root_patches,
+           "links": sol.stats.links, "estimate": sol.error_estimate,
+           "emitted_vs_flux": sol.emitted_flux / case.flux - 1,
+           "balance": sol.absorbed_flux / sol.emitted_flux - 1,
+           "mean_indirect_vs_truth": float(ei.mean() / truth - 1)}
+    if uniform:
+        row["mean"], row["max"] = point_errors(ed + ei, ed + truth)
+        row["indirect_mean"], row["indirect_max"] = point_errors(ei, np.full(len(ei), truth))
+    return row
+
+
+CASES = {
+    "sphere_c_0.5": lambda: (sphere(0.5), True),
+    "sphere_w_0.5": lambda: (sphere(0.5, offset=1.2), True),
+    "sphere_c_0.8": lambda: (sphere(0.8), True),
+    "sphere_w_0.8": lambda: (sphere(0.8, offset=1.2), True),
+    "sphere_c_0.95": lambda: (sphere(0.95), True),
+    "sphere_w_0.95": lambda: (sphere(0.95, offset=1.2), True),
+    "torus_0.5": lambda: (torus(0.5), False),
+    "torus_0.8": lambda: (torus(0.8), False),
+}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--cases", default=",".join(CASES))
+    ap.add_argument("--quality", default="default")
+    args = ap.parse_args()
+    rows = []
+    for name in args.cases.split(","):
+        case, uniform = CASES[name]()
+        row = closed_case_row(name, case, QUALITY[args.quality], uniform)
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    return rows
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,200 @@
+"""Hard-case scenes of issue 10, built directly as :class:`radiosity.geometry.Scene` (world
+metres, Z-up) with an isotropic point luminaire, and their analytic references.
+
+* :func:`sphere` -- a closed icosphere lit inside: the indirect illuminance is uniform,
+  ``Phi rho / (A (1 - rho))`` on the tessellated area ``A`` (every point of a sphere sees every
+  area element with the same form factor ``dA / A``).
+* :func:`torus` -- a closed torus lit inside its tube: only the *mean* indirect illuminance is
+  known (``Phi rho / (A (1 - rho))`` in any closed enclosure of uniform rho).
+* :func:`box_with_opening` -- a light in a closed box whose only opening is a square hole; the
+  sensors outside see nothing but the light escaping through it.
+* :func:`plate_gap` -- two parallel plates with an air gap in a lit room; sensors in the gap.
+
+Shared by ``tests/test_hr_curved.py`` (fast cases) and ``bench/hard_cases/run.py`` (the sweep).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from radiosity.geometry import MeshData, Scene
+from radiosity.lights import IsotropicIntensity, PointLuminaire
+
+__all__ = ["icosphere", "torus_mesh", "sphere", "torus", "HardCase", "isotropic",
+           "direct_of", "area_of"]
+
+
+@dataclass
+class HardCase:
+    """A scene, its luminaires, and where to read it."""
+
+    scene: Scene
+    lights: list
+    points: np.ndarray          #: (k, 3) sensor positions [m], on the input surfaces
+    normals: np.ndarray         #: (k, 3) unit sensor normals
+    flux: float                 #: luminous flux of the lights [lm]
+    area: float                 #: area of the input surfaces [m^2]
+    rho: float
+
+
+def isotropic(position, intensity: float) -> PointLuminaire:
+    """An isotropic point luminaire of ``intensity`` [cd] (flux ``4 pi intensity`` lm)."""
+    return PointLuminaire("iso", np.asarray(position, float), np.eye(3),
+                          IsotropicIntensity(float(intensity)))
+
+
+def direct_of(lights, default_occluders=None):
+    """``direct(points, normals, occluders=default_occluders)`` [lux], shadowed by
+    ``occluders`` (the signature ``radiosity.hr.solve_indirect`` passes its own to)."""
+    from radiosity.direct import direct_illuminance
+
+    def direct(points, normals, occluders=default_occluders):
+        return direct_illuminance(points, normals, lights, occluders, False)
+
+    return direct
+
+
+def area_of(points, triangles) -> float:
+    p = np.asarray(points, float)[np.asarray(triangles)]
+    return float(0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum())
+
+
+def icosphere(level: int, radius: float = 1.0):
+    """Inward-facing icosphere ``(points (n, 3), triangles (m, 3))``, 20 * 4**level triangles,
+    vertices on the sphere of ``radius`` [m] centred at the origin."""
+    t = (1 + 5 ** 0.5) / 2
+    v = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],
+                  [0, -1, -t], [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], float)
+    f = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9],
+                  [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2],
+                  [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10],
+                  [8, 6, 7], [9, 8, 1]])
+    v = v / np.linalg.norm(v, axis=1)[:, None]
+    for _ in range(level):
+        e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+        uniq, inv = np.unique(e, axis=0, return_inverse=True)
+        mid = v[uniq].mean(axis=1)
+        mid /= np.linalg.norm(mid, axis=1)[:, None]
+        m = len(f)
+        inv = inv.reshape(3, m) + len(v)
+        v = np.concatenate([v, mid])
+        a, b, c = f[:, 0], f[:, 1], f[:, 2]
+        ab, bc, ca = inv
+        f = np.concatenate([np.stack(s, 1) for s in ((a, ab, ca), (ab, b, bc), (ca, bc, c),
+                                                       (ab, bc, ca))])
+    return v * radius, f[:, [0, 2, 1]]
+
+
+def torus_mesh(major: float, minor: float, n_major: int, n_minor: int):
+    """Closed torus about +Z, normals facing *into* the tube: ``(points, triangles)``."""
+    u = 2 * np.pi * np.arange(n_major) / n_major
+    w = 2 * np.pi * np.arange(n_minor) / n_minor
+    U, W = np.meshgrid(u, w, indexing="ij")
+    r = major + minor * np.cos(W)
+    pts = np.stack([r * np.cos(U), r * np.sin(U), minor * np.sin(W)], -1).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(n_major), np.arange(n_minor), indexing="ij")
+    a = i * n_minor + j
+    b = ((i + 1) % n_major) * n_minor + j
+    c = ((i + 1) % n_major) * n_minor + (j + 1) % n_minor
+    d = i * n_minor + (j + 1) % n_minor
+    tri = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                          np.stack([a, c, d], -1).reshape(-1, 3)])
+    # outward winding is (a, b, c) for this parametrisation: flip to face into the tube
+    return pts, tri[:, [0, 2, 1]]
+
+
+def _surface_samples(pts, tri, k, rng):
+    """``k`` uniform random points on the triangles and their unit front normals."""
+    p = pts[tri]
+    ar = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    ti = rng.choice(len(tri), k, p=ar / ar.sum())
+    u = rng.random((k, 2))
+    f = u.sum(1) > 1
+    u[f] = 1 - u[f]
+    t = p[ti]
+    x = t[:, 0] + u[:, :1] * (t[:, 1] - t[:, 0]) + u[:, 1:] * (t[:, 2] - t[:, 0])
+    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    return x, n / np.linalg.norm(n, axis=1)[:, None]
+
+
+def sphere(rho: float, level: int = 5, radius: float = 1.5, offset: float = 0.0,
+           intensity: float = 100.0, n_sensors: int = 400, seed: int = 0) -> HardCase:
+    """Closed icosphere of reflectance ``rho``, an isotropic source ``offset`` [m] from its
+    centre (along +X; ``radius - offset`` from the wall), sensors on the input surface."""
+    pts, tri = icosphere(level, radius)
+    scene = Scene([MeshData("sphere", pts, tri, reflectance=float(rho))])
+    x, n = _surface_samples(pts, tri, n_sensors, np.random.default_rng(seed))
+    return HardCase(scene, [isotropic([offset, 0.0, 0.0], intensity)], x, n,
+                    4 * np.pi * intensity, area_of(pts, tri), float(rho))
+
+
+def torus(rho: float, major: float = 1.5, minor: float = 0.5, n_major: int = 192,
+          n_minor: int = 64, intensity: float = 100.0, n_sensors: int = 400,
+          seed: int = 0) -> HardCase:
+    """Closed torus (tube radius ``minor``) of reflectance ``rho``, the source on the tube's
+    centre circle; sensors on the input surface."""
+    pts, tri = torus_mesh(major, minor, n_major, n_minor)
+    scene = Scene([MeshData("torus", pts, tri, reflectance=float(rho))])
+    x, n = _surface_samples(pts, tri, n_sensors, np.random.default_rng(seed))
+    return HardCase(scene, [isotropic([major, 0.0, 0.0], intensity)], x, n,
+                    4 * np.pi * intensity, area_of(pts, tri), float(rho))
+
+
+def ball_in_room(rho: float = 0.5, level: int = 3, radius: float = 0.5,
+                 intensity: float = 100.0, n_sensors: int = 600, seed: int = 1) -> HardCase:
+    """A closed 3 x 2 x 2.5 m room with a ball (outward icosphere) lit from above: a curved
+    surface lit from *outside*, whose remeshed chords lie inside the input ball. Closed, so
+    the mean indirect illuminance over all surfaces is ``Phi rho / (A (1 - rho))``; sensors
+    are uniform over all input surfaces."""
+    from radiosity.geometry import box_mesh
+
+    pts, tri = icosphere(level, radius)
+    ball = MeshData("ball", pts + [1.5, 1.0, 0.8], tri[:, [0, 2, 1]], reflectance=float(rho))
+    room = box_mesh("room", [0, 0, 0], [3, 2, 2.5], n=2, inward=True, reflectance=float(rho))
+    scene = Scene([room, ball])
+    cat = scene.concatenated()
+    x, n = _surface_samples(cat.points, cat.triangles, n_sensors, np.random.default_rng(seed))
+    area = sum(area_of(m.points, m.triangles) for m in scene)
+    return HardCase(scene, [isotropic([1.5, 1.0, 2.0], intensity)], x, n,
+                    4 * np.pi * intensity, area, float(rho))
+
+
+def dirty_mesh(n_target: int, seed: int = 0, name: str = "dirty"):
+    """A closed-ish torus of about ``n_target`` triangles made dirty the way assets are:
+    2 % of its faces duplicated (one in four with the opposite winding), 1 % zero-area faces
+    (a repeated vertex), 1 % needles (aspect ~1e4), fans of 5 fins on 50 of its edges
+    (non-manifold), a hole (an open shell). Returns ``MeshData`` (outward-facing, rho 0.5)."""
+    rng = np.random.default_rng(seed)
+    nmin = max(8, int(np.sqrt(n_target / 6)))
+    pts, tri = torus_mesh(0.6, 0.2, 3 * nmin, nmin)
+    tri = tri[:, [0, 2, 1]]                         # outward
+    m = len(tri)
+    c = pts[tri].mean(axis=1)
+    tri = tri[~((c[:, 0] > 0.55) & (np.abs(c[:, 1]) < 0.05) & (c[:, 2] > 0))]   # the hole
+    dup = tri[rng.choice(len(tri), m // 50, replace=False)].copy()
+    dup[::4] = dup[::4, [0, 2, 1]]
+    zero = tri[rng.choice(len(tri), m // 100)].copy()
+    zero[:, 2] = zero[:, 1]
+    # needles: a vertex 1e-4 of an edge off the edge's line
+    base = tri[rng.choice(len(tri), m // 100)]
+    a, b = pts[base[:, 0]], pts[base[:, 1]]
+    tip = a + 0.5 * (b - a) + 1e-4 * np.linalg.norm(b - a, axis=1)[:, None] * rng.normal(
+        size=(len(a), 3))
+    n0 = len(pts)
+    pts = np.concatenate([pts, tip])
+    needles = np.stack([base[:, 0], base[:, 1], n0 + np.arange(len(a))], 1)
+    # fins: 5 triangles standing on one existing edge each
+    e = tri[rng.choice(len(tri), 50, replace=False)][:, :2]
+    mid = pts[e].mean(axis=1)
+    fins, tips = [], []
+    for k in range(5):
+        off = rng.normal(size=(len(e), 3)) * 0.02
+        tips.append(mid + off)
+    tips = np.concatenate(tips)
+    n1 = len(pts)
+    pts = np.concatenate([pts, tips])
+    fins = np.stack([np.tile(e[:, 0], 5), np.tile(e[:, 1], 5), n1 + np.arange(len(tips))], 1)
+    all_tri = np.concatenate([tri, dup, zero, needles, fins])
+    return MeshData(name, pts, all_tri, reflectance=0.5)

@@ -1,0 +1,80 @@
+"""Curved surfaces through the solver mesh (issue 9 §2, issue 10): the solver's elements lie on
+its remeshed chords, the texels and sensors on the exact input.
+
+* A **ball lit from outside** in a closed room: the chords lie inside the input ball, so with
+  the input as the solver's occluders they were shadowed (4.6 % of the lamp's flux lost). The
+  solver now traces its elements against its own mesh: all the flux lands, absorbed = emitted,
+  and the gathered mean over all input surfaces is the closed-room truth
+  ``Phi rho / (A (1 - rho))`` -- which also needs the gather to ignore the input ball just
+  behind each sender chord (:func:`radiosity.hr.solver.patch_deviation`: without it -5.6 %).
+* A **torus lit inside its tube** (convex one way, saddle the other): 9 % lost before.
+* :func:`patch_deviation` itself: sagitta on a sphere, zero on planes and for a plate 1 cm
+  above another (a parallel surface is not the patch's own).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from radiosity.bake import build_occluders
+from radiosity.geometry import MeshData, Scene, grid_mesh
+from radiosity.hr import build_solver_mesh, solve_indirect
+from radiosity.hr.solver import patch_deviation
+
+from hard_scenes import ball_in_room, direct_of, icosphere, torus
+
+DRAFT = 0.05
+
+
+def _solve(case, **kw):
+    occ = build_occluders(case.scene)
+    sol = solve_indirect(case.scene, direct_of(case.lights, occ), occ, error_target=DRAFT,
+                         seed=0, **kw)
+    return occ, sol
+
+
+@pytest.fixture(scope="module")
+def ball():
+    case = ball_in_room()
+    occ, sol = _solve(case, target_patches=600)
+    return case, sol, sol.gather(case.points, case.normals, theta=0.3)
+
+
+def test_ball_lit_from_outside_catches_all_flux(ball):
+    case, sol, _ = ball
+    assert sol.emitted_flux == pytest.approx(case.flux, rel=0.005)
+    assert sol.absorbed_flux == pytest.approx(sol.emitted_flux, rel=0.005)
+
+
+def test_ball_gathered_mean_is_the_closed_room_truth(ball):
+    case, sol, g = ball
+    truth = case.flux * case.rho / (case.area * (1 - case.rho))
+    # 600 area-uniform sensors: the sample mean's own spread is ~0.5 % here
+    assert g.mean() == pytest.approx(truth, rel=0.015)
+    assert np.all(np.isfinite(g)) and g.min() >= 0
+
+
+def test_torus_lit_inside_conserves_energy():
+    case = torus(0.5, n_major=96, n_minor=32)
+    _, sol = _solve(case, target_patches=400)
+    assert sol.emitted_flux == pytest.approx(case.flux, rel=0.005)
+    assert sol.absorbed_flux == pytest.approx(sol.emitted_flux, rel=0.005)
+
+
+def test_patch_deviation_is_the_sagitta_on_a_sphere_and_zero_on_planes():
+    pts, tri = icosphere(4, 1.0)
+    sphere = Scene([MeshData("s", pts, tri)])
+    mesh = build_solver_mesh(sphere, target_patches=200)
+    dev = patch_deviation(mesh, build_occluders(sphere))
+    c = mesh.tri.mean(axis=1)
+    gap = 1.0 - np.linalg.norm(c, axis=1)               # centroid's depth under the sphere
+    assert np.all(dev > 0)
+    # the largest of the patch's sample points: at least the centroid's depth, within the
+    # remesher's tolerance of it (the input itself is a polyhedron up to ~1.5 mm under it)
+    assert np.all(dev >= gap - 2e-3) and np.all(dev <= 1.5 * gap + 2e-3)
+
+    plates = Scene([grid_mesh("a", [0, 0, 0], [1, 0, 0], [0, 1, 0], 4, 4),
+                    grid_mesh("b", [0, 0, 0.01], [1, 0, 0], [0, 1, 0], 4, 4)])
+    mesh = build_solver_mesh(plates, target_patches=100)
+    assert np.all(patch_deviation(mesh, build_occluders(plates)) == 0)
