@@ -27,6 +27,15 @@ def tiny_photometry(path: str = "tiny.ies", warnings: list[str] | None = None) -
                       opening_m=(0.3, 0.3, 0.0), warnings=list(warnings or []))
 
 
+def fibonacci_sphere(n: int) -> np.ndarray:
+    """n nearly uniform unit directions."""
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    r = np.sqrt(1.0 - z * z)
+    phi = np.pi * (1.0 + 5.0 ** 0.5) * i
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
+
+
 def rect_grid(o, u, v, nu, nv) -> np.ndarray:
     """(2 nu nv, 3, 3) triangles of the parallelogram o + s u + t v [m] (front = u x v)."""
     o, u, v = (np.asarray(a, float) for a in (o, u, v))

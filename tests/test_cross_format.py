@@ -8,16 +8,9 @@ import pytest
 from radiosity.gonio import BilinearModel
 from usdgonio.photometry.ldt import read_ldt
 
+from helpers import fibonacci_sphere  # noqa: E402
+
 PAIR = "luxpy_erco_33499000_1xqt32_230w"
-
-
-def fibonacci_sphere(n: int) -> np.ndarray:
-    """n nearly uniform unit directions."""
-    i = np.arange(n) + 0.5
-    z = 1.0 - 2.0 * i / n
-    r = np.sqrt(1.0 - z * z)
-    phi = np.pi * (1.0 + 5.0 ** 0.5) * i
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
 
 
 @pytest.fixture(scope="module")

@@ -18,19 +18,11 @@ from usdgonio.photometry.ies import read_ies
 from usdgonio.photometry.ies_write import photometry_to_ies, write_ies
 from usdgonio.usd import open_stage
 
-from helpers import GENERATED_PHOTOMETRY  # noqa: E402
+from helpers import GENERATED_PHOTOMETRY, fibonacci_sphere  # noqa: E402
 from test_light_author import make_stage, the_light, validation_issues  # noqa: E402
 
 GENERATED_LDT = sorted((GENERATED_PHOTOMETRY / "ldt").glob("*.ldt"))
 GENERATED_IES = sorted((GENERATED_PHOTOMETRY / "ies").glob("*.ies"))
-
-
-def fibonacci_sphere(n: int) -> np.ndarray:
-    i = np.arange(n) + 0.5
-    z = 1.0 - 2.0 * i / n
-    r = np.sqrt(1.0 - z * z)
-    phi = np.pi * (1.0 + 5.0 ** 0.5) * i
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
 
 
 def assert_same_distribution(a, b, rtol=1e-3):
