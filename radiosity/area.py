@@ -345,18 +345,24 @@ def box_shape(lx: float, ly: float, lz: float) -> EmitterShape:
 
 def set_targets(lights, quality) -> None:
     """Give every area luminaire of ``lights`` the target of ``quality`` (a preset or its name:
-    :attr:`radiosity.quality.Quality.area_target`)."""
+    :attr:`radiosity.quality.Quality.area_target`) and every dome its number of directions
+    (:attr:`radiosity.quality.Quality.dome_samples`)."""
+    from .dome import DomeLuminaire
     from .quality import preset
 
-    target = preset(quality).area_target
+    q = preset(quality)
     for light in lights:
-        if is_area(light):
-            light.target = target
+        if isinstance(light, AreaLuminaire):
+            light.target = q.area_target
+        elif isinstance(light, DomeLuminaire):
+            light.samples = q.dome_samples
 
 
 def is_area(light) -> bool:
-    """True for lights integrated over a surface (:class:`AreaLuminaire`)."""
-    return isinstance(light, AreaLuminaire)
+    """True for lights that compute their own shadowed direct term, ``light.direct(points,
+    normals, occluders, double_sided, eval_points) -> (lux, receivers)``: area luminaires
+    (integrated over their surface) and domes (:mod:`radiosity.dome`)."""
+    return callable(getattr(light, "direct", None))
 
 
 @dataclass(eq=False)

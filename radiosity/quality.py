@@ -28,6 +28,7 @@ class Quality:
         root-patch edge (indirect light is resolved by the hierarchy at about that scale).
     area_target : relative target of the area luminaires' near-field integration and of their
         switch to the point model (:mod:`radiosity.area`).
+    dome_samples : directions per receiver of a dome light (:mod:`radiosity.dome`).
     """
 
     name: str
@@ -37,6 +38,7 @@ class Quality:
     error_target: float
     texel_spacing_fraction: float
     area_target: float
+    dome_samples: int = 512
 
     def describe(self) -> str:
         """One phrase for the command line's help."""
@@ -49,11 +51,11 @@ class Quality:
 #: The presets, by name, in increasing cost.
 PRESETS: dict[str, Quality] = {q.name: q for q in (
     Quality("draft", target_texels=250_000, max_texels=1 << 22, edge_samples_per_side=0,
-            error_target=0.05, texel_spacing_fraction=1 / 3, area_target=5e-3),
+            error_target=0.05, texel_spacing_fraction=1 / 3, area_target=5e-3, dome_samples=128),
     Quality("default", target_texels=1_000_000, max_texels=1 << 24, edge_samples_per_side=3,
-            error_target=0.02, texel_spacing_fraction=1 / 4, area_target=1e-3),
+            error_target=0.02, texel_spacing_fraction=1 / 4, area_target=1e-3, dome_samples=512),
     Quality("high", target_texels=4_000_000, max_texels=1 << 26, edge_samples_per_side=5,
-            error_target=0.005, texel_spacing_fraction=1 / 6, area_target=2e-4),
+            error_target=0.005, texel_spacing_fraction=1 / 6, area_target=2e-4, dome_samples=2048),
 )}
 #: The preset names, in increasing cost.
 NAMES: tuple[str, ...] = tuple(PRESETS)

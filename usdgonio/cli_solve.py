@@ -105,6 +105,10 @@ class PhaseProgress:
               type=click.FloatRange(0.0, 0.99), default=None, metavar="R",
               help="Reflectance of faces whose material cannot be read and that have no "
                    "displayColor (default 0.5).")
+@click.option("--emissive-scale", "emissive_scale", type=click.FloatRange(min=0.0),
+              default=1.0, show_default=True, metavar="CD_M2",
+              help="Luminance [cd/m2] of an emissive material per unit of its emission's "
+                   "luminance (UsdPreviewSurface emissiveColor has no physical unit).")
 @click.option("--no-preview-layer", "no_preview", is_flag=True,
               help="Do not write the preview layer (displayColor + preview material binding).")
 @click.option("--look", type=click.Choice(("authored", "lightmap")), default="authored",
@@ -121,8 +125,8 @@ class PhaseProgress:
 @click.option("-q", "--quiet", is_flag=True, help="No progress bars and no warnings.")
 def solve_command(stage: Path, output: Path, texel_size, quality, sensors, sensors_out,
                   report_path, seed, bounces, error_target, lightmaps, max_texels, time_code,
-                  default_reflectance, no_preview, look, scheduler, report_html, requirements,
-                  quiet) -> None:
+                  default_reflectance, emissive_scale, no_preview, look, scheduler, report_html,
+                  requirements, quiet) -> None:
     """Solve STAGE's illuminance (direct + interreflected): lightmaps (EXR, lux), a baked
     stage, sensor values."""
     from .report import format_report, write_report_json
@@ -141,7 +145,7 @@ def solve_command(stage: Path, output: Path, texel_size, quality, sensors, senso
                            preview=not no_preview, error_target=error_target,
                            lightmaps=lightmaps, time_code=time_code,
                            default_reflectance=default_reflectance, look=look,
-                           scheduler=scheduler)
+                           scheduler=scheduler, emissive_scale=emissive_scale)
     from .usd.diagnostics import new_messages, usd_diagnostics
 
     progress = PhaseProgress(enabled=not quiet and sys.stderr.isatty())

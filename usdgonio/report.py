@@ -99,11 +99,16 @@ def build_report(*, geometry, lights, bake, sensor_sets, seconds: dict, extra_ra
 
 def _area_lights(lights, texels: dict) -> dict:
     """Lights integrated over their surfaces: shape, receivers so integrated, switch distance."""
-    from radiosity.area import is_area
+    from radiosity.area import AreaLuminaire
+    from radiosity.dome import DomeLuminaire
 
     out = {}
     for light in lights:
-        if is_area(light):
+        if isinstance(light, DomeLuminaire):
+            out[light.name] = {"shape": f"dome ({light.samples} directions per receiver)",
+                               "texels": int(texels.get(light.name, 0)),
+                               "receivers": int(light.receivers), "switch_m": None}
+        elif isinstance(light, AreaLuminaire):
             switch = light.switch_m
             out[light.name] = {"shape": light.shape.name, "texels": int(texels.get(light.name, 0)),
                                "receivers": int(light.area_receivers),

@@ -93,6 +93,8 @@ class SolveOptions:
         ``displayColor`` (default :data:`usdgonio.stage.materials.DEFAULT_REFLECTANCE`).
     lightmaps : False = sensors only: no lightmaps are baked, and the interreflection solve is
         driven by the sensors' importance (it refines only what the sensors see).
+    emissive_scale : luminance [cd/m^2] of an emissive material per unit of its emission's
+        Rec. 709 luminance (``emissiveColor`` has no physical unit).
     look : the ``gonioLook`` variant selected in OUT: ``authored`` (the user's materials for
         final renders) or ``lightmap`` (the lightmap material for every purpose).
     scheduler : a Dask scheduler address: the texel final gather is split in chunks across its
@@ -110,6 +112,7 @@ class SolveOptions:
     preview: bool = True
     error_target: float | None = None
     lightmaps: bool = True
+    emissive_scale: float = 1.0
     time_code: float | None = None
     default_reflectance: float | None = None
     look: str = "authored"
@@ -207,8 +210,48 @@ def fast_lights(lights: list, cache: dict | None = None) -> list:
     return lights
 
 
-def read_solve_lights(stage, geometry, progress: Progress | None = None) -> tuple[list, list[str]]:
-    """The stage's lights for a solve, ``(lights, warnings)``, fast path applied.
+def emissive_lights(stage, geometry, emissive_scale: float = 1.0) -> list:
+    """Emitting meshes as :class:`radiosity.emissive.EmissiveMesh` lights, taken out of
+    ``geometry.not_solved``: MeshLightAPI meshes (luminance of the LightAPI rules, ``normalize``
+    dividing by the mesh's world area) and meshes whose bound material has an emission (its
+    Rec. 709 luminance x ``emissive_scale`` cd/m^2 per unit; UsdPreviewSurface's
+    ``emissiveColor`` has no physical unit). Both are Lambertian, emitting from the front
+    faces (both for ``doubleSided`` meshes). A GeomSubset-bound emission stays not solved."""
+    from pxr import UsdLux
+
+    from radiosity.emissive import EmissiveMesh
+
+    from .usd.usdlux import luminance_factor
+
+    records = {r.path: r for r in geometry.meshes}
+    lights, keep = [], []
+    for item in geometry.not_solved:
+        rec = records.get(item["prim"])
+        prim = stage.GetPrimAtPath(item["prim"])
+        lum = None
+        if rec is not None and item["kind"] == "MeshLightAPI" and prim.HasAPI(UsdLux.MeshLightAPI):
+            lum, _ = luminance_factor(prim, geometry.time)
+            if prim.GetAttribute("inputs:normalize").Get(geometry.time):
+                area = float(rec.to_mesh_data().areas.sum())
+                lum = lum / area if area > 0 else 0.0
+        elif rec is not None and item["kind"] == "emissive material" and item.get("whole_mesh"):
+            lum = float(item.get("luminance", 0.0)) * float(emissive_scale)
+        if lum is None or not rec.writable and item["kind"] != "MeshLightAPI":
+            keep.append(item)
+            continue
+        m = rec.to_mesh_data()
+        lights.append(EmissiveMesh(item["prim"], m.points, m.triangles, lum,
+                                   double_sided=bool(np.any(m.double_sided)),
+                                   metadata={"prim": item["prim"], "kind": item["kind"],
+                                             "luminance_nit": lum}))
+    geometry.not_solved[:] = keep
+    return lights
+
+
+def read_solve_lights(stage, geometry, progress: Progress | None = None,
+                      emissive_scale: float = 1.0) -> tuple[list, list[str]]:
+    """The stage's lights for a solve, ``(lights, warnings)``, fast path applied; emitting
+    meshes included (:func:`emissive_lights`).
 
     Raises :class:`SolveError` when the stage has no emitting light, and
     :class:`~usdgonio.usd.stage.LightError` when a light's photometry does not resolve.
@@ -224,6 +267,7 @@ def read_solve_lights(stage, geometry, progress: Progress | None = None) -> tupl
                              not_solved=skipped)
     messages = [str(w.message) for w in caught if issubclass(w.category, LightWarning)]
     geometry.not_solved[:0] = skipped
+    lights += emissive_lights(stage, geometry, emissive_scale)
     if not lights:
         from .report import not_solved_text
 
@@ -751,7 +795,7 @@ def solve(stage_path, out_path, options: SolveOptions | None = None,
         progress("read", 1, 1)
     t = lap("read", t)
 
-    lights, light_msgs = read_solve_lights(stage, geometry, progress)
+    lights, light_msgs = read_solve_lights(stage, geometry, progress, options.emissive_scale)
     messages += light_msgs
     if options.quality in PRESETS:
         from radiosity.area import set_targets

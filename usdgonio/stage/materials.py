@@ -128,6 +128,8 @@ class ReflectanceResolver:
         self._fell_to: dict[str, str] = {}          # mesh -> what it fell back to
         self._emissive: dict[str, str] = {}         # material -> emission description
         self._emitting: list[tuple[str, str]] = []  # (mesh, material)
+        self._emitting_whole: set[str] = set()      # meshes whose whole surface emits
+        self._emission_y: dict[str, float] = {}     # material -> luminance of its emission
         self._time = None
 
     # ------------------------------------------------------------------ per face
@@ -177,6 +179,8 @@ class ReflectanceResolver:
                     unreadable.append(missing)
             if mat and str(mat.GetPath()) in self._emissive and (faces is None or len(faces)):
                 self._emitting.append((str(prim.GetPath()), str(mat.GetPath())))
+                if faces is None:
+                    self._emitting_whole.add(str(prim.GetPath()))
 
         missing = np.isnan(rho)
         if missing.any():
@@ -323,6 +327,7 @@ class ReflectanceResolver:
                 weight = float(np.asarray(w, float).reshape(-1)[0])
         except _Unreadable:
             color, weight = np.ones(3), 1.0  # an emission graph we cannot read: say so
+        self._emission_y[str(material.GetPath())] = float(luminance(_rgb(color))) * weight
         if float(luminance(_rgb(color))) * weight > 0:
             names = kind.emission + (f" x {kind.emission_weight}" if kind.emission_weight else "")
             self._emissive[str(material.GetPath())] = f"{shader.GetShaderId()} {names}"
@@ -406,8 +411,10 @@ class ReflectanceResolver:
         if glowing:
             listed = ", ".join(glowing[:_MAX_LISTED])
             more = f" and {len(glowing) - _MAX_LISTED} more" if len(glowing) > _MAX_LISTED else ""
-            self.warnings.append(f"{len(glowing)} mesh(es) with an emissive material: their "
-                                 f"emission is not solved yet (reflectance only): {listed}{more}")
+            self.warnings.append(f"{len(glowing)} mesh(es) with an emissive material emit as "
+                                 f"Lambertian surfaces of luminance Y(emission) x "
+                                 f"--emissive-scale [cd/m2] (bound to the whole mesh; a "
+                                 f"GeomSubset's emission is not solved): {listed}{more}")
         meshes = list(dict.fromkeys(m for ms in self._fallbacks.values() for m in ms))
         if not meshes:
             return
@@ -426,7 +433,9 @@ class ReflectanceResolver:
     def emitters(self) -> list[dict]:
         """Meshes bound to an emissive material: ``{prim, kind, detail}`` (not solved yet)."""
         return [{"prim": mesh, "kind": "emissive material",
-                 "detail": f"{mat}: {self._emissive[mat]}"}
+                 "detail": f"{mat}: {self._emissive[mat]}",
+                 "luminance": self._emission_y.get(mat, 0.0),
+                 "whole_mesh": mesh in self._emitting_whole}
                 for mesh, mat in dict.fromkeys(self._emitting)]
 
 

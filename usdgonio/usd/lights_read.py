@@ -22,7 +22,11 @@
 * **Plain UsdLux lights** (sphere, disk, rect, cylinder, distant): converted as
   :mod:`usdgonio.usd.usdlux` documents (luminance x projected area); sphere (radius > 0, not
   ``treatAsPoint``), disk, rect and cylinder lights are area luminaires emitting from their
-  surfaces. Dome, portal and mesh /
+  surfaces.
+* **DomeLight / DomeLight_1** (kind ``"dome"``): a :class:`radiosity.dome.DomeLuminaire`, the
+  luminance of the LightAPI rules (no ``normalize``) times an optional lat-long
+  ``texture:file`` (any format OpenImageIO reads), pole +Y of the dome's frame (``DomeLight_1``
+  ``poleAxis`` honoured); occluded by the scene. Dome, portal and mesh /
   geometry lights are skipped with a warning.
 * **Linking.** ``light_link`` / ``shadow_link`` are ``None`` (everything) for the default
   collections (``includeRoot``, no includes, excludes or expression), else predicates on prim
@@ -59,7 +63,8 @@ __all__ = ["read_lights", "LightWarning", "FAR_FIELD_RATIO", "gonio_table", "sta
 
 #: A luminaire larger than scene size x this ratio makes far-field photometry doubtful.
 FAR_FIELD_RATIO = 0.2
-_SKIPPED_TYPES = ("DomeLight", "DomeLight_1", "PortalLight", "GeometryLight")
+_SKIPPED_TYPES = ("PortalLight", "GeometryLight")
+_DOME_TYPES = ("DomeLight", "DomeLight_1")
 
 
 class LightWarning(UserWarning):
@@ -271,6 +276,26 @@ def _links(prim, time):
 
 
 # ---------------------------------------------------------------------------------- read
+def _dome(prim, time, rotation, light_link, shadow_link, meta, stage_up):
+    """A :class:`radiosity.dome.DomeLuminaire` of a DomeLight (``usdlux.dome_emitter``)."""
+    from radiosity.dome import DomeLuminaire
+
+    from .usdlux import dome_emitter
+
+    try:
+        info = dome_emitter(prim, time, stage_up)
+    except (OSError, FileNotFoundError, ValueError) as exc:
+        raise LightError(f"{prim.GetPath()}: {exc}") from None
+    for text in info["warnings"]:
+        _warn(prim.GetPath(), text)
+    _check_scale(prim, info["luminance"], None, "luminance [nit]")
+    meta.update(info["parts"])
+    meta.update(kind="dome", file=info["file"], luminance_nit=info["luminance"])
+    return DomeLuminaire(str(prim.GetPath()), info["luminance"], rotation @ info["pole"],
+                         info["image"], light_link=light_link, shadow_link=shadow_link,
+                         metadata=meta)
+
+
 def _luminaire(path, position, rotation, intensity, scale, size_m, light_link, shadow_link,
                meta, shape):
     """An :class:`AreaLuminaire` when the light has an emitting surface, else a point one."""
@@ -419,6 +444,10 @@ def read_lights(stage, time=None, *, scene_size_m: float | None = None,
             _warn(path, "the light's transform mirrors space; its proper rotation is used")
         light_link, shadow_link, shadow_enabled = _links(prim, time)
         meta = {"prim": path, "type": type_name, "shadow_enable": shadow_enabled}
+        if type_name in _DOME_TYPES and not gonio and not has_ies:
+            lights.append(_dome(prim, time, rotation, light_link, shadow_link, meta,
+                                UsdGeom.GetStageUpAxis(stage)))
+            continue
         if gonio or has_ies:
             info = (_gonio_light(prim, time, models, model) if gonio
                     else _ies_light(prim, time, models, ies_model))

@@ -210,3 +210,66 @@ def plain_emitter(prim, time, local_to_engine: np.ndarray) -> dict | None:
     intensity = ShapedIntensity(base, **shaping) if shaping else base
     return {"kind": kind, "intensity": intensity, "scale": lum, "size_m": size,
             "flux_lm": lum * flux_per_l, "warnings": warnings, "parts": parts, "shape": shape}
+
+
+# --------------------------------------------------------------------------------- dome
+#: DomeLight_1 ``poleAxis = Z`` (or ``scene`` in a Z-up stage): the dome's +Y pole turned to +Z.
+_POLE_TO_Z = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+#: Longest side [px] a dome map is resampled to (a lat-long lookup needs no more).
+DOME_MAX_WIDTH = 2048
+
+
+def dome_image(path: str) -> np.ndarray:
+    """Relative luminance (H, W) of a lat-long map: Rec. 709 luminance of its linear RGB (8-bit
+    images are decoded from sRGB; one channel is taken as is). OpenImageIO reads any format."""
+    import OpenImageIO as oiio
+
+    from ..stage.materials import srgb_to_linear
+
+    buf = oiio.ImageBuf(path)
+    if buf.has_error:
+        raise OSError(buf.geterror())
+    spec = buf.spec()
+    if spec.width > DOME_MAX_WIDTH:
+        h = max(1, int(round(spec.height * DOME_MAX_WIDTH / spec.width)))
+        buf = oiio.ImageBufAlgo.resize(buf, roi=oiio.ROI(0, DOME_MAX_WIDTH, 0, h, 0, 1, 0,
+                                                          spec.nchannels))
+    eight_bit = spec.format.basetype == oiio.UINT8
+    px = np.asarray(buf.get_pixels(oiio.FLOAT), dtype=float)
+    if buf.has_error or px.size == 0:
+        raise OSError(buf.geterror() or "empty image")
+    px = px.reshape(px.shape[0], px.shape[1], -1)
+    rgb = px[..., :3] if px.shape[2] >= 3 else np.repeat(px[..., :1], 3, axis=2)
+    if eight_bit:
+        rgb = srgb_to_linear(np.clip(rgb, 0.0, 1.0))
+    y = rgb @ np.array(REC709_LUMINANCE)
+    return np.maximum(y, 0.0)
+
+
+def dome_emitter(prim, time, stage_up: str) -> dict:
+    """A DomeLight's luminance [cd/m^2] (LightAPI rules without ``normalize``), its lat-long
+    map (or ``None``), the extra rotation of a ``DomeLight_1`` pole, and warnings."""
+    lum, parts = luminance_factor(prim, time)
+    warnings: list[str] = []
+    image, path = None, None
+    tex = prim.GetAttribute("inputs:texture:file")
+    asset = tex.Get(time) if tex and tex.HasValue() else None
+    if asset is not None and asset.path:
+        path = asset.resolvedPath
+        if not path:
+            raise FileNotFoundError(f"inputs:texture:file @{asset.path}@: file not found")
+        fmt = str(_get(prim, "inputs:texture:format", time, "automatic"))
+        if fmt not in ("automatic", "latlong"):
+            warnings.append(f"inputs:texture:format {fmt!r} is not supported (lat-long only): "
+                            f"the map is read as lat-long")
+        image = dome_image(path)
+    pole = np.eye(3)
+    if prim.GetTypeName() == "DomeLight_1":
+        axis = str(_get(prim, "poleAxis", time, "scene"))
+        if axis == "Z" or (axis == "scene" and stage_up == "Z"):
+            pole = _POLE_TO_Z
+    portals = prim.GetRelationship("portals")
+    if portals and portals.GetTargets():
+        warnings.append("portals are ignored: the sky is sampled over every direction")
+    return {"luminance": lum, "image": image, "file": path, "pole": pole,
+            "warnings": warnings, "parts": parts}
