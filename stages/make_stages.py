@@ -1,6 +1,6 @@
 """Author the example stages of ``usdgonio solve`` (run from anywhere; rewrites them in place).
 
-    python stages/make_stages.py
+    python stages/make_stages.py [NAME.usda ...]
 
 * ``room_downlight.usda`` — a 4 x 3 x 2.7 m room (metres, Z-up) with a table, one measured
   recessed downlight (Halo H7t R-30, ``photometry/rp_soft_arrow.ies``) and a camera: the
@@ -11,6 +11,11 @@
 * ``slater_room.usda`` — a Slater-like empty room, 6 x 6 x 3 m, nine ceiling downlights (ERCO,
   ``photometry/rp_defined_diffuse.ies``), reflectances walls 0.3, floor 0.2, ceiling 0.7
   (UsdPreviewSurface diffuseColor), and a 13 x 13 ``GonioSensorGrid`` at 0.75 m.
+* ``linear_near_wall.usda`` — the BEGA linear up/down luminaire 0.2 m from a wall (its near
+  field: an area source there).
+* ``daylit_room.usda`` — a room lit only through a window by a ``DomeLight`` with a lat-long
+  overcast sky (``textures/sky_overcast.exr``, written here).
+* ``emissive_panel.usda`` — a room lit only by an emissive ceiling panel (``MeshLightAPI``).
 
 Geometry and materials are written with ``pxr``; lights with the project's own
 :func:`usdgonio.usd.add_light` (an in-place :class:`usdgonio.usd.EditSession`), so the asset paths
@@ -226,11 +231,101 @@ def slater_room(path: Path) -> None:
                   for i in range(3) for j in range(3)])
 
 
+def linear_near_wall(path: Path) -> None:
+    stage = new_stage("A 4 x 3 x 2.7 m room whose linear up/down luminaire (BEGA 50804K3, "
+                      "0.6 m opening) hangs 0.2 m from a wall: the wall is in its near field.",
+                      "Room", 1.0, "Z")
+    looks = "/Room/Looks"
+    parts = box([0, 0, 0], [4, 3, 2.7], 0.25, inward=True)
+    define_mesh(stage, "/Room/Geom/Floor", *parts[0], define_material(stage, f"{looks}/Floor", 0.3))
+    define_mesh(stage, "/Room/Geom/Ceiling", *parts[1],
+                define_material(stage, f"{looks}/Ceiling", 0.8))
+    define_mesh(stage, "/Room/Geom/Walls", *merge(parts[2:]),
+                define_material(stage, f"{looks}/Wall", 0.6))
+    define_camera(stage, "/Room/Camera", (3.6, 2.6, 1.6), (0.6, 0.4, 1.6), (0, 0, 1), 14.0)
+    save(stage, path)
+    # its length (local Y: the file's width, 0.6 m) runs along the wall x = 0, 0.2 m from it
+    lights(path, [dict(photometry=PHOTOMETRY / "arnoldusd_profile_BEGA_50804K3.ies",
+                       prim_path="/Room/Lights/Linear", position=(0.2, 1.5, 2.2))])
+
+
+def _write_sky(path: Path, w: int = 128, h: int = 64) -> None:
+    """A lat-long overcast sky: the CIE overcast gradient (1 + 2 sin(altitude)) / 3 above the
+    horizon, a ground of 0.2 below (relative luminance, linear float EXR)."""
+    import OpenImageIO as oiio
+
+    alt = np.pi / 2 - (np.arange(h) + 0.5) * np.pi / h
+    rel = np.where(alt > 0, (1 + 2 * np.sin(alt)) / 3, 0.2)
+    img = np.repeat(np.repeat(rel[:, None, None], w, axis=1), 3, axis=2).astype(np.float32)
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(w, h, 3, oiio.FLOAT))
+    out.write_image(img)
+    out.close()
+
+
+def daylit_room(path: Path) -> None:
+    from pxr import UsdLux
+
+    stage = new_stage("A 5 x 4 x 2.8 m room lit only by daylight through a 2 x 1.4 m window: "
+                      "a DomeLight with a lat-long overcast sky (zenith 3000 cd/m2).",
+                      "Room", 1.0, "Z")
+    looks = "/Room/Looks"
+    parts = box([0, 0, 0], [5, 4, 2.8], 0.25, inward=True)
+    define_mesh(stage, "/Room/Geom/Floor", *parts[0], define_material(stage, f"{looks}/Floor", 0.3))
+    define_mesh(stage, "/Room/Geom/Ceiling", *parts[1],
+                define_material(stage, f"{looks}/Ceiling", 0.8))
+    wall = define_material(stage, f"{looks}/Wall", 0.6)
+    south = parts[2]  # the y = 0 wall: cut a window 2 x 1.4 m (x 1.5..3.5, z 0.9..2.3)
+    pts, quads = south
+    centre = pts[quads].mean(axis=1)
+    keep = ~((centre[:, 0] > 1.5) & (centre[:, 0] < 3.5) & (centre[:, 2] > 0.9)
+             & (centre[:, 2] < 2.3))
+    define_mesh(stage, "/Room/Geom/Walls", *merge([(pts, quads[keep])] + parts[3:]), wall)
+    define_camera(stage, "/Room/Camera", (4.8, 3.8, 2.2), (2.5, 0.5, 0.8), (0, 0, 1), 14.0)
+    (HERE / "textures").mkdir(exist_ok=True)
+    _write_sky(HERE / "textures" / "sky_overcast.exr")
+    dome = UsdLux.DomeLight.Define(stage, "/Room/Lights/Sky")
+    dome.CreateIntensityAttr(3000.0)
+    dome.CreateTextureFileAttr(Sdf.AssetPath("./textures/sky_overcast.exr"))
+    dome.CreateTextureFormatAttr(UsdLux.Tokens.latlong)
+    UsdGeom.Xformable(dome).AddRotateXOp().Set(90.0)  # the dome's +Y pole to the stage's +Z
+    save(stage, path)
+
+
+def emissive_panel(path: Path) -> None:
+    from pxr import UsdLux
+
+    stage = new_stage("A 4 x 4 x 2.7 m room lit only by a 1.2 x 0.6 m emissive ceiling panel "
+                      "(a MeshLightAPI mesh of 1500 cd/m2).", "Room", 1.0, "Z")
+    looks = "/Room/Looks"
+    parts = box([0, 0, 0], [4, 4, 2.7], 0.25, inward=True)
+    define_mesh(stage, "/Room/Geom/Floor", *parts[0], define_material(stage, f"{looks}/Floor", 0.3))
+    define_mesh(stage, "/Room/Geom/Ceiling", *parts[1],
+                define_material(stage, f"{looks}/Ceiling", 0.8))
+    define_mesh(stage, "/Room/Geom/Walls", *merge(parts[2:]),
+                define_material(stage, f"{looks}/Wall", 0.6))
+    define_mesh(stage, "/Room/Geom/Table", *merge(box([1.5, 1.6, 0.0], [2.5, 2.4, 0.75], 0.25)),
+                define_material(stage, f"{looks}/Table", 0.4, (0.8, 0.55, 0.35)))
+    # the panel, 1 cm under the ceiling, facing down
+    pts, quads = quad_grid(np.array([1.4, 1.7, 2.69]), np.array([0.0, 0.6, 0.0]),
+                           np.array([1.2, 0.0, 0.0]), 2, 4)
+    panel = define_mesh(stage, "/Room/Geom/Panel", pts, quads,
+                        define_material(stage, f"{looks}/Panel", 0.8))
+    UsdLux.MeshLightAPI.Apply(panel.GetPrim())
+    UsdLux.LightAPI(panel.GetPrim()).CreateIntensityAttr(1500.0)
+    define_camera(stage, "/Room/Camera", (3.85, 0.15, 2.2), (1.8, 2.0, 0.5), (0, 0, 1), 14.0)
+    save(stage, path)
+
+
+STAGES = {"room_downlight.usda": room_downlight, "office.usda": office,
+          "slater_room.usda": slater_room, "linear_near_wall.usda": linear_near_wall,
+          "daylit_room.usda": daylit_room, "emissive_panel.usda": emissive_panel}
+
+
 def main() -> None:
-    room_downlight(HERE / "room_downlight.usda")
-    office(HERE / "office.usda")
-    slater_room(HERE / "slater_room.usda")
-    for name in ("room_downlight.usda", "office.usda", "slater_room.usda"):
+    names = sys.argv[1:] or list(STAGES)  # e.g. `python3 stages/make_stages.py office.usda`
+    for name in names:
+        STAGES[name](HERE / name)
         print(f"wrote {HERE / name}")
 
 

@@ -283,11 +283,11 @@ CASES = [
      ERR, "/Room/Grid: GonioSensorGrid points or normals are not finite"),
     ("no light", sub(_LAMP, '    def Xform "Lamp"'), ERR, "no light in the stage"),
     ("only a dome light", chain(sub(_LAMP, '    def Xform "Lamp"'),
-                                add_prims('    def DomeLight "Sky" {}')), ERR,
-     "not solved yet: 1 emitter(s): /Room/Sky (DomeLight)"),
+                                add_prims('    def DomeLight "Sky" {}')), OK,
+     "area light /Room/Sky"),
     ("dome light and emissive material", chain(add_prims(_EMISSIVE), sub(
         "rel material:binding = </Room/Looks/Grey>", "rel material:binding = </Room/Glow>")), OK,
-     "/Room/Sky (DomeLight)"),
+     "emit as Lambertian surfaces"),
     ("IES file missing", chain(sub(_LAMP, '    def Xform "Lamp"'),
                                add_prims(_IES_LIGHT.format(path="./nowhere.ies"))), ERR,
      "/Room/Spot: inputs:shaping:ies:file @./nowhere.ies@: file not found"),
@@ -398,10 +398,10 @@ def test_default_reflectance_and_not_solved_emitters_in_the_report(tmp_path, cap
         "reflectance": None, "source": "MaterialX look ./look.mtlx (usd-core has no .mtlx file "
                                        "format)"}
     assert summary["materials"]["/Room/Glow"]["reflectance"] == pytest.approx(0.18)
-    assert [(e["prim"], e["kind"]) for e in summary["not_solved"]] == [
-        ("/Room/Sky", "DomeLight"), ("/Room/Geom/Ceiling", "emissive material")]
-    assert re.search(r"\nnot solved +2 emitter\(s\): /Room/Sky \(DomeLight\), /Room/Geom/Ceiling "
-                     r"\(emissive material\)\n", result.output), result.output
+    # the dome and the emissive ceiling are solved (radiosity/dome.py, radiosity/emissive.py)
+    assert summary["not_solved"] == []
+    assert {"/Room/Sky", "/Room/Geom/Ceiling"} <= set(summary["area_lights"])
+    assert not re.search(r"\nnot solved ", result.output), result.output
     fell = [m for m in summary["messages"] if "fell back" in m]
     assert len(fell) == 1 and "reflectance 0.25" in fell[0] and "/Room/Geom/Floor" in fell[0]
     from usdgonio.stage import read_scene

@@ -163,11 +163,12 @@ def test_shaping_cone_and_focus():
 
 def test_unsupported_lights_are_skipped_with_a_warning():
     stage = new_stage()
-    UsdLux.DomeLight.Define(stage, "/World/Dome")
+    UsdLux.PortalLight.Define(stage, "/World/Portal")
+    UsdLux.DomeLight.Define(stage, "/World/Dome")  # solved (radiosity/dome.py)
     UsdLux.SphereLight.Define(stage, "/World/S")
     lights, notes = read(stage)
-    assert [x.name for x in lights] == ["/World/S"]
-    assert any(n.startswith("/World/Dome:") and "not supported" in n for n in notes)
+    assert [x.name for x in lights] == ["/World/Dome", "/World/S"]
+    assert any(n.startswith("/World/Portal:") and "not supported" in n for n in notes)
 
 
 # ------------------------------------------------------------------------------ IES lights

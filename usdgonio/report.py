@@ -102,9 +102,16 @@ def _area_lights(lights, texels: dict) -> dict:
     from radiosity.area import AreaLuminaire
     from radiosity.dome import DomeLuminaire
 
+    from radiosity.emissive import EmissiveMesh
+
     out = {}
     for light in lights:
-        if isinstance(light, DomeLuminaire):
+        if isinstance(light, EmissiveMesh):
+            out[light.name] = {"shape": f"emissive mesh, {len(light.triangles)} triangles, "
+                                        f"{float(light.luminance.max()):.4g} cd/m2",
+                               "texels": int(texels.get(light.name, 0)),
+                               "receivers": int(light.receivers), "switch_m": None}
+        elif isinstance(light, DomeLuminaire):
             out[light.name] = {"shape": f"dome ({light.samples} directions per receiver)",
                                "texels": int(texels.get(light.name, 0)),
                                "receivers": int(light.receivers), "switch_m": None}
