@@ -529,3 +529,18 @@ def test_udim_texture_averages_its_tiles(tmp_path):
     expected = np.mean([code / 255.0 for code in tiles.values()])
     np.testing.assert_allclose(scene.meshes[0].face_reflectance, expected, rtol=1e-9)
     assert scene.warnings == []
+
+
+def test_unknown_materialx_surface_yields_to_the_universal_preview_surface():
+    """A MaterialX network this module does not read (ND_mix_surfaceshader) beside a
+    UsdPreviewSurface on the universal output: the preview surface is used, no warning."""
+    stage = new_stage()
+    mesh = two_quads(stage)
+    mat, _ = preview_material(stage, "/World/Looks/Both", (0.3, 0.6, 0.1))
+    mix = UsdShade.Shader.Define(stage, "/World/Looks/Both/Mix")
+    mix.CreateIdAttr("ND_mix_surfaceshader")
+    mat.CreateSurfaceOutput("mtlx").ConnectToSource(mix.ConnectableAPI(), "out")
+    bind(mesh.GetPrim(), mat)
+    m, warnings = face_rho(stage)
+    np.testing.assert_allclose(m.face_reflectance, luminance((0.3, 0.6, 0.1)), rtol=1e-6)
+    assert warnings == []

@@ -286,23 +286,30 @@ class ReflectanceResolver:
         return None
 
     def _surface(self, material):
+        """The first surface shader read (``mtlx`` context, then universal), and the ids of the
+        ones found but not read."""
+        unknown: list[str] = []
         for context in ("mtlx", ""):
             shader, _, _ = material.ComputeSurfaceSource(context)
             if shader:
-                return shader
-        return None
+                shader_id = shader.GetShaderId() or "(no info:id)"
+                if shader_id in SURFACES:
+                    return shader, unknown
+                if shader_id not in unknown:
+                    unknown.append(shader_id)
+        return None, unknown
 
     def _resolve_material(self, material) -> tuple[float, str]:
-        shader = self._surface(material)
+        shader, unknown = self._surface(material)
+        if not shader and unknown:
+            raise _Unreadable(f"surface shader {' / '.join(map(repr, unknown))} not read")
         if not shader:
             mtlx = _mtlx_reference(material.GetPrim())
             if mtlx:
                 raise _Unreadable(f"MaterialX look {mtlx} (usd-core has no .mtlx file format)")
             raise _Unreadable("no surface shader usd-core can read (MDL or renderer-specific?)")
-        shader_id = shader.GetShaderId() or "(no info:id)"
-        kind = SURFACES.get(shader_id)
-        if kind is None:
-            raise _Unreadable(f"surface shader {shader_id!r} not read")
+        shader_id = shader.GetShaderId()
+        kind = SURFACES[shader_id]
         color, c_src = self._input(material, shader, kind.color, kind.color_default)
         value = float(luminance(_rgb(color)))
         sources = [c_src]
