@@ -484,3 +484,18 @@ def test_fuzz_lamp_values(tmp_path_factory, capfd):
             assert "/Room/Lamp" in errors[0], (edits, errors[0])
 
     check()
+
+
+def test_light_commands_route_usd_warnings(tmp_path, capfd):
+    """``light list`` / ``light add`` on a stage with a missing sublayer: USD's warning is ours."""
+    stage = tmp_path / "room.usda"
+    stage.write_text(sub('upAxis = "Z"', 'upAxis = "Z"\n    subLayers = [@missing.usda@]')(
+        room_text(), tmp_path))
+    for args in (["light", "list", str(stage)],
+                 ["light", "add", str(stage), "--photometry", str(IES), "--position", "1", "1",
+                  "2", "-o", str(tmp_path / "lit.usda")]):
+        result = CliRunner().invoke(cli, args)
+        raw = capfd.readouterr()
+        assert result.exit_code == 0, result.stderr
+        assert "usdgonio: warning: USD: Could not load sublayer @missing.usda@" in result.stderr
+        assert "Warning: in " not in raw.err and "Warning: in " not in result.stderr

@@ -53,11 +53,19 @@ def _where(session) -> str:
 
 
 @click.group()
-def light() -> None:
+@click.pass_context
+def light(ctx) -> None:
     """Add measured (IES / EULUMDAT) luminaires to USD stages; import and list lights.
 
     Light frame: the photometric nadir (gamma 0) is the light's local -Z, C0 is +X, C90 is +Y.
     """
+    from .usd.diagnostics import usd_diagnostics
+
+    # USD's own warnings (a sublayer that does not load...) printed as ours once the command
+    # ends: the callback is registered first so that it runs after the delegate has collected
+    ctx.call_on_close(lambda: [click.echo(f"usdgonio: warning: {text}", err=True)
+                               for text in diag.messages])
+    diag = ctx.with_resource(usd_diagnostics())
 
 
 # ---------------------------------------------------------------------------------- add
