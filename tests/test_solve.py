@@ -550,7 +550,7 @@ def test_progress_bar_one_line_per_phase():
     from usdgonio.cli_solve import PhaseProgress
 
     buf = io.StringIO()
-    bar = PhaseProgress(buf, enabled=True)
+    bar = PhaseProgress(buf, enabled=True, tty=True)
     for phase in ("read", "atlas", "atlas", "direct"):
         bar(phase, 1, 2)
     bar("direct", 2, 2)

@@ -5,14 +5,14 @@
     usdgonio solve STAGE -o OUT [--texel-size M] [--quality draft|default|high]
                    [--sensors S.csv --sensors-out E.csv] [--report report.json] [--seed N]
                    [--bounces N] [--error-target E] [--no-lightmaps] [--max-texels N]
-                   [--time T] [--default-reflectance R] [--no-preview-layer]
-                   [--scheduler ADDRESS] [--quiet]
+                   [--time T] [--default-reflectance R] [--no-preview-layer] [--look L]
+                   [--scheduler ADDRESS] [--memory-limit GB] [--quiet]
     usdgonio preview OUT -o view.png [--camera PRIM] [--width N] [--height N] [--quantity ...]
 
 ``solve`` writes OUT (a new root layer over the untouched STAGE), its data and preview layers,
 the lightmap EXRs in ``<OUT base>.lightmaps/`` and, with ``--sensors``, the results CSV; it
-prints a summary table on stdout (``--report`` also writes it as JSON) and one progress bar per
-phase on stderr (only on a terminal, never with ``--quiet``). ``preview`` ray-casts a solved
+prints a summary table on stdout (``--report`` also writes it as JSON) and its progress on stderr
+(a bar per phase on a terminal, elsewhere a line every 10 s; never with ``--quiet``). ``preview`` ray-casts a solved
 stage into a false-colour PNG with a lux legend.
 """
 
@@ -32,28 +32,53 @@ __all__ = ["solve_command", "preview_command", "PhaseProgress"]
 
 
 class PhaseProgress:
-    """A one-line progress bar per phase on a stream (stderr), redrawn at most 10 times/s.
+    """Progress of a solve on a stream (stderr), callable as ``progress(phase, done, total)``.
 
-    Callable as ``progress(phase, done, total)``; silent when ``enabled`` is False.
+    On a terminal: a one-line bar per phase, redrawn at most 10 times/s. Elsewhere (a batch log,
+    a pipe): a line at most every :attr:`INTERVAL` seconds, ``usdgonio: <phase>: <pct> %
+    (<done>/<total>), <phase s> s (total <s> s)[: <note>]``, also while a phase is busy between
+    calls (a daemon thread keeps time). :meth:`note` attaches a detail (the solver's round) to
+    the next line. Silent when ``enabled`` is False.
     """
 
     WIDTH = 24
+    INTERVAL = 10.0
 
-    def __init__(self, stream=None, enabled: bool = True):
+    def __init__(self, stream=None, enabled: bool = True, tty: bool | None = None,
+                 interval: float | None = None):
+        import threading
+
         self.stream = stream if stream is not None else sys.stderr
         self.enabled = enabled
+        self.tty = bool(tty if tty is not None else getattr(self.stream, "isatty", bool)())
+        self.interval = float(interval if interval is not None else self.INTERVAL)
         self.phase: str | None = None
         self.t_phase = 0.0
+        self.t_start = time.perf_counter()
         self._last = 0.0
+        self._state = (0, 0)
+        self._note = ""
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = None
+        self._last_line = self.t_start
 
     def __call__(self, phase: str, done: int, total: int) -> None:
         if not self.enabled:
             return
         now = time.perf_counter()
-        if phase != self.phase:
-            self.close()
-            self.phase, self.t_phase, self._last = phase, now, 0.0
-        elif now - self._last < 0.1 and done < total:
+        with self._lock:
+            if phase != self.phase:
+                if self.tty:
+                    self._end_bar()
+                self.phase, self.t_phase, self._last, self._note = phase, now, 0.0, ""
+            self._state = (done, total)
+        if not self.tty:
+            self._start_clock()
+            if now - self._last_line >= self.interval:
+                self._line(now)
+            return
+        if now - self._last < 0.1 and done < total and self._last:
             return
         self._last = now
         frac = 1.0 if total <= 0 else min(1.0, max(0.0, done / total))
@@ -62,10 +87,48 @@ class PhaseProgress:
         self.stream.write(f"\r  {phase:<13} [{bar}] {done}/{total}  {now - self.t_phase:6.1f} s")
         self.stream.flush()
 
-    def close(self) -> None:
-        if self.enabled and self.phase is not None:
+    def note(self, text: str) -> None:
+        """A detail of the current phase, shown on the next progress line (not on a terminal)."""
+        self._note = str(text)
+
+    def _line(self, now: float) -> None:
+        with self._lock:
+            if self.phase is None:
+                return
+            done, total = self._state
+            pct = 100.0 if total <= 0 else 100.0 * min(1.0, max(0.0, done / total))
+            note = f": {self._note}" if self._note else ""
+            self.stream.write(f"usdgonio: {self.phase}: {pct:.0f} % ({done}/{total}), "
+                              f"{now - self.t_phase:.0f} s (total {now - self.t_start:.0f} s)"
+                              f"{note}\n")
+            self.stream.flush()
+            self._last_line = now
+
+    def _start_clock(self) -> None:
+        import threading
+
+        if self._thread is None:
+            def tick():
+                while not self._stop.wait(max(0.05, self.interval / 10)):
+                    now = time.perf_counter()
+                    if now - self._last_line >= self.interval:
+                        self._line(now)
+
+            self._thread = threading.Thread(target=tick, name="usdgonio-progress", daemon=True)
+            self._thread.start()
+
+    def _end_bar(self) -> None:
+        if self.phase is not None:
             self.stream.write("\n")
             self.stream.flush()
+
+    def close(self) -> None:
+        if self._thread is not None:
+            self._stop.set()
+            self._thread.join()
+            self._thread = None
+        if self.enabled and self.tty:
+            self._end_bar()
         self.phase = None
 
 
@@ -122,11 +185,14 @@ class PhaseProgress:
               help="Also write the lighting report (as `usdgonio report`), .html or .pdf.")
 @click.option("--require", "requirements", multiple=True, metavar="[GRID=]EM:U0",
               help="Requirement checked in --report-html (see `usdgonio report --help`).")
-@click.option("-q", "--quiet", is_flag=True, help="No progress bars and no warnings.")
+@click.option("--memory-limit", "memory_limit", type=float, default=None, metavar="GB",
+              help="Memory the solve may use, in GB (default: half of the available memory); "
+                   "phases that would exceed it degrade, as the summary says.")
+@click.option("-q", "--quiet", is_flag=True, help="No progress and no warnings.")
 def solve_command(stage: Path, output: Path, texel_size, quality, sensors, sensors_out,
                   report_path, seed, bounces, error_target, lightmaps, max_texels, time_code,
                   default_reflectance, emissive_scale, no_preview, look, scheduler, report_html,
-                  requirements, quiet) -> None:
+                  requirements, memory_limit, quiet) -> None:
     """Solve STAGE's illuminance (direct + interreflected): lightmaps (EXR, lux), a baked
     stage, sensor values."""
     from .report import format_report, write_report_json
@@ -145,10 +211,11 @@ def solve_command(stage: Path, output: Path, texel_size, quality, sensors, senso
                            preview=not no_preview, error_target=error_target,
                            lightmaps=lightmaps, time_code=time_code,
                            default_reflectance=default_reflectance, look=look,
-                           scheduler=scheduler, emissive_scale=emissive_scale)
+                           scheduler=scheduler, emissive_scale=emissive_scale,
+                           memory_limit=memory_limit)
     from .usd.diagnostics import new_messages, usd_diagnostics
 
-    progress = PhaseProgress(enabled=not quiet and sys.stderr.isatty())
+    progress = PhaseProgress(enabled=not quiet)
     diag = None
     try:
         with usd_diagnostics() as diag:  # USD's warnings are printed as ours, never raw

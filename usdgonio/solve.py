@@ -63,8 +63,9 @@ SENSORS_HEADER = ("x", "y", "z", "nx", "ny", "nz")
 SENSORS_OUT_HEADER = SENSORS_HEADER + ("E_direct", "E_indirect", "E_total")
 #: Distance of the stand-in point source of a distant light, in scene radii.
 DISTANT_FACTOR = 1e5
-#: Fraction of the available memory a bake may plan to use.
-MEMORY_FRACTION = 0.5
+#: Share of the memory headroom the lightmap bake may plan to use (the rest is the indirect
+#: solve's, which runs while the bake's texels are held).
+BAKE_SHARE = 0.5
 
 Progress = Callable[[str, int, int], None]
 
@@ -99,6 +100,9 @@ class SolveOptions:
         final renders) or ``lightmap`` (the lightmap material for every purpose).
     scheduler : a Dask scheduler address: the texel final gather is split in chunks across its
         workers (:mod:`usdgonio.dgather`); ``None`` = local.
+    memory_limit : memory the whole solve may hold [GB]; default half of the available memory
+        (:class:`radiosity.memory.MemoryPlan`). Phases that would exceed it degrade (noted in
+        the summary) or end in a one-line :class:`SolveError`.
     """
 
     texel_size: float | None = None
@@ -117,6 +121,7 @@ class SolveOptions:
     default_reflectance: float | None = None
     look: str = "authored"
     scheduler: str | None = None
+    memory_limit: float | None = None
 
 
 @dataclass
@@ -409,28 +414,21 @@ def read_sensor_grids(stage, stage_to_engine: np.ndarray, time=None) -> list[Sen
 
 # ----------------------------------------------------------------------------------- bake
 def memory_available_bytes() -> int | None:
-    """Memory available to this process [bytes] (``MemAvailable`` of /proc/meminfo), or None."""
-    try:
-        with open("/proc/meminfo", encoding="ascii") as handle:
-            for line in handle:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):
-        return None
+    """Memory available to this process [bytes] (:func:`radiosity.memory.memory_available_bytes`)."""
+    from radiosity.memory import memory_available_bytes as available
+
+    return available()
 
 
-def _texel_cap(options: SolveOptions) -> int:
+def _texel_cap(options: SolveOptions) -> tuple[int, int]:
+    """``(cap, quality cap)``: the texel budget that fits :data:`BAKE_SHARE` of the memory
+    headroom (:data:`radiosity.atlas.BYTES_PER_TEXEL` each), and the quality's own."""
+    from radiosity import memory
     from radiosity.atlas import BYTES_PER_TEXEL
-    cap = int(options.max_texels if options.max_texels is not None
-              else preset(options.quality).max_texels)
-    mem = memory_available_bytes()
-    if mem is not None:
-        cap = min(cap, max(int(MEMORY_FRACTION * mem / BYTES_PER_TEXEL), 4096))
-    return cap
+    want = int(options.max_texels if options.max_texels is not None
+               else preset(options.quality).max_texels)
+    plan = memory.active() or memory.MemoryPlan.default()
+    return min(want, max(plan.fit(want, BYTES_PER_TEXEL, BAKE_SHARE), 4096)), want
 
 
 def _check_budget(scene, options: SolveOptions, cap: int) -> None:
@@ -443,8 +441,10 @@ def _check_budget(scene, options: SolveOptions, cap: int) -> None:
     area = float(sum(m.areas[~m.degenerate].sum() for m in scene))
     need = 1.6 * area / ts ** 2
     if need > cap:
-        mem = memory_available_bytes()
-        have = f"; {mem / 1e9:.3g} GB available" if mem else ""
+        from radiosity import memory
+
+        plan = memory.active()
+        have = f"; memory limit {memory.gb(plan.limit)} ({plan.source})" if plan else ""
         raise SolveError(f"--texel-size {ts:g} m over {area:.4g} m^2 of surface needs about "
                          f"{need:.3g} texels (~{need * BYTES_PER_TEXEL / 1e9:.3g} GB to bake), "
                          f"over the budget of {cap} texels{have}; use a larger --texel-size "
@@ -458,7 +458,7 @@ def bake_lightmaps(geometry, lights: list, options: SolveOptions,
     Returns ``(BakeResult, baked_records, occluders)``: ``baked_records[i]`` is the
     :class:`~usdgonio.stage.MeshRecord` of ``BakeResult.meshes[i]``.
     """
-    from radiosity.atlas import TexelBudgetError
+    from radiosity.atlas import BYTES_PER_TEXEL, TexelBudgetError
     from radiosity.bake import bake_direct, build_occluders
     from radiosity.geometry import Scene
 
@@ -473,7 +473,7 @@ def bake_lightmaps(geometry, lights: list, options: SolveOptions,
     full = geometry.to_scene()
     records = [r for r in geometry.meshes if r.writable]
     scene = Scene(r.to_mesh_data() for r in records)
-    cap = _texel_cap(options)
+    cap, wanted = _texel_cap(options)
     _check_budget(scene, options, cap)
     if progress:
         progress("occluders", 0, 1)
@@ -485,6 +485,15 @@ def bake_lightmaps(geometry, lights: list, options: SolveOptions,
                              occluders=occluders)
     except TexelBudgetError as exc:
         raise SolveError(str(exc)) from None
+    if cap < wanted and any("texel size raised" in m for m in result.messages):
+        from radiosity import memory
+
+        plan = memory.active()
+        if plan is not None:
+            plan.degrade("bake", f"lightmaps cut to {cap} texels (the quality's {wanted} would "
+                                 f"need {memory.gb(wanted * BYTES_PER_TEXEL)}); texel size "
+                                 f"{result.texel_size:.4g} m (memory limit "
+                                 f"{memory.gb(plan.limit)}, {plan.source})")
     return result, records, occluders
 
 
@@ -549,6 +558,56 @@ def instancer_illuminance(stage, geometry, lights: list, occluders) -> dict[str,
 SENSOR_THETA = 0.3
 
 
+#: Root patches of the solver mesh asked for by default, and the link cap without memory pressure
+#: (the solver's own defaults).
+TARGET_PATCHES = 1000
+MAX_LINKS = 30_000_000
+#: Fewest root patches the solver mesh is cut to before the indirect phase gives up.
+MIN_PATCHES = 100
+#: Initial (Barnes-Hut) links per root patch, and the refinement's growth over them, measured
+#: (bench/memory/costs.py): the links a solve of N root patches needs are about
+#: ``LINKS_PER_PATCH * N``.
+LINKS_PER_PATCH = 400
+#: Share of the memory headroom the links may take (the rest: elements, gather, temporaries).
+LINK_SHARE = 0.6
+#: Working memory of the solver-mesh build per input triangle [bytes] (pymeshlab's mesh and
+#: cleaning filters, the merged arrays).
+BYTES_PER_MESH_TRIANGLE = 2000
+
+
+def plan_indirect(geometry, bake) -> tuple[int, int]:
+    """``(target root patches, link cap)`` of the indirect solve under the memory plan in force.
+
+    The solver mesh needs :data:`BYTES_PER_MESH_TRIANGLE` per input triangle (no degradation:
+    a :class:`~radiosity.memory.MemoryBudgetError` when it cannot fit); the links get
+    :data:`LINK_SHARE` of the headroom at :data:`~radiosity.memory.BYTES_PER_LINK` each. When
+    those cannot hold :data:`LINKS_PER_PATCH` links for each of :data:`TARGET_PATCHES` patches,
+    the solver mesh is made coarser (down to :data:`MIN_PATCHES`, else the error), as the plan's
+    ``degraded`` list says.
+    """
+    from radiosity import memory
+
+    plan = memory.active()
+    if plan is None:
+        return TARGET_PATCHES, MAX_LINKS
+    n_tri = int(geometry.n_triangles)
+    hint = "--bounces 0 solves direct light only"
+    plan.require("indirect", n_tri * BYTES_PER_MESH_TRIANGLE,
+                 f"the solver mesh of {n_tri} input triangles", hint)
+    links = plan.fit(MAX_LINKS, memory.BYTES_PER_LINK, LINK_SHARE)
+    patches = min(TARGET_PATCHES, links // LINKS_PER_PATCH)
+    if patches < MIN_PATCHES:
+        plan.require("indirect", MIN_PATCHES * LINKS_PER_PATCH * memory.BYTES_PER_LINK
+                     / LINK_SHARE, f"{MIN_PATCHES * LINKS_PER_PATCH} links over "
+                     f"{MIN_PATCHES} solver patches, the coarsest indirect solve", hint)
+        patches = MIN_PATCHES
+    if patches < TARGET_PATCHES:
+        plan.degrade("indirect", f"solver mesh of {patches} root patches instead of "
+                                 f"{TARGET_PATCHES} (room for {links} links under the memory "
+                                 f"limit {memory.gb(plan.limit)}, {plan.source})")
+    return patches, links
+
+
 def compute_indirect(bake, records, lights: list, geometry, occluders,
                      sensor_sets: list[SensorSet], options: SolveOptions,
                      progress: Progress | None = None
@@ -585,18 +644,37 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
                   if pts and not options.lightmaps else None)
     error_target = (options.error_target if options.error_target is not None
                     else preset(options.quality).error_target)
+    steps = 1 + sum(1 for mb in bake.meshes if len(mb.texels)) + sum(1 for s in sensor_sets
+                                                                       if len(s))
+    done = 0
     if progress:
-        progress("indirect", 0, 1)
+        progress("indirect", 0, steps)
+    patches, max_links = plan_indirect(geometry, bake)
+    say = (lambda msg: progress("indirect", 0, steps, msg)) if progress else None
     solution = solve_indirect(geometry.to_scene(), direct, occluders, error_target=error_target,
-                              seed=options.seed, importance_points=importance)
+                              seed=options.seed, importance_points=importance, progress=say,
+                              target_patches=patches, max_links=max_links)
+    st = solution.stats
+    if st.stop_reason.startswith("link budget") and max_links < MAX_LINKS:
+        from radiosity import memory
+
+        plan = memory.active()
+        if plan is not None:
+            plan.degrade("indirect", f"refinement stopped at {st.links} links (memory limit "
+                                     f"{memory.gb(plan.limit)}, {plan.source}: "
+                                     f"{memory.BYTES_PER_LINK} B per link); error estimate "
+                                     f"{st.error_estimate:.3g} for a target of {error_target:g}")
     from radiosity.hr.gather import gather_texels, texel_spacing
 
     from .dgather import open_gather
 
     exact = open_gather(options.scheduler, solution)  # local, or split across Dask workers
+    done += 1
     for i, mb in enumerate(bake.meshes):
         tx = mb.texels
         if len(tx):
+            if progress:
+                progress("indirect", done, steps, f"texels of {records[i].path}")
             # texels: exact gather on a sparse lattice, interpolated within each chart
             k = texel_spacing(solution, mb.atlas.texel_size, preset(options.quality))
             chart = np.asarray(mb.atlas.chart_of_triangle)[tx.triangle]
@@ -606,15 +684,19 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
             if records[i].double_sided:  # both faces: a flipped normal gathers the back side
                 texels[i] = texels[i] + gather_texels(solution, tx.position, -tx.normal, *args,
                                                       spacing=k, exact=exact)
+            done += 1
     for j, s in enumerate(sensor_sets):
         if len(s):
+            if progress:
+                progress("indirect", done, steps, f"sensors {s.path}")
             # the gather resolves each traced sender's light down to r < 0.1 d (gather.py), so
             # theta only sets how finely visibility is traced: 0.3 agrees with 0.05 to 0.01 %
             sensors[j] = np.asarray(exact(solution, s.points, s.normals, theta=SENSOR_THETA),
                                     float)
+            done += 1
     exact.close()
     if progress:
-        progress("indirect", 1, 1)
+        progress("indirect", steps, steps)
     stats = solution.stats.as_dict()
     if exact.stats:
         stats["split_gather"] = exact.stats
@@ -771,11 +853,71 @@ def solve(stage_path, out_path, options: SolveOptions | None = None,
           progress: Progress | None = None) -> SolveResult:
     """Run the whole pipeline (module doc); returns a :class:`SolveResult`.
 
-    Every user error is a one-line :class:`~usdgonio.errors.UsdGonioError`.
+    Every user error is a one-line :class:`~usdgonio.errors.UsdGonioError`. The solve runs
+    under a :class:`radiosity.memory.MemoryPlan` (``options.memory_limit``): what it degraded
+    is listed in ``report["memory"]`` and the messages; a phase that cannot fit, or an
+    allocation that fails anyway, is a one-line :class:`SolveError` naming the phase. Python and
+    numpy warnings raised inside become messages (``"<phase>: <warning> (<where>)"``).
     """
-    from .report import build_report
+    from radiosity import memory
 
     options = options or SolveOptions()
+    try:
+        plan = memory.MemoryPlan.default(options.memory_limit)
+    except ValueError as exc:
+        raise SolveError(f"--memory-limit: {exc}") from None
+    where = {"phase": "read"}
+
+    def tracked(phase: str, done: int, total: int, note: str | None = None) -> None:
+        where["phase"] = phase
+        if note is not None and hasattr(progress, "note"):
+            progress.note(note)
+        if progress:
+            progress(phase, done, total)
+
+    with memory.using(plan), _warnings.catch_warnings(record=True) as caught:
+        _warnings.simplefilter("always")
+        try:
+            result = _solve(stage_path, out_path, options, tracked, plan, where)
+        except memory.MemoryBudgetError as exc:
+            raise SolveError(str(exc)) from None
+        except MemoryError as exc:
+            raise SolveError(_out_of_memory(where["phase"], exc, plan)) from None
+        except Exception as exc:  # C++ allocators (pymeshlab) report bad_alloc as their own type
+            if "bad_alloc" in str(exc):
+                raise SolveError(_out_of_memory(where["phase"], exc, plan)) from None
+            raise
+    extra = _warning_messages(caught)
+    result.messages += extra
+    result.report["messages"] += extra
+    return result
+
+
+def _out_of_memory(phase: str, exc: BaseException, plan) -> str:
+    from radiosity import memory
+
+    detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return (f"{phase}: out of memory ({detail}) under the memory limit of {memory.gb(plan.limit)} "
+            f"({plan.source}); give a larger --memory-limit, a coarser --quality or --bounces 0")
+
+
+def _warning_messages(caught) -> list[str]:
+    """One line per distinct Python/numpy warning caught in a solve (with its count)."""
+    counts: dict[str, int] = {}
+    for w in caught:
+        if issubclass(w.category, (DeprecationWarning, PendingDeprecationWarning, ImportWarning)):
+            continue  # for developers, hidden by Python's default filters too
+        where = f"{Path(w.filename).parent.name}/{Path(w.filename).name}:{w.lineno}"
+        key = f"{w.category.__name__}: {w.message} ({where})"
+        counts[key] = counts.get(key, 0) + 1
+    return [k if n == 1 else f"{k}, {n} times" for k, n in counts.items()]
+
+
+def _solve(stage_path, out_path, options: SolveOptions, progress: Progress, plan,
+           where: dict) -> SolveResult:
+    """:func:`solve` under its memory plan ``plan``; ``where["phase"]`` follows the phases."""
+    from .report import build_report
+
     source, out = Path(stage_path), Path(out_path)
     t_start = time.perf_counter()
     seconds: dict[str, float] = {}
@@ -803,12 +945,14 @@ def solve(stage_path, out_path, options: SolveOptions | None = None,
         set_targets(lights, options.quality)  # near-field integration to the quality's target
     t = lap("lights", t)
 
+    where["phase"] = "sensors"
     sensors = (read_sensors_csv(options.sensors, geometry.stage_to_engine)
                if options.sensors is not None else None)
     grids = read_sensor_grids(stage, geometry.stage_to_engine, geometry.time)
     sensor_sets = ([sensors] if sensors is not None else []) + grids
     t = lap("sensors", t)
 
+    where["phase"] = "bake"
     if options.lightmaps:
         bake, records, occluders = bake_lightmaps(geometry, lights, options, progress)
     else:
@@ -830,10 +974,14 @@ def solve(stage_path, out_path, options: SolveOptions | None = None,
                                                              occluders, sensor_sets, options,
                                                              progress)
     for s, ind in zip(sensor_sets, sensor_ind):
-        s.e_indirect = ind
+        # last guard: illuminance is never negative (the parts are >= 0 by construction)
+        s.e_direct = np.maximum(s.e_direct, 0.0)
+        s.e_indirect = np.maximum(ind, 0.0)
     t = lap("indirect", t)
 
+    where["phase"] = "compose"
     finals = []  # per mesh: (illuminance image, luminance image, vertex illuminance)
+    texel_ind = [np.maximum(ind, 0.0) for ind in texel_ind]
     for mb, rec, ind in zip(bake.meshes, records, texel_ind):
         mesh = rec.to_mesh_data()
         values = mb.direct + ind
@@ -843,9 +991,12 @@ def solve(stage_path, out_path, options: SolveOptions | None = None,
             image, vertex = mb.image, mb.vertex_illuminance
         rho = mesh.reflectance[mb.texels.triangle] if len(mb.texels) else np.zeros(0)
         lum_image = mb.image_from(rho * values / math.pi, mesh)[0] if image.size else image
-        finals.append((image, lum_image, vertex))
+        # last guard: lightmaps are never negative
+        finals.append((np.maximum(image, 0), np.maximum(lum_image, 0), np.maximum(vertex, 0)))
     t = lap("compose", t)
 
+    where["phase"] = "write"
+    messages += plan.degraded
     from .usd.diagnostics import new_messages, usd_diagnostics
 
     with usd_diagnostics() as diag:  # the written root re-composes the input: same warnings
@@ -862,5 +1013,6 @@ def solve(stage_path, out_path, options: SolveOptions | None = None,
                           not_solved=geometry.not_solved, materials=geometry.materials,
                           texel_totals=[mb.direct + ind for mb, ind in zip(bake.meshes,
                                                                            texel_ind)])
+    report["memory"] = plan.as_report()
     return SolveResult(source, out, files, lightmaps, geometry, lights, bake, sensors, grids,
                        report, messages)

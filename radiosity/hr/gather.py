@@ -780,7 +780,10 @@ def _unresolved_midpoints(xyz, rows, cols, group, index, sid, E, g, b, ok, tree,
     D = xyz[b, :2] - xyz[a, :2]
     miss = np.abs(E[a] + np.einsum("smc,sc->sm", D, g) - E[b])
     dist = np.sqrt((D ** 2).sum(-1))
-    ratio = miss / (4.0 * tol * np.maximum(E[a], E[b]) + floor)
+    # where both samples are dark the threshold is 0 (floor 0 when most samples are dark): a
+    # miss there is unresolved (inf), no miss is resolved (0) -- never 0 / 0
+    den = 4.0 * tol * np.maximum(E[a], E[b]) + floor
+    ratio = np.where(den > 0, miss / np.where(den > 0, den, 1.0), np.where(miss > 0, np.inf, 0.0))
     bad = ok & (dist > np.maximum(min_dist[a], min_dist[b])) & (ratio > 1.0)
     si, mj = np.nonzero(bad)
     if not len(si):

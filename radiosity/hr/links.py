@@ -24,6 +24,7 @@ import numpy as np
 
 import scipy.sparse as sp
 
+from ..memory import ray_batch
 from .cluster import N_BINS, ClusterTree
 from .elements import Elements
 from .formfactor import point_triangle
@@ -44,36 +45,72 @@ STRATA = {n: _strata(n) for n in (1, 2, 4, 8, 16, 64, 256)}
 
 class LinkSet:
     """Struct-of-arrays link list (receiver, sender, F, dF, vis, F0 = unoccluded F, nray = rays
-    the visibility was estimated from)."""
+    the visibility was estimated from).
 
-    def __init__(self, n_cols: int = 0):
-        #: (L, nodes * N_BINS) sparse transport weights of cluster links (:mod:`.transport`)
-        self.tw = sp.csr_matrix((0, n_cols))
-        self.recv = np.zeros(0, np.int64)
-        self.send = np.zeros(0, np.int64)
-        self.F = np.zeros(0)
-        self.dF = np.zeros(0)
-        self.vis = np.zeros(0)
-        self.F0 = np.zeros(0)
-        self.nray = np.zeros(0, np.int64)
-
-    def __len__(self) -> int:
-        return len(self.recv)
+    Appending is amortised: the arrays grow by doubling their capacity (the attributes are views
+    of the filled part, writable in place), and appended transport-weight blocks are stacked
+    only when ``tw`` is read, so a refinement round costs what it adds, not the whole list.
+    """
 
     _names = ("recv", "send", "F", "dF", "vis", "F0", "nray")
+    _dtypes = (np.int64, np.int64, float, float, float, float, np.int64)
+
+    def __init__(self, n_cols: int = 0):
+        self._n = 0
+        self._buf = {name: np.zeros(0, dt) for name, dt in zip(self._names, self._dtypes)}
+        #: (L, nodes * N_BINS) sparse transport weights of cluster links (:mod:`.transport`)
+        self._tw = [sp.csr_matrix((0, n_cols))]
+        self._n_cols = n_cols
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __getattr__(self, name):
+        if name in LinkSet._names:
+            return self.__dict__["_buf"][name][: self.__dict__["_n"]]
+        raise AttributeError(name)
+
+    def __setattr__(self, name, value):
+        if name in LinkSet._names:
+            self._buf[name][: self._n] = value
+        else:
+            object.__setattr__(self, name, value)
+
+    @property
+    def tw(self) -> sp.csr_matrix:
+        if len(self._tw) > 1:
+            self._tw = [sp.vstack(self._tw, format="csr")]
+        return self._tw[0]
+
+    @tw.setter
+    def tw(self, value) -> None:
+        self._tw = [value.tocsr()]
 
     def append(self, recv, send, F, dF, vis, F0, nray, tw=None) -> None:
+        k = len(recv)
         nray = np.broadcast_to(np.asarray(nray, np.int64), np.shape(recv))
+        need = self._n + k
+        if need > len(self._buf["recv"]):
+            cap = max(need, 2 * len(self._buf["recv"]), 1024)
+            for name in self._names:
+                old = self._buf[name]
+                grown = np.zeros(cap, old.dtype)
+                grown[: self._n] = old[: self._n]
+                self._buf[name] = grown
         for name, val in zip(self._names, (recv, send, F, dF, vis, F0, nray)):
-            setattr(self, name, np.concatenate([getattr(self, name), val]))
+            self._buf[name][self._n: need] = val
+        self._n = need
         if tw is None:
-            tw = sp.csr_matrix((len(recv), self.tw.shape[1]))
-        self.tw = sp.vstack([self.tw, tw], format="csr")
+            tw = sp.csr_matrix((k, self._n_cols))
+        self._tw.append(tw.tocsr())
 
     def keep(self, mask: np.ndarray) -> None:
+        idx = np.flatnonzero(mask)
+        tw = self.tw[idx]
         for name in self._names:
-            setattr(self, name, getattr(self, name)[mask])
-        self.tw = self.tw[np.flatnonzero(mask)]
+            self._buf[name][: len(idx)] = self._buf[name][idx]
+        self._n = len(idx)
+        self._tw = [tw]
 
 
 def _uv(rng: np.random.Generator, k: int, n: int) -> np.ndarray:
@@ -222,10 +259,24 @@ def geometric_form_factors(elem: Elements, tree: ClusterTree, recv: np.ndarray,
 
 def link_visibility(elem: Elements, tree: ClusterTree, recv: np.ndarray, send: np.ndarray,
                     occluders, n_rays: int, rng: np.random.Generator) -> np.ndarray:
-    """Kernel-weighted visible fraction (L,) from ``n_rays`` segments per link (one batch)."""
+    """Kernel-weighted visible fraction (L,) from ``n_rays`` segments per link, cast in batches
+    of at most :func:`radiosity.memory.ray_batch` rays (~600 B of working memory per ray)."""
     L = len(recv)
     if L == 0 or occluders is None:
         return np.ones(L)
+    per = max(1, ray_batch() // n_rays)
+    if L <= per:
+        return _link_visibility(elem, tree, recv, send, occluders, n_rays, rng)
+    out = np.empty(L)
+    for s in range(0, L, per):
+        sl = slice(s, min(L, s + per))
+        out[sl] = _link_visibility(elem, tree, recv[sl], send[sl], occluders, n_rays, rng)
+    return out
+
+
+def _link_visibility(elem, tree, recv, send, occluders, n_rays, rng) -> np.ndarray:
+    """:func:`link_visibility` of one batch."""
+    L = len(recv)
     p = elem.sample_points(recv, _uv(rng, L, n_rays))          # (L, s, 3)
     np_ = np.broadcast_to(elem.normal[recv][:, None], p.shape)
     q = np.zeros_like(p)
@@ -246,6 +297,7 @@ def link_visibility(elem: Elements, tree: ClusterTree, recv: np.ndarray, send: n
     r2 = np.maximum(r2, 1e-300)
     w = (np.maximum(0.0, np.einsum("lsc,lsc->ls", np_, d))
          * np.maximum(0.0, -np.einsum("lsc,lsc->ls", nq, d)) / (r2 * r2))
+    del d, r2
     blocked = occluders.occluded(p.reshape(-1, 3), q.reshape(-1, 3), np_.reshape(-1, 3),
                                  nq.reshape(-1, 3)).reshape(L, n_rays)
     wsum = w.sum(1)
@@ -269,6 +321,9 @@ def evaluate_links(elem: Elements, tree: ClusterTree, recv: np.ndarray, send: np
     F0 = np.zeros(L)
     tws = []
     rays = 0
+    # the near-field rule holds ~48 points per link: keep a chunk's form factors within what
+    # a ray batch may take (radiosity.memory)
+    chunk = max(1024, min(chunk, ray_batch() // 8))
     for s in range(0, L, chunk):
         sl = slice(s, min(L, s + chunk))
         f, df, tw = geometric_form_factors(elem, tree, recv[sl], send[sl], directional=True)

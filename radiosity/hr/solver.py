@@ -479,6 +479,15 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
         excess = total - e_res - 0.5 * error_target * norm
         sel = select_largest(cand_err, excess)
         sel = sel[cand_err[sel] > 0]
+        # the link cap (memory, radiosity.memory) holds within the round too: a refined link
+        # becomes up to 4, so refine the largest errors the room left allows
+        room = (max_links - len(links)) // 4
+        if len(sel) > room:
+            if room <= 0:
+                stats.stop_reason = f"link budget ({max_links}) exhausted"
+                times["refine"] += time.perf_counter() - t0
+                break
+            sel = sel[np.argsort(-cand_err[sel], kind="stable")[:room]]
         if len(sel) == 0:
             stats.stop_reason = "nothing left to refine (element size floors)"
             times["refine"] += time.perf_counter() - t0

@@ -1,0 +1,240 @@
+"""The memory plan of a solve: what each phase may allocate, decided before it allocates.
+
+A :class:`MemoryPlan` holds the **limit** [bytes] the whole process may hold: by default
+:data:`MEMORY_FRACTION` of what is available when the solve starts (the process's own resident
+memory plus the system's ``MemAvailable``, bounded by a cgroup ``memory.max``), or what the user
+asked (``usdgonio solve --memory-limit GB``). An address-space limit (``ulimit -v``,
+``prlimit --as``, ``resource.RLIMIT_AS``) bounds it too: there an allocation fails with a
+``MemoryError`` instead of the kernel killing the process, so the plan keeps
+:data:`AS_FRACTION` of the free address space as headroom.
+
+Before a phase allocates, it asks :meth:`MemoryPlan.headroom` (bytes it may still add now) and
+sizes itself from its inputs with the per-item costs below (measured on this project's scenes:
+``bench/memory``). A phase that would not fit *degrades* (fewer texels, fewer links, smaller
+ray batches) and records it with :meth:`MemoryPlan.degrade`, which the solve's summary lists; when
+no degradation fits, :meth:`MemoryPlan.require` raises :class:`MemoryBudgetError`, whose message
+is one line naming the phase, the need and the limit.
+
+The plan in force is process-wide context (:func:`using`, :func:`active`), so a deep loop (a
+batch of shadow rays) can size itself without every caller passing the plan down:
+:func:`ray_batch` is :data:`RAY_BATCH` rays, or fewer when the headroom is small.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import os
+import resource
+from dataclasses import dataclass, field
+
+__all__ = ["MemoryPlan", "MemoryBudgetError", "using", "active", "ray_batch", "gb",
+           "memory_available_bytes", "resident_bytes", "MEMORY_FRACTION", "RAY_BATCH",
+           "BYTES_PER_RAY", "BYTES_PER_LINK"]
+
+#: Share of the available memory a solve plans to use by default.
+MEMORY_FRACTION = 0.5
+#: Share of the free address space (under an address-space limit) a phase may plan to use: the
+#: estimates are approximate and allocators fragment.
+AS_FRACTION = 0.7
+#: Largest shadow-ray batch [rays] any loop casts at once.
+RAY_BATCH = 1 << 20
+#: Smallest batch a loop is ever cut to (below it the batch overhead dominates).
+MIN_RAY_BATCH = 1 << 12
+#: Peak working memory per shadow ray of a link-visibility batch [bytes]: the (L, s, 3) float64
+#: endpoints and normals, kernel weights, and the ray caster's float32 copies and offsets.
+BYTES_PER_RAY = 600
+#: Peak working memory per link of the hierarchical solve [bytes] (the link arrays, their
+#: transport matrices and transposes, the error estimate's temporaries), measured ~850 B on the
+#: Slater room and the Teapot; rounded up.
+BYTES_PER_LINK = 1000
+#: Share of the headroom a ray batch may take (the rest holds the phase's own data).
+RAY_SHARE = 0.25
+
+
+def gb(n_bytes: float) -> str:
+    """``n_bytes`` as a short GB figure (``'1.23 GB'``)."""
+    return f"{n_bytes / 1e9:.3g} GB"
+
+
+class MemoryBudgetError(MemoryError):
+    """A phase whose smallest form does not fit the memory limit.
+
+    ``str(err)`` is one line: ``"<phase>: needs about <X> GB (<what>), over the memory limit of
+    <Y> GB (<why the limit>)<; hint>"``.
+    """
+
+    def __init__(self, phase: str, need: float, limit: float, what: str, source: str,
+                 hint: str = ""):
+        self.phase, self.need, self.limit = phase, float(need), float(limit)
+        text = (f"{phase}: needs about {gb(need)} ({what}), over the memory limit of {gb(limit)} "
+                f"({source})")
+        super().__init__(text + (f"; {hint}" if hint else ""))
+
+
+def _meminfo(key: str) -> int | None:
+    try:
+        with open("/proc/meminfo", encoding="ascii") as handle:
+            for line in handle:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def _cgroup_free() -> int | None:
+    """Bytes left under the cgroup v2 ``memory.max`` of this process, or None (no limit)."""
+    try:
+        with open("/proc/self/cgroup", encoding="ascii") as handle:
+            rel = handle.read().strip().split("\n")[0].split(":", 2)[2]
+        base = os.path.join("/sys/fs/cgroup", rel.lstrip("/"))
+        with open(os.path.join(base, "memory.max"), encoding="ascii") as handle:
+            cap = handle.read().strip()
+        if cap == "max":
+            return None
+        with open(os.path.join(base, "memory.current"), encoding="ascii") as handle:
+            used = int(handle.read().strip())
+        return max(0, int(cap) - used)
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def memory_available_bytes() -> int | None:
+    """Memory the system can still give this process [bytes]: ``MemAvailable``, bounded by a
+    cgroup limit; None when unknown."""
+    free = _meminfo("MemAvailable")
+    if free is None:
+        try:
+            free = int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        except (ValueError, OSError, AttributeError):
+            free = None
+    cg = _cgroup_free()
+    if cg is not None:
+        free = cg if free is None else min(free, cg)
+    return free
+
+
+def _statm() -> tuple[int, int]:
+    """(virtual size, resident size) of this process [bytes]."""
+    page = os.sysconf("SC_PAGE_SIZE")
+    try:
+        with open("/proc/self/statm", encoding="ascii") as handle:
+            size, rss = handle.read().split()[:2]
+        return int(size) * page, int(rss) * page
+    except (OSError, ValueError):
+        return 0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def resident_bytes() -> int:
+    """Resident memory of this process now [bytes]."""
+    return _statm()[1]
+
+
+def _address_space_free() -> int | None:
+    """Bytes of address space left under ``RLIMIT_AS``, or None when unlimited."""
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft == resource.RLIM_INFINITY:
+        return None
+    return max(0, int(soft) - _statm()[0])
+
+
+@dataclass
+class MemoryPlan:
+    """The memory limit of one solve and what was degraded to keep under it.
+
+    limit : bytes the process may hold (resident) during the solve.
+    source : why that limit (``"--memory-limit 2"``, ``"half of the 21.5 GB available"``).
+    degraded : one line per degradation, ``"<phase>: <what changed> (<why>)"``.
+    """
+
+    limit: float
+    source: str
+    degraded: list[str] = field(default_factory=list)
+
+    @classmethod
+    def default(cls, limit_gb: float | None = None) -> "MemoryPlan":
+        """The plan for a solve starting now: ``limit_gb`` [GB] when given (> 0), else
+        :data:`MEMORY_FRACTION` of this process's resident memory plus what is available."""
+        if limit_gb is not None:
+            if not (limit_gb > 0) or limit_gb != limit_gb or limit_gb == float("inf"):
+                raise ValueError(f"memory limit must be a positive number of GB, got {limit_gb!r}")
+            return cls(float(limit_gb) * 1e9, f"--memory-limit {limit_gb:g}")
+        free = memory_available_bytes()
+        if free is None:
+            return cls(float("inf"), "memory available unknown")
+        total = resident_bytes() + free
+        return cls(MEMORY_FRACTION * total,
+                   f"{MEMORY_FRACTION:g} of the {gb(total)} available")
+
+    def _room(self) -> tuple[float, str]:
+        room, why = self.limit - resident_bytes(), self.source
+        af = _address_space_free()
+        if af is not None and AS_FRACTION * af < room:
+            room, why = AS_FRACTION * af, "the process's address-space limit"
+        return max(0.0, float(room)), why
+
+    def headroom(self) -> float:
+        """Bytes a phase may still allocate now: the limit less what is resident, and at most
+        :data:`AS_FRACTION` of the free address space under an address-space limit."""
+        return self._room()[0]
+
+    def require(self, phase: str, need: float, what: str, hint: str = "") -> None:
+        """Raise :class:`MemoryBudgetError` when ``need`` more bytes do not fit the headroom
+        (the message counts what is already resident in both the need and the limit)."""
+        room, why = self._room()
+        if need > room:
+            used = resident_bytes()
+            raise MemoryBudgetError(phase, used + need, used + room, what, why, hint)
+
+    def fit(self, count: int, bytes_each: float, share: float = 1.0) -> int:
+        """How many items of ``bytes_each`` fit ``share`` of the headroom (``count`` at most)."""
+        room = share * self.headroom()
+        return int(min(count, room // max(bytes_each, 1.0)))
+
+    def degrade(self, phase: str, text: str) -> None:
+        """Record a degradation: ``"<phase>: <text>"`` (listed in the solve's summary once)."""
+        line = f"{phase}: {text}"
+        if line not in self.degraded:
+            self.degraded.append(line)
+
+    def as_report(self) -> dict:
+        """``{"limit_gb", "source", "degraded"}`` for a solve's summary (limit None if unknown)."""
+        lim = self.limit if self.limit != float("inf") else None
+        return {"limit_gb": None if lim is None else round(lim / 1e9, 3), "source": self.source,
+                "degraded": list(self.degraded)}
+
+    def ray_batch(self, bytes_per_ray: float = BYTES_PER_RAY) -> int:
+        """Rays a loop may cast at once: :data:`RAY_BATCH`, fewer when :data:`RAY_SHARE` of the
+        headroom holds less (never below :data:`MIN_RAY_BATCH`)."""
+        n = self.fit(RAY_BATCH, bytes_per_ray, RAY_SHARE)
+        if n < RAY_BATCH:
+            self.degrade("rays", f"shadow-ray batches cut to {max(n, MIN_RAY_BATCH)} rays "
+                                 f"(memory limit {gb(self.limit)})")
+        return max(n, MIN_RAY_BATCH)
+
+
+_ACTIVE: contextvars.ContextVar[MemoryPlan | None] = contextvars.ContextVar("memory_plan",
+                                                                             default=None)
+
+
+def active() -> MemoryPlan | None:
+    """The plan in force (:func:`using`), or None."""
+    return _ACTIVE.get()
+
+
+@contextlib.contextmanager
+def using(plan: MemoryPlan | None):
+    """Put ``plan`` in force for the ``with`` block (nested plans restore the outer one)."""
+    token = _ACTIVE.set(plan)
+    try:
+        yield plan
+    finally:
+        _ACTIVE.reset(token)
+
+
+def ray_batch(bytes_per_ray: float = BYTES_PER_RAY) -> int:
+    """Shadow rays a loop may cast at once under the plan in force (:data:`RAY_BATCH` without
+    one)."""
+    plan = active()
+    return RAY_BATCH if plan is None else plan.ray_batch(bytes_per_ray)
