@@ -151,6 +151,8 @@ class MemoryPlan:
     limit: float
     source: str
     degraded: list[str] = field(default_factory=list)
+    _keys: dict = field(default_factory=dict, repr=False)
+    _ray_min: float = field(default=float("inf"), repr=False)
 
     @classmethod
     def default(cls, limit_gb: float | None = None) -> "MemoryPlan":
@@ -192,10 +194,15 @@ class MemoryPlan:
         room = share * self.headroom()
         return int(min(count, room // max(bytes_each, 1.0)))
 
-    def degrade(self, phase: str, text: str) -> None:
-        """Record a degradation: ``"<phase>: <text>"`` (listed in the solve's summary once)."""
+    def degrade(self, phase: str, text: str, key: str | None = None) -> None:
+        """Record a degradation ``"<phase>: <text>"``, listed once in the solve's summary; a
+        later one with the same ``key`` replaces it (a ray batch cut again, further)."""
         line = f"{phase}: {text}"
-        if line not in self.degraded:
+        key = key or line
+        if key in self._keys:
+            self.degraded[self._keys[key]] = line
+        else:
+            self._keys[key] = len(self.degraded)
             self.degraded.append(line)
 
     def as_report(self) -> dict:
@@ -207,11 +214,12 @@ class MemoryPlan:
     def ray_batch(self, bytes_per_ray: float = BYTES_PER_RAY) -> int:
         """Rays a loop may cast at once: :data:`RAY_BATCH`, fewer when :data:`RAY_SHARE` of the
         headroom holds less (never below :data:`MIN_RAY_BATCH`)."""
-        n = self.fit(RAY_BATCH, bytes_per_ray, RAY_SHARE)
-        if n < RAY_BATCH:
-            self.degrade("rays", f"shadow-ray batches cut to {max(n, MIN_RAY_BATCH)} rays "
-                                 f"(memory limit {gb(self.limit)})")
-        return max(n, MIN_RAY_BATCH)
+        n = max(self.fit(RAY_BATCH, bytes_per_ray, RAY_SHARE), MIN_RAY_BATCH)
+        if n < min(RAY_BATCH, self._ray_min):
+            self._ray_min = n
+            self.degrade("rays", f"shadow-ray batches cut to {n} rays or fewer from "
+                                 f"{RAY_BATCH} (memory limit {gb(self.limit)})", key="rays")
+        return n
 
 
 _ACTIVE: contextvars.ContextVar[MemoryPlan | None] = contextvars.ContextVar("memory_plan",

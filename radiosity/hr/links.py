@@ -113,12 +113,6 @@ class LinkSet:
         self._tw = [tw]
 
 
-def _uv(rng: np.random.Generator, k: int, n: int) -> np.ndarray:
-    """(k, n, 2) stratified points with a random rotation per row (Cranley-Patterson)."""
-    base = STRATA[n][None]
-    return (base + rng.random((k, 1, 2))) % 1.0
-
-
 def _split_rule(rtri: np.ndarray, n: np.ndarray, stri: np.ndarray, levels: int) -> np.ndarray:
     """Receiver-averaged exact point-to-triangle F with the degree-2 rule on 4**levels pieces."""
     from .formfactor import QUAD_BARY, subdivide_triangles
@@ -260,36 +254,45 @@ def geometric_form_factors(elem: Elements, tree: ClusterTree, recv: np.ndarray,
 def link_visibility(elem: Elements, tree: ClusterTree, recv: np.ndarray, send: np.ndarray,
                     occluders, n_rays: int, rng: np.random.Generator) -> np.ndarray:
     """Kernel-weighted visible fraction (L,) from ``n_rays`` segments per link, cast in batches
-    of at most :func:`radiosity.memory.ray_batch` rays (~600 B of working memory per ray)."""
+    of at most :func:`radiosity.memory.ray_batch` rays (~600 B of working memory per ray).
+
+    The random rotations of every link's strata are drawn first, so the result does not depend
+    on the batch size (nor, through it, on the memory available)."""
     L = len(recv)
     if L == 0 or occluders is None:
         return np.ones(L)
+    is_el = send >= 0
+    ie, ic = np.flatnonzero(is_el), np.flatnonzero(~is_el)
+    rot = np.zeros((L, 7))                  # receiver (2), element sender (2), cluster (1 + 2)
+    rot[:, 0:2] = rng.random((L, 2))
+    rot[ie, 2:4] = rng.random((len(ie), 2))
+    rot[ic, 4:5] = rng.random((len(ic), 1))
+    rot[ic, 5:7] = rng.random((len(ic), 2))
     per = max(1, ray_batch() // n_rays)
-    if L <= per:
-        return _link_visibility(elem, tree, recv, send, occluders, n_rays, rng)
     out = np.empty(L)
     for s in range(0, L, per):
         sl = slice(s, min(L, s + per))
-        out[sl] = _link_visibility(elem, tree, recv[sl], send[sl], occluders, n_rays, rng)
+        out[sl] = _link_visibility(elem, tree, recv[sl], send[sl], occluders, n_rays, rot[sl])
     return out
 
 
-def _link_visibility(elem, tree, recv, send, occluders, n_rays, rng) -> np.ndarray:
-    """:func:`link_visibility` of one batch."""
+def _link_visibility(elem, tree, recv, send, occluders, n_rays, rot) -> np.ndarray:
+    """:func:`link_visibility` of one batch, ``rot`` (L, 7) its links' random rotations."""
     L = len(recv)
-    p = elem.sample_points(recv, _uv(rng, L, n_rays))          # (L, s, 3)
+    base = STRATA[n_rays][None]
+    p = elem.sample_points(recv, (base + rot[:, None, 0:2]) % 1.0)          # (L, s, 3)
     np_ = np.broadcast_to(elem.normal[recv][:, None], p.shape)
     q = np.zeros_like(p)
     nq = np.zeros_like(p)
     is_el = send >= 0
     ie = np.flatnonzero(is_el)
     if len(ie):
-        q[ie] = elem.sample_points(send[ie], _uv(rng, len(ie), n_rays))
+        q[ie] = elem.sample_points(send[ie], (base + rot[ie, None, 2:4]) % 1.0)
         nq[ie] = elem.normal[send[ie]][:, None]
     ic = np.flatnonzero(~is_el)
     if len(ic):
-        u = (STRATA[n_rays][None, :, 0] + rng.random((len(ic), 1))) % 1.0
-        qq, nn, _ = tree.sample(-1 - send[ic], u, _uv(rng, len(ic), n_rays))
+        u = (STRATA[n_rays][None, :, 0] + rot[ic, 4:5]) % 1.0
+        qq, nn, _ = tree.sample(-1 - send[ic], u, (base + rot[ic, None, 5:7]) % 1.0)
         q[ic] = qq
         nq[ic] = nn
     d = q - p
