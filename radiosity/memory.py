@@ -169,12 +169,15 @@ class MemoryPlan:
         return cls(MEMORY_FRACTION * total,
                    f"{MEMORY_FRACTION:g} of the {gb(total)} available")
 
-    def _room(self) -> tuple[float, str]:
-        room, why = self.limit - resident_bytes(), self.source
+    def _room(self) -> tuple[float, float, str]:
+        """(headroom, the limit it is under, why that limit) [bytes]."""
+        used = resident_bytes()
+        room, limit, why = self.limit - used, self.limit, self.source
         af = _address_space_free()
         if af is not None and AS_FRACTION * af < room:
             room, why = AS_FRACTION * af, "the process's address-space limit"
-        return max(0.0, float(room)), why
+            limit = used + room
+        return max(0.0, float(room)), float(limit), why
 
     def headroom(self) -> float:
         """Bytes a phase may still allocate now: the limit less what is resident, and at most
@@ -183,11 +186,10 @@ class MemoryPlan:
 
     def require(self, phase: str, need: float, what: str, hint: str = "") -> None:
         """Raise :class:`MemoryBudgetError` when ``need`` more bytes do not fit the headroom
-        (the message counts what is already resident in both the need and the limit)."""
-        room, why = self._room()
+        (the message's need counts what is already resident)."""
+        room, limit, why = self._room()
         if need > room:
-            used = resident_bytes()
-            raise MemoryBudgetError(phase, used + need, used + room, what, why, hint)
+            raise MemoryBudgetError(phase, resident_bytes() + need, limit, what, why, hint)
 
     def fit(self, count: int, bytes_each: float, share: float = 1.0) -> int:
         """How many items of ``bytes_each`` fit ``share`` of the headroom (``count`` at most)."""

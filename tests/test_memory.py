@@ -122,7 +122,6 @@ def test_small_memory_limit_degrades_and_finishes(stage, tmp_path):
     assert tex["n"] > 0 and 0.0 <= tex["min"] <= tex["mean"] and np.isfinite(tex["max"])
     assert rep["indirect"]["links"] > 0
     assert any(d.startswith("indirect: solver mesh of ") for d in mem["degraded"]), mem
-    print(proc.stderr)
 
 
 def test_address_space_limit_degrades_or_says_why(stage, tmp_path):
@@ -144,12 +143,12 @@ def test_address_space_limit_degrades_or_says_why(stage, tmp_path):
 
 def test_memory_limit_below_need_is_one_line(stage, tmp_path):
     """A limit no degradation fits ends in one line naming the phase, the need and the limit."""
-    proc, rep = solve_capped(tmp_path, stage, 6 << 30, "--memory-limit", "0.3")
+    proc, rep = solve_capped(tmp_path, stage, 6 << 30, "--memory-limit", "0.15")
     assert proc.returncode == 2, proc.stderr
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, proc.stderr
     assert lines[0].startswith("usdgonio: error: ")
-    assert "needs about" in lines[0] and "over the memory limit of 0.3 GB" in lines[0]
+    assert "needs about" in lines[0] and "over the memory limit of 0.15 GB" in lines[0]
     assert lines[0].split("usdgonio: error: ")[1].split(":")[0] in ("bake", "indirect")
     assert rep is None
 
