@@ -169,7 +169,7 @@ class MemoryPlan:
         return cls(MEMORY_FRACTION * total,
                    f"{MEMORY_FRACTION:g} of the {gb(total)} available")
 
-    def _room(self) -> tuple[float, float, str]:
+    def limit_now(self) -> tuple[float, float, str]:
         """(headroom, the limit it is under, why that limit) [bytes]."""
         used = resident_bytes()
         room, limit, why = self.limit - used, self.limit, self.source
@@ -182,12 +182,12 @@ class MemoryPlan:
     def headroom(self) -> float:
         """Bytes a phase may still allocate now: the limit less what is resident, and at most
         :data:`AS_FRACTION` of the free address space under an address-space limit."""
-        return self._room()[0]
+        return self.limit_now()[0]
 
     def require(self, phase: str, need: float, what: str, hint: str = "") -> None:
         """Raise :class:`MemoryBudgetError` when ``need`` more bytes do not fit the headroom
         (the message's need counts what is already resident)."""
-        room, limit, why = self._room()
+        room, limit, why = self.limit_now()
         if need > room:
             raise MemoryBudgetError(phase, resident_bytes() + need, limit, what, why, hint)
 

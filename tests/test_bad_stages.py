@@ -338,7 +338,7 @@ def test_bad_stage_ends_in_a_solve_or_one_line(tmp_path, capfd, case):
         assert "Traceback" not in stream and "Warning: in " not in stream \
             and "Error in " not in stream, (name, stream)
     lines = result.stderr.splitlines()
-    assert all(re.match(r"usdgonio: (warning|error): ", ln) for ln in lines), lines
+    assert all(re.match(r"usdgonio: (warning|error|progress): ", ln) for ln in lines), lines
     errors = [ln for ln in lines if ln.startswith("usdgonio: error: ")]
     if expected == ERR:
         assert result.exit_code == 2, (name, result.exit_code, result.stderr)

@@ -64,7 +64,7 @@ def assert_one_line_error(result, *needles):
     """Exit status 2, one error line on stderr (photometry warnings may precede it)."""
     assert result.exit_code == 2, (result.exit_code, result.output)
     lines = [ln for ln in result.stderr.splitlines()
-             if not ln.startswith("usdgonio: warning: ")]
+             if not ln.startswith(("usdgonio: warning: ", "usdgonio: progress: "))]
     assert len(lines) == 1, result.stderr
     assert lines[0].startswith("usdgonio: error: "), lines[0]
     assert "Traceback" not in result.output

@@ -136,7 +136,8 @@ def test_address_space_limit_degrades_or_says_why(stage, tmp_path):
         assert rep["illuminance_lux"]["texels"]["min"] >= 0.0
     else:
         assert proc.returncode == 2, proc.stderr
-        lines = [ln for ln in proc.stderr.splitlines() if not ln.startswith("usdgonio: warning")]
+        lines = [ln for ln in proc.stderr.splitlines()
+                 if not ln.startswith(("usdgonio: warning", "usdgonio: progress"))]
         assert len(lines) == 1 and lines[0].startswith("usdgonio: error: "), proc.stderr
         assert "memory" in lines[0]
 
@@ -145,7 +146,8 @@ def test_memory_limit_below_need_is_one_line(stage, tmp_path):
     """A limit no degradation fits ends in one line naming the phase, the need and the limit."""
     proc, rep = solve_capped(tmp_path, stage, 6 << 30, "--memory-limit", "0.15")
     assert proc.returncode == 2, proc.stderr
-    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    lines = [ln for ln in proc.stderr.splitlines()
+             if ln.strip() and not ln.startswith("usdgonio: progress: ")]
     assert len(lines) == 1, proc.stderr
     assert lines[0].startswith("usdgonio: error: ")
     assert "needs about" in lines[0] and "over the memory limit of 0.15 GB" in lines[0]
@@ -273,7 +275,7 @@ def test_progress_lines_off_a_terminal():
     bar.close()
     lines = [ln for ln in buf.getvalue().splitlines() if ln]
     assert 2 <= len(lines) <= 5, lines
-    assert lines[-1].startswith("usdgonio: indirect: 25 % (1/4), ")
+    assert lines[-1].startswith("usdgonio: progress: indirect 25 % (1/4), ")
     assert lines[-1].endswith(": round 2: 100 elements") and "total" in lines[-1]
     quiet = io.StringIO()
     off = PhaseProgress(quiet, enabled=False, tty=False, interval=0.01)

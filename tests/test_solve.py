@@ -53,7 +53,8 @@ def run(*args):
 
 def assert_one_line_error(result, *needles):
     assert result.exit_code == 2, (result.exit_code, result.output, result.stderr)
-    lines = [ln for ln in result.stderr.splitlines() if not ln.startswith("usdgonio: warning: ")]
+    lines = [ln for ln in result.stderr.splitlines()
+             if not ln.startswith(("usdgonio: warning: ", "usdgonio: progress: "))]
     assert len(lines) == 1, result.stderr
     assert lines[0].startswith("usdgonio: error: ")
     for needle in needles:

@@ -35,8 +35,8 @@ class PhaseProgress:
     """Progress of a solve on a stream (stderr), callable as ``progress(phase, done, total)``.
 
     On a terminal: a one-line bar per phase, redrawn at most 10 times/s. Elsewhere (a batch log,
-    a pipe): a line at most every :attr:`INTERVAL` seconds, ``usdgonio: <phase>: <pct> %
-    (<done>/<total>), <phase s> s (total <s> s)[: <note>]``, also while a phase is busy between
+    a pipe): a line at most every :attr:`INTERVAL` seconds, ``usdgonio: progress: <phase>
+    <pct> % (<done>/<total>), <phase s> s (total <s> s)[: <note>]``, also while a phase is busy between
     calls (a daemon thread keeps time). :meth:`note` attaches a detail (the solver's round) to
     the next line. Silent when ``enabled`` is False.
     """
@@ -98,7 +98,7 @@ class PhaseProgress:
             done, total = self._state
             pct = 100.0 if total <= 0 else 100.0 * min(1.0, max(0.0, done / total))
             note = f": {self._note}" if self._note else ""
-            self.stream.write(f"usdgonio: {self.phase}: {pct:.0f} % ({done}/{total}), "
+            self.stream.write(f"usdgonio: progress: {self.phase} {pct:.0f} % ({done}/{total}), "
                               f"{now - self.t_phase:.0f} s (total {now - self.t_start:.0f} s)"
                               f"{note}\n")
             self.stream.flush()

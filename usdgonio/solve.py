@@ -897,8 +897,9 @@ def _out_of_memory(phase: str, exc: BaseException, plan) -> str:
     from radiosity import memory
 
     detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-    return (f"{phase}: out of memory ({detail}) under the memory limit of {memory.gb(plan.limit)} "
-            f"({plan.source}); give a larger --memory-limit, a coarser --quality or --bounces 0")
+    _, limit, why = plan.limit_now()
+    return (f"{phase}: out of memory ({detail}) under the memory limit of {memory.gb(limit)} "
+            f"({why}); give a larger --memory-limit, a coarser --quality or --bounces 0")
 
 
 def _warning_messages(caught) -> list[str]:

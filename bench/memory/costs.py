@@ -1,11 +1,16 @@
-"""Per-item memory costs of the indirect solve, for the constants of ``radiosity.memory``.
+"""Measure the per-item memory costs behind ``radiosity.memory`` and ``usdgonio.solve``'s plan.
 
-    python3 bench/memory/costs.py STAGE [--patches 250 1000 4000] [--quality default]
+    prlimit --as=$((8<<30)) python3 bench/memory/costs.py STAGE [--quality draft]
 
-Each configuration runs in its own process (peak RSS is a high-water mark): it reads the stage,
-builds the occluders, notes the resident memory, then runs ``solve_indirect`` and the texel
-gather the way ``usdgonio solve`` does, and prints links, elements, texels and the growth of the
-peak resident memory per link. Run under ``prlimit --as`` like every bench here.
+Each measurement runs in its own process, so peaks do not mix:
+
+* ``ray``: the tracemalloc peak (numpy's allocations are traced) of one ``link_visibility``
+  batch on the stage's solver mesh, per ray;
+* ``link``: the tracemalloc peak of ``solve_indirect`` on the stage, per final link;
+* ``mesh``: the growth of the peak resident memory (``ru_maxrss``, which also sees pymeshlab's
+  C++ heap) over ``build_solver_mesh``, per input triangle.
+
+Prints one JSON line per measurement.
 """
 
 from __future__ import annotations
@@ -15,56 +20,86 @@ import json
 import resource
 import subprocess
 import sys
+import time
+import tracemalloc
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[2]
 
-
-def one(stage: str, patches: int, quality: str) -> dict:
-    import time
-
-    import numpy as np
-
+def _scene(stage: str):
     from radiosity.bake import build_occluders
     from radiosity.direct import direct_illuminance
-    from radiosity.hr import QUALITY, solve_indirect
     from usdgonio.solve import _engine_lights, read_solve_lights, read_stage_scene
 
-    _, geometry = read_stage_scene(Path(stage))
-    stage_obj = read_stage_scene(Path(stage))[0]
-    lights, _ = read_solve_lights(stage_obj, geometry)
+    st, geometry = read_stage_scene(Path(stage))
+    lights, _ = read_solve_lights(st, geometry)
     occ = build_occluders(geometry.to_scene())
     engine = _engine_lights(lights, geometry)
-    peak0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    return geometry, occ, (lambda p, n: direct_illuminance(p, n, engine, occ, False))
+
+
+def measure(kind: str, stage: str, quality: str) -> dict:
+    import numpy as np
+
+    from radiosity.hr import solve_indirect
+    from radiosity.hr.mesh import build_solver_mesh
+    from radiosity.quality import preset
+
+    geometry, occ, direct = _scene(stage)
+    n_tri = int(geometry.n_triangles)
+    out = {"kind": kind, "stage": Path(stage).name, "triangles": n_tri}
     t0 = time.perf_counter()
-    sol = solve_indirect(geometry.to_scene(),
-                         lambda p, n: direct_illuminance(p, n, engine, occ, False), occ,
-                         error_target=QUALITY[quality], target_patches=patches)
-    peak1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    st = sol.stats
-    return {"stage": Path(stage).name, "target_patches": patches, "root_patches": st.root_patches,
-            "triangles": int(geometry.n_triangles), "elements": st.elements, "links": st.links,
-            "rounds": st.rounds, "seconds": round(time.perf_counter() - t0, 1),
-            "peak_before_mb": round(peak0 / 2**20), "peak_after_mb": round(peak1 / 2**20),
-            "bytes_per_link": round((peak1 - peak0) / max(st.links, 1)),
-            "estimate": st.error_estimate, "stop": st.stop_reason,
-            "np": np.__version__}
+    if kind == "mesh":
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+        mesh = build_solver_mesh(geometry.to_scene(), target_patches=1000)
+        after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+        out.update(root_patches=len(mesh), peak_growth_mb=round((after - before) / 2**20, 1),
+                   bytes_per_triangle=round((after - before) / max(n_tri, 1)))
+    elif kind == "ray":
+        from radiosity.hr.cluster import ClusterTree
+        from radiosity.hr.elements import Elements
+        from radiosity.hr.links import link_visibility
+
+        mesh = build_solver_mesh(geometry.to_scene(), target_patches=1000)
+        elem = Elements(mesh.tri, mesh.rho)
+        k = elem.n_roots
+        tree = ClusterTree(mesh.tri, elem.normal[:k], elem.area[:k])
+        rng = np.random.default_rng(0)
+        L, n = 1 << 14, 16
+        recv, send = rng.integers(0, k, L), rng.integers(0, k, L)
+        tracemalloc.start()
+        link_visibility(elem, tree, recv, send, occ, n, rng)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        out.update(rays=L * n, peak_mb=round(peak / 2**20, 1), bytes_per_ray=round(peak / (L * n)))
+    elif kind == "link":
+        tracemalloc.start()
+        sol = solve_indirect(geometry.to_scene(), direct, occ,
+                             error_target=preset(quality).error_target, target_patches=1000)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        st = sol.stats
+        out.update(root_patches=st.root_patches, elements=st.elements, links=st.links,
+                   peak_mb=round(peak / 2**20, 1), bytes_per_link=round(peak / max(st.links, 1)),
+                   links_per_patch=round(st.links / max(st.root_patches, 1)))
+    out["seconds"] = round(time.perf_counter() - t0, 1)
+    return out
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("stage")
-    ap.add_argument("--patches", type=int, nargs="+", default=[250, 1000, 4000])
-    ap.add_argument("--quality", default="default")
-    ap.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--quality", default="draft")
+    ap.add_argument("--kinds", nargs="+", default=["ray", "mesh", "link"])
+    ap.add_argument("--one", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
-        print(json.dumps(one(args.stage, args.patches[0], args.quality)))
+        print(json.dumps(measure(args.one, args.stage, args.quality)))
         return 0
-    for n in args.patches:
-        r = subprocess.run([sys.executable, __file__, args.stage, "--one", "--patches", str(n),
-                            "--quality", args.quality], capture_output=True, text=True)
-        print(r.stdout.strip() or r.stderr.strip().splitlines()[-1])
+    for kind in args.kinds:
+        r = subprocess.run([sys.executable, __file__, args.stage, "--one", kind, "--quality",
+                            args.quality], capture_output=True, text=True)
+        lines = (r.stdout.strip() or r.stderr.strip() or "(no output)").splitlines()
+        print(lines[-1], flush=True)
     return 0
 
 
