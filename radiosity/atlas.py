@@ -26,6 +26,8 @@ from .geometry import MeshData
 __all__ = ["Atlas", "build_atlas", "TexelBudgetError", "MIN_PADDING"]
 
 MIN_PADDING = 2
+#: Longest chart boundary xatlas may grow [texels] (see :func:`_run_xatlas`).
+MAX_CHART_BOUNDARY = 100.0
 #: Working memory of a bake per atlas texel [bytes] (positions, normals, ids, samples, image).
 BYTES_PER_TEXEL = 200
 
@@ -78,6 +80,11 @@ def _run_xatlas(points: np.ndarray, triangles: np.ndarray, texel_size: float, pa
     atlas.add_mesh(np.ascontiguousarray(centred, dtype=np.float32),
                    np.ascontiguousarray(triangles, dtype=np.uint32))
     co = xatlas.ChartOptions()
+    # xatlas' chart growing re-measures a chart's boundary for every face it adds: on finely
+    # tessellated curved meshes (triangles smaller than a texel) that is quadratic and took
+    # 9 s for a 30 k-triangle sphere; bounding a chart's boundary (in texels: the mesh is fed
+    # in texel units) takes 1.1 s for ~1.3x the atlas texels. Planar charts are not affected.
+    co.max_boundary_length = MAX_CHART_BOUNDARY
     po = xatlas.PackOptions()
     po.texels_per_unit = 1.0
     po.resolution = 0
@@ -101,42 +108,58 @@ def _split_faces(mesh: MeshData, tri_tex: np.ndarray, corner_tex: np.ndarray) ->
 
 def _pack_split_faces(mesh: MeshData, faces: np.ndarray, texel_size: float, padding: int,
                       width: int, y0: float, tri_tex: np.ndarray, chart: np.ndarray,
-                      first_chart: int) -> tuple[int, int]:
+                      first_chart: int, areas: np.ndarray) -> tuple[int, int]:
     """Give each split polygon its own chart, below the xatlas charts: the polygon is flattened
     onto its mean plane (the area-weighted normal of its triangles, Newell's normal), which keeps
     every triangle's orientation for folds under 180 degrees, scaled to the requested texel density
     (area-preserving on average), and
     shelf-packed in rows starting at texel row ``y0``. Updates ``tri_tex``/``chart`` in place;
-    returns the (width, height) of the packed region in texels."""
-    items = []
-    for f in faces:
-        tris = np.flatnonzero(mesh.face_of_triangle == f)
-        P = mesh.points[mesh.triangles[tris]]                        # (k, 3, 3)
-        n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]).sum(axis=0)
-        n /= np.linalg.norm(n)
-        e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(n, e1)
-        xy = np.stack([np.einsum("ijk,k->ij", P, e1), np.einsum("ijk,k->ij", P, e2)], -1) / texel_size
-        e1x, e2x = xy[:, 1] - xy[:, 0], xy[:, 2] - xy[:, 0]
-        flat_area = 0.5 * np.abs(e1x[:, 0] * e2x[:, 1] - e1x[:, 1] * e2x[:, 0]).sum()
-        if flat_area > 0:  # keep the texel density: the projection shrinks folded polygons
-            xy *= np.sqrt(mesh.areas[tris].sum() / texel_size ** 2 / flat_area)
-        xy -= xy.reshape(-1, 2).min(axis=0)
-        size = np.ceil(xy.reshape(-1, 2).max(axis=0)).astype(int) + 1 + 2 * padding
-        items.append((tris, xy, size))
-    order = sorted(range(len(items)), key=lambda i: -items[i][2][1])
+    returns the (width, height) of the packed region in texels. ``faces`` sorted, unique;
+    ``areas`` the mesh's triangle areas [m^2]. Vectorised over the polygons (there can be
+    thousands on a finely tessellated curved mesh); only the shelf walk is a scalar loop."""
+    fot = mesh.face_of_triangle
+    tris = np.flatnonzero(np.isin(fot, faces))
+    group = np.searchsorted(faces, fot[tris])           # polygon of each triangle, 0..F-1
+    order = np.argsort(group, kind="stable")
+    tris, group = tris[order], group[order]
+    nf = len(faces)
+    P = mesh.points[mesh.triangles[tris]]                # (k, 3, 3)
+    cr = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    n = np.stack([np.bincount(group, weights=cr[:, i], minlength=nf) for i in range(3)], -1)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    ref = np.where((np.abs(n[:, 0]) < 0.9)[:, None], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    e1 = np.cross(n, ref)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(n, e1)
+    xy = np.stack([np.einsum("ijk,ik->ij", P, e1[group]),
+                   np.einsum("ijk,ik->ij", P, e2[group])], -1) / texel_size   # (k, 3, 2)
+    e1x, e2x = xy[:, 1] - xy[:, 0], xy[:, 2] - xy[:, 0]
+    flat = np.bincount(group, weights=0.5 * np.abs(e1x[:, 0] * e2x[:, 1] - e1x[:, 1] * e2x[:, 0]),
+                       minlength=nf)
+    true = np.bincount(group, weights=areas[tris], minlength=nf) / texel_size ** 2
+    # keep the texel density: the projection shrinks folded polygons
+    scale = np.where(flat > 0, np.sqrt(true / np.where(flat > 0, flat, 1.0)), 1.0)
+    xy *= scale[group, None, None]
+    starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+    lo = np.minimum.reduceat(xy.min(axis=1), starts)     # (F, 2)
+    xy -= lo[group, None, :]
+    hi = np.maximum.reduceat(xy.max(axis=1), starts)
+    size = np.ceil(hi).astype(np.int64) + 1 + 2 * padding
+    rank = np.argsort(-size[:, 1], kind="stable")        # tallest first
+    wmax = max(int(width), int(size[:, 0].max()))
+    offset = np.zeros((nf, 2))
     x = y = shelf = 0
-    wmax = max(width, max(int(it[2][0]) for it in items))
-    for k, i in enumerate(order):
-        tris, xy, size = items[i]
-        if x + size[0] > wmax:
+    for i, (sx, sy) in zip(rank.tolist(), size[rank].tolist()):
+        if x + sx > wmax:
             x, y, shelf = 0, y + shelf, 0
         # xatlas aligns chart borders with texel centres; do the same (+0.5)
-        tri_tex[tris] = xy + [x + padding + 0.5, y0 + y + padding + 0.5]
-        chart[tris] = first_chart + k
-        x += int(size[0])
-        shelf = max(shelf, int(size[1]))
+        offset[i] = (x + padding + 0.5, y0 + y + padding + 0.5)
+        x += sx
+        shelf = max(shelf, sy)
+    tri_tex[tris] = xy + offset[group, None, :]
+    chart_id = np.empty(nf, np.int64)
+    chart_id[rank] = first_chart + np.arange(nf)
+    chart[tris] = chart_id[group]
     return wmax, y + shelf
 
 
@@ -164,7 +187,8 @@ def build_atlas(mesh: MeshData, texel_size: float, *, padding: int = MIN_PADDING
     m = len(mesh.triangles)
     messages: list[str] = []
     ok = ~mesh.degenerate
-    area = float(mesh.areas[ok].sum())
+    areas = mesh.areas
+    area = float(areas[ok].sum())
     empty = Atlas(np.zeros((1, 2)), np.zeros(mesh.n_corners, np.int64), 0, 0, texel_size,
                   np.zeros((m, 3, 2)), np.full(m, -1, np.int64), 0, 0.0, 0, messages)
     if area <= 0:
@@ -224,7 +248,8 @@ def build_atlas(mesh: MeshData, texel_size: float, *, padding: int = MIN_PADDING
     corner_tex = corner_values()
     split = _split_faces(mesh, tri_tex, corner_tex)
     if len(split):
-        w2, extra = _pack_split_faces(mesh, split, ts, padding, w, h, tri_tex, chart, n_charts)
+        w2, extra = _pack_split_faces(mesh, split, ts, padding, w, h, tri_tex, chart, n_charts,
+                                      areas)
         n_charts += len(split)
         w, h = w2, h + extra + padding
         corner_tex = corner_values()
