@@ -18,6 +18,7 @@ image and per-vertex values.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -135,6 +136,40 @@ def build_occluders(scene: Sequence[MeshData], include: Sequence[int] | None = N
     if not pts:
         return Occluders(np.zeros((0, 3)), np.zeros((0, 3), np.int64))
     return Occluders(np.concatenate(pts), np.concatenate(tris))
+
+
+def _shape_key(mesh: MeshData) -> tuple:
+    """Topology of a mesh: equal keys are candidates for sharing one atlas (instances)."""
+    return (len(mesh.points), mesh.n_corners, hash(mesh.triangles.tobytes()),
+            hash(mesh.corners.tobytes()), hash(mesh.face_of_triangle.tobytes()))
+
+
+def _edge_lengths(mesh: MeshData) -> np.ndarray:
+    P = mesh.points[mesh.triangles]
+    return np.linalg.norm(P - np.roll(P, 1, axis=1), axis=2)
+
+
+def _congruent_texels(ref: MeshData, ref_lengths: np.ndarray, ref_texels: TexelSet,
+                      mesh: MeshData, tol: float = 1e-6):
+    """Whether ``mesh`` is ``ref`` moved rigidly (every triangle's edge lengths equal to
+    ``tol`` x the longest edge: ``ref``'s atlas keeps its texel density and charts on it), and
+    then ``ref_texels`` moved onto ``mesh`` (None when no single affine map carries ``ref``'s
+    points onto ``mesh``'s; the texels must then be rasterised anew)."""
+    lengths = _edge_lengths(mesh)
+    scale = float(ref_lengths.max()) if ref_lengths.size else 0.0
+    if lengths.shape != ref_lengths.shape or np.abs(lengths - ref_lengths).max(initial=0) > tol * scale:
+        return False, None
+    X = np.column_stack([ref.points, np.ones(len(ref.points))])
+    A = np.linalg.lstsq(X, mesh.points, rcond=None)[0]            # (4, 3): rows p -> p A
+    if np.abs(X @ A - mesh.points).max(initial=0) > tol * max(scale, 1e-12):
+        return True, None
+
+    def move(p):
+        return p @ A[:3] + A[3]
+    tx = dataclasses.replace(ref_texels, position=move(ref_texels.position),
+                             position_centre=move(ref_texels.position_centre),
+                             normal=mesh.normals[ref_texels.triangle])
+    return True, tx
 
 
 def _finish(mesh: MeshData, atlas: Atlas, texels: TexelSet, values: np.ndarray):
@@ -264,19 +299,35 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
     results: list[MeshBake] = []
     near_total = 0
     area_texels: dict[str, int] = {}  # per area light: texels integrated over its surface
+    shapes: dict[tuple, tuple] = {}  # instances of one prototype share its atlas and texels
+    shared = 0
     for mi, mesh in enumerate(scene):
         mstats: dict = {}
         rays_before = sum(o.rays_cast for o in all_occ)
         # atlas
         report("atlas", mi, len(scene))
         used = sum(r.atlas.n_texels for r in results)
-        atlas = build_atlas(mesh, texel_size, padding=padding, max_texels=max(cap - used, 4096),
-                            on_budget=on_budget)
-        messages.extend(f"{mesh.name}: {msg}" for msg in atlas.messages)
+        key = _shape_key(mesh)
+        texels = None
+        same = False
+        if key in shapes:
+            ref, ref_lengths, ref_atlas, ref_texels = shapes[key]
+            same, texels = _congruent_texels(ref, ref_lengths, ref_texels, mesh)
+            same = same and ref_atlas.n_texels <= max(cap - used, 4096)
+        if same:
+            atlas = ref_atlas
+            shared += 1
+        else:
+            atlas = build_atlas(mesh, texel_size, padding=padding,
+                                max_texels=max(cap - used, 4096), on_budget=on_budget)
+            messages.extend(f"{mesh.name}: {msg}" for msg in atlas.messages)
         t = tick("atlas", t)
         # texels
         report("texels", mi, len(scene))
-        texels = rasterize(mesh, atlas, inset=inset, coverage=False)
+        if texels is None or not same:
+            texels = rasterize(mesh, atlas, inset=inset, coverage=False)
+        if key not in shapes:
+            shapes[key] = (mesh, _edge_lengths(mesh), atlas, texels)
         t = tick("texels", t)
         # direct light
         report("direct", mi, len(scene))
@@ -384,6 +435,7 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
         "rays": int(sum(o.rays_cast for o in all_occ) - rays0),
         "texel_size_m": float(texel_size),
         "area_texels": area_texels,
+        "shared_atlases": shared,
         "seconds": {k: round(v, 4) for k, v in times.items()},
     }
     return BakeResult(results, float(texel_size), q.name, int(seed), stats, occluders, messages)

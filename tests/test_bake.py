@@ -308,3 +308,34 @@ def test_scene_concatenation_bounds_and_validation():
         MeshData("m", np.eye(3), [[0, 1, 2]], reflectance=1.5)
     with pytest.raises(ValueError, match="corner_of_triangle"):
         MeshData("m", np.eye(3), [[0, 1, 2]], corner_of_triangle=[[0, 1, 2]], n_corners=2)
+
+
+def test_instances_share_their_prototype_atlas_and_texels():
+    """A rigidly moved copy of a mesh (an instance) reuses its atlas and texel raster: the moved
+    texels are those a fresh rasterisation of the copy with that atlas gives, and its lightmap
+    is its own (lit from where the copy is). A scaled copy is not shared."""
+    from radiosity.texels import rasterize
+
+    block = box_mesh("block", [0, 0, 0], [0.6, 0.4, 0.3], 2)
+    c, s = np.cos(0.7), np.sin(0.7)
+    R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    topo = dict(triangles=block.triangles, face_of_triangle=block.face_of_triangle,
+                corner_of_triangle=block.corner_of_triangle, n_corners=block.n_corners)
+    moved = MeshData("copy", block.points @ R.T + [2.0, 0.5, 0.0], **topo)
+    scaled = MeshData("scaled", block.points * 1.5 + [-2.0, 0, 0], **topo)
+    floor = grid_mesh("floor", [-4, -4, 0], [8, 0, 0], [0, 8, 0], 4, 4)
+    light = PointLuminaire("L", [0.5, 0.3, 2.0], np.eye(3), iso(800.0))
+    res = bake_direct([floor, block, moved, scaled], [light], texel_size=0.02, seed=1)
+    assert res.stats["shared_atlases"] == 1
+    mb_block, mb_copy, mb_scaled = res.meshes[1:]
+    assert mb_copy.atlas is mb_block.atlas and mb_scaled.atlas is not mb_block.atlas
+    fresh = rasterize(moved, mb_copy.atlas, inset=4.0 * res.occluders.epsilon, coverage=False)
+    tx = mb_copy.texels
+    assert np.array_equal(fresh.rows, tx.rows) and np.array_equal(fresh.triangle, tx.triangle)
+    assert np.abs(fresh.position - tx.position).max() < 1e-9
+    assert np.abs(fresh.position_centre - tx.position_centre).max() < 1e-9
+    assert np.abs(fresh.normal - tx.normal).max() < 1e-12
+    # its own light (shadow-edge texels are supersampled, so compare the typical texel)
+    e = direct_illuminance(tx.position, tx.normal, [light], res.occluders, False)
+    assert np.median(np.abs(mb_copy.direct - e) / np.maximum(e, 1e-9)) < 1e-6
+    assert not np.allclose(mb_copy.direct.mean(), mb_block.direct.mean(), rtol=1e-3)
