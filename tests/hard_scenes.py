@@ -22,7 +22,8 @@ import numpy as np
 from radiosity.geometry import MeshData, Scene
 from radiosity.lights import IsotropicIntensity, PointLuminaire
 
-__all__ = ["icosphere", "torus_mesh", "sphere", "torus", "HardCase", "isotropic",
+__all__ = ["icosphere", "torus_mesh", "sphere", "torus", "HardCase", "isotropic", "ball_in_room",
+           "dirty_mesh", "uv_sphere_with_port", "sphere_with_port", "point_polygon_form_factor",
            "direct_of", "area_of"]
 
 
@@ -198,3 +199,96 @@ def dirty_mesh(n_target: int, seed: int = 0, name: str = "dirty"):
     fins = np.stack([np.tile(e[:, 0], 5), np.tile(e[:, 1], 5), n1 + np.arange(len(tips))], 1)
     all_tri = np.concatenate([tri, dup, zero, needles, fins])
     return MeshData(name, pts, all_tri, reflectance=0.5)
+
+
+def uv_sphere_with_port(radius: float, port: float, n_lat: int = 48, n_lon: int = 96):
+    """Inward UV sphere of ``radius`` [m] centred at the origin whose top cap is cut away: the
+    opening is the regular ``n_lon``-gon of circumradius ``port / 2`` [m] in the plane
+    ``z = sqrt(radius^2 - (port/2)^2)`` (planar, so its form factor is exact). Returns
+    ``(points, triangles, port polygon (n_lon, 3))``."""
+    th0 = np.arcsin(min(0.5 * port / radius, 1.0))
+    th = np.linspace(th0, np.pi, n_lat + 1)
+    ph = 2 * np.pi * np.arange(n_lon) / n_lon
+    T, P = np.meshgrid(th[:-1], ph, indexing="ij")
+    ring = np.stack([np.sin(T) * np.cos(P), np.sin(T) * np.sin(P), np.cos(T)], -1) * radius
+    pts = np.concatenate([ring.reshape(-1, 3), [[0.0, 0.0, -radius]]])
+    south = len(pts) - 1
+    i, j = np.meshgrid(np.arange(n_lat - 1), np.arange(n_lon), indexing="ij")
+    a = i * n_lon + j
+    b = i * n_lon + (j + 1) % n_lon
+    c = (i + 1) * n_lon + (j + 1) % n_lon
+    d = (i + 1) * n_lon + j
+    quads = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                            np.stack([a, c, d], -1).reshape(-1, 3)])
+    last = (n_lat - 1) * n_lon + np.arange(n_lon)
+    cap = np.stack([last, (last - (n_lat - 1) * n_lon + 1) % n_lon + (n_lat - 1) * n_lon,
+                    np.full(n_lon, south)], 1)
+    tri = np.concatenate([quads, cap])
+    # orient inward: normals toward the centre
+    v = pts[tri]
+    n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    flip = (n * v.mean(axis=1)).sum(1) > 0
+    tri[flip] = tri[flip][:, [0, 2, 1]]
+    return pts, tri, ring[0]
+
+
+def point_polygon_form_factor(x, n, poly):
+    """Form factor [1] from points ``x`` (k, 3) with unit normals ``n`` to the planar polygon
+    ``poly`` (v, 3) wholly visible and in front (Lambert's contour formula; either winding)."""
+    r = poly[None] - x[:, None]                                  # (k, v, 3)
+    r /= np.linalg.norm(r, axis=2, keepdims=True)
+    r2 = np.roll(r, -1, axis=1)
+    g = np.cross(r, r2)
+    ang = np.arctan2(np.linalg.norm(g, axis=2), (r * r2).sum(2))
+    g /= np.maximum(np.linalg.norm(g, axis=2, keepdims=True), 1e-300)
+    return np.abs(np.einsum("kvc,kc->k", ang[..., None] * g, n)) / (2 * np.pi)
+
+
+def sphere_with_port(port: float, rho: float = 0.8, radius: float = 0.5,
+                     intensity: float = 100.0, distance: float = 0.3, n_side: int = 9):
+    """An integrating sphere: an isotropic source at the centre of a closed sphere with one
+    small planar opening of width ``port`` [m] at the top; sensors on a ``n_side`` x
+    ``n_side`` grid in the plane ``distance`` [m] above the opening, facing down, in empty
+    space. The wall's exitance is uniform (integrating-sphere theory, exact for a sphere):
+
+        B = rho (I / R^2 + E_i),  E_i = rho Phi (1 - f_d) / (A (1 - rho (1 - f))),
+
+    ``f_d`` the share of the source's flux leaving directly, ``f = a / A`` the port's share of
+    the sphere's area ``A`` (wall + port); so a sensor outside receives ``B F(y, port)``
+    indirect light (``F`` the point-to-port form factor, exact by the contour formula) plus
+    the direct light through the port. Returns ``(HardCase, E_indirect reference (k,))``."""
+    pts, tri, poly = uv_sphere_with_port(radius, port)
+    scene = Scene([MeshData("sphere", pts, tri, reflectance=float(rho))])
+    wall = area_of(pts, tri)
+    c = poly.mean(axis=0)
+    a_port = area_of(np.concatenate([poly, [c]]),
+                     np.stack([np.arange(len(poly)), (np.arange(len(poly)) + 1) % len(poly),
+                               np.full(len(poly), len(poly))], 1))
+    A = wall + a_port
+    flux = 4 * np.pi * intensity
+    # the share of the isotropic source's flux leaving directly: the port's solid angle / 4 pi
+    f_d = _polygon_solid_angle(np.zeros(3), poly) / (4 * np.pi)
+    e_i = rho * flux * (1 - f_d) / (A * (1 - rho * (1 - a_port / A)))
+    b = rho * (intensity / radius ** 2 + e_i)
+    w = np.linspace(-0.5, 0.5, n_side) * 2 * distance
+    X, Y = np.meshgrid(w, w, indexing="ij")
+    z = c[2] + distance
+    x = np.stack([X.ravel(), Y.ravel(), np.full(X.size, z)], 1)
+    n = np.tile([0.0, 0.0, -1.0], (len(x), 1))
+    ref = b * point_polygon_form_factor(x, n, poly)
+    case = HardCase(scene, [isotropic([0.0, 0.0, 0.0], intensity)], x, n, flux, A, float(rho))
+    return case, ref
+
+
+def _polygon_solid_angle(o, poly):
+    """Solid angle [sr] of the planar convex polygon ``poly`` seen from ``o`` (fan of
+    triangles, Van Oosterom-Strackee)."""
+    c = poly.mean(axis=0) - o
+    total = 0.0
+    for i in range(len(poly)):
+        a, b = poly[i] - o, poly[(i + 1) % len(poly)] - o
+        la, lb, lc = np.linalg.norm(a), np.linalg.norm(b), np.linalg.norm(c)
+        num = abs(np.dot(a, np.cross(b, c)))
+        den = la * lb * lc + np.dot(a, b) * lc + np.dot(a, c) * lb + np.dot(b, c) * la
+        total += 2 * np.arctan2(num, den)
+    return total

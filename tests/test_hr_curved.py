@@ -68,7 +68,7 @@ def test_patch_deviation_is_the_sagitta_on_a_sphere_and_zero_on_planes():
     mesh = build_solver_mesh(sphere, target_patches=200)
     dev = patch_deviation(mesh, build_occluders(sphere))
     c = mesh.tri.mean(axis=1)
-    gap = 1.0 - np.linalg.norm(c, axis=1)               # centroid's depth under the sphere
+    gap = np.abs(1.0 - np.linalg.norm(c, axis=1))       # centroid's distance to the sphere
     assert np.all(dev > 0)
     # the largest of the patch's sample points: at least the centroid's depth, within the
     # remesher's tolerance of it (the input itself is a polyhedron up to ~1.5 mm under it)

@@ -23,10 +23,11 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parents[1] / "tests"))
 
-from hard_scenes import direct_of, sphere, torus  # noqa: E402
+from hard_scenes import direct_of, sphere, sphere_with_port, torus  # noqa: E402
 
 from radiosity.bake import build_occluders  # noqa: E402
-from radiosity.hr import QUALITY, solve_indirect  # noqa: E402
+from radiosity.hr import solve_indirect  # noqa: E402
+from radiosity.quality import preset  # noqa: E402
 
 
 def point_errors(value, ref):
@@ -63,6 +64,24 @@ def closed_case_row(name, case, error_target, uniform):
     return row
 
 
+def port_case_row(name, port, error_target):
+    """An integrating sphere with an opening of width ``port`` [m]; sensors outside."""
+    case, ref = sphere_with_port(port)
+    t = time.perf_counter()
+    sol, ed, ei = solve_case(case, error_target)
+    wall = time.perf_counter() - t
+    row = {"case": name, "wall_s": round(wall, 1), "root_patches": sol.stats.root_patches,
+           "links": sol.stats.links, "estimate": sol.error_estimate,
+           "balance": sol.absorbed_flux / sol.emitted_flux - 1}
+    row["mean"], row["max"] = point_errors(ed + ei, ed + ref)
+    row["indirect_mean"], row["indirect_max"] = point_errors(ei, ref)
+    row["indirect_ratio_of_means"] = float(ei.mean() / ref.mean())
+    return row
+
+
+PORTS = {"port_1cm": 0.01, "port_2cm": 0.02, "port_5cm": 0.05, "port_10cm": 0.1,
+         "port_20cm": 0.2}
+
 CASES = {
     "sphere_c_0.5": lambda: (sphere(0.5), True),
     "sphere_w_0.5": lambda: (sphere(0.5, offset=1.2), True),
@@ -77,13 +96,16 @@ CASES = {
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--cases", default=",".join(CASES))
+    ap.add_argument("--cases", default=",".join(list(CASES) + list(PORTS)))
     ap.add_argument("--quality", default="default")
     args = ap.parse_args()
     rows = []
     for name in args.cases.split(","):
-        case, uniform = CASES[name]()
-        row = closed_case_row(name, case, QUALITY[args.quality], uniform)
+        if name in PORTS:
+            row = port_case_row(name, PORTS[name], preset(args.quality).error_target)
+        else:
+            case, uniform = CASES[name]()
+            row = closed_case_row(name, case, preset(args.quality).error_target, uniform)
         rows.append(row)
         print(json.dumps(row), flush=True)
     return rows

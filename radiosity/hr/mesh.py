@@ -1,28 +1,46 @@
 """The solver mesh: the scene's triangles remeshed by pymeshlab into well-shaped root patches.
 
-Steps (research/libs.md §3): merge all meshes into one MeshSet (so touching objects share
-vertices and no T-junctions survive between them), carry a *material id* in face quality (the only
-per-face attribute that survives remeshing), clean (duplicate vertices, ``merge_close_vertices``
-at a scale-aware threshold, duplicate faces, null faces, non-manifold edges), split every edge
-longer than 4/3 of the target by midpoint subdivision as often as the longest needs (each
-remeshing iteration splits an edge at most once, so without it a 10 m wall of two triangles
-stayed at 1.25 m edges after 3 iterations whatever the budget: ~500 room patches where 26 k were
-asked, ``bench/scaling``), then isotropic
-explicit remeshing at an absolute target edge length with creases (``featuredeg``) and open
-borders kept, passing **every** filter parameter explicitly (pymeshlab remembers omitted ones).
-The budget is approximate: curved input keeps edges shorter than the target where the
-remesher's surface-distance check (``maxsurfdist``, 5 % of the target) forbids coarsening.
-A material is the triple (front reflectance, back reflectance, double_sided).
+Steps (research/libs.md §3):
 
-Cleaning must not delete surfaces that reflect light (the occluders keep every input triangle,
-so a face dropped here still blocks light but absorbs it all):
+1. **Simplify first** (:func:`simplify_scene`): a mesh with far more triangles than its area
+   needs at the target edge (more than 2 x 4 x area / patch area, and more than 1000) is
+   welded and collapsed by pymeshlab's quadric edge collapse to ~4x what it needs (at least
+   :data:`SIMPLIFY_FLOOR` faces), on its own, material ids in face quality; copies of one
+   prototype (same topology and reflectances, points related by an affine map: instances)
+   share one collapse. The solver needs 10^3-10^5 patches, not the input's 10^6 triangles, and
+   nothing after this step sees the input's size.
+2. Merge all meshes into one MeshSet (so touching objects share vertices and no T-junctions
+   survive between them), carry a *material id* in face quality (the only per-face attribute
+   that survives remeshing), clean (duplicate vertices, ``merge_close_vertices`` at a
+   scale-aware threshold, duplicate and null faces, non-manifold edges: :func:`_weld`).
+3. Split every edge longer than 4/3 of the target by midpoint subdivision as often as the
+   longest needs (each remeshing iteration splits an edge at most once, so without it a 10 m
+   wall of two triangles stayed at 1.25 m edges after 3 iterations whatever the budget: ~500
+   room patches where 26 k were asked, ``bench/scaling``), then isotropic explicit remeshing at
+   an absolute target edge length with creases (``featuredeg``) and open borders kept, passing
+   **every** filter parameter explicitly (pymeshlab remembers omitted ones across calls).
+
+No step is a global repair whose cost can explode: welding is a grid, duplicate faces and
+non-manifold edges are sorts (pymeshlab's "Split Vertices" raised std::bad_alloc on an
+800 k-triangle asset). The budget is approximate: curved input keeps edges shorter than the
+target where the remesher's surface-distance check (``maxsurfdist``, 5 % of the target)
+forbids coarsening. A material is the triple (front reflectance, back reflectance,
+double_sided).
+
+Cleaning must not delete surfaces that reflect light (the occluders of texels and sensors keep
+every input triangle, so a face dropped here still blocks light but absorbs it all):
 
 * duplicate faces are merged here, not by pymeshlab's ``remove_duplicate_faces`` (it compares
   vertex *sets*): the same winding twice is one face; two opposite windings on the same vertices
   (a zero-thickness wall modelled as two single-sided faces) become one double-sided face whose
   back keeps the other face's reflectance;
 * non-manifold edges (a partition standing on a floor's grid line, a fan of fins) are repaired by
-  splitting vertices, never by removing faces.
+  detaching every face beyond the two largest on the edge (:func:`detach_non_manifold`), never
+  by removing faces. Only in a mesh being simplified are specks below 1e-3 of its mean face
+  area (needles of no light) dropped.
+
+Subdivision surfaces (``subdivisionScheme`` not ``none``) arrive as their control cage
+(``usdgonio.stage``); the solver remeshes the cage like any mesh, no refinement.
 
 The target edge length derives from the scene: ``sqrt(4 A / (sqrt(3) N))`` for a budget of N
 root patches over the total area A (equilateral triangles), so the solver's cost does not follow
@@ -95,7 +113,7 @@ def _merge_duplicate_faces(tri, mat_of_tri, mats):
     rot = np.stack([t[i, r], t[i, (r + 1) % 3], t[i, (r + 2) % 3]], 1)   # winding kept
     flip = rot[:, 1] > rot[:, 2]
     key = np.where(flip[:, None], rot[:, [0, 2, 1]], rot)                # the vertex set
-    _, grp = np.unique(key, axis=0, return_inverse=True)
+    _, grp = np.unique(_row_keys(key, int(t.max()) + 1), return_inverse=True)
     grp = grp.reshape(-1)
     n_grp = int(grp.max()) + 1
     kept = np.full(n_grp, len(t))
@@ -113,10 +131,162 @@ def _merge_duplicate_faces(tri, mat_of_tri, mats):
     return t[keep], new_mats, new_mat.reshape(-1)
 
 
-def _face_signature(pts, tri) -> np.ndarray:
-    """(m, 6): centroid and mean squared coordinates of each face [m, m^2] (order-free)."""
-    v = np.asarray(pts, float)[np.asarray(tri, np.int64)]
-    return np.concatenate([v.mean(axis=1), (v * v).mean(axis=1)], axis=1)
+def _row_keys(rows: np.ndarray, n: int) -> np.ndarray:
+    """One sortable key per row of small non-negative ints (< ``n``): a single int64 when
+    ``n ** k`` fits (a plain sort, ~10x faster than ``np.unique(axis=0)``), else a void view."""
+    rows = np.ascontiguousarray(rows, np.int64)
+    k = rows.shape[1]
+    if float(max(n, 1)) ** k < 2.0 ** 62:
+        key = np.zeros(len(rows), np.int64)
+        for j in range(k):
+            key = key * max(n, 1) + rows[:, j]
+        return key
+    return rows.view(np.dtype((np.void, rows.dtype.itemsize * k))).ravel()
+
+
+def detach_non_manifold(pts, tri):
+    """``(points, triangles)`` made edge-manifold without removing a face: on an edge shared
+    by three or more faces the two largest stay joined and every other one (a fin, a needle,
+    a partition standing on a floor's grid line) gets its own copies of its vertices, an
+    open piece of its own. The cost is one sort of the edges."""
+    t = np.asarray(tri, np.int64).reshape(-1, 3)
+    p = np.asarray(pts, float).reshape(-1, 3)
+    m = len(t)
+    if m == 0:
+        return p, t
+    e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    key = _row_keys(e, len(p))
+    face = np.tile(np.arange(m), 3)
+    v = p[t]
+    area = np.tile(np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1), 3)
+    order = np.lexsort((-area, key))                    # by edge, largest face first
+    ks = key[order]
+    start = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    rank = np.arange(len(ks)) - np.repeat(start, np.diff(np.r_[start, len(ks)]))
+    bad = np.zeros(m, bool)
+    bad[face[order][rank >= 2]] = True
+    if not bad.any():
+        return p, t
+    k = int(bad.sum())
+    t = t.copy()
+    p = np.concatenate([p, p[t[bad]].reshape(-1, 3)])
+    t[bad] = len(p) - 3 * k + np.arange(3 * k).reshape(k, 3)
+    return p, t
+
+
+#: A mesh is simplified first when it has more than twice :data:`SIMPLIFY_OVER` times the
+#: triangles its area needs at the target edge (and more than twice :data:`SIMPLIFY_FLOOR`).
+SIMPLIFY_OVER = 4
+SIMPLIFY_FLOOR = 500
+#: Faces of a simplified mesh below this fraction of its mean face area are dropped first
+#: (at most this fraction of its area).
+SPECK = 1e-3
+
+
+def _instance_transform(proto: np.ndarray, pts: np.ndarray) -> np.ndarray | None:
+    """(4, 3) affine map ``[p, 1] @ M`` taking the prototype's points onto ``pts``, or None if
+    no affine map does (within 1e-7 of their extent)."""
+    if proto.shape != pts.shape or len(pts) < 4:
+        return None
+    xh = np.concatenate([proto, np.ones((len(proto), 1))], axis=1)
+    M, *_ = np.linalg.lstsq(xh, pts, rcond=None)
+    ext = float(np.ptp(pts, axis=0).max()) if len(pts) else 0.0
+    return M if float(np.abs(xh @ M - pts).max()) <= 1e-7 * max(ext, 1e-12) else None
+
+
+def _weld(pts, tri, face_mat, mats):
+    """Weld coincident vertices (pymeshlab, a scale-aware threshold), merge duplicate faces
+    (:func:`_merge_duplicate_faces`), drop null faces, detach non-manifold edges: ``(points,
+    triangles, mats, face_mat)`` -- every step linear or a sort."""
+    import pymeshlab
+
+    diag = float(np.linalg.norm(np.ptp(pts[tri].reshape(-1, 3), axis=0)))
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=pts, face_matrix=tri.astype(np.int32),
+                               f_scalar_array=face_mat.astype(float)))
+    ms.meshing_remove_duplicate_vertices()
+    ms.meshing_merge_close_vertices(threshold=pymeshlab.PureValue(1e-7 * diag))
+    m = ms.current_mesh()
+    m.compact()
+    q = np.clip(np.rint(m.face_scalar_array()).astype(np.int64), 0, len(mats) - 1)
+    t, mats, q = _merge_duplicate_faces(m.face_matrix(), q, mats)
+    v, t = detach_non_manifold(m.vertex_matrix(), t)
+    return v, t, mats, q
+
+
+def _simplify(pts, tri, face_mat, mats, target_faces: int):
+    """Quadric edge collapse of one mesh to about ``target_faces`` (pymeshlab), material ids
+    (rows of ``mats``) carried in face quality: ``(points, triangles, mats, face_mat)``. The
+    mesh is welded first (:func:`_weld`), so the collapse's cost stays linear."""
+    import pymeshlab
+
+    v, t, mats, q = _weld(pts, tri, face_mat, mats)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v, face_matrix=t.astype(np.int32),
+                               f_scalar_array=q.astype(float)))
+    ms.meshing_decimation_quadric_edge_collapse(
+        targetfacenum=int(target_faces), targetperc=0.0, qualitythr=0.3, preserveboundary=False,
+        boundaryweight=1.0, preservenormal=True, preservetopology=False, optimalplacement=True,
+        planarquadric=True, planarweight=0.001, qualityweight=False, autoclean=True,
+        selected=False)
+    m = ms.current_mesh()
+    m.compact()
+    q = np.clip(np.rint(m.face_scalar_array()).astype(np.int64), 0, len(mats) - 1)
+    return m.vertex_matrix(), m.face_matrix().astype(np.int64), mats, q
+
+
+def simplify_scene(scene, target_length: float):
+    """The scene's meshes as concatenated ``(points, triangles, material rows)`` (a row per
+    triangle: front reflectance, back reflectance, double-sided; :func:`_merge_duplicate_faces`),
+    each mesh with far more triangles than its area needs at ``target_length`` [m] simplified
+    first by quadric edge collapse (module doc). Copies of one prototype (the same topology
+    and reflectances, points related by an affine map: instances) share its simplification.
+    Returns None when nothing needed simplifying (the caller keeps the input arrays)."""
+    meshes = list(scene) if isinstance(scene, list) else None
+    if not meshes or not (target_length > 0):
+        return None
+    patch_area = np.sqrt(3) / 4 * target_length ** 2
+    done: dict = {}
+    out, changed = [], False
+    for m in meshes:
+        pts = np.asarray(m.points, float).reshape(-1, 3)
+        tri = np.asarray(m.triangles, np.int64).reshape(-1, 3)
+        refl = np.broadcast_to(np.asarray(m.reflectance, float), (len(tri),))
+        ds = bool(getattr(m, "double_sided", False))
+        good = _clean_triangles(pts, tri)
+        tri, refl = tri[good], refl[good]
+        v = pts[tri]
+        a = 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
+        target = max(SIMPLIFY_OVER * a.sum() / patch_area, SIMPLIFY_FLOOR)
+        if len(tri) <= 2 * target:
+            out.append((pts, tri, np.stack([refl, refl, np.full(len(tri), float(ds))], 1)))
+            continue
+        key = (len(pts), len(tri), hash(tri.tobytes()), hash(np.ascontiguousarray(refl).tobytes()))
+        hit = None
+        for proto_pts, res in done.get(key, []):
+            M = _instance_transform(proto_pts, pts)
+            if M is not None:
+                hit = (res[0] @ M[:3] + M[3], res[1], res[2])
+                break
+        if hit is None:
+            # a mesh this dense carries slivers of no light (needles, specks): dropped here
+            # so they do not stay as islands the collapse cannot touch
+            big = a >= SPECK * a.mean()
+            tri, refl = tri[big], refl[big]
+            vals, mat = np.unique(refl, return_inverse=True)
+            rows = np.stack([vals, vals, np.full(len(vals), float(ds))], 1)
+            sp, st, mats, sm = _simplify(pts, tri, mat.reshape(-1), rows, int(target))
+            res = (sp, st, mats[sm])
+            done.setdefault(key, []).append((pts, res))
+            hit = res
+        out.append(hit)
+        changed = True
+    if not changed:
+        return None
+    off = np.cumsum([0] + [len(o[0]) for o in out])
+    return (np.concatenate([o[0] for o in out]),
+            np.concatenate([o[1] + off[i] for i, o in enumerate(out)]),
+            np.concatenate([o[2] for o in out]))
 
 
 def _halvings(pts, tri, split_len: float) -> int:
@@ -157,45 +327,23 @@ def build_solver_mesh(scene, target_patches: int = 3000, target_length: float | 
     total_area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum()
     if target_length is None:
         target_length = float(np.sqrt(4 * total_area / (np.sqrt(3) * max(1, target_patches))))
+    simple = simplify_scene(scene, target_length) if remesh else None
+    if simple is not None:
+        pts, tri, rows = simple
+        mats, mat_of_tri = np.unique(rows, axis=0, return_inverse=True)
+        mat_of_tri = mat_of_tri.reshape(-1)
     if remesh:
         import pymeshlab
 
-        diag = float(np.linalg.norm(np.ptp(pts[tri].reshape(-1, 3), axis=0)))
+        # weld, merge duplicate faces by hand (module doc: pymeshlab's remove_duplicate_faces
+        # would delete one side of a wall modelled as two opposite faces), detach non-manifold
+        # edges ("Remove Faces" would delete a partition standing on a floor's grid line from
+        # the solver while the occluders keep it; "Split Vertices" raised std::bad_alloc on an
+        # 800 k-triangle asset)
+        pts, tri, mats, mat_of_tri = _weld(pts, tri, mat_of_tri, mats)
         ms = pymeshlab.MeshSet()
         ms.add_mesh(pymeshlab.Mesh(vertex_matrix=pts, face_matrix=tri.astype(np.int32),
                                    f_scalar_array=mat_of_tri.astype(float)))
-        ms.meshing_remove_duplicate_vertices()
-        ms.meshing_merge_close_vertices(threshold=pymeshlab.PureValue(1e-7 * diag))
-        # duplicate and null faces by hand (module doc: pymeshlab's remove_duplicate_faces would
-        # delete one side of a wall modelled as two opposite faces)
-        m = ms.current_mesh()
-        m.compact()
-        pts = m.vertex_matrix()
-        tri, mats, mat_of_tri = _merge_duplicate_faces(
-            m.face_matrix(), np.clip(np.rint(m.face_scalar_array()).astype(np.int64), 0,
-                                     len(mats) - 1), mats)
-        ms = pymeshlab.MeshSet()
-        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=pts, face_matrix=tri.astype(np.int32),
-                                   f_scalar_array=mat_of_tri.astype(float)))
-        ms.meshing_remove_null_faces()
-        # "Remove Faces" would delete a partition standing on a floor's grid line from the
-        # solver while the occluders keep it (its light lost): split the vertices instead. That
-        # filter moves faces without their quality, so each face gets its material back by its
-        # position (vertex centroid and mean squared coordinates: unique once duplicates merged)
-        m = ms.current_mesh()
-        m.compact()
-        before = _face_signature(m.vertex_matrix(), m.face_matrix())
-        quality = m.face_scalar_array().copy()
-        ms.meshing_repair_non_manifold_edges(method="Split Vertices")
-        m = ms.current_mesh()
-        m.compact()
-        v_split, f_split = m.vertex_matrix(), m.face_matrix()
-        from scipy.spatial import cKDTree
-
-        _, j = cKDTree(before).query(_face_signature(v_split, f_split))
-        ms = pymeshlab.MeshSet()
-        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v_split, face_matrix=f_split,
-                                   f_scalar_array=quality[j]))
         # each remeshing iteration splits an edge at most once, so a coarse input (a 10 m wall
         # of two triangles) would stay at longest / 2**iterations whatever the budget: first
         # halve every edge longer than the remesher's own split length (4/3 of the target),

@@ -608,11 +608,12 @@ def patch_deviation(mesh: SolverMesh, occluders) -> np.ndarray:
     From the centroid, the three degree-2 points and three points next to the vertices of each
     patch a ray is cast each way along its normal against the exact input (``occluders``); the
     nearest hit within :data:`DEVIATION_REACH` of the target edge on a surface of the patch's
-    authored orientation (normals within 60 degrees) is a candidate. It is the patch's *own*
-    input surface only if it meets the patch at its vertices (the remesher puts them on the
-    input: a sphere's chord lies 0 from it at the corners, its sagitta at the centroid), so a
-    parallel surface nearby (the other plate of a gap, a slab over a floor) never counts. The
-    deviation is the largest candidate distance; 0 for patches on planar input.
+    authored orientation (normals within 60 degrees) is a candidate (none: 0). It is the
+    patch's *own* input surface only if its distance varies over the patch -- somewhere at
+    most half its largest (a sphere's chord lies ~0 from it near the corners, its sagitta at
+    the centroid; a simplified patch crosses its input) -- so a parallel surface nearby (the
+    other plate of a gap, a slab over a floor) does not count. The deviation is the largest
+    distance; 0 for patches on planar input.
     """
     tri = np.asarray(mesh.tri, float)
     k = len(tri)
@@ -633,12 +634,10 @@ def patch_deviation(mesh: SolverMesh, occluders) -> np.ndarray:
         hit = occluders.intersect(p, sign * nq, reach, origin_normals=sign * nq, full=True)
         own = np.isfinite(hit.t) & (np.einsum("ij,ij->i", hit.normal, na) > 0.5)
         dist = np.minimum(dist, np.where(own, hit.t, np.inf))
-    dist = dist.reshape(k, m)
-    centre = dist[:, 0]
-    at_corners = np.where(np.isfinite(dist[:, 4:]), dist[:, 4:], 0.0).max(axis=1)
-    own = np.isfinite(centre) & (at_corners <= 0.5 * centre)
-    inner = np.where(np.isfinite(dist[:, :4]), dist[:, :4], 0.0).max(axis=1)
-    return np.where(own, inner, 0.0)
+    dist = np.where(np.isfinite(dist), dist, 0.0).reshape(k, m)
+    far = dist.max(axis=1)
+    own = dist.min(axis=1) <= 0.5 * far
+    return np.where(own, far, 0.0)
 
 
 #: How the errors of the links into one receiver combine: "rss" (root sum of squares -- the

@@ -1,0 +1,79 @@
+"""The solver mesh of dirty input at scale (issue 9 §2): simplified first, no global repair.
+
+Generated dirty meshes (``hard_scenes.dirty_mesh``: duplicated faces, some of opposite
+winding, zero-area faces, needles, non-manifold fans of fins, an open shell) of 1e5 triangles,
+three instances of one of them, in a room:
+
+* the solver mesh is built under a 2 GB address-space cap (a subprocess with
+  ``resource.setrlimit``) -- the old global repair raised std::bad_alloc at 800 k triangles;
+* its patch count follows the budget, not the input (< 5000 for a 1000 budget);
+* it keeps the input's area (within 1 %: the collapse moves the surface by a fraction of a
+  patch, specks are below 1e-4 of a patch) and every triangle is well formed;
+* instances share the prototype's work: their simplified patches are the prototype's mapped by
+  the instance's transform (same count, same area).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+
+SCRIPT = textwrap.dedent("""
+    import resource, sys, json
+    resource.setrlimit(resource.RLIMIT_AS, (2 << 30, 2 << 30))
+    sys.path.insert(0, %r)
+    import numpy as np
+    from hard_scenes import dirty_mesh, area_of
+    from radiosity.geometry import MeshData, Scene, box_mesh
+    from radiosity.hr import build_solver_mesh
+    d = dirty_mesh(100_000)
+    meshes = [box_mesh("room", [-2, -2, -1], [4, 4, 2.5], n=2, inward=True)]
+    for i in range(3):
+        a = 0.7 * i
+        R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+        meshes.append(MeshData(f"inst{i}", d.points @ R.T + [1.5 * i, 0, 0], d.triangles))
+    scene = Scene(meshes)
+    m = build_solver_mesh(scene, target_patches=1000)
+    t = m.tri
+    cr = np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    longest = np.sqrt(np.max([((t[:, i] - t[:, j]) ** 2).sum(1) for i, j in ((0, 1), (1, 2), (2, 0))], 0))
+    print(json.dumps({"input": scene.n_triangles, "patches": len(t), "area": float(cr.sum() / 2),
+                      "input_area": sum(area_of(x.points, x.triangles) for x in meshes),
+                      "min_shape": float((cr / longest ** 2).min()),
+                      "finite": bool(np.isfinite(t).all())}))
+""") % str(HERE)
+
+
+def test_dirty_instances_at_scale_under_a_memory_cap():
+    out = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    import json
+
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    assert r["input"] > 300_000
+    assert r["patches"] < 5000
+    assert r["finite"] and r["min_shape"] > 0
+    assert abs(r["area"] / r["input_area"] - 1) < 0.01
+
+
+def test_instances_share_the_prototype_simplification():
+    from hard_scenes import dirty_mesh
+    from radiosity.geometry import MeshData, Scene
+    from radiosity.hr.mesh import simplify_scene
+
+    d = dirty_mesh(20_000)
+    R = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+    moved = MeshData("b", d.points @ R.T * 2.0 + [5, 0, 0], d.triangles)
+    pts, tri, rows = simplify_scene(Scene([d, moved]), target_length=0.5)
+    half = len(tri) // 2
+    assert len(tri) == 2 * half and len(tri) < 0.2 * 2 * len(d.triangles)
+    a, b = pts[tri[:half]], pts[tri[half:]]
+    # the second is the first mapped by the instance's transform (rotation, scale 2, shift)
+    assert np.allclose(b, a @ R.T * 2.0 + [5, 0, 0], atol=1e-9)
