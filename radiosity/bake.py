@@ -186,9 +186,10 @@ def _finish(mesh: MeshData, atlas: Atlas, texels: TexelSet, values: np.ndarray):
     good = atlas.chart_of_triangle >= 0
     c = mesh.corners[good].reshape(-1)
     v = mesh.triangles[good].reshape(-1)
-    pair = np.unique(np.column_stack([v, c]), axis=0)  # each (vertex, corner) once
-    s = np.bincount(pair[:, 0], weights=corner_val[pair[:, 1]], minlength=len(mesh.points))
-    n = np.bincount(pair[:, 0], minlength=len(mesh.points))
+    pair = np.unique(v * max(mesh.n_corners, 1) + c)  # each (vertex, corner) once (1-D key: fast)
+    pv, pc = np.divmod(pair, max(mesh.n_corners, 1))
+    s = np.bincount(pv, weights=corner_val[pc], minlength=len(mesh.points))
+    n = np.bincount(pv, minlength=len(mesh.points))
     vertex_val = np.where(n > 0, s / np.maximum(n, 1), 0.0)
     return image, corner_val, vertex_val
 

@@ -155,6 +155,30 @@ def _inset(pos: np.ndarray, centroid: np.ndarray, inset: float, mask: np.ndarray
     return out
 
 
+def _border_triangles(mesh: MeshData, atlas: Atlas, usable: np.ndarray,
+                      uv_area2: np.ndarray) -> np.ndarray:
+    """Bool (m,): usable triangles touching their chart's border in UV - a vertex on an edge
+    that only one usable triangle uses (vertices identified by their UV) - and, to be safe,
+    triangles folded against their chart's orientation."""
+    uvi = atlas.uv_index_per_corner[mesh.corners]                 # (m, 3) UV vertex ids
+    t = np.flatnonzero(usable)
+    e = np.sort(np.stack([uvi[t][:, [0, 1]], uvi[t][:, [1, 2]], uvi[t][:, [2, 0]]], 1), axis=2)
+    key = e[..., 0] * (int(uvi.max(initial=0)) + 1) + e[..., 1]    # (k, 3)
+    _, inv, cnt = np.unique(key.ravel(), return_inverse=True, return_counts=True)
+    open_edge = (cnt[inv] == 1).reshape(-1, 3)
+    tv = uvi[t]
+    on_border = np.zeros(len(atlas.uv), bool)
+    for j, (a, b) in enumerate(((0, 1), (1, 2), (2, 0))):
+        on_border[tv[open_edge[:, j], a]] = True
+        on_border[tv[open_edge[:, j], b]] = True
+    border = np.zeros(len(usable), bool)
+    border[t] = on_border[tv].any(axis=1)
+    chart = atlas.chart_of_triangle[t]
+    orient = np.bincount(chart, weights=np.sign(uv_area2[t]), minlength=int(chart.max(initial=0)) + 1)
+    border[t] |= np.sign(uv_area2[t]) != np.sign(orient[chart])
+    return border
+
+
 def rasterize(mesh: MeshData, atlas: Atlas, *, reach: float = np.sqrt(2.0), inset: float = 0.0,
               coverage: bool = True, progress=None) -> TexelSet:
     """Texels of ``atlas`` (for ``mesh``) with world positions and normals (module doc).
@@ -184,10 +208,16 @@ def rasterize(mesh: MeshData, atlas: Atlas, *, reach: float = np.sqrt(2.0), inse
     alt = np.abs(uv_area2)[:, None] / np.where(edge_len > 0, edge_len, 1.0)  # altitude to edge i
     lo = img[tris].min(axis=1)
     hi = img[tris].max(axis=1)
-    c0 = np.clip(np.ceil(lo[:, 0] - reach - 0.5), 0, W - 1).astype(np.int64)
-    c1 = np.clip(np.floor(hi[:, 0] + reach - 0.5), 0, W - 1).astype(np.int64)
-    r0 = np.clip(np.ceil(lo[:, 1] - reach - 0.5), 0, H - 1).astype(np.int64)
-    r1 = np.clip(np.floor(hi[:, 1] + reach - 0.5), 0, H - 1).astype(np.int64)
+    # Only triangles on a chart's border can be the nearest to a centre outside every triangle
+    # (the closest point of a chart to an outside point lies on the chart's border), so the
+    # others need only be looked at as far as they can touch a texel: on fine meshes (several
+    # triangles per texel) that is ~3x fewer candidate pairs, with the same result.
+    rt = np.where(_border_triangles(mesh, atlas, usable, uv_area2)[tris], reach,
+                  min(reach, _TOUCH))
+    c0 = np.clip(np.ceil(lo[:, 0] - rt - 0.5), 0, W - 1).astype(np.int64)
+    c1 = np.clip(np.floor(hi[:, 0] + rt - 0.5), 0, W - 1).astype(np.int64)
+    r0 = np.clip(np.ceil(lo[:, 1] - rt - 0.5), 0, H - 1).astype(np.int64)
+    r1 = np.clip(np.floor(hi[:, 1] + rt - 0.5), 0, H - 1).astype(np.int64)
     nx = np.maximum(c1 - c0 + 1, 0)
     ny = np.maximum(r1 - r0 + 1, 0)
     counts = nx * ny
@@ -225,8 +255,9 @@ def rasterize(mesh: MeshData, atlas: Atlas, *, reach: float = np.sqrt(2.0), inse
         raw = np.column_stack([1.0 - rv - rw, rv, rw])
         sd = raw * alt[t]
         margin = sd.min(axis=1)
-        keep = -margin <= reach  # farther than reach from an edge line: farther from the triangle
-        t, col, row = t[keep], col[keep], row[keep]
+        reach_t = rt[sl][local]
+        keep = -margin <= reach_t  # farther than reach from an edge line: farther from the triangle
+        t, col, row, reach_t = t[keep], col[keep], row[keep], reach_t[keep]
         raw, margin, centre = raw[keep], margin[keep], centre[keep]
         bary = raw.copy()
         dist = np.zeros(len(t))
@@ -235,7 +266,7 @@ def rasterize(mesh: MeshData, atlas: Atlas, *, reach: float = np.sqrt(2.0), inse
             bo, do, _ = closest_point_barycentric(centre[out], a2[t[out]], b2[t[out]], c2[t[out]])
             bary[out] = bo
             dist[out] = do
-        keep = dist <= reach
+        keep = dist <= reach_t
         t, col, row, bary, dist, raw, margin = (t[keep], col[keep], row[keep], bary[keep], dist[keep],
                                                 raw[keep], margin[keep])
         centre = centre[keep]
