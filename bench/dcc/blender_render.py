@@ -82,4 +82,6 @@ camera = scene.camera.data
 with open(out_json, "w") as f:
     json.dump({"blender": bpy.app.version_string, "camera": scene.camera.name,
                "lens_mm": camera.lens, "sensor_mm": [camera.sensor_width, camera.sensor_height],
+               "clip": [camera.clip_start, camera.clip_end],
+               "camera_location": list(scene.camera.matrix_world.translation),
                "meshes": meshes}, f, indent=1)

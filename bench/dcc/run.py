@@ -8,8 +8,9 @@ luminance EXRs, i.e. what the lightmap material emits).
 
 ``--bpy-path`` is a folder holding the ``bpy`` package when it is not installed in this Python
 (``pip install --target DIR bpy``); Blender runs in a subprocess (its bundled USD and usd-core
-stay apart). Writes ``bench/dcc/out/`` (stage, renders, ``results.json``) and the side-by-side
-picture ``docs/dcc_blender.png``.
+stay apart). Writes ``bench/dcc/out/`` (stage, renders), adds the stage's numbers to
+``bench/dcc/results.json`` (keyed by stage name) and draws the side-by-side picture
+``docs/dcc_blender.png`` (``docs/dcc_blender_<stage>.png`` for stages other than the default).
 
 What it checks: the UVs (``lightmapUV`` survives the import), the image orientation (a V flip
 would scramble the picture), the colour space (the EXR must be read raw: sRGB decoding would
@@ -100,9 +101,11 @@ def main() -> None:
     ap.add_argument("--bpy-path", type=Path, default=None)
     ap.add_argument("--no-solve", action="store_true", help="reuse bench/dcc/out's baked stage")
     args = ap.parse_args()
+    args.stage = args.stage.resolve()
     out_dir = HERE / "out"
     out_dir.mkdir(exist_ok=True)
     baked = out_dir / f"{args.stage.stem}.usda"
+    default_stage = args.stage.resolve() == (ROOT / "stages" / "room_downlight.usda").resolve()
     t0 = time.perf_counter()
     if not args.no_solve:
         solve(args.stage, baked)
@@ -155,9 +158,15 @@ def main() -> None:
         else 0.0,
         "meshes": info["meshes"],
     }
-    (out_dir / "results.json").write_text(json.dumps(results, indent=1))
-    side_by_side(ours, grey, ROOT / "docs" / "dcc_blender.png",
-                 float(np.percentile(ours[hit], 99)))
+    (out_dir / f"results_{args.stage.stem}.json").write_text(json.dumps(results, indent=1))
+    summary_path = HERE / "results.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+    if "stage" in summary:          # the single-stage layout of the first run
+        summary = {Path(summary["stage"]).stem: summary}
+    summary[args.stage.stem] = {k: v for k, v in results.items() if k != "meshes"}
+    summary_path.write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n")
+    picture = "dcc_blender.png" if default_stage else f"dcc_blender_{args.stage.stem}.png"
+    side_by_side(ours, grey, ROOT / "docs" / picture, float(np.percentile(ours[hit], 99)))
     print(json.dumps({k: v for k, v in results.items() if k != "meshes"}, indent=1))
 
 
