@@ -126,6 +126,21 @@ def _statm() -> tuple[int, int]:
         return 0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
+def peak_resident_bytes() -> int:
+    """Peak resident memory of this process [bytes]: ``VmHWM`` of /proc/self/status.
+
+    ``getrusage().ru_maxrss`` is only the fallback: on Linux it keeps the high-water mark of the
+    process image before ``exec``, so a solve started from a large parent (a test runner, a
+    batch worker) would report the parent's size as its own peak.
+    """
+    with contextlib.suppress(OSError, ValueError):
+        with open("/proc/self/status", encoding="ascii") as handle:
+            for line in handle:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
 def resident_bytes() -> int:
     """Resident memory of this process now [bytes]."""
     return _statm()[1]

@@ -21,17 +21,17 @@ Keys of :func:`build_report`'s dict::
                                    texels and other receivers (sensors, solver points) integrated
                                    over it, and the distance [m] beyond which it is a point
 
-Times are wall-clock seconds (``time.perf_counter``); memory is ``ru_maxrss`` (kB on Linux).
+Times are wall-clock seconds (``time.perf_counter``); memory is the peak resident set (``VmHWM``).
 """
 
 from __future__ import annotations
 
 import json
-import resource
-import sys
 from pathlib import Path
 
 import numpy as np
+
+from radiosity.memory import peak_resident_bytes
 
 from .fileio import atomic_write
 
@@ -40,9 +40,8 @@ __all__ = ["build_report", "format_report", "write_report_json", "peak_memory_mb
 
 
 def peak_memory_mb() -> float:
-    """Peak resident set size of this process [MB] (``resource.getrusage``)."""
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return rss / 1024.0 if sys.platform != "darwin" else rss / (1024.0 * 1024.0)
+    """Peak resident set size of this process [MB] (see :func:`radiosity.memory.peak_resident_bytes`)."""
+    return peak_resident_bytes() / 2**20
 
 
 def _stats(values) -> dict:

@@ -28,7 +28,6 @@ concentrates where the sensors look.
 from __future__ import annotations
 
 import inspect
-import resource
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -37,6 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import LinearOperator, gmres
 
+from ..memory import peak_resident_bytes
 from .cluster import ClusterTree, initial_links
 from .elements import Elements
 from .formfactor import QUAD_BARY
@@ -75,7 +75,7 @@ class SolveStats:
 
 
 def _peak_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return peak_resident_bytes() / 2**20
 
 
 class _Tree:
