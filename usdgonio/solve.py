@@ -564,10 +564,10 @@ TARGET_PATCHES = 1000
 MAX_LINKS = 30_000_000
 #: Fewest root patches the solver mesh is cut to before the indirect phase gives up.
 MIN_PATCHES = 100
-#: Initial (Barnes-Hut) links per root patch, and the refinement's growth over them, measured
-#: (bench/memory/costs.py): the links a solve of N root patches needs are about
-#: ``LINKS_PER_PATCH * N``.
-LINKS_PER_PATCH = 400
+#: Initial (Barnes-Hut) links per root patch, measured (bench/memory/costs.py): 91 on the
+#: Teapot stage (207 k links over 2286 patches). A solver mesh of N patches needs room for at
+#: least ``LINKS_PER_PATCH * N`` links; refinement past that is capped by the link budget.
+LINKS_PER_PATCH = 100
 #: Share of the memory headroom the links may take (the rest: elements, gather, temporaries).
 LINK_SHARE = 0.6
 #: Working memory of the solver-mesh build per input triangle [bytes] (pymeshlab's mesh and

@@ -318,28 +318,25 @@ def evaluate_links(elem: Elements, tree: ClusterTree, recv: np.ndarray, send: np
     zero spread carry nothing; their rays are skipped.
     """
     L = len(recv)
-    F = np.zeros(L)
     dF = np.zeros(L)
     vis = np.ones(L)
     F0 = np.zeros(L)
     tws = []
     rays = 0
     # the near-field rule holds ~48 points per link: keep a chunk's form factors within what
-    # a ray batch may take (radiosity.memory)
+    # a ray batch may take (radiosity.memory); visibility is one call over all live links, so
+    # its random strata -- and the result -- do not depend on the chunking
     chunk = max(1024, min(chunk, ray_batch() // 8))
     for s in range(0, L, chunk):
         sl = slice(s, min(L, s + chunk))
         f, df, tw = geometric_form_factors(elem, tree, recv[sl], send[sl], directional=True)
-        live = np.flatnonzero((f > 0) | (df > 0))
-        v = np.ones(len(f))
-        if len(live) and occluders is not None:
-            v[live] = link_visibility(elem, tree, recv[sl][live], send[sl][live], occluders,
-                                      n_rays, rng)
-            rays += len(live) * n_rays
-        F[sl] = f * v
-        dF[sl] = df
-        vis[sl] = v
         F0[sl] = f
+        dF[sl] = df
         tws.append(tw)
+    live = np.flatnonzero((F0 > 0) | (dF > 0))
+    if len(live) and occluders is not None:
+        vis[live] = link_visibility(elem, tree, recv[live], send[live], occluders, n_rays, rng)
+        rays += len(live) * n_rays
+    F = F0 * vis
     tw = sp.vstack(tws, format="csr") if tws else sp.csr_matrix((0, tree.n_nodes * N_BINS))
     return F, dF, vis, F0, rays, tw
