@@ -117,6 +117,8 @@ def test_small_memory_limit_degrades_and_finishes(stage, tmp_path):
     for d in mem["degraded"]:
         assert d in rep["messages"]
         assert f"usdgonio: warning: {stage}: {d}" in proc.stderr
+        assert d in proc.stdout                        # the summary's "degraded" rows
+    assert f"({mem['source']})" in proc.stdout         # and its "memory limit" row
     assert rep["peak_memory_mb"] <= limit_gb * 1e9 / 2**20
     tex = rep["illuminance_lux"]["texels"]
     assert tex["n"] > 0 and 0.0 <= tex["min"] <= tex["mean"] and np.isfinite(tex["max"])

@@ -11,6 +11,8 @@ Keys of :func:`build_report`'s dict::
     bake_seconds                   the bake's own sub-phases (occluders, atlas, texels, ...)
     rays_per_second                rays / (direct + shadow-edge + sensor seconds)
     peak_memory_mb                 peak resident memory of the process [MB] (getrusage)
+    memory                         the memory plan: limit_gb, source, degraded (one line per
+                                   degradation; radiosity.memory, usdgonio.solve)
     quality, seed, bounces         what was asked
     illuminance_lux                min / mean / max over the lightmap texels and per sensor set
     messages                       warnings of the run, one line each
@@ -181,6 +183,11 @@ def format_report(report: dict) -> str:
                      f"receivers in all integrated over it"
                      + (f", a point beyond {info['switch_m']:.3g} m" if info['switch_m'] else "")))
     rows.append(("peak memory", f"{report['peak_memory_mb']:.0f} MB"))
+    mem = report.get("memory") or {}
+    if mem.get("limit_gb") is not None:
+        rows.append(("memory limit", f"{mem['limit_gb']:.3g} GB ({mem['source']})"))
+    for line in mem.get("degraded", []):
+        rows.append(("degraded", line))
     tex = report["illuminance_lux"].get("texels", {})
     if tex.get("n"):
         rows.append(("E texels", f"{tex['min']:.4g} / {tex['mean']:.4g} / {tex['max']:.4g} lux "
