@@ -54,6 +54,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .dgather import IN_WORKER
 from .errors import UsdGonioError
 from .fileio import atomic_write
 
@@ -370,7 +371,7 @@ def _summary(report: dict) -> dict:
             "illuminance_lux": grids, "warnings": list(report.get("messages", []))}
 
 
-def _solve_job(job: Job, tmp: Path, final: Path, resume: bool) -> dict:
+def _solve_job(job: Job, tmp: Path, final: Path, resume: bool, split: bool) -> dict:
     from .report import write_report_json
     from .solve import SolveOptions, solve
 
@@ -389,6 +390,7 @@ def _solve_job(job: Job, tmp: Path, final: Path, resume: bool) -> dict:
     opts = dict(job.options)
     sensors = opts.pop("sensors", None)
     options = SolveOptions(time_code=job.time, sensors=Path(sensors) if sensors else None,
+                           scheduler=IN_WORKER if split else None,
                            sensors_out=tmp / f"{job.name}.sensors.csv" if sensors else None,
                            **opts)
     result = solve(source, tmp / f"{job.name}.usda", options)
@@ -410,8 +412,10 @@ def _solve_job(job: Job, tmp: Path, final: Path, resume: bool) -> dict:
     return {"status": "ok", **summary}
 
 
-def run_job(spec: dict, outdir: str, resume: bool = False) -> dict:
-    """Solve one job (:meth:`Job.spec`) into ``outdir/<name>/`` (module doc); never raises for
+def run_job(spec: dict, outdir: str, resume: bool = False, split_gather: bool = False) -> dict:
+    """Solve one job (:meth:`Job.spec`) into ``outdir/<name>/`` (module doc); with
+    ``split_gather`` its final gather is split across the cluster's workers (the job's task
+    frees its thread meanwhile; same result). Never raises for
     a job's own failure: returns its record (``status`` ok / skipped / failed, ``error`` one
     line, ``seconds``, ``peak_memory_mb``, ``error_estimate``, ``illuminance_lux``,
     ``warnings``, ``worker``)."""
@@ -433,7 +437,7 @@ def run_job(spec: dict, outdir: str, resume: bool = False) -> dict:
         tmp.mkdir(parents=True)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            record.update(_solve_job(job, tmp, final, resume))
+            record.update(_solve_job(job, tmp, final, resume, split_gather))
     except Exception as exc:  # noqa: BLE001 - a job's failure is its record, never the batch's
         record.update(status="failed", error=_one_line(exc))
     finally:
@@ -496,6 +500,7 @@ def _write_batch_json(outdir: Path, records: list[dict], meta: dict) -> None:
 
 def run_batch(jobs: list[Job], outdir, *, scheduler: str | None = None,
               workers: int | None = None, retries: int = 1, resume: bool = False,
+              split_gather: bool = False,
               progress=None, client=None) -> list[dict]:
     """Run ``jobs`` on Dask (:func:`dask_client`, or ``client``), one :func:`run_job` task each;
     returns their records in ``jobs`` order and writes ``outdir/batch.json`` (rewritten as jobs
@@ -514,7 +519,8 @@ def run_batch(jobs: list[Job], outdir, *, scheduler: str | None = None,
     try:
         with context as c:
             meta["workers"] = len(c.scheduler_info().get("workers", {}))
-            futures = {c.submit(run_job, job.spec(), str(out.resolve()), resume, pure=False,
+            futures = {c.submit(run_job, job.spec(), str(out.resolve()), resume, split_gather,
+                                pure=False,
                                 key=f"usdgonio-job-{job.name}-{os.urandom(4).hex()}"): job
                        for job in jobs}
             if progress:
