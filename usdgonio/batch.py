@@ -34,6 +34,9 @@ Jobs are listed in the order of the ``[[job]]`` tables, then of each ``[[matrix]
 is authored in a new root layer ``<name>.input.usda`` of the job's folder that sublayers the
 untouched stage (the baked stage sublayers that one).
 
+With ``split_gather`` (``--split-gather``) each job's final gather is also split across the
+workers (:mod:`usdgonio.dgather`), for batches of fewer jobs than workers.
+
 Determinism: a job's outputs are byte-identical in a batch, on any worker and as a plain
 ``usdgonio solve`` of the same stage, time and options (the solve is deterministic per seed).
 """
