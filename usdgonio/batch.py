@@ -29,10 +29,11 @@ JOBS file (TOML; read with ``tomllib``, ``tomli`` on Python 3.10)::
     name = "shot-{lightingVariant}-t{time}"   # optional; {stage}, {time}, {<variant set>}
 
 Jobs are listed in the order of the ``[[job]]`` tables, then of each ``[[matrix]]`` expanded
-(variant combinations in sorted set order, then times). An option in a job (or matrix) wins over the command line's, which wins over the file's
-``[options]``. A variant selection applies to every prim holding a variant set of that name; it
-is authored in a new root layer ``<name>.input.usda`` of the job's folder that sublayers the
-untouched stage (the baked stage sublayers that one).
+(variant combinations in sorted set order, then times). An option in a job (or matrix) wins
+over the command line's, which wins over the file's ``[options]``. A variant selection applies
+to every prim holding a variant set of that name; it is authored in a new root layer
+``<name>.input.usda`` of the job's folder that sublayers the untouched stage (the baked stage
+sublayers that one).
 
 With ``split_gather`` (``--split-gather``) each job's final gather is also split across the
 workers (:mod:`usdgonio.dgather`), for batches of fewer jobs than workers.
@@ -418,10 +419,10 @@ def _solve_job(job: Job, tmp: Path, final: Path, resume: bool, split: bool) -> d
 def run_job(spec: dict, outdir: str, resume: bool = False, split_gather: bool = False) -> dict:
     """Solve one job (:meth:`Job.spec`) into ``outdir/<name>/`` (module doc); with
     ``split_gather`` its final gather is split across the cluster's workers (the job's task
-    frees its thread meanwhile; same result). Never raises for
-    a job's own failure: returns its record (``status`` ok / skipped / failed, ``error`` one
-    line, ``seconds``, ``peak_memory_mb``, ``error_estimate``, ``illuminance_lux``,
-    ``warnings``, ``worker``)."""
+    frees its thread meanwhile; same result). Never raises for a job's own failure: returns its
+    record (``status`` ok / skipped / failed, ``error`` one line, ``seconds`` (wall),
+    ``cpu_seconds``, ``peak_memory_mb``, ``error_estimate``, ``illuminance_lux``, ``warnings``,
+    ``worker``)."""
     import warnings
 
     import usdgonio  # noqa: F401  (registers the schemas before any stage opens)
@@ -432,7 +433,7 @@ def run_job(spec: dict, outdir: str, resume: bool = False, split_gather: bool = 
     final = out / job.name
     tmp = out / f".tmp-{job.name}-{os.getpid()}"
     reset = _reset_peak_rss()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     record = {"job": job.name, "stage": job.stage, "variants": job.variants, "time": job.time,
               "worker": f"{os.uname().nodename}:{os.getpid()}", "error": None}
     try:
@@ -446,6 +447,7 @@ def run_job(spec: dict, outdir: str, resume: bool = False, split_gather: bool = 
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     record["seconds"] = round(time.perf_counter() - t0, 3)
+    record["cpu_seconds"] = round(time.process_time() - c0, 3)  # this worker's threads
     record["peak_memory_mb"] = round(_peak_rss_mb(reset), 1)
     return record
 

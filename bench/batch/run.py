@@ -1,5 +1,5 @@
-"""bench/batch: ``usdgonio batch`` against one-by-one ``usdgonio solve``, and the final gather split
-across Dask workers against the local one.
+"""bench/batch: ``usdgonio batch`` against one-by-one ``usdgonio solve``, and the final gather
+split across Dask workers against the local one.
 
     python3 bench/batch/run.py [--texel-size 0.1] [--gather-texel-size 0.04] [--repeats 1]
 
