@@ -480,6 +480,12 @@ def _visibility(sol, x, n, pi, code, n_rays, weighted=False):
     return np.where(ws > 0, (w * ~blocked).sum(1) / np.where(ws > 0, ws, 1.0), (~blocked).mean(1))
 
 
+#: Extra rounds of opening partly visible senders whose visibility's sampling error exceeds
+#: :data:`VIS_TOL` of the point's indirect light (:func:`gather`).
+VIS_DEEP = 4
+VIS_TOL = 0.01
+
+
 def _pull_back(q, nq, d, r2, dev):
     """Sender sample points ``q`` (k, s, 3) moved toward the receiver so that the input
     surface a remeshed sender patch stands for (within ``dev`` [m] of it, along its normal)
@@ -523,7 +529,7 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
         pi = np.arange(len(x))
         code = np.full(len(x), root_code, np.int64)
         H = np.zeros(len(x))
-        for rnd in range(vis_refine + 1):
+        for rnd in range(vis_refine + VIS_DEEP + 1):
             pi, code = _traverse(sol, x, n, pi, code, theta)
             if not len(pi):
                 break
@@ -539,7 +545,25 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
                 if len(z):
                     vis[z] = _visibility(sol, x, n, pi[z], code[z], retest, weighted=True)
             openable = (code < 0) | (sol.elements.child[np.maximum(code, 0)] >= 0)
-            redo = (vis > 0) & (vis < 1) & openable & (rnd < vis_refine)
+            total = H + np.bincount(pi, E * vis, len(x))
+            # a leaf cannot be opened: where its visible share's sampling error matters to the
+            # point (a coarse leaf seen through a small opening: 1 of 8 rays is 2x the light),
+            # trace it with the most rays instead
+            fine = np.flatnonzero((vis > 0) & (vis < 1) & ~openable
+                                  & (E * np.sqrt(vis * (1 - vis) / n_rays)
+                                     > VIS_TOL * total[pi]))
+            if len(fine):
+                vis[fine] = _visibility(sol, x, n, pi[fine], code[fine], max(STRATA),
+                                        weighted=True)
+            partly = (vis > 0) & (vis < 1) & openable
+            if rnd >= vis_refine:
+                # past the fixed rounds, open on only where the visible share's sampling error
+                # still matters to the point: light through a small opening is a few partly
+                # visible senders carrying all of it (an integrating sphere's 5 cm port seen
+                # from outside: 19 % mean error with two rounds)
+                sd = E * np.sqrt(vis * (1 - vis) / n_rays)
+                partly &= (sd > VIS_TOL * total[pi]) & (rnd < vis_refine + VIS_DEEP)
+            redo = partly
             H += np.bincount(pi[~redo], (E * vis)[~redo], len(x))
             pi, code = _open(sol, pi[redo], code[redo])
         out[s:s + chunk] = H
