@@ -1,8 +1,11 @@
 """Ray visibility against the scene's triangles, with Embree (embreex).
 
 One :class:`Occluders` holds one Embree scene, built once from world-space triangles [m].
-Rays are cast in large float32 batches (chunks of :data:`CHUNK` rays, split over
-:data:`THREADS` Python threads: ``run()`` releases the GIL).
+A query is cut into chunks of :data:`CHUNK` rays; each chunk is prepared (recentred, offset,
+cast to float32) and traced by the same worker of one persistent pool of :data:`THREADS` threads
+(numpy and Embree's ``run()`` both release the GIL), so preparation runs on every core too and
+its temporaries stay in cache. Results do not depend on the chunking (every ray is computed on
+its own), so they are identical on one thread or many.
 
 Precision
 ---------
@@ -26,6 +29,7 @@ own occluder.
 
 from __future__ import annotations
 
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
@@ -35,12 +39,10 @@ from embreex.mesh_construction import TriangleMesh
 
 __all__ = ["Occluders", "Hit", "CHUNK", "THREADS"]
 
-#: Rays per ``run()`` call (memory per chunk: ~50 MB of float32 temporaries).
-CHUNK = 1 << 20
-#: Python threads casting chunks concurrently (the machine has 2 cores).
+#: Rays prepared and traced per task (~5 MB of float64 temporaries: they stay in cache).
+CHUNK = 1 << 16
+#: Worker threads of the pool (the machine has 2 cores); 1 = everything on the calling thread.
 THREADS = 2
-#: Below this many rays a batch is cast on the calling thread only.
-_THREAD_MIN = 1 << 15
 #: Relative epsilon: 64 float32 ulps (2**-23 each) of the largest coordinate.
 _REL_EPS = 2.0 ** -17
 _ABS_EPS = 1e-9
@@ -55,6 +57,32 @@ class Hit(NamedTuple):
     u: np.ndarray          #: (k,) barycentric: hit = (1-u-v) p0 + u p1 + v p2
     v: np.ndarray          #: (k,)
     normal: np.ndarray     #: (k, 3) unit geometric front normal of the hit triangle (0 on miss)
+
+
+_POOL: ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+_IN_WORKER = threading.local()
+
+
+def _mark_worker() -> None:
+    _IN_WORKER.active = True
+
+
+def _map_chunks(fn, k: int) -> list:
+    """``[fn(slice) for each CHUNK of range(k)]``, in order, on the shared pool.
+
+    A query issued from a pool worker itself (nested) runs on that thread, so the pool can never
+    wait on itself."""
+    global _POOL
+    chunks = [slice(s, min(s + CHUNK, k)) for s in range(0, k, CHUNK)]
+    if len(chunks) < 2 or THREADS < 2 or getattr(_IN_WORKER, "active", False):
+        return [fn(c) for c in chunks]
+    if _POOL is None:
+        with _POOL_LOCK:
+            if _POOL is None:
+                _POOL = ThreadPoolExecutor(THREADS, thread_name_prefix="radiosity-rays",
+                                           initializer=_mark_worker)
+    return list(_POOL.map(fn, chunks))
 
 
 def _as_rays(name: str, a, k: int | None = None) -> np.ndarray:
@@ -139,46 +167,21 @@ class Occluders:
         a = np.abs(local_origins)
         return np.maximum(self.epsilon, _REL_EPS * np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2]))
 
-    def _cast(self, origins32: np.ndarray, dirs32: np.ndarray, tfar32: np.ndarray,
-              query: str) -> np.ndarray | dict:
-        """Cast prepared float32 rays in chunks, on up to THREADS threads."""
-        k = len(origins32)
-        self.rays_cast += k
-        if k == 0:
-            return np.zeros(0, np.int32) if query == "OCCLUDED" else None
-        chunks = [slice(s, min(s + CHUNK, k)) for s in range(0, k, CHUNK)]
-        if k >= _THREAD_MIN and THREADS > 1 and len(chunks) < THREADS:
-            step = -(-k // THREADS)
-            chunks = [slice(s, min(s + step, k)) for s in range(0, k, step)]
-
-        def run(sl: slice):
-            # dists arrays are overwritten in place by embreex for some queries: pass a copy
-            d = np.ascontiguousarray(tfar32[sl], dtype=np.float32).copy()
-            o = np.ascontiguousarray(origins32[sl])
-            v = np.ascontiguousarray(dirs32[sl])
-            if query == "OCCLUDED":
-                return self._scene.run(o, v, dists=d, query="OCCLUDED")
-            return self._scene.run(o, v, dists=d, query="INTERSECT", output=1)
-
-        if len(chunks) > 1 and k >= _THREAD_MIN and THREADS > 1:
-            with ThreadPoolExecutor(max_workers=THREADS) as pool:
-                parts = list(pool.map(run, chunks))
-        else:
-            parts = [run(c) for c in chunks]
-        if query == "OCCLUDED":
-            return np.concatenate(parts)
-        return {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    def _chunk_eps(self, local32: np.ndarray):
+        """:meth:`_ray_eps` of float32 recentred points: the scene's epsilon (a scalar) when no
+        point lies farther out than the scene's own vertices, else per point."""
+        if not len(local32) or max(float(local32.max()), -float(local32.min())) * _REL_EPS \
+                <= self.epsilon:
+            return np.float32(self.epsilon)
+        return self._ray_eps(local32.astype(np.float64)).astype(np.float32)
 
     @staticmethod
-    def _offset(points: np.ndarray, normals, toward: np.ndarray, eps: np.ndarray,
-                k: int, name: str) -> np.ndarray:
+    def _offset(points: np.ndarray, normals: np.ndarray, toward: np.ndarray,
+                eps) -> np.ndarray:
         """Move ``points`` by ``eps`` along ``normals``, to the side ``toward - points`` is on."""
-        if normals is None:
-            return points
-        n = _as_rays(name, normals, k)
-        side = np.einsum("ij,ij->i", n, toward - points)
+        side = np.einsum("ij,ij->i", normals, toward - points)
         sign = np.where(side < 0, -1.0, 1.0)
-        return points + (sign * eps)[:, None] * n
+        return points + (sign * eps)[:, None] * normals
 
     # ------------------------------------------------------------------ queries
     def occluded(self, origins: np.ndarray, targets: np.ndarray,
@@ -196,42 +199,61 @@ class Occluders:
         k = len(o)
         single = np.shape(targets) == (3,)
         if single:  # one target for all (a light): keep it (3,), no (k, 3) copy
-            lq = _as_rays("targets", np.reshape(targets, (1, 3)))[0] - self.centre
-            eps_q = max(self.epsilon, _REL_EPS * float(np.abs(lq).max()))
+            lq_all = _as_rays("targets", np.reshape(targets, (1, 3)))[0] - self.centre
+            eps_q_single = max(self.epsilon, _REL_EPS * float(np.abs(lq_all).max()))
         else:
-            lq = _as_rays("targets", targets, k) - self.centre
-            eps_q = self._ray_eps(lq)
-        lo = o - self.centre
-        eps_o = self._ray_eps(lo)
-        lo2 = self._offset(lo, origin_normals, lq, eps_o, k, "origin_normals")
-        lq2 = lq if target_normals is None else self._offset(
-            np.broadcast_to(lq, (k, 3)), target_normals, lo, np.broadcast_to(eps_q, (k,)), k,
-            "target_normals")
-        d = lq2 - lo2
-        length = np.sqrt(np.einsum("ij,ij->i", d, d))
-        # emulate tnear = epsilon (embreex fixes tnear = 0): start epsilon along the segment, so
-        # that a surface whose plane contains the origin (a wall top meeting the ceiling) is not
-        # reported as a hit at t = 0 when the segment leaves it. Along the unscaled direction d
-        # the target is then at t = 1 - step; stop epsilon before it.
-        live = length > 2 * (eps_o + eps_q)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            step = np.where(live, eps_o / length, 0.0)
-            tfar = np.where(live, (1.0 - step) - eps_q / length, 0.0)
-        live &= tfar > 0
-        out = np.zeros(k, dtype=bool)
-        n_live = int(live.sum())
-        if self.n_triangles == 0 or n_live == 0:
-            self.rays_cast += n_live
-            return out
-        org = lo2 + step[:, None] * d
-        if n_live == k:
-            res = self._cast(org.astype(np.float32), d.astype(np.float32), tfar.astype(np.float32),
-                             "OCCLUDED")
-            return res == 0  # embreex: 0 = occluded, -1 = free
-        res = self._cast(org[live].astype(np.float32), d[live].astype(np.float32),
-                         tfar[live].astype(np.float32), "OCCLUDED")
-        out[live] = res == 0
-        return out
+            lq_all = _as_rays("targets", targets, k) - self.centre
+        n_o = None if origin_normals is None else _as_rays("origin_normals", origin_normals, k)
+        n_q = None if target_normals is None else _as_rays("target_normals", target_normals, k)
+        scene = self._scene if self.n_triangles else None
+        f32 = np.float32
+        q32 = lq_all.astype(f32)
+
+        def chunk(sl: slice):
+            # recentred in float64, then float32 (what Embree sees) for the offsets and lengths:
+            # every step's rounding is far below the 64-ulp epsilon
+            lo = (o[sl] - self.centre).astype(f32)
+            m = len(lo)
+            lq = q32 if single else q32[sl]
+            eps_o = self._chunk_eps(lo)
+            eps_q = f32(eps_q_single) if single else self._chunk_eps(lq)
+            d = lq - lo
+            if n_o is not None:  # the origin moves toward the target's side of its surface
+                n = n_o[sl].astype(f32)
+                shift = n * np.where(np.einsum("ij,ij->i", n, d) < 0, -eps_o, eps_o)[:, None]
+                lo += shift
+                d -= shift
+            if n_q is not None:  # the target moves toward the origin's side of its surface
+                n = n_q[sl].astype(f32)
+                shift = n * np.where(np.einsum("ij,ij->i", n, d) > 0, -eps_q, eps_q)[:, None]
+                d += shift
+            length = np.sqrt(np.einsum("ij,ij->i", d, d))
+            # emulate tnear = epsilon (embreex fixes tnear = 0): start epsilon along the
+            # segment, so that a surface whose plane contains the origin (a wall top meeting the
+            # ceiling) is not reported as a hit at t = 0 when the segment leaves it. Along the
+            # unscaled direction d the target is then at t = 1 - step; stop epsilon before it.
+            live = length > 2 * (eps_o + eps_q)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                step = np.where(live, eps_o / length, f32(0))
+                tfar = np.where(live, (f32(1) - step) - eps_q / length, f32(0)).astype(f32)
+            live &= tfar > 0
+            n_live = int(np.count_nonzero(live))
+            blocked = np.zeros(m, dtype=bool)
+            if scene is None or n_live == 0:
+                return blocked, n_live
+            org = d * step[:, None]
+            org += lo
+            if n_live < m:
+                org, d, tfar = org[live], d[live], tfar[live]
+            res = scene.run(org, d, dists=tfar, query="OCCLUDED")
+            if n_live == m:
+                return res == 0, n_live  # embreex: 0 = occluded, -1 = free
+            blocked[live] = res == 0
+            return blocked, n_live
+
+        parts = _map_chunks(chunk, k)
+        self.rays_cast += sum(n for _, n in parts)
+        return np.concatenate([b for b, _ in parts]) if parts else np.zeros(0, dtype=bool)
 
     def intersect(self, origins: np.ndarray, directions: np.ndarray, tmax: float | np.ndarray = np.inf,
                   *, origin_normals: np.ndarray | None = None, full: bool = False):
@@ -248,30 +270,36 @@ class Occluders:
         norm = np.linalg.norm(d, axis=1)
         if k and norm.min() <= 0:
             raise ValueError("directions must be non-zero")
-        u = d / norm[:, None]
-        lo = o - self.centre
-        if origin_normals is not None:
-            lo = self._offset(lo, origin_normals, lo + u, self._ray_eps(lo), k, "origin_normals")
+        n_o = None if origin_normals is None else _as_rays("origin_normals", origin_normals, k)
         tm = np.broadcast_to(np.asarray(tmax, dtype=np.float64), (k,))
-        tm32 = np.where(np.isfinite(tm), np.minimum(tm, float(_MISS)), float(_MISS)).astype(np.float32)
         t = np.full(k, np.inf)
         prim = np.full(k, -1, dtype=np.int64)
         bu = np.zeros(k)
         bv = np.zeros(k)
         nrm = np.zeros((k, 3))
-        if self.n_triangles == 0 or k == 0:
-            self.rays_cast += k
-        else:
-            res = self._cast(lo.astype(np.float32), u.astype(np.float32), tm32, "INTERSECT")
-            hit = res["primID"] >= 0
-            t[hit] = res["tfar"][hit].astype(np.float64)
-            prim[hit] = res["primID"][hit].astype(np.int64)
-            bu[hit] = res["u"][hit]
-            bv[hit] = res["v"][hit]
-            if full and hit.any():
-                ng = res["Ng"][hit].astype(np.float64)
-                ln = np.linalg.norm(ng, axis=1)
-                nrm[hit] = ng / np.where(ln > 0, ln, 1.0)[:, None]
+        self.rays_cast += k
+        if self.n_triangles and k:
+            def chunk(sl: slice) -> None:
+                u = d[sl] / norm[sl, None]
+                lo = o[sl] - self.centre
+                if n_o is not None:
+                    lo = self._offset(lo, n_o[sl], lo + u, self._ray_eps(lo))
+                tm32 = np.where(np.isfinite(tm[sl]), np.minimum(tm[sl], float(_MISS)),
+                                float(_MISS)).astype(np.float32)
+                res = self._scene.run(lo.astype(np.float32), u.astype(np.float32), dists=tm32,
+                                      query="INTERSECT", output=1)
+                hit = res["primID"] >= 0
+                idx = np.flatnonzero(hit) + sl.start
+                t[idx] = res["tfar"][hit].astype(np.float64)
+                prim[idx] = res["primID"][hit].astype(np.int64)
+                bu[idx] = res["u"][hit]
+                bv[idx] = res["v"][hit]
+                if full and len(idx):
+                    ng = res["Ng"][hit].astype(np.float64)
+                    ln = np.linalg.norm(ng, axis=1)
+                    nrm[idx] = ng / np.where(ln > 0, ln, 1.0)[:, None]
+
+            _map_chunks(chunk, k)
         if full:
             return Hit(t, prim, bu, bv, nrm)
         return t, prim

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -59,3 +60,15 @@ def ies_entry(request, corpus_dir: Path) -> dict:
 def ies_fixtures() -> Path:
     """Directory of the small hand-written IES files (tests/fixtures/ies)."""
     return Path(__file__).resolve().parent / "fixtures" / "ies"
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _model_cache_dir(tmp_path_factory):
+    """Solves in the tests keep their tabulated models in a session folder, not ~/.cache."""
+    previous = os.environ.get("USDGONIO_CACHE_DIR")
+    os.environ["USDGONIO_CACHE_DIR"] = str(tmp_path_factory.mktemp("model_cache"))
+    yield
+    if previous is None:
+        os.environ.pop("USDGONIO_CACHE_DIR", None)
+    else:
+        os.environ["USDGONIO_CACHE_DIR"] = previous

@@ -170,3 +170,25 @@ def test_large_batch_threads_agree_with_single_chunks(monkeypatch):
     b = occ.occluded(o, tgt, n)
     np.testing.assert_array_equal(a, b)
     assert 0.05 < a.mean() < 0.6
+
+
+def test_intersect_threads_agree_and_nested_queries_do_not_wait_on_the_pool(monkeypatch):
+    import radiosity.visibility as vis
+    occ = Occluders(*merge(grid(10, 1.0), grid(1, 0.5, 0.5, (0.25, 0.25))))
+    rng = np.random.default_rng(5)
+    k = 3 * 4096 + 17
+    o = random_on_grid(rng, k, 1.0) + [0, 0, 1.0]
+    d = rng.normal(size=(k, 3)) * [0.3, 0.3, 0] - [0, 0, 1.0]
+    monkeypatch.setattr(vis, "CHUNK", 4096)
+    a = occ.intersect(o, d, full=True)
+    assert 0.5 < np.isfinite(a.t).mean() < 1 and ((a.primitive >= 0) == np.isfinite(a.t)).all()
+    # a query issued from inside a pool worker (e.g. a caller parallelising over lights) runs on
+    # that worker instead of queueing behind itself
+    nested = vis._map_chunks(lambda sl: occ.intersect(o, d, full=True), 2 * 4096)
+    for hit in nested:
+        for x, y in zip(hit, a):
+            np.testing.assert_array_equal(x, y)
+    monkeypatch.setattr(vis, "THREADS", 1)
+    b = occ.intersect(o, d, full=True)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)

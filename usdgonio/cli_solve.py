@@ -188,11 +188,14 @@ class PhaseProgress:
 @click.option("--memory-limit", "memory_limit", type=float, default=None, metavar="GB",
               help="Memory the solve may use, in GB (default: half of the available memory); "
                    "phases that would exceed it degrade, as the summary says.")
+@click.option("--no-cache", "no_cache", is_flag=True,
+              help="Rebuild the luminaires' tabulated models instead of reading them from the "
+                   "on-disk cache ($USDGONIO_CACHE_DIR, else $XDG_CACHE_HOME/usdgonio/models).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress and no warnings.")
 def solve_command(stage: Path, output: Path, texel_size, quality, sensors, sensors_out,
                   report_path, seed, bounces, error_target, lightmaps, max_texels, time_code,
                   default_reflectance, emissive_scale, no_preview, look, scheduler, report_html,
-                  requirements, memory_limit, quiet) -> None:
+                  requirements, memory_limit, no_cache, quiet) -> None:
     """Solve STAGE's illuminance (direct + interreflected): lightmaps (EXR, lux), a baked
     stage, sensor values."""
     from .report import format_report, write_report_json
@@ -212,7 +215,7 @@ def solve_command(stage: Path, output: Path, texel_size, quality, sensors, senso
                            lightmaps=lightmaps, time_code=time_code,
                            default_reflectance=default_reflectance, look=look,
                            scheduler=scheduler, emissive_scale=emissive_scale,
-                           memory_limit=memory_limit)
+                           memory_limit=memory_limit, model_cache=not no_cache)
     from .usd.diagnostics import new_messages, usd_diagnostics
 
     progress = PhaseProgress(enabled=not quiet)

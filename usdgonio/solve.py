@@ -103,6 +103,9 @@ class SolveOptions:
     memory_limit : memory the whole solve may hold [GB]; default half of the available memory
         (:class:`radiosity.memory.MemoryPlan`). Phases that would exceed it degrade (noted in
         the summary) or end in a one-line :class:`SolveError`.
+    model_cache : keep the luminaires' tabulated models on disk (:mod:`radiosity.gonio.cache`,
+        ``$USDGONIO_CACHE_DIR`` or ``$XDG_CACHE_HOME/usdgonio/models``), so a second solve does
+        not rebuild them; False (``--no-cache``) builds them every time.
     """
 
     texel_size: float | None = None
@@ -122,6 +125,7 @@ class SolveOptions:
     look: str = "authored"
     scheduler: str | None = None
     memory_limit: float | None = None
+    model_cache: bool = True
 
 
 @dataclass
@@ -204,6 +208,11 @@ def fast_lights(lights: list, cache: dict | None = None) -> list:
     cache = {} if cache is None else cache
     for light in lights:
         model = getattr(light, "intensity", None)
+        declared = light.metadata.get("model")
+        if isinstance(model, TabulatedModel) and declared not in (None, *_FAST_MODELS):
+            # already tabulated for the solver (the on-disk cache, cached_fast_models)
+            light.metadata["evaluated_as"] = f"tabulated({declared})"
+            continue
         if not isinstance(model, IntensityModel) or isinstance(model, (TabulatedModel,
                                                                        BilinearModel)):
             continue
@@ -253,9 +262,31 @@ def emissive_lights(stage, geometry, emissive_scale: float = 1.0) -> list:
     return lights
 
 
+def cached_fast_models(stats: dict | None = None):
+    """``build(table, name, params)`` for :func:`~usdgonio.usd.read_lights`: a measured model the
+    solver tabulates comes from the on-disk cache (:func:`radiosity.gonio.cache.cached_tabulation`:
+    read, or built once and stored), so it is neither rebuilt nor re-tabulated; models that are
+    already fast (``tabulated``, ``bilinear``) are built as usual. ``stats`` counts hits/misses."""
+    from radiosity.gonio import build_model
+    from radiosity.gonio.cache import cached_tabulation
+
+    def build(table, name: str, params: dict):
+        if name in _FAST_MODELS:
+            return build_model(name, table, **params)
+        return cached_tabulation(table, name, params, stats=stats)
+
+    return build
+
+
+#: Models the solver evaluates as they are (no tabulation).
+_FAST_MODELS = ("tabulated", "bilinear")
+
+
 def read_solve_lights(stage, geometry, progress: Progress | None = None,
-                      emissive_scale: float = 1.0) -> tuple[list, list[str]]:
-    """The stage's lights for a solve, ``(lights, warnings)``, fast path applied; emitting
+                      emissive_scale: float = 1.0, *, model_cache: bool = True,
+                      cache_stats: dict | None = None) -> tuple[list, list[str]]:
+    """The stage's lights for a solve, ``(lights, warnings)``, fast path applied (from the
+    on-disk model cache unless ``model_cache`` is False: :func:`cached_fast_models`); emitting
     meshes included (:func:`emissive_lights`).
 
     Raises :class:`SolveError` when the stage has no emitting light, and
@@ -269,7 +300,8 @@ def read_solve_lights(stage, geometry, progress: Progress | None = None,
     with _warnings.catch_warnings(record=True) as caught:
         _warnings.simplefilter("always", LightWarning)
         lights = read_lights(stage, geometry.time, scene_size_m=size if size > 0 else None,
-                             not_solved=skipped)
+                             not_solved=skipped,
+                             build=cached_fast_models(cache_stats) if model_cache else None)
     messages = [str(w.message) for w in caught if issubclass(w.category, LightWarning)]
     geometry.not_solved[:0] = skipped
     lights += emissive_lights(stage, geometry, emissive_scale)
@@ -938,7 +970,8 @@ def _solve(stage_path, out_path, options: SolveOptions, progress: Progress, plan
         progress("read", 1, 1)
     t = lap("read", t)
 
-    lights, light_msgs = read_solve_lights(stage, geometry, progress, options.emissive_scale)
+    lights, light_msgs = read_solve_lights(stage, geometry, progress, options.emissive_scale,
+                                           model_cache=options.model_cache)
     messages += light_msgs
     if options.quality in PRESETS:
         from radiosity.area import set_targets

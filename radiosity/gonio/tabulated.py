@@ -58,6 +58,7 @@ class TabulatedModel(IntensityModel):
 
             source = build_model(source, table, **source_params)
         self.source = source
+        self.source_name = getattr(source, "name", None)
         p0, p1 = float(table.polar_deg[0]), float(table.polar_deg[-1])
         a0 = float(table.plane_deg[0])
         a1 = a0 + 360.0 if table.periodic else float(table.plane_deg[-1])
@@ -70,12 +71,33 @@ class TabulatedModel(IntensityModel):
         values = np.asarray(source(d.reshape(-1, 3))).reshape(n_plane, n_polar)
         if table.periodic:
             values[-1] = values[0]  # the same directions: keep the table exactly periodic
-        self.grid = AngularTable(polar, plane, values, table.rotation, table.periodic)
-        self._origin = np.array([p0, a0])
-        self._step = np.array([(p1 - p0) / (n_polar - 1), (a1 - a0) / (n_plane - 1)])
+        self._set_grid(polar, plane, values)
+        self.error = self._measure_error(error_samples) if error_samples else {}
+
+    @classmethod
+    def from_grid(cls, table: AngularTable, polar_deg: np.ndarray, plane_deg: np.ndarray,
+                  values: np.ndarray, source_name: str | None = None) -> "TabulatedModel":
+        """A tabulation already computed (e.g. read from :mod:`radiosity.gonio.cache`): grid
+        angles [deg] and ``values (n_plane, n_polar)`` [cd] as :attr:`grid` holds them. It has
+        no :attr:`source` (and no :attr:`error`)."""
+        self = cls.__new__(cls)
+        IntensityModel.__init__(self, table)
+        self.source = None
+        self.source_name = source_name
+        self._set_grid(np.asarray(polar_deg, float), np.asarray(plane_deg, float),
+                       np.asarray(values, float))
+        self.error = {}
+        return self
+
+    def _set_grid(self, polar: np.ndarray, plane: np.ndarray, values: np.ndarray) -> None:
+        t = self.table
+        self.grid = AngularTable(polar, plane, values, t.rotation, t.periodic)
+        n_plane, n_polar = values.shape
+        self._origin = np.array([polar[0], plane[0]])
+        self._step = np.array([(polar[-1] - polar[0]) / (n_polar - 1),
+                               (plane[-1] - plane[0]) / (n_plane - 1)])
         self._flat = np.ascontiguousarray(values).reshape(-1)
         self._n_polar, self._n_plane = n_polar, n_plane
-        self.error = self._measure_error(error_samples) if error_samples else {}
 
     def _measure_error(self, n: int) -> dict:
         d = fibonacci_sphere(n)

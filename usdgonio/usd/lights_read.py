@@ -126,10 +126,12 @@ def _read_file(prim, attr_name: str, time):
 
 
 class _ModelCache:
-    """One model per distinct (table, model, parameters): identical luminaires share it."""
+    """One model per distinct (table, model, parameters): identical luminaires share it.
+    ``build(table, name, params)`` makes a model (default: :func:`radiosity.gonio.build_model`)."""
 
-    def __init__(self):
+    def __init__(self, build=None):
         self._models: dict = {}
+        self._build = build
 
     def get(self, prim, table, name: str, params: dict):
         from radiosity.gonio import build_model
@@ -141,7 +143,8 @@ class _ModelCache:
         key = (digest.hexdigest(), name, tuple(sorted(params.items())))
         if key not in self._models:
             try:
-                self._models[key] = build_model(name, table, **params)
+                self._models[key] = (build_model(name, table, **params) if self._build is None
+                                     else self._build(table, name, params))
             except (ValueError, TypeError) as exc:
                 raise LightError(f"{prim.GetPath()}: gonio:model {name!r}: {exc}") from None
         return self._models[key]
@@ -381,7 +384,7 @@ def _ies_light(prim, time, cache: _ModelCache, model_name: str) -> dict:
 
 
 def read_lights(stage, time=None, *, scene_size_m: float | None = None,
-                model: str | None = None, not_solved: list | None = None) -> list:
+                model: str | None = None, not_solved: list | None = None, build=None) -> list:
     """Every emitting light of ``stage`` at ``time`` (a number or ``Usd.TimeCode``; default: the
     stage's start time code, :func:`usdgonio.usd.stage.read_time`).
 
@@ -392,7 +395,8 @@ def read_lights(stage, time=None, *, scene_size_m: float | None = None,
     ``scene_size_m`` [m] sets the far-field check (default: the stage's bounds). ``model``, if
     given, replaces every light's reconstruction (e.g. ``"bilinear"`` for a quick look);
     otherwise GonioLightAPI lights use their ``gonio:model`` and plain UsdLux IES lights
-    ``radiosity.gonio.DEFAULT_MODEL``.
+    ``radiosity.gonio.DEFAULT_MODEL``. ``build(table, name, params)``, if given, makes each
+    distinct model instead of :func:`radiosity.gonio.build_model` (the solver's cached fast path).
 
     Returns :class:`PointLuminaire` (point-like and area lights as far-field point sources) and
     :class:`DistantLuminaire` objects in traversal order, in metres, world space, Z-up. Each
@@ -413,7 +417,7 @@ def read_lights(stage, time=None, *, scene_size_m: float | None = None,
     time = read_time(stage, time)
     to_engine = stage_to_engine(stage)
     xform_cache = UsdGeom.XformCache(time)
-    models = _ModelCache()
+    models = _ModelCache(build)
     lights: list = []
     sized: list[tuple[str, float]] = []
     predicate = Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)
