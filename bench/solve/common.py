@@ -61,14 +61,11 @@ def errors(E: np.ndarray, ref: np.ndarray) -> dict:
             "bias_rel": float(E.mean() / ref.mean() - 1.0)}
 
 
-def bilinear_variant(stage: Path) -> Path:
-    """A layer in ``out/`` that sublayers ``stage`` and sets every light's ``gonio:model`` to
-    ``bilinear`` (the interpolation Radiance's ``source.cal`` uses): the input is not touched."""
+def override_layer(stage: Path):
+    """``(source stage, anonymous layer sublayering it, stage on that layer)``: overrides
+    authored on the last land in a layer that leaves ``stage`` untouched."""
     import usdgonio  # noqa: F401
-    from pxr import Sdf, Usd
-
-    path = OUT / f"{stage.stem}.bilinear.usda"
-    from pxr import UsdGeom
+    from pxr import Sdf, Usd, UsdGeom
 
     source = Usd.Stage.Open(str(stage))
     layer = Sdf.Layer.CreateAnonymous(".usda")
@@ -78,6 +75,16 @@ def bilinear_variant(stage: Path) -> Path:
     # (centimetres, Y-up) would silently rescale the scene
     UsdGeom.SetStageMetersPerUnit(over, UsdGeom.GetStageMetersPerUnit(source))
     UsdGeom.SetStageUpAxis(over, UsdGeom.GetStageUpAxis(source))
+    return source, layer, over
+
+
+def bilinear_variant(stage: Path) -> Path:
+    """A layer in ``out/`` that sublayers ``stage`` and sets every light's ``gonio:model`` to
+    ``bilinear`` (the interpolation Radiance's ``source.cal`` uses): the input is not touched."""
+    from pxr import Sdf
+
+    path = OUT / f"{stage.stem}.bilinear.usda"
+    source, layer, over = override_layer(stage)
     for prim in source.Traverse():
         if prim.HasAttribute("gonio:model"):
             over.OverridePrim(prim.GetPath()).CreateAttribute(

@@ -1,4 +1,5 @@
-"""Speed against error on the Slater-like room, **lightmap workload** (issue 5 §3, first bullet).
+"""Speed against error on the Slater-like room, **lightmap workload** (issue 5 §3, corrected by
+issue 11: Radiance computes the same lightmap).
 
     python bench/solve/run.py --workload lightmap [--run-ours] [--fresh] [--budget S]
 
@@ -9,10 +10,9 @@ Illuminance at points covering every surface of the room at texel density:
    kernel``) and on the bilinear variant of the sensor workload (the luminaire exactly as
    Radiance's ``ies2rad`` + ``source.cal`` interpolate it). Each solve runs in a fresh process
    (``python lightmap.py ours ...``) so its ``peak_memory_mb`` is its own; its time is the
-   report's ``seconds.total``: the **whole** solve, which computes *every* texel (~235 000 at
-   2.5 cm), not only the benchmark's points. The texel size is fixed at draft's automatic size
-   (2.5 cm) for both qualities so that both give values at the *same* texel centres (default's
-   automatic 2 cm would move every texel); the texel sets of all runs are checked identical.
+   report's ``seconds.total``: the **whole** solve, which computes *every* texel. The texel
+   size is fixed at 5 cm for both qualities (issue 11's workload) so that both give values at
+   the *same* texel centres; the texel sets of all runs are checked identical.
    E_total per texel is read back from the written EXR lightmaps (float32, the file a user gets)
    at the texel's ``(row, col)``; E_direct from the bake.
 2. **Points.** ``N`` texels drawn uniformly without replacement (seed 0) from the texels whose
@@ -20,13 +20,19 @@ Illuminance at points covering every surface of the room at texel density:
    the centre, ``position_centre``; the one-texel ring outside each chart is gutter support and
    excluded). Uniform in texels is uniform in area: floor, ceiling and the four walls all get
    points in proportion to their area.
-3. **Radiance** (``rtrace -I -n 1``) at exactly those points and normals: ``-ab 0 -dt 0`` on
-   all ``N`` (direct-light check of the export), a converged reference on a random subset of
-   ``M`` of them (``-ab 8 -ad 4096 -aa 0 -lw 1e-5 -dt 0``, convergence shown by ``-ad 2048``),
-   and the sweeps of the sensor workload on all ``N`` points: ambient cache (``-ab 2 -ad 512
-   -aa 0.2`` and up) and pure Monte Carlo with ``-lw 0.5/ad``. A family stops after a run longer
-   than ``--budget`` seconds. Pure MC with the default ``-lw 1e-4`` is not swept: on the sensor
-   workload it was ~10x slower than ``-lw 0.5/ad`` at the same error.
+3. **Radiance** (``rtrace -I -n 1``) computes **the same lightmap**: every texel centre that
+   lies on the surface (the set the ``N`` points are drawn from). ``-ab 0 -dt 0`` on the ``N``
+   points (direct-light check of the export), a converged reference on a random subset of ``M``
+   of them (``-ab 8 -ad 4096 -aa 0 -lw 1e-5 -dt 0``, convergence shown by ``-ad 2048``), and the
+   sweeps: the **ambient cache** (``-ab 2 -ad 512 -aa 0.2`` and up) runs on the *whole* texel
+   set, since its cache shares work between points and a subset would not show its cost per
+   lightmap; **pure Monte Carlo** with ``-lw 0.5/ad`` costs the same per point, so it is timed
+   on the ``N`` points and its time scaled by (all texel centres / ``N``), which the tables say
+   (``scaled from N points``). A family stops after a run longer than ``--budget`` seconds. Pure
+   MC with the default ``-lw 1e-4`` is not swept: on the sensor workload it was ~10x slower
+   than ``-lw 0.5/ad`` at the same error. (Before issue 11 the Radiance rows were timed on the
+   ``N`` = 20 000 points alone while ours computed all 235 000 texels of a 2.5 cm lightmap: the
+   "1.2-2.9x" of that run compared different amounts of work.)
 
 Errors: relative error of E_total per point against the reference, on the ``M`` reference
 points, for every method: mean |e|, max |e|, and the bias (mean E / mean E_ref - 1). Excluded
@@ -72,7 +78,7 @@ from radiance_scene import export_stage, rtrace_irradiance, to_lux  # noqa: E402
 
 OUT = HERE / "out" / "lightmap"
 #: texel edge [m] of every run (draft's automatic size on the Slater room)
-TEXEL_SIZE = 0.025
+TEXEL_SIZE = 0.05
 N_POINTS = 20_000
 N_REFERENCE = 500
 #: the convergence check (-ad 2048) runs on a random subset of this many reference points
@@ -94,14 +100,16 @@ CACHE_SWEEP = [
 MC_LW_SWEEP = [["-ab", "8", "-ad", str(n), "-aa", "0", "-lw", f"{0.5 / n:.3g}"]
                for n in (16, 32, 64, 256, 1024)]
 FAMILIES = {"radiance ambient cache": CACHE_SWEEP, "radiance pure MC -lw 0.5/ad": MC_LW_SWEEP}
+#: Families run on every texel centre (the rest: on the N points, time scaled per point).
+WHOLE_SET = ("radiance ambient cache",)
 #: reference values below this fraction of the median are excluded from relative errors
 TINY_REFERENCE = 1e-3
 #: points closer than this [m] to a surface of another orientation lie on an edge of the room
 #: (xatlas puts chart borders on texel centres): excluded from the errors (module doc)
 EDGE_DISTANCE = 1e-4
-#: issue 5 §3: the mean-error range over which we must be 10x faster than Radiance
-GOAL_ERRORS = (0.05, 0.02, 0.01, 0.005)
-GOAL_SPEEDUP = 10.0
+#: issue 11 §4: the mean-error range over which we must be 30x faster than Radiance
+GOAL_ERRORS = (0.02, 0.01, 0.005, 0.002)
+GOAL_SPEEDUP = 30.0  # issue 11 section 4
 
 
 # ------------------------------------------------------------------------------ our side
@@ -302,6 +310,10 @@ def main(args) -> None:
     np.savetxt(OUT / "points.csv", np.hstack([pts, nrm]), delimiter=",",
                header="x,y,z,nx,ny,nz", comments="", fmt="%.9g")
     r_pts, r_nrm = pts[ref_idx], nrm[ref_idx]
+    inside = np.flatnonzero(base["distance"] == 0)  # the lightmap's texel centres (pick is in it)
+    all_pts, all_nrm = base["position"][inside], base["normal"][inside]
+    ref_in_all = np.searchsorted(inside, pick[ref_idx])
+    scale_mc = len(inside) / n_points
     r_surface = surface[ref_idx]
     import usdgonio  # noqa: F401
     from usdgonio.stage import read_scene
@@ -369,18 +381,27 @@ def main(args) -> None:
     }
     print("reference:", json.dumps(results["reference"]), flush=True)
 
-    # 3c. sweeps on all N points, errors on the M subset
+    # 3c. sweeps: the cache on the whole lightmap, MC on the N points (time scaled per point);
+    # errors on the M subset either way
+    results["lightmap_points"] = int(len(inside))
     for family, sweep in FAMILIES.items():
+        whole = family in WHOLE_SET
+        f_pts, f_nrm = (all_pts, all_nrm) if whole else (pts, nrm)
+        at_ref = ref_in_all if whole else ref_idx
+        factor = 1.0 if whole else scale_mc
         rows = []
         for opts in sweep:
-            e, t, load = runs.rtrace(scene, pts, nrm, opts)
+            e, t, load = runs.rtrace(scene, f_pts, f_nrm, opts)
             if e is None:
-                rows.append({"options": " ".join(opts), "seconds": t, "load_before": load,
-                             "killed": True})
+                rows.append({"options": " ".join(opts), "seconds": t * factor,
+                             "seconds_measured": t, "points_run": len(f_pts),
+                             "load_before": load, "killed": True})
                 break
-            rows.append({"options": " ".join(opts), "seconds": t, "load_before": load,
-                         "seconds_per_point": t / len(pts), **errors(e[ref_idx], ref, keep),
-                         "by_surface": {s: errors(e[ref_idx], ref, keep & (r_surface == s))
+            rows.append({"options": " ".join(opts), "seconds": t * factor, "seconds_measured": t,
+                         "points_run": len(f_pts), "scaled": not whole,
+                         "load_before": load, "seconds_per_point": t / len(f_pts),
+                         **errors(e[at_ref], ref, keep),
+                         "by_surface": {s: errors(e[at_ref], ref, keep & (r_surface == s))
                                         for s in np.unique(r_surface)}})
             if t > args.budget:
                 break
@@ -388,17 +409,21 @@ def main(args) -> None:
 
     # 3d. timing pass (--repeats K): ours and the cheap Radiance runs interleaved, K rounds,
     # so that both sides see the same machine load; their medians replace the first-pass times
-    timing = timing_pass(args, ours, variant_stage, scene, pts, nrm, results,
-                         lambda E: errors(E[ref_idx], ref, keep))
+    sets = {f: ((all_pts, all_nrm, ref_in_all) if f in WHOLE_SET else (pts, nrm, ref_idx))
+            for f in FAMILIES}
+    timing = timing_pass(args, ours, variant_stage, scene, sets, results,
+                         lambda E, at: errors(E[at], ref, keep))
     results["timing_pass"] = timing
     for family in FAMILIES:
+        factor = 1.0 if family in WHOLE_SET else scale_mc
         for r in results[family]:
             reps = timing.get("radiance", {}).get(r["options"])
             if reps and not r.get("killed"):
                 # times: median of the timing rounds; errors: median over all the runs
                 r["seconds_first_pass"] = r["seconds"]
-                r["seconds"] = float(np.median([x["seconds"] for x in reps]))
-                r["seconds_per_point"] = r["seconds"] / len(pts)
+                r["seconds_measured"] = float(np.median([x["seconds"] for x in reps]))
+                r["seconds"] = r["seconds_measured"] * factor
+                r["seconds_per_point"] = r["seconds_measured"] / r["points_run"]
                 r["load_before"] = float(np.median([x["load"] for x in reps]))
                 r["repeats"] = len(reps)
                 for k in ("mean_rel", "max_rel", "bias_rel"):
@@ -464,16 +489,17 @@ def _ours_seconds(timing: dict, prefix: str, q: str, report: dict) -> float:
     return float(np.median([x["seconds"] for x in reps])) if reps else report["seconds"]["total"]
 
 
-def timing_pass(args, ours: dict, variant_stage: dict, scene, pts, nrm, results,
+def timing_pass(args, ours: dict, variant_stage: dict, scene, sets: dict, results,
                 score) -> dict:
     """``--repeats K``: K rounds of (every solve of ours, every finished Radiance sweep run that
     took <= ``--retime-below`` s), each timed with the load average before it. Radiance samples
     with fresh random numbers in every run (``-u+``, its default), so each repeat is also scored
-    (``score(E) -> errors``); ours are checked against the previous round
+    (``score(E, at) -> errors``, ``at`` the reference points' indices in the run's point set;
+    ``sets[family] = (points, normals, at)``); ours are checked against the previous round
     (``identical_to_previous``). The pass is saved in ``out/lightmap/timing.json`` and reused
     (for the same points) when not asked again."""
     path = OUT / "timing.json"
-    key = points_hash(pts, nrm)
+    key = points_hash(*next(iter(sets.values()))[:2])
     k_rounds = int(getattr(args, "repeats", 0) or 0)
     if not k_rounds:
         if path.exists():
@@ -482,8 +508,8 @@ def timing_pass(args, ours: dict, variant_stage: dict, scene, pts, nrm, results,
                 return saved
         return {}
     limit = float(getattr(args, "retime_below", 150.0))
-    cheap = [r["options"] for f in FAMILIES for r in results[f]
-             if not r.get("killed") and r["seconds"] <= limit]
+    cheap = [(f, r["options"]) for f in FAMILIES for r in results[f]
+             if not r.get("killed") and r["seconds_measured"] <= limit]
     out: dict = {"points_hash": key, "rounds": k_rounds, "retime_below_s": limit,
                  "ours": {}, "radiance": {}}
     for k in range(k_rounds):
@@ -498,11 +524,13 @@ def timing_pass(args, ours: dict, variant_stage: dict, scene, pts, nrm, results,
             out["ours"].setdefault(f"{prefix} {q}", []).append(
                 {"seconds": report["seconds"]["total"], "load": load,
                  "identical_to_previous": same})
-        for opts in cheap:
+        for family, opts in cheap:
+            pts, nrm, at = sets[family]
             load = os.getloadavg()[0]
-            print(f"  rtrace {opts} (timing round {k + 1}/{k_rounds}) ...", flush=True)
+            print(f"  rtrace {opts} on {len(pts)} points (timing round {k + 1}/{k_rounds}) ...",
+                  flush=True)
             rgb, wall = rtrace_irradiance(scene, pts, nrm, opts.split())
-            err = score(to_lux(rgb))
+            err = score(to_lux(rgb), at)
             out["radiance"].setdefault(opts, []).append(
                 {"seconds": wall, "load": load, "mean_rel": err["mean_rel"],
                  "max_rel": err["max_rel"], "bias_rel": err["bias_rel"]})
@@ -565,7 +593,7 @@ def plot(results: dict, path: Path) -> None:
         if rows:
             t = [r["seconds"] for r in rows]
             ax.plot(t, [100 * r["mean_rel"] for r in rows], marker, color=colour,
-                    label=f"{family}, {results['points']} pts (mean)")
+                    label=f"{family}, the lightmap (mean)")
             ax.plot(t, [100 * r["max_rel"] for r in rows], marker, color=colour, alpha=0.35,
                     label=f"{family} (max)")
     for prefix, colour in (("ours_bilinear", "tab:purple"), ("ours", "tab:red")):
@@ -662,13 +690,13 @@ def write_markdown(results: dict, path: Path) -> None:
             + ", ".join(f"{r['variant']} {r['quality']} {r['on_edge_lux'][i]:.2f}"
                         for r in results.get("ours", []) if r["variant"] == "ours_bilinear")
             for i, e in enumerate(ref["on_edge_points"])) + ")") + ".", "",
-        "**Times.** Ours = the whole `usdgonio solve --bounces 1` (read, bake, radiosity, final "
-        f"gather of **all {results['texels_total']} texels**, EXR write); Radiance = rtrace on "
-        f"the {n} points only, i.e. {results['texels_total'] / n:.1f}x fewer points than the "
-        "lightmap has (the last column extrapolates linearly to every texel, for information "
-        "only: right for pure MC, whose cost per point is constant, an over-estimate for the "
-        "ambient cache, which amortises; the verdict uses measured times). "
-        + _timing_note(results), "",
+        "**Times: the same lightmap on both sides.** Ours = the whole `usdgonio solve "
+        f"--bounces 1` (read, bake, radiosity, final gather of all {results['texels_total']} "
+        "texels, gutter ring included, EXR write). Radiance computes every texel centre on the "
+        f"surface ({results['lightmap_points']} points): the ambient cache on the whole set (its "
+        f"cache shares work between points); pure Monte Carlo is timed on the {n} points and "
+        f"its time scaled by {results['lightmap_points'] / n:.2f} (same cost per point), marked "
+        "*scaled*. " + _timing_note(results), "",
         "## Direct light at the points (`rtrace -I -ab 0 -dt 0`, all points)", "",
         "| variant | mean E_direct [lux] | lit points | mean rel | max rel | bias |",
         "|---|---|---|---|---|---|",
@@ -691,23 +719,25 @@ def write_markdown(results: dict, path: Path) -> None:
               + ", ".join(f"{s} {100 * v:.0f} %" for s, v in ref["indirect_fraction_by_surface"].items())
               + ".", "",
               "## Speed against error", "",
-              "| method | settings | wall [s] | load avg | mean rel | max rel | bias | s / point | "
-              "Radiance on all texels [s], extrapolated |", "|---|---|---|---|---|---|---|---|---|"]
+              "| method | settings | lightmap wall [s] | load avg | mean rel | max rel | bias | "
+              "points run | measured [s] |", "|---|---|---|---|---|---|---|---|---|"]
     for family in FAMILIES:
         for r in results.get(family, []):
             if r.get("killed"):
                 lines.append(f"| {family} | `{r['options']}` | > {r['seconds']:.0f} (killed, "
-                             f"not finished) | {r['load_before']:.1f} | | | | | |")
+                             f"not finished) | {r['load_before']:.1f} | | | | "
+                             f"{r['points_run']} | |")
                 continue
-            lines.append(f"| {family} | `{r['options']}` | {r['seconds']:.1f} | "
+            lines.append(f"| {family} | `{r['options']}` | {r['seconds']:.1f}"
+                         + (" *scaled*" if r.get("scaled") else "") + f" | "
                          f"{_load(r)} | {_pct(r['mean_rel'])}{_range(r)} | {_pct(r['max_rel'])} | "
-                         f"{100 * r['bias_rel']:+.2f} % | {r['seconds_per_point'] * 1e3:.1f} ms | "
-                         f"~{r['seconds_per_point'] * results['texels_total']:.0f} |")
+                         f"{100 * r['bias_rel']:+.2f} % | {r['points_run']} | "
+                         f"{r['seconds_measured']:.1f} |")
     for r in results.get("ours", []):
         lines.append(f"| usdgonio solve, {VARIANTS[r['variant']]} | `--quality {r['quality']} "
                      f"--bounces 1 --texel-size {results['texel_size_m']:g}` | {r['seconds']:.1f} | "
                      f"{_load(r)} | {_pct(r['mean_rel'])} | {_pct(r['max_rel'])} | {100 * r['bias_rel']:+.2f} % "
-                     f"| (all texels) | |")
+                     f"| (all {results['texels_total']} texels) | |")
     lines += ["", "### By surface (mean rel / max rel / mean signed rel of E_total)", "",
               "| method | " + " | ".join(sorted(results["reference_points_per_surface"])) + " |",
               "|---|" + "---|" * len(results["reference_points_per_surface"])]
@@ -738,7 +768,8 @@ def write_markdown(results: dict, path: Path) -> None:
                      f"{r['mean_direct_lux']:.2f} | {r['mean_indirect_lux']:.2f} | "
                      f"{_pct(dd['mean_rel'])} / {_pct(dd['max_rel'])} | {_pct(ii['mean_rel'])} / "
                      f"{_pct(ii['max_rel'])}, {100 * ii['bias_rel']:+.1f} % | {bs} |")
-    lines += ["", "## Goal: at equal mean error, >= 10x faster than Radiance's fastest setting",
+    lines += ["", f"## Goal: at equal mean error, >= {GOAL_SPEEDUP:g}x faster than Radiance's "
+              "fastest setting on the same lightmap",
               "", "| mean error target | fastest Radiance reaching it | ours (bilinear) | speed-up |",
               "|---|---|---|---|"]
     for g in results["goal"]:

@@ -78,7 +78,7 @@ for _p in (str(HERE), str(ROOT)):
 
 from radiance_scene import (RadianceScene, export_stage, radiance_env,  # noqa: E402
                             to_lux)
-from common import bilinear_variant, errors  # noqa: E402
+from common import bilinear_variant, errors, override_layer  # noqa: E402
 
 STAGE = ROOT / "stages" / "office.usda"
 OUT = HERE / "out" / "office"
@@ -181,17 +181,11 @@ def write_sensors(path: Path) -> tuple[np.ndarray, np.ndarray, list[str]]:
 def point_source_stage() -> Path:
     """A layer over the office whose luminaire files point at a copy of the IES file with the
     luminous opening set to 0 (for ``ies2rad`` only: usdgonio reads the table from the stage)."""
-    import usdgonio  # noqa: F401
-    from pxr import Sdf, Usd, UsdGeom
+    from pxr import Sdf
 
     from radiance_scene import _light_file
 
-    source = Usd.Stage.Open(str(STAGE))
-    layer = Sdf.Layer.CreateAnonymous(".usda")
-    layer.subLayerPaths.append(str(STAGE))
-    over = Usd.Stage.Open(layer)
-    UsdGeom.SetStageMetersPerUnit(over, UsdGeom.GetStageMetersPerUnit(source))
-    UsdGeom.SetStageUpAxis(over, UsdGeom.GetStageUpAxis(source))
+    source, layer, over = override_layer(STAGE)
     done: dict[str, Path] = {}
     for prim in source.Traverse():
         if not prim.HasAttribute("gonio:file"):

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import importlib
 
+from ..lazy import lazy_attributes
+
 __all__ = ["AngularTable", "IntensityModel", "BilinearModel", "KernelPaperModel", "KernelModel",
            "LocalPolynomialModel", "TabulatedModel", "build_model", "model_class", "MODEL_NAMES",
            "DEFAULT_MODEL", "FAST_MODEL", "integrate_sphere"]
@@ -50,15 +52,4 @@ def build_model(name: str, table, **params):
     return model_class(name)(table, **params)
 
 
-def __getattr__(name: str):
-    try:
-        module = _WHERE[name]
-    except KeyError:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(f".{module}", __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_attributes(__name__, _WHERE, __all__, globals())

@@ -9,7 +9,7 @@ Names are imported lazily so that ``import usdgonio`` stays cheap.
 
 from __future__ import annotations
 
-import importlib
+from radiosity.lazy import lazy_attributes
 
 __all__ = ["read_lights", "LightWarning", "add_light", "apply_gonio_light", "import_ies_lights",
            "open_stage", "EditSession", "StageError", "LightError", "register_plugin",
@@ -24,15 +24,4 @@ _WHERE = {
 }
 
 
-def __getattr__(name: str):
-    try:
-        module = _WHERE[name]
-    except KeyError:
-        raise AttributeError(f"module 'usdgonio.usd' has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(f".{module}", __name__), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(list(globals()) + __all__)
+__getattr__, __dir__ = lazy_attributes(__name__, _WHERE, __all__, globals())
