@@ -24,7 +24,9 @@ import click
 from . import __version__
 from .cli_common import (EXIT_ERROR, PROG, default_model, model_names, os_error_message,
                          error_line, warn)
+from .cli_batch import batch_command
 from .cli_light import light
+from .cli_report import report_command
 from .cli_solve import preview_command, solve_command
 from .errors import UsdGonioError
 
@@ -217,9 +219,7 @@ def sample(file: Path, directions_csv: Path, output: Path, model_name: str) -> N
 cli.add_command(light)
 cli.add_command(solve_command)
 cli.add_command(preview_command)
-from .cli_batch import batch_command  # noqa: E402
 cli.add_command(batch_command)
-from .cli_report import report_command  # noqa: E402
 cli.add_command(report_command)
 
 

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import click
 
+from radiosity.quality import NAMES as QUALITY_NAMES
+
 __all__ = ["batch_command"]
 
 #: Cap of the exit status (the number of failed jobs).
@@ -58,7 +60,7 @@ class _JobsProgress:
               help="Times a job is run again when its worker dies (killed, out of memory).")
 @click.option("--resume", is_flag=True,
               help="Skip jobs whose outputs are complete and whose inputs are unchanged.")
-@click.option("--quality", type=click.Choice(("draft", "default", "high")), default=None)
+@click.option("--quality", type=click.Choice(QUALITY_NAMES), default=None)
 @click.option("--texel-size", type=float, default=None, metavar="M")
 @click.option("--error-target", type=float, default=None, metavar="E")
 @click.option("--bounces", type=click.IntRange(min=0), default=None)
