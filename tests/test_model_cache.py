@@ -65,6 +65,15 @@ def test_changed_content_model_or_parameters_miss(tmp_path):
     assert len(keys) == 4
 
 
+def test_model_version_is_part_of_the_key(monkeypatch):
+    from radiosity.gonio import model_class
+
+    table = small_table()
+    before = cache_key(table, "kernel")
+    monkeypatch.setattr(model_class("kernel"), "version", model_class("kernel").version + 1)
+    assert cache_key(table, "kernel") != before
+
+
 @pytest.mark.parametrize("damage", ["garbage", "truncated", "other_key", "wrong_values"])
 def test_corrupt_entry_is_rebuilt_not_trusted(tmp_path, damage):
     table = small_table()

@@ -74,6 +74,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from common import OUT as SOLVE_OUT, bilinear_variant  # noqa: E402
+from radiosity.atomic import atomic_path  # noqa: E402
 from radiance_scene import export_stage, rtrace_irradiance, to_lux  # noqa: E402
 
 OUT = HERE / "out" / "lightmap"
@@ -165,9 +166,8 @@ def ours_worker(stage: Path, prefix: Path, quality: str, texel_size: float) -> N
         cols["direct"].append(mb.direct)
         cols["total"].append(image[tx.rows, tx.cols])
     arrays = {k: np.concatenate(v) for k, v in cols.items()}
-    tmp = prefix.with_name(prefix.name + ".tmp.npz")
-    np.savez(tmp, mesh_paths=np.array(names), **arrays)
-    os.replace(tmp, prefix.with_name(prefix.name + ".texels.npz"))
+    with atomic_path(prefix.with_name(prefix.name + ".texels.npz")) as tmp:
+        np.savez(tmp, mesh_paths=np.array(names), **arrays)
 
 
 def run_ours(stage: Path, prefix: str, quality: str) -> None:
@@ -255,9 +255,8 @@ class Runs:
                 E, wall = None, float(self.timeout)
             self.data[key] = rec = {"E": E, "seconds": wall, "load_before": load,
                                     "points": len(pts)}
-            tmp = self.path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(self.data))
-            os.replace(tmp, self.path)
+            with atomic_path(self.path) as tmp:
+                tmp.write_text(json.dumps(self.data))
             print(f"    {wall:.1f} s (load {load:.1f})" + ("" if E is not None else
                                                           ": killed, not finished"), flush=True)
         E = None if rec["E"] is None else np.array(rec["E"])
@@ -463,9 +462,8 @@ def main(args) -> None:
     results["load_average_at_end"] = os.getloadavg()
     results["bench_seconds"] = time.perf_counter() - t_start
 
-    tmp = HERE / ".results_lightmap.json.tmp"
-    tmp.write_text(json.dumps(results, indent=1))
-    os.replace(tmp, HERE / "results_lightmap.json")
+    with atomic_path(HERE / "results_lightmap.json") as tmp:
+        tmp.write_text(json.dumps(results, indent=1))
     plot(results, HERE / "pareto_lightmap.png")
     write_markdown(results, HERE / "results_lightmap.md")
     print(f"wrote {HERE / 'results_lightmap.md'}, {HERE / 'pareto_lightmap.png'} "
@@ -535,9 +533,8 @@ def timing_pass(args, ours: dict, variant_stage: dict, scene, sets: dict, result
                 {"seconds": wall, "load": load, "mean_rel": err["mean_rel"],
                  "max_rel": err["max_rel"], "bias_rel": err["bias_rel"]})
             print(f"    {wall:.1f} s (load {load:.1f})", flush=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=1))
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(out, indent=1))
     return out
 
 
@@ -624,10 +621,9 @@ def plot(results: dict, path: Path) -> None:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=120)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def _range(r: dict) -> str:
@@ -789,9 +785,8 @@ def write_markdown(results: dict, path: Path) -> None:
     lines += ["", "![error against time](pareto_lightmap.png)", "", "## Verdict", "",
               verdict.read_text().strip() if verdict.exists()
               else "(no verdict written yet: `bench/solve/verdict_lightmap.md`)", ""]
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text("\n".join(lines))
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        tmp.write_text("\n".join(lines))
 
 
 if __name__ == "__main__":

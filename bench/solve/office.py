@@ -79,6 +79,7 @@ for _p in (str(HERE), str(ROOT)):
 from radiance_scene import (RadianceScene, export_stage, radiance_env,  # noqa: E402
                             to_lux)
 from common import bilinear_variant, errors, override_layer  # noqa: E402
+from radiosity.atomic import atomic_path  # noqa: E402
 
 STAGE = ROOT / "stages" / "office.usda"
 OUT = HERE / "out" / "office"
@@ -157,9 +158,8 @@ def office_sensors() -> tuple[np.ndarray, np.ndarray, list[str]]:
 
 
 def _atomic_write(path: Path, data: bytes | str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data.encode() if isinstance(data, str) else data)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data.encode() if isinstance(data, str) else data)
 
 
 def write_sensors(path: Path) -> tuple[np.ndarray, np.ndarray, list[str]]:
@@ -202,9 +202,8 @@ def point_source_stage() -> Path:
     if not done:
         raise SystemExit(f"{STAGE}: no GonioLightAPI light to make a point-source variant of")
     path = OUT / "office.point.usda"
-    tmp = path.with_name(f".{path.name}.tmp.usda")
-    layer.Export(str(tmp))
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        layer.Export(str(tmp))
     return path
 
 
@@ -676,10 +675,9 @@ def plot(results: dict, path: Path) -> None:
     fig.suptitle(f"{results['stage']}: {results['sensors']['n']} sensors; reference rtrace "
                  f"{' '.join(REFERENCE)}", fontsize=9)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=120)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def _pct(x: float | None, nd: int = 2) -> str:

@@ -49,6 +49,7 @@ sys.path.insert(0, str(ROOT))
 
 from common import (OUT, REFERENCE, REFERENCE_CHECK, bilinear_variant, errors,  # noqa: E402
                     sensors_of, write_sensors_csv)
+from radiosity.atomic import atomic_path  # noqa: E402
 from radiance_scene import RadianceScene, export_stage, rtrace_irradiance, to_lux  # noqa: E402
 
 CACHE_SWEEP = [
@@ -78,9 +79,8 @@ class RunCache:
             load = os.getloadavg()[0]
             rgb, wall = rtrace_irradiance(scene, pts, nrm, opts)
             self.data[key] = {"E": to_lux(rgb).tolist(), "seconds": wall, "load_before": load}
-            tmp = self.path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(self.data))
-            os.replace(tmp, self.path)
+            with atomic_path(self.path) as tmp:
+                tmp.write_text(json.dumps(self.data))
             print(f"  rtrace {key}: {wall:.1f} s", flush=True)
         rec = self.data[key]
         return np.array(rec["E"]), rec["seconds"]

@@ -35,6 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 from radiance_scene import export_stage, rtrace_irradiance, to_lux  # noqa: E402
 from common import OUT, REFERENCE, bilinear_variant, sensors_of  # noqa: E402
+from radiosity.atomic import atomic_path  # noqa: E402
 
 STAGE = ROOT / "stages" / "slater_room.usda"
 TARGETS = (1.0, 0.5, 0.2, 0.05, 0.02, 0.005)
@@ -158,9 +159,8 @@ def plot(result: dict, path: Path) -> None:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=120)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120)
 
 
 if __name__ == "__main__":

@@ -73,7 +73,7 @@ def cache_key(table: AngularTable, name: str, params: dict | None = None) -> str
     """The entry's key: the table's content, the model's name, version, parameters and code,
     the tabulation steps and the entry format."""
     cls = model_class(name)
-    spec = {"format": FORMAT, "model": name, "version": int(getattr(cls, "version", 1)),
+    spec = {"format": FORMAT, "model": name, "version": int(cls.version),
             "params": sorted((str(k), repr(v)) for k, v in (params or {}).items()),
             "steps": STEPS, "code": _code_digest(), "table": table_digest(table)}
     return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()

@@ -23,6 +23,9 @@ class IntensityModel(abc.ABC):
     """
 
     name: ClassVar[str]
+    #: Bumped when a model's values change: part of the on-disk cache key
+    #: (:mod:`radiosity.gonio.cache`, which also keys on the models' source code).
+    version: ClassVar[int] = 1
 
     def __init__(self, table: AngularTable):
         self.table = table
