@@ -131,7 +131,7 @@ class KernelPaperModel(_PairwiseModel):
         return float(self.dw * self.values.sum())
 
 
-def estimate_noise(table: AngularTable, floor: float = 0.05) -> float:
+def estimate_noise(table: AngularTable, floor: float = 0.05, mirror_pole: bool = False) -> float:
     """Relative (multiplicative) measurement noise of a table, estimated from its data.
 
     Each interior node along a polar line is predicted by the polynomial through its ``h``
@@ -141,9 +141,18 @@ def estimate_noise(table: AngularTable, floor: float = 0.05) -> float:
     estimate is their median absolute value / 0.6745 (robust to beam edges), over nodes brighter
     than ``floor`` times the peak. The estimate is the smallest over the orders: noise is seen by
     every order, the model error of a peaked distribution only by the low ones.
+
+    ``mirror_pole``: for a one-plane (rotationally symmetric) table starting at gamma = 0, continue
+    the polar line through the pole (see below), so that a narrow spot has enough nodes.
     """
     x = table.polar_deg
     cd = table.candela[:-1] if table.periodic else table.candela
+    if mirror_pole and cd.shape[0] == 1 and np.isclose(x[0], 0.0):
+        # one plane (rotationally symmetric): its polar line continues through the pole into
+        # the opposite plane, the same values mirrored - interior nodes for the beam's centre,
+        # which is all a narrow spot has above the floor
+        x = np.concatenate([-x[:0:-1], x])
+        cd = np.concatenate([cd[:, :0:-1], cd], axis=1)
     peak = cd.max()
     estimates = []
     for half in (2, 3, 4):

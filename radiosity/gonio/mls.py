@@ -45,6 +45,10 @@ __all__ = ["LocalPolynomialModel", "CANDIDATES"]
 CANDIDATES: tuple[tuple[int, float], ...] = (
     (2, 1.5), (2, 1.75), (2, 2.0), (2, 2.5), (2, 3.0), (2, 3.5), (2, 4.0),
 )
+#: Wider supports also tried on a noisy rotationally symmetric table: its fit is 1-D (along
+#: gamma), so a support of s steps averages ~2s samples, not ~s^2, and noise needs wider ones.
+#: The scored nodes stay those of the widest of :data:`CANDIDATES` (the clean choice unchanged).
+CANDIDATES_1D: tuple[tuple[int, float], ...] = CANDIDATES + ((2, 5.0), (2, 6.0), (2, 8.0))
 
 #: Ridge on the linear and quadratic coefficients, relative to the weight sum, in coordinates
 #: scaled to unit weighted spread: negligible where the neighbourhood determines a coefficient,
@@ -53,8 +57,8 @@ CANDIDATES: tuple[tuple[int, float], ...] = (
 _RIDGE_LINEAR = 1e-4
 _RIDGE_QUADRATIC = 1e-2
 _DARK = 1e-3  # samples below this fraction of the peak are "dark" (beyond a cut-off)
-_MAX_SCORED = 4000
-_CLEAN_NOISE = 0.005  # relative noise below which a table is treated as clean  # nodes scored by the cross-validation at most
+_MAX_SCORED = 4000  # nodes scored by the cross-validation at most
+_CLEAN_NOISE = 0.005  # relative noise below which a table is treated as clean
 _BLEND_GAIN = 3.0  # dark weight share at which the bilinear interpolant takes over entirely
 
 
@@ -102,7 +106,7 @@ class LocalPolynomialModel(_PairwiseModel):
         node = self.samples.node_index
         self._loo_group = np.where(node[:, 0] < 0, -1 - node[:, 1], np.arange(len(node)))
         self._bilinear = BilinearModel(table)
-        self.noise = estimate_noise(table)
+        self.noise = estimate_noise(table, mirror_pole=True)
         if order is None:
             order, support = self._cross_validate()
         else:
@@ -144,6 +148,8 @@ class LocalPolynomialModel(_PairwiseModel):
         rewarded for scoring fewer, easier nodes), poles excepted (a pole left out is
         extrapolated from one side of the chart), at most :data:`_MAX_SCORED` of them, seeded.
         """
+        one_d = np.all(self.samples.node_index[:, 0] < 0)
+        candidates = CANDIDATES_1D if one_d and self.noise >= _CLEAN_NOISE else CANDIDATES
         self._configure(*max(CANDIDATES, key=lambda c: c[1]))
         rng = np.random.default_rng(0)
         scored = np.flatnonzero(~self._pole)
@@ -154,7 +160,7 @@ class LocalPolynomialModel(_PairwiseModel):
         if scored.size > _MAX_SCORED:
             scored = np.sort(rng.choice(scored, _MAX_SCORED, replace=False))
         self._scored = scored
-        self.cv_scores = {c: self._risk(*c) for c in CANDIDATES}
+        self.cv_scores = {c: self._risk(*c) for c in candidates}
         return min(self.cv_scores, key=self.cv_scores.get)
 
     def _risk(self, order: int, support: float) -> float:
