@@ -29,10 +29,11 @@ the face, so ``err <= C rho^(-2n)`` with ``rho = 2d/s + sqrt((2d/s)^2 + 1)``; ``
 forms). **Switch.** Receivers farther than :attr:`AreaLuminaire.switch_m` from the centre use the
 point model (one shadow ray); the switch distance is *measured* per light: the smallest distance
 (in multiples of the size) beyond which the point model and the area integral agree within
-``target / 2`` on 1000 receivers all around the light. **Visibility** is sampled over the opening: a
-probe of rays to each face's corners (rim points of round faces); where the probe rays disagree, a midpoint rule of
-:data:`VISIBILITY_ORDER` strata along each face's longer parameter (proportionally fewer along the shorter) weighted by the integrand (a ratio estimator), so area
-sources cast soft shadows.
+``target / 2`` on 1000 receivers all around the light. **Visibility** is sampled over the
+opening: a probe of rays to each face's corners (rim points of round faces); where the probe
+rays disagree, a midpoint rule of :data:`VISIBILITY_ORDER` strata along each face's longer
+parameter (proportionally fewer along the shorter) weighted by the integrand (a ratio
+estimator), so area sources cast soft shadows.
 """
 
 from __future__ import annotations
@@ -45,8 +46,8 @@ import numpy as np
 from .lights import PointLuminaire
 
 __all__ = ["Face", "EmitterShape", "AreaLuminaire", "is_area", "gauss_order", "ORDER_CONSTANT",
-           "VISIBILITY_ORDER", "DEFAULT_TARGET", "set_targets", "rect_shape", "disk_shape", "sphere_shape",
-           "cylinder_shape", "box_shape"]
+           "VISIBILITY_ORDER", "DEFAULT_TARGET", "set_targets", "rect_shape", "disk_shape",
+           "sphere_shape", "cylinder_shape", "box_shape"]
 
 #: Measured constant of the Gauss error bound ``err <= C rho^(-2n)`` (relative to the face's
 #: illuminance; see the module doc).
@@ -333,7 +334,7 @@ def box_shape(lx: float, ly: float, lz: float) -> EmitterShape:
     """Closed box ``lx x ly x lz`` about the origin (six outward faces)."""
     hx, hy, hz = 0.5 * lx, 0.5 * ly, 0.5 * lz
     X, Y, Z = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
-    nX, nY, nZ = (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0)
+    nY, nZ = (0.0, -1.0, 0.0), (0.0, 0.0, -1.0)
     faces = (Face("quad", (0.0, 0.0, -hz), X, nY, lx, ly),   # bottom, normal -Z
              Face("quad", (0.0, 0.0, hz), X, Y, lx, ly),     # top, +Z
              Face("quad", (hx, 0.0, 0.0), Y, Z, ly, lz),     # +X
@@ -610,8 +611,9 @@ class AreaLuminaire(PointLuminaire):
                double_sided=False, eval_points: np.ndarray | None = None
                ) -> tuple[np.ndarray, int]:
         """Shadowed direct illuminance [lux] at receivers and how many were integrated over
-        the surface (and lit by it). ``points`` start the shadow rays, ``eval_points`` (default the same) are
-        where the unshadowed term is evaluated; double-sided receivers face the light."""
+        the surface (and lit by it). ``points`` start the shadow rays, ``eval_points`` (default
+        the same) are where the unshadowed term is evaluated; double-sided receivers face the
+        light."""
         x = np.asarray(points, dtype=float).reshape(-1, 3)
         xe = x if eval_points is None else np.asarray(eval_points, dtype=float).reshape(x.shape)
         n = self._facing(xe, np.asarray(normals, dtype=float).reshape(-1, 3), double_sided)

@@ -63,7 +63,8 @@ def test_tilted_receivers_and_a_rotated_rectangle():
 
 def test_lambertian_disk_matches_the_closed_form():
     r, lum = 0.4, 2.0
-    light = AreaLuminaire("disk", np.array([0, 0, H]), np.eye(3), LambertianIntensity(math.pi * r * r),
+    light = AreaLuminaire("disk", np.array([0, 0, H]), np.eye(3),
+                          LambertianIntensity(math.pi * r * r),
                           scale=lum, shape=disk_shape(r), target=2e-4)
     x, n = _receivers(seed=1)
     e = light.illuminance(x, n)
@@ -98,7 +99,8 @@ def test_sphere_and_cylinder():
         dv = p - pts
         rr = np.linalg.norm(dv, axis=1)
         wv = dv / rr[:, None]
-        ref.append(np.sum(np.maximum(0, (nrm * wv).sum(1)) * np.maximum(0, -(wv @ q)) / rr ** 2) * da)
+        ref.append(np.sum(np.maximum(0, (nrm * wv).sum(1)) * np.maximum(0, -(wv @ q))
+                          / rr ** 2) * da)
     assert np.max(np.abs(cyl.illuminance(xs, ns) / np.array(ref) - 1)) <= 1e-3
 
 
