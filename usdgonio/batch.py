@@ -473,6 +473,9 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, retrie
               # one task per worker at a time: a worker that dies holds no queued job
               "distributed.scheduler.worker-saturation": 1.0,
               "distributed.worker.daemon": False,
+              # workers run as a plain solve does: Dask's defaults (MALLOC_TRIM_THRESHOLD_=65536,
+              # one BLAS thread) doubled a job's CPU time (12 s of system time in page faults)
+              "distributed.nanny.pre-spawn-environ": {},
               "distributed.admin.tick.limit": "1h"}
     with dask.config.set(config):
         if scheduler is not None:
