@@ -1,13 +1,13 @@
 """Issue 10 hard cases, point by point, through the same calls ``usdgonio solve`` makes.
 
-``python3 bench/hard_cases/run.py [--cases sphere,torus,...] [--quality default]``
+``python3 bench/hard_cases/run.py [--cases sphere_w_0.8,port_5cm,...] [--quality default]``
 
 Each case: input occluders of the exact scene (``radiosity.bake.build_occluders``), exact direct
 light at the sensors, ``radiosity.hr.solve_indirect`` on the scene (it builds its own solver
 mesh) at the quality's error target, ``solution.gather`` at the sensors (``theta`` 0.3 as
 ``usdgonio solve``). Errors of E_total = E_direct + E_indirect against the case's reference,
-where the reference is >= 1e-3 of its maximum: mean and max relative error. Writes
-``results.md`` / ``results.json`` beside this file.
+where the reference is >= 1e-3 of its maximum: mean and max relative error. Prints one JSON
+line per case (``results.jsonl`` beside this file holds the last run; README table).
 """
 
 from __future__ import annotations
