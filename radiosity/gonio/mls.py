@@ -47,7 +47,7 @@ CANDIDATES: tuple[tuple[int, float], ...] = (
 )
 #: Wider supports also tried on a noisy rotationally symmetric table: its fit is 1-D (along
 #: gamma), so a support of s steps averages ~2s samples, not ~s^2, and noise needs wider ones.
-#: The scored nodes stay those of the widest of :data:`CANDIDATES` (the clean choice unchanged).
+#: Clean tables keep :data:`CANDIDATES` (and their scored nodes) unchanged.
 CANDIDATES_1D: tuple[tuple[int, float], ...] = CANDIDATES + ((2, 5.0), (2, 6.0), (2, 8.0))
 
 #: Ridge on the linear and quadratic coefficients, relative to the weight sum, in coordinates
@@ -150,7 +150,7 @@ class LocalPolynomialModel(_PairwiseModel):
         """
         one_d = np.all(self.samples.node_index[:, 0] < 0)
         candidates = CANDIDATES_1D if one_d and self.noise >= _CLEAN_NOISE else CANDIDATES
-        self._configure(*max(CANDIDATES, key=lambda c: c[1]))
+        self._configure(*max(candidates, key=lambda c: c[1]))
         rng = np.random.default_rng(0)
         scored = np.flatnonzero(~self._pole)
         if scored.size > 3 * _MAX_SCORED:
