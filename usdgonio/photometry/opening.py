@@ -93,6 +93,12 @@ def _with_sides(kind: str, length: float, width: float, height: float, table,
     return disk_shape(0.5 * width, z=z)
 
 
+def _describe(length: float, width: float, height: float, edition: str) -> str:
+    """The opening as a user reads it in the file: signed sizes in metres and the edition."""
+    return (f"luminous opening length {length:.4g} m, width {width:.4g} m, height {height:.4g} m"
+            f" ({edition})")
+
+
 def opening_shape(opening_m, version: str = "", fmt: str = "IES", table=None
                   ) -> tuple[EmitterShape | None, list[str]]:
     """The emitting surface of a luminous opening ``(width, length, height)`` [m] (module doc),
@@ -144,15 +150,15 @@ def opening_shape(opening_m, version: str = "", fmt: str = "IES", table=None
         return _vertical_disk(l), warnings
     # ellipses, ellipsoids and the encodings of other editions: approximate like ies2rad
     if h == 0 and _round(l or w, w or l):
-        warnings.append(f"luminous opening {key} (l, w, h signs) is an ellipse: modelled as "
-                        f"a disk of their mean diameter")
+        warnings.append(f"{_describe(length, width, height, version or fmt)} is an ellipse: "
+                        f"modelled as a disk of their mean diameter, as ies2rad does")
         return disk_shape(0.25 * ((l or w) + (w or l))), warnings
     if l and w and h and _round(l, w) and 0.5 * (l + w + h) / 3 < h < 1.5 * (l + w + h) / 3:
-        warnings.append(f"luminous opening {key} (l, w, h signs) is an ellipsoid: modelled as a "
-                        f"sphere of their mean diameter")
+        warnings.append(f"{_describe(length, width, height, version or fmt)} is an ellipsoid: "
+                        f"modelled as a sphere of their mean diameter, as ies2rad does")
         return sphere_shape((l + w + h) / 6.0), warnings
-    warnings.append(f"luminous opening {key} (l, w, h signs; {version or fmt}) is not a shape "
-                    f"this solver models exactly: modelled as a box")
+    warnings.append(f"{_describe(length, width, height, version or fmt)} is not a shape this "
+                    f"solver models exactly: modelled as a box")
     if h == 0:
         return rect_shape(max(l, 1e-3), max(w, 1e-3)), warnings
     return _with_sides("box", max(l, 1e-3), max(w, 1e-3), h, table, warnings), warnings
