@@ -58,6 +58,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from radiosity.memory import peak_resident_bytes
+
 from .dgather import IN_WORKER
 from .errors import UsdGonioError
 from .fileio import atomic_write
@@ -340,24 +342,14 @@ def job_complete(folder: Path, digest: str | None = None) -> bool:
 
 
 def _reset_peak_rss() -> bool:
-    """Reset this process's peak resident set (Linux ``clear_refs``); False if unsupported."""
+    """Reset this process's peak resident set (Linux ``clear_refs``), so that the ``VmHWM`` read
+    by :func:`radiosity.memory.peak_resident_bytes` after a job is that job's; False if unsupported."""
     try:
         with open("/proc/self/clear_refs", "w") as handle:
             handle.write("5")
         return True
     except OSError:
         return False
-
-
-def _peak_rss_mb(reset_ok: bool) -> float:
-    if reset_ok:
-        with contextlib.suppress(OSError, ValueError):
-            for line in open("/proc/self/status"):
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) / 1024.0
-    from .report import peak_memory_mb
-
-    return peak_memory_mb()
 
 
 def _one_line(exc: BaseException) -> str:
@@ -432,7 +424,7 @@ def run_job(spec: dict, outdir: str, resume: bool = False, split_gather: bool = 
     out = Path(outdir)
     final = out / job.name
     tmp = out / f".tmp-{job.name}-{os.getpid()}"
-    reset = _reset_peak_rss()
+    _reset_peak_rss()
     t0, c0 = time.perf_counter(), time.process_time()
     record = {"job": job.name, "stage": job.stage, "variants": job.variants, "time": job.time,
               "worker": f"{os.uname().nodename}:{os.getpid()}", "error": None}
@@ -448,7 +440,7 @@ def run_job(spec: dict, outdir: str, resume: bool = False, split_gather: bool = 
         shutil.rmtree(tmp, ignore_errors=True)
     record["seconds"] = round(time.perf_counter() - t0, 3)
     record["cpu_seconds"] = round(time.process_time() - c0, 3)  # this worker's threads
-    record["peak_memory_mb"] = round(_peak_rss_mb(reset), 1)
+    record["peak_memory_mb"] = round(peak_resident_bytes() / 2**20, 1)
     return record
 
 
