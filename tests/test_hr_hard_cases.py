@@ -48,7 +48,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 from radiosity.bake import build_occluders
 from radiosity.geometry import MeshData, Scene, box_mesh, grid_mesh
 from radiosity.hr import SolverMesh, build_solver_mesh, solve_indirect
-from radiosity.hr.gather import gather_texels, texel_spacing
+from radiosity.hr.texel_gather import gather_texels, texel_spacing
 from radiosity.visibility import Occluders
 from usdgonio.cli import cli
 from usdgonio.usd import EditSession, add_light

@@ -12,7 +12,9 @@ import pytest
 import radiosity.hr.gather as gather_module
 
 from radiosity.hr import SolverMesh, solve_indirect
-from radiosity.hr.gather import _pick_samples, gather, gather_texels
+from radiosity.hr.gather import gather
+from radiosity.hr.texel_gather import gather_texels
+from radiosity.hr.texel_lattice import pick_samples
 from radiosity.visibility import Occluders
 
 from helpers import rect_grid  # noqa: E402
@@ -95,7 +97,7 @@ def test_groups_are_never_mixed_and_narrow_groups_get_samples():
     rows = np.concatenate([r0.ravel(), r1.ravel()])
     cols = np.concatenate([c0.ravel(), c1.ravel()])
     group = np.concatenate([np.zeros(r0.size, int), np.ones(r1.size, int)])
-    s = _pick_samples(rows, cols, group, 8, 1e4)
+    s = pick_samples(rows, cols, group, 8, 1e4)
     assert s[group == 1].sum() >= 40 // 8
     # every texel has a sample of its own group within the spacing
     from scipy.spatial import cKDTree

@@ -292,7 +292,7 @@ def test_gather_bisection_ratio_without_warning():
     and no 0/0 warning (issue 9: it leaked to the terminal)."""
     import warnings
 
-    from radiosity.hr.gather import _unresolved_midpoints
+    from radiosity.hr.texel_lattice import unresolved_midpoints
 
     class _Index:
         def find(self, r, c, g):
@@ -306,6 +306,6 @@ def test_gather_bisection_ratio_without_warning():
     ok = np.ones((3, 1), bool)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        t, r = _unresolved_midpoints(xyz, np.zeros(3, int), np.array([0, 4, 8]), np.zeros(3, int),
+        t, r = unresolved_midpoints(xyz, np.zeros(3, int), np.array([0, 4, 8]), np.zeros(3, int),
                                      _Index(), sid, E, g, b, ok, None, 0.01, 0.0, np.zeros(3))
     assert len(t) == 0

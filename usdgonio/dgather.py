@@ -35,7 +35,7 @@ def _gather_chunk(sol, points: np.ndarray, normals: np.ndarray, kw: dict) -> np.
 
 
 class SplitGather:
-    """``exact(sol, points, normals, **kw)`` for :func:`radiosity.hr.gather.gather_texels`,
+    """``exact(sol, points, normals, **kw)`` for :func:`radiosity.hr.texel_gather.gather_texels`,
     computed by a Dask ``client``'s workers.
 
     ``stats``: ``ship_seconds`` (scattering the solution to every worker), ``workers``,

@@ -649,7 +649,7 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
 
     ``bounces = 0``: zeros (direct light only). ``bounces > 0``: the hierarchical radiosity
     solver of ``radiosity.hr`` (issue 5) is asked for a solution; sensors get its exact
-    ``gather(points, normals)``, lightmap texels :func:`radiosity.hr.gather.gather_texels` (exact
+    ``gather(points, normals)``, lightmap texels :func:`radiosity.hr.texel_gather.gather_texels` (exact
     gather on a sparse texel lattice, interpolated within each chart, occlusion-checked).
     """
     texels = [np.zeros(len(mb.texels)) for mb in bake.meshes]
@@ -696,7 +696,7 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
                                      f"{memory.gb(plan.limit)}, {plan.source}: "
                                      f"{memory.BYTES_PER_LINK} B per link); error estimate "
                                      f"{st.error_estimate:.3g} for a target of {error_target:g}")
-    from radiosity.hr.gather import gather_texels, texel_spacing
+    from radiosity.hr.texel_gather import gather_texels, texel_spacing
 
     from .dgather import open_gather
 

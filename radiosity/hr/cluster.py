@@ -32,6 +32,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .sender import node_code
+
 __all__ = ["ClusterTree", "N_BINS", "normal_bins"]
 
 #: Normal-direction bins: 6 cube faces x 4 quadrants.
@@ -290,7 +292,7 @@ def initial_links(tree: ClusterTree, centroid: np.ndarray, normal: np.ndarray,
             acc = (np.maximum(tree.radius[nd], radius[r]) < theta * dist) & (
                 dist > tree.radius[nd] + radius[r])
             out_r.append(r[acc])
-            out_s.append(-1 - nd[acc])
+            out_s.append(node_code(nd[acc]))
             r, nd = r[~acc], nd[~acc]
             r = np.repeat(r, 2)
             nd = np.stack([tree.left[nd[::1]], tree.right[nd]], 1).reshape(-1) if len(nd) else nd

@@ -26,7 +26,8 @@ from types import SimpleNamespace
 import numpy as np
 from scipy.sparse.linalg import LinearOperator, gmres
 
-from .gather import _form_factors, _open, _traverse, _visibility
+from .gather import SenderTables, form_factors, open_senders, traverse, visibility
+from .sender import code_node, root_code
 
 __all__ = ["sensor_weights", "element_importance"]
 
@@ -41,31 +42,30 @@ def sensor_weights(elements, clusters, occluders, points: np.ndarray, normals: n
     ``occluders`` and ``deviation`` as the solution's (the sensors stand on the input).
     """
     view = SimpleNamespace(elements=elements, clusters=clusters, occluders=occluders,
-                           deviation=deviation)
+                           deviation=deviation, senders=SenderTables(elements, clusters))
     x = np.asarray(points, float).reshape(-1, 3)
     n = np.asarray(normals, float).reshape(-1, 3)
     n = n / np.linalg.norm(n, axis=1)[:, None]
-    root = clusters.patch[0] if clusters.left[0] < 0 else -1
     pi = np.arange(len(x))
-    code = np.full(len(x), root, np.int64)
+    code = np.full(len(x), root_code(clusters), np.int64)
     out_p, out_c, out_w = [], [], []
     for rnd in range(vis_refine + 1):
-        pi, code = _traverse(view, x, n, pi, code, theta)
+        pi, code = traverse(view, x, n, pi, code, theta)
         if not len(pi):
             break
-        F = _form_factors(view, x, n, pi, code)
+        F = form_factors(view, x, n, pi, code)
         live = F > 0
         pi, code, F = pi[live], code[live], F[live]
         vis = np.ones(len(pi))
         if occluders is not None and len(pi):
-            vis = _visibility(view, x, n, pi, code, n_rays)
+            vis = visibility(view, x, n, pi, code, n_rays)
         openable = (code < 0) | (elements.child[np.maximum(code, 0)] >= 0)
         redo = (vis > 0) & (vis < 1) & openable & (rnd < vis_refine)
         done = ~redo & (vis > 0)
         out_p.append(pi[done])
         out_c.append(code[done])
         out_w.append((F * vis)[done])
-        pi, code = _open(view, pi[redo], code[redo])
+        pi, code = open_senders(view, pi[redo], code[redo])
     if not out_p:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
     return np.concatenate(out_p), np.concatenate(out_c), np.concatenate(out_w)
@@ -86,7 +86,7 @@ def element_importance(n_elem: int, n_root: int, pull_m, gather_t, C, rho_leaf: 
     ws = w * scale[sensor]
     el = code >= 0
     g_elem = np.bincount(code[el], ws[el], minlength=n_elem)
-    g_node = np.bincount(-1 - code[~el], ws[~el], minlength=n_nodes)
+    g_node = np.bincount(code_node(code[~el]), ws[~el], minlength=n_nodes)
     g_elem[:n_root] += C.T @ g_node
     g = pull_m.T @ g_elem
     L = len(rho_leaf)

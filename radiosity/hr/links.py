@@ -1,8 +1,8 @@
 """Links: who gathers light from whom, with form factor, its spread and visibility.
 
 A link carries light from a *sender* (an element, or a cluster of root patches) to a *receiver*
-element. Senders are encoded in one int64: ``s >= 0`` is element ``s``; ``s < 0`` is cluster node
-``-1 - s`` of the :class:`~radiosity.hr.cluster.ClusterTree`.
+element. Senders are one int64 each, a sender code (:mod:`radiosity.hr.sender`): an element
+``>= 0`` or a cluster node ``< 0``.
 
 For each link we store (all dimensionless):
 
@@ -28,6 +28,7 @@ from ..memory import ray_batch
 from .cluster import N_BINS, ClusterTree
 from .elements import Elements
 from .formfactor import point_triangle
+from .sender import code_node
 from .transport import bin_geometry
 
 __all__ = ["LinkSet", "evaluate_links", "STRATA"]
@@ -204,7 +205,7 @@ def geometric_form_factors(elem: Elements, tree: ClusterTree, recv: np.ndarray,
     ic = np.flatnonzero(~is_el)
     tw_r, tw_c, tw_v = [], [], []
     if len(ic):
-        node = -1 - send[ic]
+        node = code_node(send[ic])
         desc = _descendants(tree, node, CLUSTER_DEPTH)
         fq = np.zeros((len(ic), 3))
         f1 = np.zeros(len(ic))
@@ -292,7 +293,7 @@ def _link_visibility(elem, tree, recv, send, occluders, n_rays, rot) -> np.ndarr
     ic = np.flatnonzero(~is_el)
     if len(ic):
         u = (STRATA[n_rays][None, :, 0] + rot[ic, 4:5]) % 1.0
-        qq, nn, _ = tree.sample(-1 - send[ic], u, (base + rot[ic, None, 5:7]) % 1.0)
+        qq, nn, _ = tree.sample(code_node(send[ic]), u, (base + rot[ic, None, 5:7]) % 1.0)
         q[ic] = qq
         nq[ic] = nn
     d = q - p

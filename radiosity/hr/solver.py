@@ -40,10 +40,12 @@ from ..memory import peak_resident_bytes
 from .cluster import ClusterTree, initial_links
 from .elements import Elements
 from .formfactor import QUAD_BARY
+from .gather import SenderTables
 from .importance import element_importance, sensor_weights
 from .links import STRATA, LinkSet, evaluate_links, link_visibility
 from .mesh import SolverMesh, build_solver_mesh
 from .oracle import CONFIRM_RAYS, link_error_parts, select_largest
+from .sender import code_node, tree_code
 from .transport import N_BINS, bin_pull_matrix, cluster_pull_matrix
 
 __all__ = ["solve_indirect", "RadiositySolution", "SolveStats"]
@@ -137,6 +139,8 @@ class RadiositySolution:
         #: (:func:`patch_deviation`); the gather ignores input geometry that close to a sender
         self.deviation = deviation
         self.stats = stats
+        #: the final gather's tables of the senders, built on first use
+        self.senders = SenderTables(elem, clusters)
 
     @property
     def error_estimate(self) -> float:
@@ -410,9 +414,9 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
         # relative variation of F across the sender, ~ r_S / d: a non-uniform sender is only
         # misrepresented by its mean as far as F varies over it
         s_rad = np.where(el, elem.radius[np.where(el, links.send, 0)],
-                         clusters.radius[np.where(el, 0, -1 - links.send)])
+                         clusters.radius[np.where(el, 0, code_node(links.send))])
         s_cen = np.where(el[:, None], elem.centroid[np.where(el, links.send, 0)],
-                         clusters.centroid[np.where(el, 0, -1 - links.send)])
+                         clusters.centroid[np.where(el, 0, code_node(links.send))])
         dist = np.linalg.norm(s_cen - elem.centroid[links.recv], axis=1)
         # (clusters too: they send per normal bin, so the two faces of a thin wall do not mix)
         dBs = dBs * np.minimum(1.0, s_rad / np.maximum(dist, 1e-300))
@@ -510,12 +514,10 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
         # cluster links: open the sender
         cl = sel_l[is_cl[sel_l]]
         if len(cl):
-            node = -1 - links.send[cl]
+            node = code_node(links.send[cl])
             for kid in (clusters.left[node], clusters.right[node]):
-                leaf = clusters.left[kid] < 0
-                code = np.where(leaf, clusters.patch[kid], -1 - kid)
                 new_r.append(links.recv[cl])
-                new_s.append(code)
+                new_s.append(tree_code(clusters, kid))
         # element links: split the larger refinable element
         ell = sel_l[~is_cl[sel_l]]
         if len(ell):
@@ -746,7 +748,7 @@ def _importance(elem, clusters, tree, gather_t, row_s, col_s, C_pull, rho_l, are
     """
     pts, nrm = imp_pts
     sensor, code, w = sensor_weights(elem, clusters, occluders, pts, nrm, deviation=deviation)
-    B = np.where(code >= 0, B_elem[np.maximum(code, 0)], B_node[np.maximum(-1 - code, 0)])
+    B = np.where(code >= 0, B_elem[np.maximum(code, 0)], B_node[np.maximum(code_node(code), 0)])
     H_s = np.bincount(sensor, w * B, minlength=len(pts))
     floor = 0.05 * float(H_s.mean()) if len(H_s) else 0.0
     if floor <= 0:
