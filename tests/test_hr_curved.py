@@ -8,7 +8,8 @@ its remeshed chords, the texels and sensors on the exact input.
   ``Phi rho / (A (1 - rho))`` -- which also needs the gather to ignore the input ball just
   behind each sender chord (:func:`radiosity.hr.solver.patch_deviation`: without it -5.6 %).
 * A **torus lit inside its tube** (convex one way, saddle the other): 9 % lost before.
-* :func:`patch_deviation` itself: sagitta on a sphere, zero on planes and for a plate 1 cm
+* :func:`patch_deviation` itself: the sagitta on a ball (input in front of the chords), at most
+  a crossing's depth inside a sphere (input behind them), zero on planes and for a plate 1 cm
   above another (a parallel surface is not the patch's own).
 """
 
@@ -62,17 +63,25 @@ def test_torus_lit_inside_conserves_energy():
     assert sol.absorbed_flux == pytest.approx(sol.emitted_flux, rel=0.005)
 
 
-def test_patch_deviation_is_the_sagitta_on_a_sphere_and_zero_on_planes():
+def test_patch_deviation_is_the_sagitta_in_front_and_zero_on_planes():
     pts, tri = icosphere(4, 1.0)
-    sphere = Scene([MeshData("s", pts, tri)])
-    mesh = build_solver_mesh(sphere, target_patches=200)
-    dev = patch_deviation(mesh, build_occluders(sphere))
+    # outward ball: its chords lie inside, the input in front of them by the sagitta
+    ball = Scene([MeshData("s", pts, tri[:, [0, 2, 1]])])
+    mesh = build_solver_mesh(ball, target_patches=200)
+    dev = patch_deviation(mesh, build_occluders(ball))
     c = mesh.tri.mean(axis=1)
     gap = np.abs(1.0 - np.linalg.norm(c, axis=1))       # centroid's distance to the sphere
-    assert np.all(dev > 0)
+    assert np.mean(dev > 0) > 0.99
     # the largest of the patch's sample points: at least the centroid's depth, within the
     # remesher's tolerance of it (the input itself is a polyhedron up to ~1.5 mm under it)
     assert np.all(dev >= gap - 2e-3) and np.all(dev <= 1.5 * gap + 2e-3)
+    # seen from inside the input lies *behind* the chords: it cannot block what they send, so
+    # only where a patch crosses its input (pokes out of it) is a little of it in front
+    sphere = Scene([MeshData("s", pts, tri)])
+    mesh = build_solver_mesh(sphere, target_patches=200)
+    dev = patch_deviation(mesh, build_occluders(sphere))
+    gap = np.abs(1.0 - np.linalg.norm(mesh.tri.mean(axis=1), axis=1))
+    assert np.median(dev) < 0.2 * np.median(gap) and np.all(dev <= 0.3 * gap.max())
 
     plates = Scene([grid_mesh("a", [0, 0, 0], [1, 0, 0], [0, 1, 0], 4, 4),
                     grid_mesh("b", [0, 0, 0.01], [1, 0, 0], [0, 1, 0], 4, 4)])

@@ -54,7 +54,7 @@ class SplitGather:
         self.stats = {"workers": self.n_workers, "ship_seconds": time.perf_counter() - t0,
                       "chunks": 0, "points": 0, "remote_seconds": 0.0}
 
-    def __call__(self, sol, points, normals, **kw) -> np.ndarray:
+    def __call__(self, sol, points, normals, **kw):
         from radiosity.hr.gather import gather
 
         x = np.asarray(points, float).reshape(-1, 3)
@@ -67,7 +67,11 @@ class SplitGather:
         bounds = list(range(0, len(x), step)) + [len(x)]
         futures = [self.client.submit(_gather_chunk, self.handle, x[a:b], n[a:b], kw,
                                       pure=False) for a, b in zip(bounds[:-1], bounds[1:])]
-        out = np.concatenate(self.client.gather(futures))
+        parts = self.client.gather(futures)
+        if kw.get("return_error"):   # (lux, error) per chunk
+            out = tuple(np.concatenate(p) for p in zip(*parts))
+        else:
+            out = np.concatenate(parts)
         self.stats["chunks"] += len(futures)
         self.stats["points"] += len(x)
         self.stats["remote_seconds"] += time.perf_counter() - t0

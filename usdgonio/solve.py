@@ -701,6 +701,7 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
     from .dgather import open_gather
 
     exact = open_gather(options.scheduler, solution)  # local, or split across Dask workers
+    gather_err = []
     done += 1
     for i, mb in enumerate(bake.meshes):
         tx = mb.texels
@@ -723,16 +724,37 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
                 progress("indirect", done, steps, f"sensors {s.path}")
             # the gather resolves each traced sender's light down to r < 0.1 d (gather.py), so
             # theta only sets how finely visibility is traced: 0.3 agrees with 0.05 to 0.01 %
-            sensors[j] = np.asarray(exact(solution, s.points, s.normals, theta=SENSOR_THETA),
-                                    float)
+            h, e = exact(solution, s.points, s.normals, theta=SENSOR_THETA, return_error=True)
+            sensors[j] = np.asarray(h, float)
+            gather_err.append((sensors[j], np.asarray(e, float)))
             done += 1
     exact.close()
     if progress:
         progress("indirect", steps, steps)
     stats = solution.stats.as_dict()
+    if gather_err:
+        _fold_gather_error(stats, gather_err, error_target)
     if exact.stats:
         stats["split_gather"] = exact.stats
     return texels, sensors, stats
+
+
+def _fold_gather_error(stats: dict, parts, error_target: float) -> None:
+    """Add the sensors' gather error to the solve's estimate (in place): the mean over the
+    sensors of the gather's own error estimate relative to each sensor's indirect light (floored
+    at 5 % of their mean, as the importance weights are), ``gather_error_estimate``; the
+    estimate becomes the larger of the two, and a gather that misses the target (light through
+    an opening its rays cannot resolve) says so in ``stop_reason``."""
+    h = np.concatenate([p[0] for p in parts])
+    e = np.concatenate([p[1] for p in parts])
+    floor = 0.05 * float(h.mean()) if len(h) else 0.0
+    rel = float(np.mean(e / np.maximum(h, floor))) if floor > 0 else 0.0
+    stats["gather_error_estimate"] = rel
+    stats["error_estimate"] = max(float(stats.get("error_estimate", 0.0)), rel)
+    if rel > error_target:
+        stats["converged"] = False
+        stats["stop_reason"] = (f"sensors: the gather's error estimate {rel:.3g} (its shadow "
+                                f"rays' sampling) puts the total over the target")
 
 
 # ---------------------------------------------------------------------------------- write

@@ -442,7 +442,7 @@ def visibility(sol, x, n, pi, code, n_rays, weighted=False):
     ws = w.sum(1)
     trace = (w > 0) | (ws <= 0)[:, None]
     if dev is not None:
-        q = _pull_back(q, nq, d, r2, DQ[inv])
+        q = _lift(q, nq, DQ[inv])
     if trace.all():
         blocked = sol.occluders.occluded(np.repeat(xp, n_rays, 0), q.reshape(-1, 3),
                                          np.repeat(npp, n_rays, 0), nq.reshape(-1, 3))
@@ -460,26 +460,42 @@ VIS_DEEP = 4
 VIS_TOL = 0.01
 
 
-def _pull_back(q, nq, d, r2, dev):
-    """Sender sample points ``q`` (k, s, 3) moved toward the receiver so that the input
-    surface a remeshed sender patch stands for (within ``dev`` [m] of it, along its normal)
-    cannot block the segment: by ``dev / cos`` (cos floored at 0.2), at most half the way."""
+#: Sender sample points are lifted this many times their patch's deviation off the patch
+#: (:func:`_lift`).
+LIFT = 1.5
+
+
+def _lift(q, nq, dev):
+    """Sender sample points ``q`` (k, s, 3) lifted along their patch's unit normal ``nq`` by
+    :data:`LIFT` times its deviation ``dev`` [m] from the input surface it stands for
+    (:func:`~radiosity.hr.solver.patch_deviation`: input lying in front of the patch), so that
+    this input surface cannot block them and they never lie outside it: a remeshed chord of a
+    ball lies inside the ball (its light must leave through the input surface), and a patch
+    crossing its input pokes out of it in places -- a shadow ray from outside an integrating
+    sphere to such a point on its inner wall, at grazing incidence, reached it without crossing
+    the wall. Lifting along the normal (not along the ray) does both at every angle."""
     if not (dev > 0).any():
         return q
-    r = np.sqrt(r2)
-    cos = np.maximum(-np.einsum("lsc,lsc->ls", nq, d) / r, 0.2)
-    t = np.minimum(dev / cos, 0.5 * r) / r
-    return q - t[..., None] * d
+    return q + (LIFT * dev)[..., None] * nq
 
 
 def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_rays: int = 8,
-           vis_refine: int = 2, chunk: int = 256) -> np.ndarray:
+           vis_refine: int = 2, chunk: int = 256, return_error: bool = False):
     """Indirect illuminance [lux] at ``points`` (k, 3) [m] with unit ``normals`` (k, 3).
 
     ``theta``: opening ratio (of what is traced as one sender; form factors are resolved finer,
     :data:`FF_THETA`); ``n_rays``: shadow rays per sender (1, 2, 4, 8 or 16; a sender all of
     whose rays are blocked is re-tested with ``max(16, 4 n_rays)``); ``vis_refine``: how many
     times partly visible senders are opened and traced again. ``chunk``: points per batch.
+    The solution's small openings (``sol.apertures``) are integrated over their area
+    (:mod:`.apertures`).
+
+    With ``return_error`` also the gather's own error estimate per point [lux] (its sampling,
+    not the solution's): the root sum of squares of the partly visible senders' visibility
+    standard errors ``E sqrt(v (1 - v) / m)`` and of the apertures' sampling errors, plus, where
+    the input has small openings the gather does not integrate (``sol.unseen_openings``), the
+    light of every wholly blocked sender times ``1 / (m + 1)`` -- the opening may hide between
+    its ``m`` rays.
     """
     x_all = np.asarray(points, float).reshape(-1, 3)
     n_all = np.asarray(normals, float).reshape(-1, 3)
@@ -496,12 +512,16 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
     tree = sol.clusters
     retest = min(m for m in STRATA if m >= max(16, 4 * n_rays))
     out = np.zeros(len(x_all))
+    err_out = np.zeros(len(x_all))
+    unseen = getattr(sol, "unseen_openings", 0) > 0
     for s in range(0, len(x_all), chunk):
         x = x_all[s:s + chunk]
         n = n_all[s:s + chunk]
         pi = np.arange(len(x))
         code = np.full(len(x), root_code(tree), np.int64)
         H = np.zeros(len(x))
+        var = np.zeros(len(x))
+        hidden = np.zeros(len(x))
         for rnd in range(vis_refine + VIS_DEEP + 1):
             pi, code = traverse(sol, x, n, pi, code, theta)
             if not len(pi):
@@ -510,6 +530,7 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
             live = E > 0
             pi, code, E = pi[live], code[live], E[live]
             vis = np.ones(len(pi))
+            m_ray = np.full(len(pi), n_rays)
             if sol.occluders is not None and len(pi):
                 vis = visibility(sol, x, n, pi, code, n_rays, weighted=True)
                 # all rays blocked is the least certain verdict (a sender half hidden behind a
@@ -517,6 +538,7 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
                 z = np.flatnonzero(vis <= 0)
                 if len(z):
                     vis[z] = visibility(sol, x, n, pi[z], code[z], retest, weighted=True)
+                    m_ray[z] = retest
             openable = (code < 0) | (sol.elements.child[np.maximum(code, 0)] >= 0)
             total = H + np.bincount(pi, E * vis, len(x))
             # a leaf cannot be opened: where its visible share's sampling error matters to the
@@ -528,6 +550,7 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
             if len(fine):
                 vis[fine] = visibility(sol, x, n, pi[fine], code[fine], max(STRATA),
                                         weighted=True)
+                m_ray[fine] = max(STRATA)
             partly = (vis > 0) & (vis < 1) & openable
             if rnd >= vis_refine:
                 # past the fixed rounds, open on only where the visible share's sampling error
@@ -538,7 +561,20 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
                 partly &= (sd > VIS_TOL * total[pi]) & (rnd < vis_refine + VIS_DEEP)
             redo = partly
             H += np.bincount(pi[~redo], (E * vis)[~redo], len(x))
+            if return_error:
+                d = ~redo
+                var += np.bincount(pi[d], E[d] ** 2 * vis[d] * (1 - vis[d]) / m_ray[d], len(x))
+                if unseen:
+                    b = d & (vis <= 0)
+                    hidden += np.bincount(pi[b], E[b] / (m_ray[b] + 1.0), len(x))
             pi, code = open_senders(sol, pi[redo], code[redo])
+        if getattr(sol, "apertures", None) is not None:
+            from .apertures import aperture_light
+
+            ea, se = aperture_light(sol, x, n, H)
+            H += ea
+            var += se ** 2
         out[s:s + chunk] = H
-    return out
+        err_out[s:s + chunk] = np.sqrt(var) + hidden
+    return (out, err_out) if return_error else out
 

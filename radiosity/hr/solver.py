@@ -43,7 +43,7 @@ from .formfactor import QUAD_BARY
 from .gather import SenderTables
 from .importance import element_importance, sensor_weights
 from .links import STRATA, LinkSet, evaluate_links, link_visibility
-from .mesh import SolverMesh, build_solver_mesh
+from .mesh import SolverMesh, build_solver_mesh, scene_arrays
 from .oracle import CONFIRM_RAYS, link_error_parts, select_largest
 from .sender import code_node, tree_code
 from .transport import N_BINS, bin_pull_matrix, cluster_pull_matrix
@@ -119,7 +119,8 @@ class RadiositySolution:
     """
 
     def __init__(self, mesh, elem, clusters, links, leaves, Ed_leaf, H_leaf, B_elem, B_node,
-                 Bmin_elem, Bmax_elem, occluders, stats, solver_occluders=None, deviation=None):
+                 Bmin_elem, Bmax_elem, occluders, stats, solver_occluders=None, deviation=None,
+                 apertures=None, unseen_openings: int = 0):
         self.mesh = mesh
         self.elements = elem
         self.clusters = clusters
@@ -138,6 +139,12 @@ class RadiositySolution:
         #: (n_roots,) [m] how far each root patch lies from the input surface it stands for
         #: (:func:`patch_deviation`); the gather ignores input geometry that close to a sender
         self.deviation = deviation
+        #: small openings of the input (:mod:`.apertures`), integrated by the gather; when
+        #: there are any, ``occluders`` is the input with them closed
+        self.apertures = apertures
+        #: small openings found but not integrated (``solve_indirect(apertures=False)``): the
+        #: gather's error estimate then counts wholly blocked senders as unresolved
+        self.unseen_openings = int(unseen_openings)
         self.stats = stats
         #: the final gather's tables of the senders, built on first use
         self.senders = SenderTables(elem, clusters)
@@ -178,7 +185,7 @@ def _as_mesh(scene, remesh: bool, target_patches: int) -> SolverMesh:
 def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
                    error_target: float = 0.02, seed: int = 0, importance_points=None,
                    progress: Callable[[str], None] | None = None, *, remesh: bool = True,
-                   solver_occluders=None,
+                   solver_occluders=None, apertures: bool = True,
                    target_patches: int = 1000, theta: float = 0.5, n_rays: int = 4,
                    max_level: int = 8, min_radius: float | None = None, max_rounds: int = 40,
                    max_links: int = 30_000_000) -> RadiositySolution:
@@ -197,6 +204,8 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
     occluders : :class:`radiosity.visibility.Occluders` of the scene's exact geometry, or None
         when nothing can be occluded (a closed convex enclosure seen from inside). The final
         gather (texels, sensors: points on the input surfaces) traces against it.
+    apertures : find the input's small openings (:mod:`.apertures`) and let the gather integrate
+        the light through them (False: only the gather's ordinary shadow rays find it).
     solver_occluders : Occluders for visibility between the solver's own elements (links,
         direct light, enclosure test); default: built from the solver mesh when this call
         builds it from a scene with ``remesh``, else ``occluders``.
@@ -236,8 +245,22 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
             and not isinstance(scene, SolverMesh):
         solver_occluders = mesh_occluders(mesh)
         deviation = patch_deviation(mesh, occluders)
+    own_occ = solver_occluders is not None and deviation is not None
     occluders = occluders if solver_occluders is None else solver_occluders
     direct = _with_occluders(direct, occluders)
+    holes, unseen = None, 0
+    if gather_occ is not None and not isinstance(scene, SolverMesh):
+        from .apertures import MAX_EDGES, find
+
+        pts, tri = scene_arrays(scene)[:2]
+        holes = find(pts, tri, gather_occ, MAX_EDGES * float(mesh.target_length),
+                     close=apertures)
+        if holes is not None and not apertures:
+            holes, unseen = None, len(holes)
+        if holes is not None:
+            holes.surfaces = occluders if own_occ else mesh_occluders(mesh)
+            gather_occ = holes.closed
+            say(f"apertures: {len(holes)} small openings integrated by the gather")
     say(f"solver mesh: {elem.n_roots} root patches (target edge {mesh.target_length:.3g} m)")
 
     Ed = np.zeros(elem._cap)
@@ -577,7 +600,8 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
         f"{stats.links} links, {stats.rays} rays")
     return RadiositySolution(mesh, elem, clusters, links, tree.leaves, Ed[tree.leaves].copy(),
                              H_leaf, B_elem, B_node, Bmin_e, Bmax_e, gather_occ, stats,
-                             solver_occluders=occluders, deviation=deviation)
+                             solver_occluders=occluders, deviation=deviation, apertures=holes,
+                             unseen_openings=unseen)
 
 
 def _with_occluders(direct, occluders):
@@ -632,14 +656,22 @@ def patch_deviation(mesh: SolverMesh, occluders) -> np.ndarray:
     nq = np.repeat(nrm, m, axis=0)
     na = np.repeat(authored, m, axis=0)
     dist = np.full(len(p), np.inf)
+    ahead = np.zeros(len(p), bool)
     for sign in (1.0, -1.0):
         hit = occluders.intersect(p, sign * nq, reach, origin_normals=sign * nq, full=True)
         own = np.isfinite(hit.t) & (np.einsum("ij,ij->i", hit.normal, na) > 0.5)
-        dist = np.minimum(dist, np.where(own, hit.t, np.inf))
+        t = np.where(own, hit.t, np.inf)
+        ahead = np.where(t < dist, sign > 0, ahead)
+        dist = np.minimum(dist, t)
     dist = np.where(np.isfinite(dist), dist, 0.0).reshape(k, m)
     far = dist.max(axis=1)
     own = dist.min(axis=1) <= 0.5 * far
-    return np.where(own, far, 0.0)
+    # only input *in front* of the patch can block what it sends; input behind it (a sphere's
+    # chords seen from inside) never does, and pulling senders toward a receiver there would
+    # carry them through the input surface (a grazing sender on an integrating sphere's wall
+    # then shone through its own wall onto a point outside)
+    dev = np.where(ahead.reshape(k, m), dist, 0.0).max(axis=1)
+    return np.where(own, dev, 0.0)
 
 
 #: How the errors of the links into one receiver combine: "rss" (root sum of squares -- the
