@@ -34,10 +34,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import gather_kernels as kernels
 from .cluster import normal_bins
-from .formfactor import point_triangle
 from .links import STRATA
-from .sender import code_node, node_code, root_code, tree_code
+from .sender import code_node, root_code, tree_code
 
 __all__ = ["gather", "traverse", "open_senders", "form_factors", "irradiance", "visibility",
            "SenderTables", "sender_tables"]
@@ -208,44 +208,25 @@ def _packed(sol):
     return sender_tables(sol).packed()
 
 
-def _dot(a, b):
-    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
-
-
 def _three_point(g, x, n, B=None):
     """Point-to-element transfer (k,) by the degree-2 rule on the sender: three points at
     barycentrics (2/3, 1/6, 1/6) -- the centroids of the element's three corner children -- each
-    ``cos_r cos_s A / (3 pi r^2)``; ``g`` (k, 17) packed element rows (:meth:`SenderTables.packed`). Optional
-    ``B`` (k, 3) weights each point (a child's exitance: the rule then follows a linear exitance
-    gradient). For elements wholly in front of ``x`` with ``radius < 0.1 distance`` its
+    ``cos_r cos_s A / (3 pi r^2)``; ``g`` (k, 17) packed element rows
+    (:meth:`SenderTables.packed`). Optional ``B`` (k, 3) weights each point (a child's exitance:
+    the rule then follows a linear exitance gradient). For elements wholly in front of ``x`` with ``radius < 0.1 distance`` its
     form-factor error against the exact integral is below 1e-3 (mean 1e-6), at 0.3 below 4e-3
     (mean 5e-6)."""
-    v0, v1, v2, m = g[:, 0:3], g[:, 3:6], g[:, 6:9], g[:, 9:12]
-    c = (v0 + v1 + v2) / 6.0 - x
-    out = 0.0
-    for q, vq in enumerate((v0, v1, v2)):
-        d = c + 0.5 * vq                                        # the rule's q-th point - x
-        r2 = _dot(d, d)
-        k = np.maximum(0.0, _dot(d, n)) * np.maximum(0.0, -_dot(d, m)) / (r2 * r2)
-        out = out + (k if B is None else k * B[:, q])
-    return out * g[:, 16] / (3.0 * np.pi)
+    g, x, n = (np.ascontiguousarray(a, float) for a in (g, x, n))
+    B = np.ones((len(g), 3)) if B is None else np.ascontiguousarray(B, float)
+    return kernels.three_point_rows(g, x, n, B)
 
 
 def _point_triangle_clear(g, x, n):
     """Exact point-to-triangle form factor (k,) for triangles wholly above the point's tangent
-    plane and facing it (``g`` packed rows, :meth:`SenderTables.packed`): Lambert's contour integral
-    ``|sum_edges angle_k n . (u_a x u_b) / |u_a x u_b|| / (2 pi)`` -- the formula of
+    plane and facing it (``g`` packed rows, :meth:`SenderTables.packed`): Lambert's contour
+    integral ``|sum_edges angle_k n . (u_a x u_b) / |u_a x u_b|| / (2 pi)`` -- the formula of
     :func:`~radiosity.hr.formfactor.point_triangle` without its horizon clipping."""
-    u = []
-    for j in range(3):
-        r = g[:, 3 * j:3 * j + 3] - x
-        u.append(r / np.sqrt(_dot(r, r))[:, None])
-    total = 0.0
-    for a, b in ((0, 1), (1, 2), (2, 0)):
-        c = np.cross(u[a], u[b])
-        sn = np.sqrt(_dot(c, c))
-        total = total + np.arctan2(sn, _dot(u[a], u[b])) * _dot(n, c) / np.maximum(sn, 1e-300)
-    return np.minimum(np.abs(total) / (2.0 * np.pi), 1.0)
+    return kernels.clear_rows(*(np.ascontiguousarray(a, float) for a in (g, x, n)))
 
 
 def _sender_sum(sol, x, n, pi, code, weighted):
@@ -263,100 +244,15 @@ def _sender_sum(sol, x, n, pi, code, weighted):
     the plane) the rule weights its three points with its corner children's exitances (shifted
     to the element's mean), else it is opened.
     """
-    tree, elem = sol.clusters, sol.elements
     tables = sender_tables(sol)
     bins, nnz = tables.bins(sol.B_elem if weighted else None)
     NP, EP = tables.packed()
-    XN = np.concatenate([x, n, _dot(x, n)[:, None]], 1)          # point, normal, x . n
-    B = np.asarray(sol.B_elem) if weighted else None
-    child = elem.child
-    out = np.zeros(len(code))
-    own = np.arange(len(code))
-    cur = np.asarray(code, np.int64)
-    p = np.asarray(pi, np.int64)
-    while len(cur):
-        nxt_c, nxt_p, nxt_o = [], [], []
-        cl = cur < 0
-        ic = np.flatnonzero(cl)
-        if len(ic):
-            node, pc, oc = code_node(cur[ic]), p[ic], own[ic]
-            g, xn = NP[node], XN[pc]
-            xp, nq = xn[:, :3], xn[:, 3:6]
-            sc = _dot(g[:, 0:3], nq) - xn[:, 6]
-            ex = _dot(g[:, 3:6], np.abs(nq))
-            front = sc + ex > 0
-            straddle = sc - ex < 0
-            d = g[:, 6:9] - xp
-            r2 = _dot(d, d)
-            dist = np.sqrt(r2)
-            leaf = tree.left[node] < 0
-            small = g[:, 9] < np.where(straddle, 0.5 * FF_THETA, FF_THETA) * dist
-            pt = np.flatnonzero(front & small & ~leaf)         # one point per small node
-            if len(pt):
-                w = d[pt] / dist[pt, None]
-                cr = np.maximum(0.0, _dot(nq[pt], w))
-                nb = node[pt]
-                kb = int(nnz[nb].max())
-                P = np.maximum(0.0, np.einsum("kbc,kc->kb", bins[nb, :kb], -w)).sum(1)
-                out += np.bincount(oc[pt], cr * P / (np.pi * r2[pt]), len(out))
-            lf = np.flatnonzero(front & leaf)                  # patches: elements
-            nxt_c.append(tree.patch[node[lf]])
-            nxt_p.append(pc[lf])
-            nxt_o.append(oc[lf])
-            op = np.flatnonzero(front & ~leaf & ~small)
-            for kid in (tree.left, tree.right):
-                nxt_c.append(node_code(kid[node[op]]))
-                nxt_p.append(pc[op])
-                nxt_o.append(oc[op])
-        ie = np.flatnonzero(~cl)
-        if len(ie):
-            e, pe, oe = cur[ie], p[ie], own[ie]
-            g, xn = EP[e], XN[pe]
-            xp, nq = xn[:, :3], xn[:, 3:6]
-            h0, h1, h2 = (_dot(g[:, 3 * j:3 * j + 3], nq) - xn[:, 6] for j in range(3))
-            live = (_dot(g[:, 9:12], xp - g[:, 0:3]) > 0) & (
-                np.maximum(np.maximum(h0, h1), h2) > 0)
-            clear = live & (np.minimum(np.minimum(h0, h1), h2) > 0)   # wholly above the plane
-            dc = g[:, 12:15] - xp
-            rd2 = g[:, 15] ** 2 / _dot(dc, dc)                  # (radius / distance)^2
-            leaf = child[e] < 0
-            near = rd2 >= FF_THETA ** 2
-            if weighted:
-                ch = np.flatnonzero(~leaf & clear & (rd2 < RULE_RATIO ** 2))
-                op = np.flatnonzero(~leaf & live & ~(clear & (rd2 < RULE_RATIO ** 2)))
-                if len(ch):
-                    # corner children's exitances, shifted to keep the element's mean: the
-                    # rule then only adds how F and B co-vary over the element
-                    Bq = B[child[e[ch]][:, None] + np.arange(3)]
-                    Bq = Bq + (B[e[ch]] - Bq.mean(1))[:, None]
-                    out += np.bincount(oe[ch], _three_point(g[ch], xp[ch], nq[ch], Bq), len(out))
-                done = leaf
-            else:
-                op = e[:0]
-                done = np.ones(len(e), bool)
-            # small and clear: the rule; near and clear: the exact integral; straddling: clipped
-            for kind, sel in ((0, done & clear & ~near), (1, done & clear & near),
-                              (2, done & live & ~clear)):
-                idx = np.flatnonzero(sel)
-                if not len(idx):
-                    continue
-                if kind == 0:
-                    fe = _three_point(g[idx], xp[idx], nq[idx])
-                elif kind == 1:
-                    fe = _point_triangle_clear(g[idx], xp[idx], nq[idx])
-                else:
-                    fe = point_triangle(xp[idx], nq[idx], g[idx, :9].reshape(-1, 3, 3))
-                out += np.bincount(oe[idx], fe * B[e[idx]] if weighted else fe, len(out))
-            if len(op):
-                nxt_c.append((child[e[op]][:, None] + np.arange(4)).reshape(-1))
-                nxt_p.append(np.repeat(pe[op], 4))
-                nxt_o.append(np.repeat(oe[op], 4))
-        if not nxt_c:
-            break
-        cur = np.concatenate(nxt_c)
-        p = np.concatenate(nxt_p)
-        own = np.concatenate(nxt_o)
-    return out
+    tree = sol.clusters
+    B = np.asarray(sol.B_elem, float) if weighted else np.zeros(1)
+    return kernels.sender_sums(np.ascontiguousarray(x, float), np.ascontiguousarray(n, float),
+                               np.asarray(pi, np.int64), np.asarray(code, np.int64), NP, EP,
+                               bins, nnz, tree.left, tree.right, tree.patch, sol.elements.child,
+                               B, bool(weighted), FF_THETA, RULE_RATIO)
 
 
 def form_factors(sol, x, n, pi, code):
