@@ -326,27 +326,15 @@ def visibility(sol, x, n, pi, code, n_rays, weighted=False):
             DQ[nc:] = dev[elem.root[ue]][:, None]
         if weighted:
             BQ[nc:] = _leaf_exitance(sol, np.repeat(ue, n_rays), uv[nc:].reshape(-1, 2)).reshape(-1, n_rays)
-    q, nq = Q[inv], NQ[inv]
-    xp = x[pi]
-    npp = n[pi]
-    d = q - xp[:, None]
-    r2 = np.maximum(np.einsum("lsc,lsc->ls", d, d), 1e-300)
-    w = (np.maximum(0.0, np.einsum("lc,lsc->ls", npp, d))
-         * np.maximum(0.0, -np.einsum("lsc,lsc->ls", nq, d)) / (r2 * r2))
-    if weighted:
-        w = w * BQ[inv]
-    ws = w.sum(1)
-    trace = (w > 0) | (ws <= 0)[:, None]
-    if dev is not None:
-        q = _lift(q, nq, DQ[inv])
-    if trace.all():
-        blocked = sol.occluders.occluded(np.repeat(xp, n_rays, 0), q.reshape(-1, 3),
-                                         np.repeat(npp, n_rays, 0), nq.reshape(-1, 3))
-        blocked = blocked.reshape(k, n_rays)
-    else:
-        li, si = np.nonzero(trace)
-        blocked = np.zeros((k, n_rays), bool)
-        blocked[li, si] = sol.occluders.occluded(xp[li], q[li, si], npp[li], nq[li, si])
+    if BQ is None:
+        BQ = np.ones((len(uniq), n_rays))
+    # sender points lifted off their patch (:data:`LIFT`); the weights use the unlifted ones
+    lift = np.zeros((len(uniq), n_rays)) if DQ is None else LIFT * DQ
+    w, trace, O, T, NO, NT = kernels.visibility_segments(
+        x, n, np.asarray(pi, np.int64), inv.astype(np.int64), Q, NQ, BQ, lift)
+    ws = w.sum(1)                   # as the visible sum below: all visible is exactly 1
+    blocked = np.zeros((k, n_rays), bool)
+    blocked[trace] = sol.occluders.occluded(O, T, NO, NT)
     return np.where(ws > 0, (w * ~blocked).sum(1) / np.where(ws > 0, ws, 1.0), (~blocked).mean(1))
 
 
@@ -356,23 +344,15 @@ VIS_DEEP = 4
 VIS_TOL = 0.01
 
 
-#: Sender sample points are lifted this many times their patch's deviation off the patch
-#: (:func:`_lift`).
+#: Sender sample points are lifted along their patch's unit normal by this many times its
+#: deviation from the input surface it stands for (:func:`~radiosity.hr.solver.patch_deviation`:
+#: input lying in front of the patch), so that this input surface cannot block them and they
+#: never lie outside it: a remeshed chord of a ball lies inside the ball (its light must leave
+#: through the input surface), and a patch crossing its input pokes out of it in places -- a
+#: shadow ray from outside an integrating sphere to such a point on its inner wall, at grazing
+#: incidence, reached it without crossing the wall. Lifting along the normal (not along the ray)
+#: does both at every angle.
 LIFT = 1.5
-
-
-def _lift(q, nq, dev):
-    """Sender sample points ``q`` (k, s, 3) lifted along their patch's unit normal ``nq`` by
-    :data:`LIFT` times its deviation ``dev`` [m] from the input surface it stands for
-    (:func:`~radiosity.hr.solver.patch_deviation`: input lying in front of the patch), so that
-    this input surface cannot block them and they never lie outside it: a remeshed chord of a
-    ball lies inside the ball (its light must leave through the input surface), and a patch
-    crossing its input pokes out of it in places -- a shadow ray from outside an integrating
-    sphere to such a point on its inner wall, at grazing incidence, reached it without crossing
-    the wall. Lifting along the normal (not along the ray) does both at every angle."""
-    if not (dev > 0).any():
-        return q
-    return q + (LIFT * dev)[..., None] * nq
 
 
 def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_rays: int = 8,

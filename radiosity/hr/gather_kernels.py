@@ -9,17 +9,23 @@ order, so the result does not depend on the number of threads. The maths is the 
 term by term (packed rows of :class:`~radiosity.hr.gather.SenderTables`); sums run in another
 order, so results agree to rounding (~1e-15 relative), not bit for bit.
 
-Compiled on first use and cached on disk next to this file (``cache=True``).
+:func:`visibility_segments` builds the shadow segments of (point, sender) pairs for Embree in
+one pass. Compiled on first use and cached on disk next to this file (``cache=True``). Threads
+wait passively (``OMP_WAIT_POLICY``, unless the user set it): on a shared machine spinning
+threads burn the CPU other processes need.
 """
 
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
-from numba import njit, prange
 
-__all__ = ["sender_sums", "three_point_rows", "clear_rows"]
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+from numba import njit, prange  # noqa: E402
+
+__all__ = ["sender_sums", "visibility_segments", "three_point_rows", "clear_rows"]
 
 _INV_2PI = 1.0 / (2.0 * math.pi)
 
@@ -262,3 +268,58 @@ def clear_rows(g, x, n):
     for k in range(len(g)):
         out[k] = _clear(g[k], x[k], n[k], w)
     return out
+
+
+@njit(cache=True, parallel=True)
+def visibility_segments(x, n, pi, inv, Q, NQ, BQ, L):
+    """Shadow segments of (point, sender) pairs (:func:`radiosity.hr.gather.visibility`).
+
+    Pair ``k`` is point ``pi[k]`` and the sample pattern ``inv[k]`` of its sender: points
+    ``Q`` (u, s, 3), normals ``NQ``, exitance weights ``BQ`` (u, s) and the heights
+    ``L`` (u, s) [m] by which each sample point is lifted along its normal for the segment
+    (:data:`radiosity.hr.gather.LIFT`). Returns the weights ``w`` (k, s), ``B cos cos / r^2``
+    of the unlifted points, which segments to trace (k, s: weight > 0, or every one of a pair of
+    zero weight) and, for those in row-major order, origins, (lifted) targets, origin and target
+    normals (m, 3)."""
+    K, S = len(pi), Q.shape[1]
+    w = np.zeros((K, S))
+    trace = np.zeros((K, S), np.bool_)
+    count = np.zeros(K, np.int64)
+    for k in prange(K):
+        p, u = pi[k], inv[k]
+        tot = 0.0
+        for j in range(S):
+            dx, dy, dz = Q[u, j, 0] - x[p, 0], Q[u, j, 1] - x[p, 1], Q[u, j, 2] - x[p, 2]
+            r2 = max(dx * dx + dy * dy + dz * dz, 1e-300)
+            wj = (max(0.0, n[p, 0] * dx + n[p, 1] * dy + n[p, 2] * dz)
+                  * max(0.0, -(NQ[u, j, 0] * dx + NQ[u, j, 1] * dy + NQ[u, j, 2] * dz))
+                  / (r2 * r2)) * BQ[u, j]
+            w[k, j] = wj
+            tot += wj
+        c = 0
+        for j in range(S):
+            t = w[k, j] > 0 or not tot > 0
+            trace[k, j] = t
+            c += t
+        count[k] = c
+    start = np.zeros(K + 1, np.int64)
+    for k in range(K):
+        start[k + 1] = start[k] + count[k]
+    m = start[K]
+    O = np.empty((m, 3))
+    T = np.empty((m, 3))
+    NO = np.empty((m, 3))
+    NT = np.empty((m, 3))
+    for k in prange(K):
+        p, u = pi[k], inv[k]
+        i = start[k]
+        for j in range(S):
+            if not trace[k, j]:
+                continue
+            for c in range(3):
+                O[i, c] = x[p, c]
+                NO[i, c] = n[p, c]
+                NT[i, c] = NQ[u, j, c]
+                T[i, c] = Q[u, j, c] + L[u, j] * NQ[u, j, c]
+            i += 1
+    return w, trace, O, T, NO, NT
