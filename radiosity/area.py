@@ -346,8 +346,8 @@ def box_shape(lx: float, ly: float, lz: float) -> EmitterShape:
 
 def set_targets(lights, quality) -> None:
     """Give every area luminaire of ``lights`` the target of ``quality`` (a preset or its name:
-    :attr:`radiosity.quality.Quality.area_target`) and every dome its number of directions
-    (:attr:`radiosity.quality.Quality.dome_samples`)."""
+    :attr:`radiosity.quality.Quality.area_target`) and every dome its quadrature
+    (:attr:`radiosity.quality.Quality.dome_samples`, ``dome_depth``)."""
     from .dome import DomeLuminaire
     from .quality import preset
 
@@ -356,7 +356,8 @@ def set_targets(lights, quality) -> None:
         if isinstance(light, AreaLuminaire):
             light.target = q.area_target
         elif isinstance(light, DomeLuminaire):
-            light.samples = q.dome_samples
+            light.samples, light.depth, light.lattice_m = (q.dome_samples, q.dome_depth,
+                                                           q.dome_lattice_m)
 
 
 def is_area(light) -> bool:

@@ -348,6 +348,17 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
         area_values: dict[int, np.ndarray] = {}  # area lights: soft shadows already in (area.py)
         for li in mesh_lights:
             L = lights[li]
+            if hasattr(L, "direct_texels"):  # a dome: sparse lattice, interpolated (dome.py)
+                chart = np.asarray(atlas.chart_of_triangle)[texels.triangle]
+                e, n_area = L.direct_texels(texels.position, texels.normal, texels.rows,
+                                            texels.cols, chart, atlas.texel_size,
+                                            occ_of_light[li], ds)
+                area_values[li] = e
+                area_texels[L.name] = area_texels.get(L.name, 0) + n_area
+                direct += e
+                if ds:
+                    back += e * behind(L)
+                continue
             if is_area(L):
                 e, n_area = L.direct(texels.position, texels.normal, occ_of_light[li], ds,
                                      eval_points=texels.position_centre)

@@ -31,6 +31,8 @@ __all__ = ["DomeLuminaire", "latlong_lookup"]
 
 #: Receivers x directions per block.
 _BLOCK = 1 << 20
+#: A cell whose corner luminances differ by more than this share of the largest is split.
+SPLIT_RANGE = 0.25
 
 
 def latlong_lookup(image: np.ndarray, local: np.ndarray) -> np.ndarray:
@@ -53,27 +55,67 @@ def latlong_lookup(image: np.ndarray, local: np.ndarray) -> np.ndarray:
     return top * (1 - fv) + bot * fv
 
 
+def _split(corners: np.ndarray, codes: np.ndarray) -> np.ndarray:
+    """Cells to split: some corners see light and some not (a shadow edge, the rim of an
+    opening), their luminances differ by more than :data:`SPLIT_RANGE` of the largest, or their
+    rays hit differently oriented surfaces (a crease or silhouette between them, behind which a
+    thin opening can hide: a window seen edge-on from beside it)."""
+    hi = corners.max(-1)
+    lo = corners.min(-1)
+    light = (hi > 0) & ((lo <= 0) | (hi - lo > SPLIT_RANGE * hi))
+    return light if codes is None else light | (codes.min(-1) != codes.max(-1))
+
+
+def _weight(a0, da):
+    """Cosine-weighted share of the hemisphere between ``theta = a0 pi/2`` and
+    ``(a0 + da) pi/2``, per unit of ``b``: ``sin^2`` of the one minus of the other."""
+    return np.sin(0.5 * math.pi * (a0 + da)) ** 2 - np.sin(0.5 * math.pi * a0) ** 2
+
+
+def _surface_code(normals: np.ndarray, sky: np.ndarray) -> np.ndarray:
+    """Orientation class (k,) of each ray's hit: dominant axis and sign of its normal (0..5);
+    -1 for the rays indices ``sky`` that hit nothing."""
+    axis = np.abs(normals).argmax(1)
+    code = (2 * axis + (normals[np.arange(len(normals)), axis] > 0)).astype(np.int8)
+    code[sky] = -1
+    return code
+
+
+def _children(corner: np.ndarray, new: np.ndarray) -> np.ndarray:
+    """Corner values (m, 4 kids, 4) of a cell's four children from its corners (m, 4) and the
+    values at its new points (m, 5): edge midpoints (a+, b0) (a1, b+) (a+, b1) (a0, b+) and
+    centre."""
+    c00, c10, c11, c01 = corner.T
+    eb0, ea1, eb1, ea0, c = new.T
+    return np.stack([np.stack([c00, eb0, c, ea0], -1), np.stack([eb0, c10, ea1, c], -1),
+                     np.stack([c, ea1, c11, eb1], -1), np.stack([ea0, c, eb1, c01], -1)], 1)
+
+
 @dataclass(eq=False)
 class DomeLuminaire:
     """A dome light (module doc).
 
     name : identifier (the prim path); scale : luminance [cd/m^2] of a uniform dome, or of a
     map value of 1; image : optional (H, W) lat-long relative luminance; rotation : (3, 3)
-    light-local to world; samples : directions per receiver; seed : of the strata jitter.
-    ``light_link``, ``shadow_link``, ``metadata`` as for point luminaires.
+    light-local to world; samples : base cells of the hemisphere quadrature (``n_a x 2 n_a``);
+    depth : levels a cell whose corners disagree is split to; lattice_m : lightmap sample
+    spacing [m] (:meth:`direct_texels`). ``light_link``, ``shadow_link``,
+    ``metadata`` as for point luminaires; ``receivers`` and ``rays`` count the work done.
     """
 
     name: str
     scale: float
     rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
     image: np.ndarray | None = None
-    samples: int = 512  # the solve sets its quality's (radiosity.quality.Quality.dome_samples)
-    seed: int = 0
+    samples: int = 128  # the solve sets its quality's (radiosity.quality.Quality.dome_samples)
+    depth: int = 4      # ... and its dome_depth
+    lattice_m: float = 0.1  # ... and its dome_lattice_m
     light_link: Callable[[str], bool] | None = None
     shadow_link: Callable[[str], bool] | None = None
     metadata: dict = field(default_factory=dict)
     size_m: float = 0.0
     receivers: int = 0
+    rays: int = 0
 
     def __post_init__(self) -> None:
         self.rotation = np.asarray(self.rotation, float).reshape(3, 3)
@@ -116,44 +158,120 @@ class DomeLuminaire:
         self.receivers += len(x)
         return e, len(x)
 
-    def _directions(self, n: np.ndarray, index: np.ndarray, salt: int) -> np.ndarray:
-        """(k, N, 3) stratified cosine-weighted directions about each normal."""
-        n_theta = max(1, int(round(math.sqrt(self.samples / 2.0))))
-        n_phi = max(1, int(round(self.samples / n_theta)))
-        rng = np.random.default_rng([int(self.seed), int(salt),
-                                     int(index[0]) if len(index) else 0, len(index)])
-        k = len(n)
-        i = np.arange(n_theta)[None, :, None]
-        j = np.arange(n_phi)[None, None, :]
-        a = ((i + rng.random((k, n_theta, n_phi))) / n_theta).reshape(k, -1)  # sin^2 theta
-        b = ((j + rng.random((k, n_theta, n_phi))) / n_phi).reshape(k, -1) + rng.random((k, 1))
-        sin_t = np.sqrt(a)
-        cos_t = np.sqrt(np.clip(1.0 - a, 0.0, 1.0))
-        phi = 2.0 * math.pi * b
-        helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-        e1 = np.cross(n, helper)
-        e1 /= np.linalg.norm(e1, axis=1)[:, None]
-        e2 = np.cross(n, e1)
-        return ((sin_t * np.cos(phi))[..., None] * e1[:, None]
-                + (sin_t * np.sin(phi))[..., None] * e2[:, None] + cos_t[..., None] * n[:, None])
+    def direct_texels(self, points, normals, rows, cols, group, texel_size: float, occluders,
+                      double_sided=False):
+        """Shadowed illuminance [lux] at lightmap texels and the count of exact receivers: the
+        quadrature at a lattice of texels ``lattice_m`` apart, interpolated within each chart
+        ``group`` (``rows``, ``cols``: image coordinates) and refined at chart rims, at the foot
+        of geometry standing on the surface and where neighbouring samples disagree -- the
+        indirect light's texel gather (:func:`radiosity.hr.gather.gather_texels`): light from a
+        dome varies over the scale of what hides it, not of a texel."""
+        from types import SimpleNamespace
+
+        from .hr.gather import gather_texels
+
+        x = np.asarray(points, float).reshape(-1, 3)
+        n = np.asarray(normals, float).reshape(-1, 3)
+        spacing = max(1, int(round(self.lattice_m / max(float(texel_size), 1e-12))))
+        sol = SimpleNamespace(occluders=occluders)
+        counted = [0]
+
+        def exact(_sol, p, nn, **_kw):
+            counted[0] += len(p)
+            return self._estimate(np.asarray(p, float), np.asarray(nn, float), occluders)
+
+        e = gather_texels(sol, x, n, rows, cols, group, spacing=spacing, exact=exact)
+        ds = np.broadcast_to(np.asarray(double_sided, bool), (len(x),))
+        if ds.any():
+            i = np.flatnonzero(ds)
+            e[i] += gather_texels(sol, x[i], -n[i], np.asarray(rows)[i], np.asarray(cols)[i],
+                                  np.asarray(group)[i], spacing=spacing, exact=exact)
+        self.receivers += counted[0]
+        return e, len(x)
+
+    def grid(self) -> tuple[int, int]:
+        """Base cells ``(n_a, n_b)`` of the quadrature: ``n_b = 2 n_a``, about ``samples`` cells."""
+        n_a = max(2, int(round(math.sqrt(max(1, self.samples) / 2.0))))
+        return n_a, 2 * n_a
+
+    def _rays(self, x, n, e1, e2, r, a, b, occluders):
+        """Luminance times visibility (m,) from receivers ``r`` toward the points ``(a, b)``,
+        and the orientation code of what each ray hit: ``a = theta / (pi / 2)`` about the
+        normal, ``b = phi / 2 pi`` (module doc)."""
+        sin_t = np.sin(0.5 * math.pi * a)[:, None]
+        cos_t = np.cos(0.5 * math.pi * a)[:, None]
+        phi = (2.0 * math.pi * b)[:, None]
+        d = sin_t * (np.cos(phi) * e1[r] + np.sin(phi) * e2[r]) + cos_t * n[r]
+        if occluders is None:
+            return self.luminance(d), np.full(len(r), -1, np.int8)
+        hit = occluders.intersect(x[r], d, origin_normals=n[r], full=True)
+        self.rays += len(r)
+        out = np.zeros(len(r))
+        sky = np.flatnonzero(np.isinf(hit.t))  # a ray that leaves the scene sees the sky
+        out[sky] = self.luminance(d[sky])
+        return out, _surface_code(hit.normal, sky)
 
     def _estimate(self, x: np.ndarray, n: np.ndarray, occluders, salt: int = 0) -> np.ndarray:
+        """Adaptive quadrature of the cosine-weighted hemisphere (module doc), per receiver."""
         out = np.zeros(len(x))
         if len(x) == 0:
             return out
         if self.image is None and occluders is None:
             return np.full(len(x), math.pi * float(self.scale))
-        m = max(1, self.samples)
-        step = max(1, _BLOCK // m)
+        n_a, n_b = self.grid()
+        nv = (n_a + 1) * n_b
+        helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+        e1 = np.cross(n, helper)
+        e1 /= np.linalg.norm(e1, axis=1)[:, None]
+        e2 = np.cross(n, e1)
+        ga, gb = np.meshgrid(np.arange(n_a + 1) / n_a, np.arange(n_b) / n_b, indexing="ij")
+        step = max(1, _BLOCK // (4 * nv))
         for s in range(0, len(x), step):
             idx = np.arange(s, min(s + step, len(x)))
-            d = self._directions(n[idx], idx, salt)
-            lum = self.luminance(d)
-            if occluders is not None:
-                k, m_ = d.shape[:2]
-                origins = np.repeat(x[idx], m_, axis=0)
-                t, _ = occluders.intersect(origins, d.reshape(-1, 3),
-                                           origin_normals=np.repeat(n[idx], m_, axis=0))
-                lum = lum * np.isinf(t).reshape(k, m_)
-            out[idx] = math.pi * lum.mean(axis=1)
-        return out
+            k = len(idx)
+            r = np.repeat(idx, nv)
+            val, code = self._rays(x, n, e1, e2, r, np.tile(ga.ravel(), k),
+                                   np.tile(gb.ravel(), k), occluders)
+            # corners (k, n_a, n_b, 4) in the order (a0 b0) (a1 b0) (a1 b1) (a0 b1); b wraps
+            cv, cc = (np.stack([v[:, :-1], v[:, 1:], np.roll(v[:, 1:], -1, 2),
+                                np.roll(v[:, :-1], -1, 2)], -1)
+                      for v in (val.reshape(k, n_a + 1, n_b), code.reshape(k, n_a + 1, n_b)))
+            mixed = _split(cv, cc)
+            # and their neighbours: an opening's corner can poke into a cell between its corners
+            near = mixed.copy()
+            near[:, 1:] |= mixed[:, :-1]
+            near[:, :-1] |= mixed[:, 1:]
+            mixed = near | np.roll(near, 1, 2) | np.roll(near, -1, 2)
+            w = _weight(np.arange(n_a)[None, :, None] / n_a, 1.0 / n_a) / n_b  # (1, n_a, 1)
+            out[idx] = (w * np.where(mixed, 0.0, cv.mean(-1))).sum((1, 2))
+            kk, ii, jj = np.nonzero(mixed)
+            self._refine(x, n, e1, e2, idx[kk], ii / n_a, jj / n_b, 1.0 / n_a, 1.0 / n_b,
+                         cv[kk, ii, jj], cc[kk, ii, jj], occluders, out)
+        return math.pi * out
+
+    def _refine(self, x, n, e1, e2, r, a0, b0, da, db, cv, cc, occluders, out) -> None:
+        """Split the cells whose corners disagree into four, to ``depth`` levels; a cell still
+        mixed at the last level takes the mean of its corners (module doc)."""
+        for level in range(self.depth):
+            if len(r) == 0:
+                return
+            ha, hb = 0.5 * da, 0.5 * db
+            # new points: the edge midpoints (a+, b0) (a1, b+) (a+, b1) (a0, b+), the centre
+            pa = np.stack([a0 + ha, a0 + da, a0 + ha, a0, a0 + ha], 1)
+            pb = np.stack([b0, b0 + hb, b0 + db, b0 + hb, b0 + hb], 1)
+            m, mc = self._rays(x, n, e1, e2, np.repeat(r, 5), pa.ravel(), pb.ravel() % 1.0,
+                               occluders)
+            kids, kc = (_children(p, q.reshape(-1, 5)) for p, q in ((cv, m), (cc, mc)))
+            ka = np.stack([a0, a0 + ha, a0 + ha, a0], 1)
+            kb = np.stack([b0, b0, b0 + hb, b0 + hb], 1)
+            w = _weight(ka, ha) * hb
+            # creases only split the first level: enough to catch an opening seen edge-on
+            mixed = _split(kids, kc if level == 0 else None)
+            mixed |= mixed.any(1, keepdims=True)  # all four, for the same reason
+            np.add.at(out, r, (w * np.where(mixed, 0.0, kids.mean(-1))).sum(1))
+            mi, mk = np.nonzero(mixed)
+            w = w[mi, mk]
+            r, a0, b0, da, db = r[mi], ka[mi, mk], kb[mi, mk], ha, hb
+            cv, cc = kids[mi, mk], kc[mi, mk]
+        if len(r):
+            np.add.at(out, r, w * cv.mean(-1))

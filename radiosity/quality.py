@@ -28,7 +28,10 @@ class Quality:
         root-patch edge (indirect light is resolved by the hierarchy at about that scale).
     area_target : relative target of the area luminaires' near-field integration and of their
         switch to the point model (:mod:`radiosity.area`).
-    dome_samples : directions per receiver of a dome light (:mod:`radiosity.dome`).
+    dome_samples, dome_depth : base cells of a dome light's hemisphere quadrature per receiver
+        and the levels a cell on a shadow edge or an opening's rim is split to
+        (:mod:`radiosity.dome`); dome_lattice_m : spacing [m] of the lightmap texels at which
+        a dome's light is computed (interpolated between them, refined where they disagree).
     """
 
     name: str
@@ -38,7 +41,9 @@ class Quality:
     error_target: float
     texel_spacing_fraction: float
     area_target: float
-    dome_samples: int = 512
+    dome_samples: int = 128
+    dome_depth: int = 4
+    dome_lattice_m: float = 0.1
 
     def describe(self) -> str:
         """One phrase for the command line's help."""
@@ -51,11 +56,14 @@ class Quality:
 #: The presets, by name, in increasing cost.
 PRESETS: dict[str, Quality] = {q.name: q for q in (
     Quality("draft", target_texels=250_000, max_texels=1 << 22, edge_samples_per_side=0,
-            error_target=0.05, texel_spacing_fraction=1 / 3, area_target=5e-3, dome_samples=128),
+            error_target=0.05, texel_spacing_fraction=1 / 3, area_target=5e-3, dome_samples=128,
+            dome_depth=3, dome_lattice_m=0.2),
     Quality("default", target_texels=1_000_000, max_texels=1 << 24, edge_samples_per_side=3,
-            error_target=0.02, texel_spacing_fraction=1 / 4, area_target=1e-3, dome_samples=512),
+            error_target=0.02, texel_spacing_fraction=1 / 4, area_target=1e-3, dome_samples=128,
+            dome_depth=4, dome_lattice_m=0.1),
     Quality("high", target_texels=4_000_000, max_texels=1 << 26, edge_samples_per_side=5,
-            error_target=0.005, texel_spacing_fraction=1 / 6, area_target=2e-4, dome_samples=2048),
+            error_target=0.005, texel_spacing_fraction=1 / 6, area_target=2e-4, dome_samples=288,
+            dome_depth=4, dome_lattice_m=0.05),
 )}
 #: The preset names, in increasing cost.
 NAMES: tuple[str, ...] = tuple(PRESETS)

@@ -275,12 +275,12 @@ def daylit_room(path: Path) -> None:
     define_mesh(stage, "/Room/Geom/Ceiling", *parts[1],
                 define_material(stage, f"{looks}/Ceiling", 0.8))
     wall = define_material(stage, f"{looks}/Wall", 0.6)
-    south = parts[2]  # the y = 0 wall: cut a window 2 x 1.4 m (x 1.5..3.5, z 0.9..2.3)
-    pts, quads = south
-    centre = pts[quads].mean(axis=1)
-    keep = ~((centre[:, 0] > 1.5) & (centre[:, 0] < 3.5) & (centre[:, 2] > 0.9)
-             & (centre[:, 2] < 2.3))
-    define_mesh(stage, "/Room/Geom/Walls", *merge([(pts, quads[keep])] + parts[3:]), wall)
+    # the y = 0 wall around a 2 x 1.4 m window (x 1.5..3.5, z 0.9..2.3), facing +y (inward)
+    south = [quad_grid((x0, 0.0, z0), (0.0, 0.0, z1 - z0), (x1 - x0, 0.0, 0.0),
+                       max(1, round((z1 - z0) / 0.25)), max(1, round((x1 - x0) / 0.25)))
+             for x0, x1, z0, z1 in ((0.0, 5.0, 0.0, 0.9), (0.0, 5.0, 2.3, 2.8),
+                                    (0.0, 1.5, 0.9, 2.3), (3.5, 5.0, 0.9, 2.3))]
+    define_mesh(stage, "/Room/Geom/Walls", *merge(south + parts[3:]), wall)
     define_camera(stage, "/Room/Camera", (4.8, 3.8, 2.2), (2.5, 0.5, 0.8), (0, 0, 1), 14.0)
     (HERE / "textures").mkdir(exist_ok=True)
     _write_sky(HERE / "textures" / "sky_overcast.exr")

@@ -59,7 +59,21 @@ class UsdGonioGroup(click.Group):
         except OSError as exc:
             click.echo(error_line(os_error_message(exc)), err=True)
             sys.exit(EXIT_ERROR)
+        except MemoryError as exc:  # wherever it was raised: one line, never a traceback
+            click.echo(error_line(_out_of_memory(exc)), err=True)
+            sys.exit(EXIT_ERROR)
+        except Exception as exc:  # C++ allocators (pymeshlab, OpenImageIO) raise their own types
+            if "bad_alloc" not in str(exc):
+                raise
+            click.echo(error_line(_out_of_memory(exc)), err=True)
+            sys.exit(EXIT_ERROR)
         sys.exit(result if isinstance(result, int) else 0)
+
+
+def _out_of_memory(exc: BaseException) -> str:
+    detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return (f"out of memory ({detail}); give a larger --memory-limit or address space, or a "
+            f"coarser --quality")
 
 
 def _input_file(path: Path) -> Path:

@@ -113,7 +113,10 @@ def _area_lights(lights, texels: dict) -> dict:
                                "texels": int(texels.get(light.name, 0)),
                                "receivers": int(light.receivers), "switch_m": None}
         elif isinstance(light, DomeLuminaire):
-            out[light.name] = {"shape": f"dome ({light.samples} directions per receiver)",
+            na, nb = light.grid()
+            per = light.rays / max(1, light.receivers)
+            out[light.name] = {"shape": f"dome ({na} x {nb} cells split {light.depth} levels, "
+                                        f"{per:.0f} rays per receiver)",
                                "texels": int(texels.get(light.name, 0)),
                                "receivers": int(light.receivers), "switch_m": None}
         elif isinstance(light, AreaLuminaire):

@@ -16,9 +16,13 @@
   ``size_m`` = the largest dimension of ``gonio:opening``. A luminous opening that is not a
   point (:mod:`usdgonio.photometry.opening`) makes it an :class:`radiosity.area.AreaLuminaire`
   whose every point emits the distribution, normalised per direction like ``ies2rad``.
-* **UsdLux lights with ShapingAPI ``shaping:ies:file``** (kind ``"ies"``, BRIEF §5): the file's
-  absolute candela with the same ``scale`` (``gonio:multiplier`` and tilt being 1).
-  ``ies:normalize`` and a non-zero ``ies:angleScale`` are ignored with a warning.
+* **Point-like UsdLux lights with ShapingAPI ``shaping:ies:file``** (kind ``"ies"``, BRIEF
+  §5): the file's absolute candela with the same ``scale`` (``gonio:multiplier`` and tilt being
+  1). ``ies:normalize`` and a non-zero ``ies:angleScale`` are ignored with a warning.
+* **Area lights with ``shaping:ies:file``** (Rect, Disk, Cylinder, SphereLight of radius > 0
+  not ``treatAsPoint``): as UsdLux defines it, the profile's candela toward each emission
+  direction multiply the light's luminance as a dimensionless factor (divided by the
+  profile's mean intensity under ``ies:normalize``), from every point of its surface.
 * **Plain UsdLux lights** (sphere, disk, rect, cylinder, distant): converted as
   :mod:`usdgonio.usd.usdlux` documents (luminance x projected area); sphere (radius > 0, not
   ``treatAsPoint``), disk, rect and cylinder lights are area luminaires emitting from their
@@ -57,7 +61,7 @@ from ..photometry.opening import opening_shape
 
 from . import schema
 from .stage import LightError, bad_xform_op
-from .usdlux import luminance_factor, plain_emitter
+from .usdlux import ies_multiplier, is_area_light, luminance_factor, plain_emitter
 
 __all__ = ["read_lights", "LightWarning", "FAR_FIELD_RATIO", "gonio_table", "stage_size_m"]
 
@@ -383,6 +387,17 @@ def _ies_light(prim, time, cache: _ModelCache, model_name: str) -> dict:
             "tilt_factor": 1.0, "multiplier": 1.0, "shape": shape}
 
 
+def _area_ies(prim, time, cache: _ModelCache, model_name: str) -> tuple:
+    """``(profile, scale)`` of an area light's ``shaping:ies:file``: a luminance multiplier
+    (UsdLux ShapingAPI; :func:`.usdlux.ies_multiplier`), not photometry."""
+    photometry = _read_file(prim, "inputs:shaping:ies:file", time)
+    angle_scale = prim.GetAttribute("inputs:shaping:ies:angleScale")
+    if angle_scale and angle_scale.HasValue() and float(angle_scale.Get(time)) != 0.0:
+        _warn(prim.GetPath(), "shaping:ies:angleScale is not supported and is ignored")
+    return (cache.get(prim, photometry.table, model_name, {}),
+            ies_multiplier(prim, time, photometry.table))
+
+
 def read_lights(stage, time=None, *, scene_size_m: float | None = None,
                 model: str | None = None, not_solved: list | None = None, build=None) -> list:
     """Every emitting light of ``stage`` at ``time`` (a number or ``Usd.TimeCode``; default: the
@@ -452,7 +467,8 @@ def read_lights(stage, time=None, *, scene_size_m: float | None = None,
             lights.append(_dome(prim, time, rotation, light_link, shadow_link, meta,
                                 UsdGeom.GetStageUpAxis(stage)))
             continue
-        if gonio or has_ies:
+        area_ies = has_ies and not gonio and is_area_light(prim, time)
+        if gonio or (has_ies and not area_ies):
             info = (_gonio_light(prim, time, models, model) if gonio
                     else _ies_light(prim, time, models, ies_model))
             lum, parts = luminance_factor(prim, time, with_color=False)
@@ -472,7 +488,8 @@ def read_lights(stage, time=None, *, scene_size_m: float | None = None,
             if info["size_m"] > 0:
                 sized.append((path, info["size_m"]))
             continue
-        emitter = plain_emitter(prim, time, local_to_engine)
+        ies = _area_ies(prim, time, models, ies_model) if area_ies else None
+        emitter = plain_emitter(prim, time, local_to_engine, ies)
         if emitter is None:
             _warn(path, f"light type {type_name or '(none)'} is not supported; skipped")
             if not_solved is not None:

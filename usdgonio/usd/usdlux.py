@@ -101,19 +101,27 @@ def distant_size_factor(angle_deg: float) -> float:
 
 @dataclass(frozen=True)
 class ShapedIntensity:
-    """UsdLux ShapingAPI focus and cone applied to a base intensity (light-local directions).
+    """UsdLux ShapingAPI focus, cone and IES profile applied to a base intensity (light-local
+    directions).
 
-    ``factor = |cos a|^focus * (1 - smoothstep(a, (1 - softness) cone, cone))`` for the angle a
-    between the direction and the light axis -Z (cone in radians; ``None`` = no cone)."""
+    ``factor = |cos a|^focus * (1 - smoothstep(a, (1 - softness) cone, cone)) * ies_scale *
+    ies(d)`` for the angle a between the direction and the light axis -Z (cone in radians;
+    ``None`` = no cone; ``ies``: the profile's candela toward ``d``, nadir -Z, used as a
+    dimensionless multiplier of the luminance -- UsdLux ShapingAPI ``shaping:ies:file`` --
+    with ``ies_scale`` one over its mean intensity under ``shaping:ies:normalize``, else 1)."""
 
     base: Callable[[np.ndarray], np.ndarray]
     focus: float = 0.0
     cone_rad: float | None = None
     softness: float = 0.0
+    ies: Callable[[np.ndarray], np.ndarray] | None = None
+    ies_scale: float = 1.0
 
     def __call__(self, directions: np.ndarray) -> np.ndarray:
         d = np.asarray(directions, dtype=float)
         out = np.asarray(self.base(d), dtype=float)
+        if self.ies is not None:
+            out = out * (self.ies_scale * np.asarray(self.ies(d), dtype=float))
         cos_a = -d[..., 2]
         if self.focus > 0:
             out = out * np.abs(cos_a) ** self.focus
@@ -144,17 +152,41 @@ def shaping_of(prim, time) -> tuple[dict, list[str]]:
     return shaping, warnings
 
 
+def is_area_light(prim, time) -> bool:
+    """A Rect, Disk or Cylinder light, or a SphereLight of radius > 0 not ``treatAsPoint``: one
+    that emits from a surface (an IES profile on it is a luminance multiplier, UsdLux)."""
+    type_name = prim.GetTypeName()
+    if type_name == "SphereLight":
+        return (float(_get(prim, "inputs:radius", time, 0.5)) > 0
+                and not bool(_get(prim, "treatAsPoint", time, False)))
+    return type_name in ("RectLight", "DiskLight", "CylinderLight")
+
+
+def ies_multiplier(prim, time, table) -> float:
+    """``ies_scale`` of a ``shaping:ies:file`` profile: one over its mean intensity over the
+    solid angle its table covers (flux / solid angle, the hdEmbree reference) when
+    ``shaping:ies:normalize`` is on, else 1 (the candela values multiply the luminance as
+    they are)."""
+    if not bool(_get(prim, "inputs:shaping:ies:normalize", time, False)):
+        return 1.0
+    solid = float(np.sum(table.node_weights()))
+    mean = table.flux() / solid if solid > 0 else 0.0
+    return 1.0 / mean if mean > 0 else 0.0
+
+
 def _axis_scales(local_to_engine: np.ndarray) -> np.ndarray:
     """Lengths [m] of the light's local unit axes in the engine frame."""
     return np.linalg.norm(np.asarray(local_to_engine)[:3, :3], axis=1)  # row-vector rows
 
 
-def plain_emitter(prim, time, local_to_engine: np.ndarray) -> dict | None:
+def plain_emitter(prim, time, local_to_engine: np.ndarray, ies=None) -> dict | None:
     """What a plain UsdLux light emits, or ``None`` for types that are not supported.
 
     Returns a dict: ``kind``, ``intensity`` (callable of light-local directions, [m^2] projected
     area, shaping applied), ``scale`` (luminance factor [cd/m^2]), ``size_m``, ``flux_lm`` (before
     shaping), ``warnings``; for distant lights ``illuminance_lux`` and ``angle_deg`` instead.
+    ``ies``: ``(profile, scale)`` of a ``shaping:ies:file``, the angular multiplier of the
+    luminance (:class:`ShapedIntensity`; :func:`ies_multiplier`).
     """
     type_name = prim.GetTypeName()
     sx, sy, sz = _axis_scales(local_to_engine)
@@ -207,6 +239,8 @@ def plain_emitter(prim, time, local_to_engine: np.ndarray) -> dict | None:
         warnings.append("zero size and normalize off: the light emits nothing")
     shaping, more = shaping_of(prim, time)
     warnings += more
+    if ies is not None:
+        shaping["ies"], shaping["ies_scale"] = ies
     intensity = ShapedIntensity(base, **shaping) if shaping else base
     return {"kind": kind, "intensity": intensity, "scale": lum, "size_m": size,
             "flux_lm": lum * flux_per_l, "warnings": warnings, "parts": parts, "shape": shape}
