@@ -356,8 +356,8 @@ def set_targets(lights, quality) -> None:
         if isinstance(light, AreaLuminaire):
             light.target = q.area_target
         elif isinstance(light, DomeLuminaire):
-            light.samples, light.depth, light.lattice_m = (q.dome_samples, q.dome_depth,
-                                                           q.dome_lattice_m)
+            light.samples, light.depth = q.dome_samples, q.dome_depth
+            light.lattice_m, light.resolution = q.dome_lattice_m, q.dome_resolution
 
 
 def is_area(light) -> bool:

@@ -12,11 +12,25 @@ Illuminance at a receiver with unit normal ``n``:
     E(x) = integral over the hemisphere of n of  L(w) V(x, w) (n . w) dw
 
 * no occluders and a uniform dome: ``E = pi L`` exactly;
-* otherwise a stratified cosine-weighted estimate over ``samples`` directions per receiver
-  (``sqrt(samples/2) x 2 sqrt(samples/2)`` strata in (cos^2 theta, phi), each jittered and the
-  pattern turned about n by a per-receiver angle, both from ``seed`` and the receiver's index,
-  so results are deterministic): ``E = pi / N sum_k L(w_k) V_k``. A ray that leaves the scene
-  (hits nothing) sees the sky. Unoccluded, the estimate is exact for a uniform dome.
+* otherwise a **deterministic adaptive quadrature** of the hemisphere about n (no random
+  numbers: the same receiver always gets the same value, and neighbouring receivers with one
+  normal see the same directions, so a refinement oracle comparing nearby values sees the
+  light's variation, not sampling noise). The hemisphere is cut into ``n_a x 2 n_a`` cells
+  uniform in ``(theta, phi)`` (:meth:`DomeLuminaire.grid`), each weighted by its exact
+  cosine-weighted solid angle, ``(sin^2 theta_1 - sin^2 theta_0) dphi / 2 pi``; rays are traced
+  to the cells' corners and a cell's value is the mean of its corners' ``L V``. A cell is
+  split in four, to ``depth`` levels, where its corners disagree (:func:`_split`): some see sky
+  and some not (a shadow edge, an opening's rim), their luminances differ by more than
+  :data:`SPLIT_RANGE`, or -- on the first split only -- their rays hit differently oriented
+  surfaces (a crease or silhouette, behind which a thin opening seen edge-on can hide). The
+  neighbours of a split base cell, and all four children when one of them disagrees, are split
+  too: an opening's corner can poke into a cell between its corners. Openings that fall
+  between the corners of an unsplit cell are missed (the method's bias; README).
+  ``E = pi sum_cells w_c mean(L V at its corners)``. A ray that leaves the scene (hits
+  nothing) sees the sky.
+
+Lightmaps (:meth:`DomeLuminaire.direct_texels`): the quadrature at a lattice of texels
+``lattice_m`` apart, interpolated within each chart as the indirect light is.
 """
 
 from __future__ import annotations
@@ -72,13 +86,17 @@ def _weight(a0, da):
     return np.sin(0.5 * math.pi * (a0 + da)) ** 2 - np.sin(0.5 * math.pi * a0) ** 2
 
 
-def _surface_code(normals: np.ndarray, sky: np.ndarray) -> np.ndarray:
-    """Orientation class (k,) of each ray's hit: dominant axis and sign of its normal (0..5);
-    -1 for the rays indices ``sky`` that hit nothing."""
-    axis = np.abs(normals).argmax(1)
-    code = (2 * axis + (normals[np.arange(len(normals)), axis] > 0)).astype(np.int8)
-    code[sky] = -1
-    return code
+def _surface_codes(occluders) -> np.ndarray:
+    """Orientation class (n_triangles,) of each occluder triangle: the dominant axis and sign
+    of its normal (0..5), computed once per occluder set."""
+    codes = getattr(occluders, "_dome_codes", None)
+    if codes is None:
+        p = occluders._p0[occluders._tri]
+        nrm = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        axis = np.abs(nrm).argmax(1)
+        codes = (2 * axis + (nrm[np.arange(len(nrm)), axis] > 0)).astype(np.int8)
+        occluders._dome_codes = codes
+    return codes
 
 
 def _children(corner: np.ndarray, new: np.ndarray) -> np.ndarray:
@@ -99,7 +117,9 @@ class DomeLuminaire:
     map value of 1; image : optional (H, W) lat-long relative luminance; rotation : (3, 3)
     light-local to world; samples : base cells of the hemisphere quadrature (``n_a x 2 n_a``);
     depth : levels a cell whose corners disagree is split to; lattice_m : lightmap sample
-    spacing [m] (:meth:`direct_texels`). ``light_link``, ``shadow_link``,
+    spacing [m] (:meth:`direct_texels`); resolution : relative difference between the values of
+    nearby receivers that the quadrature cannot resolve (its discrete split decisions), which a
+    refinement oracle must not read as variation. ``light_link``, ``shadow_link``,
     ``metadata`` as for point luminaires; ``receivers`` and ``rays`` count the work done.
     """
 
@@ -110,6 +130,7 @@ class DomeLuminaire:
     samples: int = 128  # the solve sets its quality's (radiosity.quality.Quality.dome_samples)
     depth: int = 4      # ... and its dome_depth
     lattice_m: float = 0.1  # ... and its dome_lattice_m
+    resolution: float = 0.03  # ... and its dome_resolution
     light_link: Callable[[str], bool] | None = None
     shadow_link: Callable[[str], bool] | None = None
     metadata: dict = field(default_factory=dict)
@@ -154,7 +175,7 @@ class DomeLuminaire:
         ds = np.broadcast_to(np.asarray(double_sided, bool), (len(x),))
         if ds.any():
             idx = np.flatnonzero(ds)
-            e[idx] += self._estimate(x[idx], -n[idx], occluders, salt=1)
+            e[idx] += self._estimate(x[idx], -n[idx], occluders)
         self.receivers += len(x)
         return e, len(x)
 
@@ -194,24 +215,24 @@ class DomeLuminaire:
         n_a = max(2, int(round(math.sqrt(max(1, self.samples) / 2.0))))
         return n_a, 2 * n_a
 
-    def _rays(self, x, n, e1, e2, r, a, b, occluders):
+    def _rays(self, x, n, frame, r, a, b, occluders):
         """Luminance times visibility (m,) from receivers ``r`` toward the points ``(a, b)``,
         and the orientation code of what each ray hit: ``a = theta / (pi / 2)`` about the
-        normal, ``b = phi / 2 pi`` (module doc)."""
-        sin_t = np.sin(0.5 * math.pi * a)[:, None]
-        cos_t = np.cos(0.5 * math.pi * a)[:, None]
-        phi = (2.0 * math.pi * b)[:, None]
-        d = sin_t * (np.cos(phi) * e1[r] + np.sin(phi) * e2[r]) + cos_t * n[r]
+        normal, ``b = phi / 2 pi`` (module doc); ``frame`` (k, 3, 3): rows e1, e2, n."""
+        st = np.sin(0.5 * math.pi * a)
+        local = np.stack([st * np.cos(2.0 * math.pi * b), st * np.sin(2.0 * math.pi * b),
+                          np.cos(0.5 * math.pi * a)], -1)
+        d = np.einsum("mi,mij->mj", local, frame[r])
         if occluders is None:
             return self.luminance(d), np.full(len(r), -1, np.int8)
-        hit = occluders.intersect(x[r], d, origin_normals=n[r], full=True)
+        t, prim = occluders.intersect(x[r], d, origin_normals=n[r])
         self.rays += len(r)
         out = np.zeros(len(r))
-        sky = np.flatnonzero(np.isinf(hit.t))  # a ray that leaves the scene sees the sky
+        sky = np.flatnonzero(np.isinf(t))  # a ray that leaves the scene sees the sky
         out[sky] = self.luminance(d[sky])
-        return out, _surface_code(hit.normal, sky)
+        return out, np.where(prim >= 0, _surface_codes(occluders)[np.maximum(prim, 0)], -1)
 
-    def _estimate(self, x: np.ndarray, n: np.ndarray, occluders, salt: int = 0) -> np.ndarray:
+    def _estimate(self, x: np.ndarray, n: np.ndarray, occluders) -> np.ndarray:
         """Adaptive quadrature of the cosine-weighted hemisphere (module doc), per receiver."""
         out = np.zeros(len(x))
         if len(x) == 0:
@@ -223,14 +244,14 @@ class DomeLuminaire:
         helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
         e1 = np.cross(n, helper)
         e1 /= np.linalg.norm(e1, axis=1)[:, None]
-        e2 = np.cross(n, e1)
+        frame = np.stack([e1, np.cross(n, e1), n], 1)
         ga, gb = np.meshgrid(np.arange(n_a + 1) / n_a, np.arange(n_b) / n_b, indexing="ij")
         step = max(1, _BLOCK // (4 * nv))
         for s in range(0, len(x), step):
             idx = np.arange(s, min(s + step, len(x)))
             k = len(idx)
             r = np.repeat(idx, nv)
-            val, code = self._rays(x, n, e1, e2, r, np.tile(ga.ravel(), k),
+            val, code = self._rays(x, n, frame, r, np.tile(ga.ravel(), k),
                                    np.tile(gb.ravel(), k), occluders)
             # corners (k, n_a, n_b, 4) in the order (a0 b0) (a1 b0) (a1 b1) (a0 b1); b wraps
             cv, cc = (np.stack([v[:, :-1], v[:, 1:], np.roll(v[:, 1:], -1, 2),
@@ -245,11 +266,11 @@ class DomeLuminaire:
             w = _weight(np.arange(n_a)[None, :, None] / n_a, 1.0 / n_a) / n_b  # (1, n_a, 1)
             out[idx] = (w * np.where(mixed, 0.0, cv.mean(-1))).sum((1, 2))
             kk, ii, jj = np.nonzero(mixed)
-            self._refine(x, n, e1, e2, idx[kk], ii / n_a, jj / n_b, 1.0 / n_a, 1.0 / n_b,
+            self._refine(x, n, frame, idx[kk], ii / n_a, jj / n_b, 1.0 / n_a, 1.0 / n_b,
                          cv[kk, ii, jj], cc[kk, ii, jj], occluders, out)
         return math.pi * out
 
-    def _refine(self, x, n, e1, e2, r, a0, b0, da, db, cv, cc, occluders, out) -> None:
+    def _refine(self, x, n, frame, r, a0, b0, da, db, cv, cc, occluders, out) -> None:
         """Split the cells whose corners disagree into four, to ``depth`` levels; a cell still
         mixed at the last level takes the mean of its corners (module doc)."""
         for level in range(self.depth):
@@ -259,7 +280,7 @@ class DomeLuminaire:
             # new points: the edge midpoints (a+, b0) (a1, b+) (a+, b1) (a0, b+), the centre
             pa = np.stack([a0 + ha, a0 + da, a0 + ha, a0, a0 + ha], 1)
             pb = np.stack([b0, b0 + hb, b0 + db, b0 + hb, b0 + hb], 1)
-            m, mc = self._rays(x, n, e1, e2, np.repeat(r, 5), pa.ravel(), pb.ravel() % 1.0,
+            m, mc = self._rays(x, n, frame, np.repeat(r, 5), pa.ravel(), pb.ravel() % 1.0,
                                occluders)
             kids, kc = (_children(p, q.reshape(-1, 5)) for p, q in ((cv, m), (cc, mc)))
             ka = np.stack([a0, a0 + ha, a0 + ha, a0], 1)

@@ -31,7 +31,11 @@ class Quality:
     dome_samples, dome_depth : base cells of a dome light's hemisphere quadrature per receiver
         and the levels a cell on a shadow edge or an opening's rim is split to
         (:mod:`radiosity.dome`); dome_lattice_m : spacing [m] of the lightmap texels at which
-        a dome's light is computed (interpolated between them, refined where they disagree).
+        a dome's light is computed (interpolated between them, refined where they disagree);
+        dome_resolution : the quadrature's relative resolution between nearby receivers,
+        measured (``bench/dome/resolution.py``: 95th percentile of the three-point-vs-centroid
+        difference on 1 cm triangles, worst of a window box and ``daylit_room``), below which
+        the radiosity solver does not read differences as variation of the direct light.
     """
 
     name: str
@@ -44,6 +48,7 @@ class Quality:
     dome_samples: int = 128
     dome_depth: int = 4
     dome_lattice_m: float = 0.1
+    dome_resolution: float = 0.03
 
     def describe(self) -> str:
         """One phrase for the command line's help."""
@@ -57,13 +62,16 @@ class Quality:
 PRESETS: dict[str, Quality] = {q.name: q for q in (
     Quality("draft", target_texels=250_000, max_texels=1 << 22, edge_samples_per_side=0,
             error_target=0.05, texel_spacing_fraction=1 / 3, area_target=5e-3, dome_samples=128,
-            dome_depth=3, dome_lattice_m=0.2),
+            dome_depth=3, dome_lattice_m=0.2,
+            dome_resolution=0.04),
     Quality("default", target_texels=1_000_000, max_texels=1 << 24, edge_samples_per_side=3,
             error_target=0.02, texel_spacing_fraction=1 / 4, area_target=1e-3, dome_samples=128,
-            dome_depth=4, dome_lattice_m=0.1),
+            dome_depth=4, dome_lattice_m=0.1,
+            dome_resolution=0.03),
     Quality("high", target_texels=4_000_000, max_texels=1 << 26, edge_samples_per_side=5,
             error_target=0.005, texel_spacing_fraction=1 / 6, area_target=2e-4, dome_samples=288,
-            dome_depth=4, dome_lattice_m=0.05),
+            dome_depth=4, dome_lattice_m=0.05,
+            dome_resolution=0.03),
 )}
 #: The preset names, in increasing cost.
 NAMES: tuple[str, ...] = tuple(PRESETS)

@@ -120,3 +120,50 @@ def test_usd_dome_light_with_a_latlong_map(tmp_path):
     down = -up
     assert sky.illuminance(np.zeros((1, 3)), up)[0] == pytest.approx(0.0, abs=0.05)
     assert sky.illuminance(np.zeros((1, 3)), down)[0] == pytest.approx(4.0 * math.pi, rel=5e-3)
+
+
+def test_daylit_room_work_plane_against_the_window_aperture(tmp_path):
+    """stages/daylit_room.usda solved for sensors on the 0.85 m work plane (direct light):
+    against an independent estimate, the sky luminance integrated over the window's aperture
+    (E = sum L(w) cos(theta_s) cos(theta_w) dA / r^2 over 200 x 140 points of the 2 x 1.4 m
+    opening), per sensor and for the mean daylight factor, at high quality (measured at 20
+    sensors: max 2.7 %, mean -0.14 %; default quality: max 4.1 %, mean -0.17 %)."""
+    import csv
+
+    from click.testing import CliRunner
+
+    from usdgonio.cli import cli
+    from usdgonio.usd import read_lights
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    stage_path = root / "stages" / "daylit_room.usda"
+    gx, gy = np.meshgrid(np.linspace(0.5, 4.5, 5), np.linspace(0.5, 3.5, 4), indexing="ij")
+    x = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, 0.85)])
+    sensors = tmp_path / "s.csv"
+    sensors.write_text("x,y,z,nx,ny,nz\n" + "".join(f"{a},{b},{c},0,0,1\n" for a, b, c in x))
+    out = tmp_path / "e.csv"
+    result = CliRunner().invoke(cli, ["solve", str(stage_path), "-o", str(tmp_path / "o.usda"),
+                                      "--bounces", "0", "--no-lightmaps", "--sensors",
+                                      str(sensors), "--sensors-out", str(out), "--quality", "high",
+                                      "-q"])
+    assert result.exit_code == 0, result.output
+    with open(out) as f:
+        e = np.array([float(r["E_direct"]) for r in csv.DictReader(f)])
+
+    from pxr import Usd
+
+    (sky,) = read_lights(Usd.Stage.Open(str(stage_path)))
+    u = (np.arange(200) + 0.5) / 200
+    v = (np.arange(140) + 0.5) / 140
+    wu, wv = np.meshgrid(1.5 + 2.0 * u, 0.9 + 1.4 * v, indexing="ij")
+    pw = np.column_stack([wu.ravel(), np.zeros(wu.size), wv.ravel()])
+    da = 2.0 * 1.4 / wu.size
+    ref = []
+    for p in x:
+        d = pw - p
+        r = np.linalg.norm(d, axis=1)
+        w = d / r[:, None]
+        ref.append(float(np.sum(sky.luminance(w) * w[:, 2] * np.abs(w[:, 1]) / r ** 2) * da))
+    ref = np.array(ref)
+    np.testing.assert_allclose(e, ref, rtol=0.03)
+    assert abs(e.mean() / ref.mean() - 1) < 0.005

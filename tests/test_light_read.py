@@ -179,6 +179,7 @@ def _ies_stage(tmp_path: Path) -> Path:
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
     stage.SetDefaultPrim(UsdGeom.Xform.Define(stage, "/World").GetPrim())
     light = UsdLux.SphereLight.Define(stage, "/World/IES")
+    light.CreateTreatAsPointAttr(True)  # point-like: BRIEF §5 (an area light follows UsdLux)
     light.CreateIntensityAttr(3.0)
     light.CreateExposureAttr(-1.0)
     light.CreateColorAttr(Gf.Vec3f(0.2, 0.4, 0.9))  # ignored for measured photometry

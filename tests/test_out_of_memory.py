@@ -37,7 +37,8 @@ def _stage(path: Path) -> Path:
     return path
 
 
-def _one_line(result, stderr: str) -> str:
+def _one_line(result, fd_err: str) -> str:
+    stderr = result.stderr + fd_err
     assert isinstance(result.exception, SystemExit) and result.exit_code == 2, \
         (result.exception, stderr)
     assert "Traceback" not in stderr and "Traceback" not in result.output

@@ -683,9 +683,12 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
         progress("indirect", 0, steps)
     patches, max_links = plan_indirect(geometry, bake)
     say = (lambda msg: progress("indirect", 0, steps, msg)) if progress else None
+    # a dome's quadrature steps between nearby points are not light to refine (radiosity.dome)
+    resolution = max((float(getattr(L, "resolution", 0.0)) for L in engine), default=0.0)
     solution = solve_indirect(geometry.to_scene(), direct, occluders, error_target=error_target,
                               seed=options.seed, importance_points=importance, progress=say,
-                              target_patches=patches, max_links=max_links)
+                              target_patches=patches, max_links=max_links,
+                              direct_resolution=resolution)
     st = solution.stats
     if st.stop_reason.startswith("link budget") and max_links < MAX_LINKS:
         from radiosity import memory

@@ -188,7 +188,8 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
                    solver_occluders=None, apertures: bool = True,
                    target_patches: int = 1000, theta: float = 0.5, n_rays: int = 4,
                    max_level: int = 8, min_radius: float | None = None, max_rounds: int = 40,
-                   max_links: int = 30_000_000) -> RadiositySolution:
+                   max_links: int = 30_000_000,
+                   direct_resolution: float = 0.0) -> RadiositySolution:
     """Solve the interreflected (indirect) light of a scene to a relative error target.
 
     Parameters
@@ -219,6 +220,10 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
     theta : Barnes-Hut opening ratio for cluster links; n_rays : shadow rays per link.
     max_level, min_radius : element subdivision limits (levels below a root patch; smallest
         element radius [m], default 1e-4 of the scene diagonal).
+    direct_resolution : relative difference between ``direct``'s values at nearby points that
+        its quadrature cannot resolve (a dome's, :attr:`radiosity.dome.DomeLuminaire.resolution`);
+        the direct-light error of an element counts only what exceeds it, so that the
+        quadrature's steps are not refined as if they were light.
     """
     if not (error_target > 0):
         raise ValueError(f"error_target must be > 0, got {error_target!r}")
@@ -280,7 +285,7 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
             raise ValueError("direct illuminance callable returned negative or non-finite lux")
         Ed[ids] = e[:, :3].mean(1)
         # error of the mean: the degree-2 rule against the embedded centroid rule
-        dEd[ids] = 2.0 * np.abs(Ed[ids] - e[:, 3])
+        dEd[ids] = _beyond(Ed[ids], e[:, 3], direct_resolution)
 
     # corner floor: near-field element pairs (a shared edge's 1/r singularity) below this area
     # are not refined further. A strip of width h along the creases holds a share ~ h P / A of the
@@ -307,7 +312,7 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
 
     t0 = time.perf_counter()
     eval_direct(np.arange(elem.n))
-    _probe_roots(elem, direct, Ed, dEd)
+    _probe_roots(elem, direct, Ed, dEd, direct_resolution)
     # direct refinement: split elements whose three-point direct estimate disagrees (with
     # sensors, the importance-weighted direct error of the refinement loop does it instead, so
     # that what the sensors do not see stays coarse)
@@ -687,7 +692,13 @@ def _marginal(e: np.ndarray, recv: np.ndarray, n: int) -> np.ndarray:
     return np.where(rss > 0, e * e / np.where(rss > 0, rss, 1.0), 0.0)
 
 
-def _probe_roots(elem: Elements, direct, Ed: np.ndarray, dEd: np.ndarray) -> None:
+def _beyond(a: np.ndarray, b: np.ndarray, resolution: float) -> np.ndarray:
+    """Twice the difference of two estimates beyond ``resolution`` of the larger."""
+    return 2.0 * np.maximum(0.0, np.abs(a - b) - resolution * np.maximum(a, b))
+
+
+def _probe_roots(elem: Elements, direct, Ed: np.ndarray, dEd: np.ndarray,
+                 resolution: float = 0.0) -> None:
     """Widen the root patches' direct-light error with a 16-point probe (the centroids of their
     level-2 sub-triangles): a lit spot smaller than a root patch -- light through a small
     opening -- can fall between the element rule's four points, which then agree on darkness
@@ -701,7 +712,7 @@ def _probe_roots(elem: Elements, direct, Ed: np.ndarray, dEd: np.ndarray) -> Non
                    float).reshape(k, 16)
     if not np.all(np.isfinite(e)) or (e < 0).any():
         raise ValueError("direct illuminance callable returned negative or non-finite lux")
-    dEd[:k] = np.maximum(dEd[:k], 2.0 * np.abs(e.mean(1) - Ed[:k]))
+    dEd[:k] = np.maximum(dEd[:k], _beyond(e.mean(1), Ed[:k], resolution))
 
 
 def _mad(pull_m, x: np.ndarray, B_elem: np.ndarray) -> np.ndarray:
