@@ -185,11 +185,11 @@ class DomeLuminaire:
         quadrature at a lattice of texels ``lattice_m`` apart, interpolated within each chart
         ``group`` (``rows``, ``cols``: image coordinates) and refined at chart rims, at the foot
         of geometry standing on the surface and where neighbouring samples disagree -- the
-        indirect light's texel gather (:func:`radiosity.hr.gather.gather_texels`): light from a
-        dome varies over the scale of what hides it, not of a texel."""
+        indirect light's texel gather (:func:`radiosity.hr.texel_gather.gather_texels`):
+        light from a dome varies over the scale of what hides it, not of a texel."""
         from types import SimpleNamespace
 
-        from .hr.gather import gather_texels
+        from .hr.texel_gather import gather_texels
 
         x = np.asarray(points, float).reshape(-1, 3)
         n = np.asarray(normals, float).reshape(-1, 3)
