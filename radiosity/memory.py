@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 __all__ = ["MemoryPlan", "MemoryBudgetError", "using", "active", "ray_batch", "gb",
            "memory_available_bytes", "resident_bytes", "MEMORY_FRACTION", "RAY_BATCH",
-           "BYTES_PER_RAY", "BYTES_PER_LINK"]
+           "BYTES_PER_RAY", "BYTES_PER_LINK", "BYTES_PER_OCCLUDER_TRIANGLE"]
 
 #: Share of the available memory a solve plans to use by default.
 MEMORY_FRACTION = 0.5
@@ -48,6 +48,9 @@ BYTES_PER_RAY = 600
 #: transport matrices and transposes, the error estimate's temporaries), measured ~850 B on the
 #: Slater room and the Teapot; rounded up.
 BYTES_PER_LINK = 1000
+#: Resident memory of the ray caster's scene per triangle [bytes] (Embree's BVH and vertex
+#: copies, :class:`radiosity.visibility.Occluders`): ~180 B measured at 10^6 triangles; rounded up.
+BYTES_PER_OCCLUDER_TRIANGLE = 200
 #: Share of the headroom a ray batch may take (the rest holds the phase's own data).
 RAY_SHARE = 0.25
 
@@ -206,9 +209,11 @@ class MemoryPlan:
         if need > room:
             raise MemoryBudgetError(phase, resident_bytes() + need, limit, what, why, hint)
 
-    def fit(self, count: int, bytes_each: float, share: float = 1.0) -> int:
-        """How many items of ``bytes_each`` fit ``share`` of the headroom (``count`` at most)."""
-        room = share * self.headroom()
+    def fit(self, count: int, bytes_each: float, share: float = 1.0,
+            reserved: float = 0.0) -> int:
+        """How many items of ``bytes_each`` fit ``share`` of the headroom (``count`` at most),
+        ``reserved`` bytes of it being promised to what is not allocated yet."""
+        room = share * max(0.0, self.headroom() - reserved)
         return int(min(count, room // max(bytes_each, 1.0)))
 
     def degrade(self, phase: str, text: str, key: str | None = None) -> None:

@@ -178,6 +178,33 @@ def test_plan_require_fit_and_degrade():
     assert memory.MemoryPlan.default(2.5).limit == 2.5e9
 
 
+def test_occluders_are_planned_before_they_are_built():
+    """The ray caster's scene is required of the plan before it is allocated, and the texel
+    budget is sized from what is left once it is promised (plan first, then allocate)."""
+    from radiosity.geometry import MeshData
+    from usdgonio.solve import SolveOptions, _texel_cap, plan_occluders
+
+    tri = np.arange(3 * 50_000).reshape(-1, 3)
+    scene = [MeshData("m", np.random.default_rng(0).random((len(tri) * 3, 3)), tri)]
+    need = len(tri) * memory.BYTES_PER_OCCLUDER_TRIANGLE
+    opts = SolveOptions(max_texels=10 ** 9)
+    with memory.using(memory.MemoryPlan(memory.resident_bytes() + 0.5 * need, "test")):
+        with pytest.raises(memory.MemoryBudgetError) as err:
+            plan_occluders(scene)
+        assert str(err.value).startswith("occluders: needs about ")
+        assert "50000 triangles" in str(err.value)
+    with memory.using(memory.MemoryPlan(memory.resident_bytes() + 4 * need, "test")):
+        assert plan_occluders(scene) == need
+        free, _ = _texel_cap(opts)
+        promised, _ = _texel_cap(opts, reserved=need)
+    assert promised < free
+    # the occluders' bytes came off the headroom before the texels' share of it
+    from radiosity.atlas import BYTES_PER_TEXEL
+    from usdgonio.solve import BAKE_SHARE
+
+    assert (free - promised) * BYTES_PER_TEXEL == pytest.approx(BAKE_SHARE * need, rel=0.05)
+
+
 class _CountingOccluders:
     """Real occluders that record the largest batch asked of them."""
 

@@ -452,15 +452,30 @@ def memory_available_bytes() -> int | None:
     return available()
 
 
-def _texel_cap(options: SolveOptions) -> tuple[int, int]:
+def _texel_cap(options: SolveOptions, reserved: float = 0.0) -> tuple[int, int]:
     """``(cap, quality cap)``: the texel budget that fits :data:`BAKE_SHARE` of the memory
-    headroom (:data:`radiosity.atlas.BYTES_PER_TEXEL` each), and the quality's own."""
+    headroom (:data:`radiosity.atlas.BYTES_PER_TEXEL` each) less ``reserved`` bytes (the
+    occluders, planned before they are built), and the quality's own."""
     from radiosity import memory
     from radiosity.atlas import BYTES_PER_TEXEL
     want = int(options.max_texels if options.max_texels is not None
                else preset(options.quality).max_texels)
     plan = memory.active() or memory.MemoryPlan.default()
-    return min(want, max(plan.fit(want, BYTES_PER_TEXEL, BAKE_SHARE), 4096)), want
+    cap = plan.fit(want, BYTES_PER_TEXEL, BAKE_SHARE, reserved=reserved)
+    return min(want, max(cap, 4096)), want
+
+
+def plan_occluders(scene) -> float:
+    """Bytes the ray caster's scene of ``scene`` (all its triangles) will hold, required of the
+    memory plan in force *before* it is built (one-line error when it cannot fit)."""
+    from radiosity import memory
+
+    n_tri = int(sum(len(m.triangles) for m in scene))
+    need = n_tri * memory.BYTES_PER_OCCLUDER_TRIANGLE
+    plan = memory.active()
+    if plan is not None:
+        plan.require("occluders", need, f"the ray-casting scene of {n_tri} triangles")
+    return float(need)
 
 
 def _check_budget(scene, options: SolveOptions, cap: int) -> None:
@@ -505,7 +520,8 @@ def bake_lightmaps(geometry, lights: list, options: SolveOptions,
     full = geometry.to_scene()
     records = [r for r in geometry.meshes if r.writable]
     scene = Scene(r.to_mesh_data() for r in records)
-    cap, wanted = _texel_cap(options)
+    # plan first, then allocate: the occluders' share is promised before the texels are sized
+    cap, wanted = _texel_cap(options, reserved=plan_occluders(full))
     _check_budget(scene, options, cap)
     if progress:
         progress("occluders", 0, 1)
@@ -536,7 +552,9 @@ def no_lightmaps(geometry, options: SolveOptions, sensor_sets: list[SensorSet]):
     if not any(len(s) for s in sensor_sets):
         raise SolveError(f"{geometry.source}: --no-lightmaps needs sensors (--sensors S.csv or a "
                          f"GonioSensorGrid prim in the stage)")
-    occluders = build_occluders(geometry.to_scene())
+    full = geometry.to_scene()
+    plan_occluders(full)
+    occluders = build_occluders(full)
     stats = {"texels": 0, "atlas_texels": 0, "edge_texels": 0, "texel_size_m": 0.0, "rays": 0,
              "seconds": {}}
     return BakeResult([], 0.0, options.quality, options.seed, stats, occluders), [], occluders
