@@ -50,6 +50,10 @@ from .transport import N_BINS, bin_pull_matrix, cluster_pull_matrix
 
 __all__ = ["solve_indirect", "RadiositySolution", "SolveStats"]
 
+#: Rays a partly visible link whose error is mostly visibility uncertainty is re-tested up to
+#: (x4 each time it is picked) before it is split.
+PARTIAL_RAYS = 64
+
 
 @dataclass
 class SolveStats:
@@ -499,8 +503,15 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
         sidx = np.where(is_cl, 0, links.send)
         r_ok = refinable(links.recv)
         s_ok = np.where(is_cl, True, refinable(sidx))
-        # a wholly blocked link is re-tested with more rays, never split (oracle doc)
-        retest = (links.vis <= 0) & (links.nray < CONFIRM_RAYS)
+        # a wholly blocked link is re-tested with more rays, never split (oracle doc); so is a
+        # partly visible one whose error is mostly its visible fraction's uncertainty, up to
+        # PARTIAL_RAYS: its rays cost far less than the links (form factors) and elements
+        # (direct light) a split adds, and a split leaves each child the same uncertainty
+        # (the Teapot: half the estimate, falling ~links^-0.2 by splitting)
+        pv = parts["visibility"]
+        partial = ((links.vis > 0) & (links.vis < 1) & (links.nray < PARTIAL_RAYS)
+                   & (pv > parts["sender"] + parts["form_factor"]))
+        retest = ((links.vis <= 0) & (links.nray < CONFIRM_RAYS)) | partial
         can = retest | ((links.vis > 0) & (is_cl | r_ok | s_ok))
         can &= ~floored(links.recv, links.send)
         d_ok = refinable(leaves)
@@ -550,7 +561,10 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
         ell = sel_l[~is_cl[sel_l]]
         if len(ell):
             rr, ss = links.recv[ell], links.send[ell]
-            split_r = r_ok[ell] & (~s_ok[ell] | (elem.area[rr] >= elem.area[ss]))
+            # the sender term falls only by splitting the sender (a split receiver's children
+            # keep its F and dB): split the sender where that term dominates
+            by_s = parts["sender"][ell] > parts["form_factor"][ell] + pv[ell]
+            split_r = r_ok[ell] & (~s_ok[ell] | ((elem.area[rr] >= elem.area[ss]) & ~by_s))
             if split_r.any():
                 kids = elem.subdivide(rr[split_r])
                 uniq, inv = np.unique(rr[split_r], return_inverse=True)
