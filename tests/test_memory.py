@@ -101,10 +101,11 @@ def stage(tmp_path_factory) -> Path:
 
 
 def test_small_memory_limit_degrades_and_finishes(stage, tmp_path):
-    """Under ``--memory-limit`` just above the interpreter's own footprint (~0.25 GB) the solve
+    """Under ``--memory-limit`` just above the interpreter's own footprint (~0.34 GB with the
+    compiled gather kernels loaded) the solve
     finishes: the solver mesh is made coarser, the summary says so and why, the process stays
     within the limit (peak RSS), and the values stay finite and non-negative."""
-    limit_gb = 0.35
+    limit_gb = 0.5
     proc, rep = solve_capped(tmp_path, stage, 6 << 30, "--memory-limit", str(limit_gb))
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr
@@ -153,7 +154,7 @@ def test_memory_limit_below_need_is_one_line(stage, tmp_path):
     assert len(lines) == 1, proc.stderr
     assert lines[0].startswith("usdgonio: error: ")
     assert "needs about" in lines[0] and "over the memory limit of 0.15 GB" in lines[0]
-    assert lines[0].split("usdgonio: error: ")[1].split(":")[0] in ("bake", "indirect")
+    assert lines[0].split("usdgonio: error: ")[1].split(":")[0] in ("occluders", "bake", "indirect")
     assert rep is None
 
 

@@ -411,17 +411,21 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
         # GMRES minimises the residual in the area inner product (sum A r^2, which bounds the
         # estimate's sum A |r|): unweighted, it is dominated by tiny leaves under a light's hot
         # spot (a light 1 cm from a ceiling refined without end: 1.95 M elements, estimate 3.4)
+        # -- and in the unknowns y = sqrt(A) x (a similarity: the operator keeps the spectrum of
+        # I - rho G, clustered around 1; W (I - rho G) alone spreads it over the leaves' area
+        # range, and GMRES took hundreds of iterations a round on the Teapot)
         w_res = np.sqrt(area_l)
-        op = LinearOperator((len(leaves), len(leaves)), matvec=lambda v: w_res * matvec(v),
-                            dtype=float)
+        op = LinearOperator((len(leaves), len(leaves)),
+                            matvec=lambda y: w_res * matvec(y / w_res), dtype=float)
         if x_prev is None:
             x0 = b.copy()
         else:
             x0 = x_prev
         count = [0]
-        x, info = gmres(op, w_res * b, x0=x0, rtol=gm_rtol, atol=0.0,
+        y, info = gmres(op, w_res * b, x0=w_res * x0, rtol=gm_rtol, atol=0.0,
                         restart=60, maxiter=50, callback=lambda _r: count.__setitem__(0, count[0] + 1),
                         callback_type="pr_norm")
+        x = y / w_res
         stats.iterations += count[0]
         H_leaf = gathered(x)
         resid = b - (x - rho_l * H_leaf)
