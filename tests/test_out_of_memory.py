@@ -99,12 +99,15 @@ main()
 """
 
 
-def test_real_allocation_failure_under_rlimit_as_is_one_line(tmp_path):
-    """A dome quadrature block needs a few hundred MB: under 1.2 GB of address space, with
-    the memory plan told there is plenty (so it does not degrade first), numpy's own
-    allocation fails somewhere in the solve."""
+@pytest.mark.parametrize("gib", [1.2, 1.7])
+def test_real_allocation_failure_under_rlimit_as_is_one_line(tmp_path, gib):
+    """Under 1.7 GiB of address space a high-quality solve of the little stage (4 M texels
+    wanted), with the memory plan told there is plenty (so it does not degrade first), fails a
+    real numpy allocation: one line. Under 1.2 GiB the native libraries (USD, Embree,
+    OpenBLAS) would segfault before any Python error could be raised: the solve refuses to
+    start, in one line."""
     stage = _stage(tmp_path / "s.usda")
-    cmd = [sys.executable, "-c", _RUNNER, str(int(1.2 * (1 << 30))), "solve", str(stage), "-o",
+    cmd = [sys.executable, "-c", _RUNNER, str(int(gib * (1 << 30))), "solve", str(stage), "-o",
            str(tmp_path / "out" / "s.usda"), "--quality", "high", "--memory-limit", "64"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600,
                           env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin",
@@ -114,4 +117,5 @@ def test_real_allocation_failure_under_rlimit_as_is_one_line(tmp_path):
     lines = [ln for ln in proc.stderr.splitlines()
              if ln.strip() and not ln.startswith(("usdgonio: progress", "usdgonio: warning"))]
     assert len(lines) == 1 and lines[0].startswith("usdgonio: error: "), proc.stderr[-3000:]
-    assert "memory" in lines[0]
+    assert "out of memory" in lines[0]
+    assert ("native libraries" in lines[0]) == (gib < 1.6), lines[0]

@@ -132,6 +132,26 @@ class PhaseProgress:
         self.phase = None
 
 
+#: Address space [bytes] below which the native libraries crash instead of failing an allocation
+#: (measured on 2 cores: USD's stage open, Embree's scene commit and OpenBLAS segfault or abort
+#: under ``RLIMIT_AS`` = 1.45 GB; a solve under 1.6 GB ends in the one-line out-of-memory error).
+MIN_ADDRESS_SPACE = int(1.6 * (1 << 30))
+
+
+def _check_address_space() -> None:
+    """A one-line error when ``RLIMIT_AS`` (``prlimit --as``) is below :data:`MIN_ADDRESS_SPACE`."""
+    import resource
+
+    from .errors import UsdGonioError
+
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft != resource.RLIM_INFINITY and soft < MIN_ADDRESS_SPACE:
+        raise UsdGonioError(f"out of memory: the address-space limit of {soft / 2**30:.2f} GiB is "
+                            f"below the {MIN_ADDRESS_SPACE / 2**30:.1f} GiB the native libraries "
+                            f"(USD, Embree, OpenBLAS) need, under which they crash instead of "
+                            f"failing; raise it (prlimit --as / ulimit -v)")
+
+
 @click.command("solve")
 @click.argument("stage", type=click.Path(path_type=Path))
 @click.option("-o", "--output", type=click.Path(path_type=Path), required=True,
@@ -203,6 +223,7 @@ def solve_command(stage: Path, output: Path, texel_size, quality, sensors, senso
     from .solve import SolveOptions, solve
 
     reqs = [parse_requirement(text) for text in requirements]
+    _check_address_space()
     if stage.is_file():  # `-o out/room.usda --report out/r.json` works in a fresh folder
         from .fileio import prepare_output_path
 
