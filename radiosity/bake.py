@@ -353,15 +353,10 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
                 e, n_area = L.direct_texels(texels.position, texels.normal, texels.rows,
                                             texels.cols, chart, atlas.texel_size,
                                             occ_of_light[li], ds)
-                area_values[li] = e
-                area_texels[L.name] = area_texels.get(L.name, 0) + n_area
-                direct += e
-                if ds:
-                    back += e * behind(L)
-                continue
-            if is_area(L):
+            elif is_area(L):
                 e, n_area = L.direct(texels.position, texels.normal, occ_of_light[li], ds,
                                      eval_points=texels.position_centre)
+            if is_area(L):
                 area_values[li] = e
                 area_texels[L.name] = area_texels.get(L.name, 0) + n_area
                 direct += e
