@@ -167,3 +167,24 @@ def test_daylit_room_work_plane_against_the_window_aperture(tmp_path):
     ref = np.array(ref)
     np.testing.assert_allclose(e, ref, rtol=0.03)
     assert abs(e.mean() / ref.mean() - 1) < 0.005
+
+
+def test_lightmap_lattice_against_the_closed_form():
+    """direct_texels (the quadrature on a 0.1 m lattice, interpolated within the chart) on the
+    window box's floor, 1 cm texels, one chart, against the window's closed form at 400 texels:
+    measured mean 0.64 %, max 7.2 %, bias -0.17 % from 996 exact evaluations for 38 416 texels
+    (the quadrature at every texel: 0.76 %, 11 %, -0.48 %)."""
+    occ, window = _box_with_window()
+    dome = DomeLuminaire("sky", 1000.0, samples=128, depth=4, lattice_m=0.1)
+    k = 196
+    rows, cols = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
+    x = np.column_stack([0.02 + 0.01 * cols.ravel(), 0.02 + 0.01 * rows.ravel(),
+                         np.full(k * k, 0.001)])
+    n = np.tile([0, 0, 1.0], (len(x), 1))
+    e, count = dome.direct_texels(x, n, rows.ravel(), cols.ravel(), np.zeros(k * k, int), 0.01,
+                                  occ)
+    assert count == k * k and dome.receivers < 0.05 * k * k  # few exact evaluations
+    pick = np.random.default_rng(0).choice(k * k, 400, replace=False)
+    ref = np.array([polygon_illuminance(p, q, window, 1000.0) for p, q in zip(x[pick], n[pick])])
+    rel = e[pick] / ref - 1
+    assert np.mean(np.abs(rel)) < 0.01 and np.max(np.abs(rel)) < 0.1 and abs(np.mean(rel)) < 0.005
