@@ -99,9 +99,9 @@ main()
 """
 
 
-@pytest.mark.parametrize("gib", [1.2, 1.7])
+@pytest.mark.parametrize("gib", [1.2, 2.2])
 def test_real_allocation_failure_under_rlimit_as_is_one_line(tmp_path, gib):
-    """Under 1.7 GiB of address space a high-quality solve of the little stage (4 M texels
+    """Under 2.2 GiB of address space a high-quality solve of the little stage (4 M texels
     wanted), with the memory plan told there is plenty (so it does not degrade first), fails a
     real numpy allocation: one line. Under 1.2 GiB the native libraries (USD, Embree,
     OpenBLAS) would segfault before any Python error could be raised: the solve refuses to
@@ -118,4 +118,4 @@ def test_real_allocation_failure_under_rlimit_as_is_one_line(tmp_path, gib):
              if ln.strip() and not ln.startswith(("usdgonio: progress", "usdgonio: warning"))]
     assert len(lines) == 1 and lines[0].startswith("usdgonio: error: "), proc.stderr[-3000:]
     assert "out of memory" in lines[0]
-    assert ("native libraries" in lines[0]) == (gib < 1.6), lines[0]
+    assert ("native libraries" in lines[0]) == (gib < 2.0), lines[0]

@@ -63,7 +63,8 @@ class UsdGonioGroup(click.Group):
             click.echo(error_line(_out_of_memory(exc)), err=True)
             sys.exit(EXIT_ERROR)
         except Exception as exc:  # C++ allocators (pymeshlab, OpenImageIO) raise their own types
-            if "bad_alloc" not in str(exc):
+            # (and a shared library that cannot be mapped under an address-space limit)
+            if not any(k in str(exc) for k in ("bad_alloc", "failed to map segment")):
                 raise
             click.echo(error_line(_out_of_memory(exc)), err=True)
             sys.exit(EXIT_ERROR)

@@ -133,9 +133,10 @@ class PhaseProgress:
 
 
 #: Address space [bytes] below which the native libraries crash instead of failing an allocation
-#: (measured on 2 cores: USD's stage open, Embree's scene commit and OpenBLAS segfault or abort
-#: under ``RLIMIT_AS`` = 1.45 GB; a solve under 1.6 GB ends in the one-line out-of-memory error).
-MIN_ADDRESS_SPACE = int(1.6 * (1 << 30))
+#: (measured on 2 cores: USD's stage open and OpenBLAS segfault or abort under ``RLIMIT_AS`` =
+#: 1.45 GiB, Embree's scene commit under 1.8 GiB; a solve under 1.9 GiB ends in the one-line
+#: out-of-memory error).
+MIN_ADDRESS_SPACE = int(2.0 * (1 << 30))
 
 
 def _check_address_space() -> None:
