@@ -62,58 +62,21 @@ def open_senders(sol, pi, code):
     return np.concatenate(out_p), np.concatenate(out_c)
 
 
-def _plane_extent(tree, node, x, n):
-    """Lowest and highest height [m] of the boxes of ``node`` (k,) above the planes (x, n) (k, 3):
-    the box's support function, ``n . (centre - x) -+ |n| . half-extent``."""
-    half = 0.5 * (tree.hi[node] - tree.lo[node])
-    s = np.einsum("kc,kc->k", tree.center[node] - x, n)
-    e = np.einsum("kc,kc->k", half, np.abs(n))
-    return s - e, s + e
-
-
 def traverse(sol, x, n, pi, code, theta):
     """Barnes-Hut walk from (point, sender) pairs; returns accepted (point, sender) pairs.
 
     A cluster is dropped when its box lies wholly behind the point's tangent plane, accepted
     whole when ``radius < theta * distance`` (and the point is outside it), else opened; an
     element is dropped when it faces away or lies wholly behind the plane, accepted when it is a
-    leaf or ``radius < theta * distance``, else opened.
+    leaf or ``radius < theta * distance``, else opened (compiled:
+    :func:`~radiosity.hr.gather_kernels.traverse_pairs`).
     """
-    tree, elem = sol.clusters, sol.elements
-    acc_p, acc_c = [], []
-    while len(pi):
-        cl = code < 0
-        keep = np.zeros(len(pi), bool)
-        accept = np.zeros(len(pi), bool)
-        if cl.any():
-            ic = np.flatnonzero(cl)
-            node = code_node(code[ic])
-            xp = x[pi[ic]]
-            _, h = _plane_extent(tree, node, xp, n[pi[ic]])
-            front = h > 0
-            dist = np.linalg.norm(tree.center[node] - xp, axis=1)
-            a = front & (tree.radius[node] < theta * dist) & (dist > tree.radius[node])
-            keep[ic] = front
-            accept[ic] = a
-        if (~cl).any():
-            ie = np.flatnonzero(~cl)
-            e = code[ie]
-            xp = x[pi[ie]]
-            v = elem.verts[e]
-            facing = np.einsum("kc,kc->k", elem.normal[e], xp - v[:, 0]) > 0
-            above = np.einsum("kvc,kc->kv", v - xp[:, None], n[pi[ie]]).max(1) > 0
-            dist = np.linalg.norm(elem.centroid[e] - xp, axis=1)
-            leaf = elem.child[e] < 0
-            a = leaf | (elem.radius[e] < theta * dist)
-            keep[ie] = facing & above
-            accept[ie] = a
-        acc_p.append(pi[keep & accept])
-        acc_c.append(code[keep & accept])
-        op = keep & ~accept
-        pi, code = open_senders(sol, pi[op], code[op])
-    if not acc_p:
-        return pi[:0], code[:0]
-    return np.concatenate(acc_p), np.concatenate(acc_c)
+    tree = sol.clusters
+    NP, EP = sender_tables(sol).packed()
+    return kernels.traverse_pairs(np.ascontiguousarray(x, float), np.ascontiguousarray(n, float),
+                                  np.asarray(pi, np.int64), np.asarray(code, np.int64), NP, EP,
+                                  tree.left, tree.right, tree.patch, sol.elements.child,
+                                  float(theta))
 
 
 #: Light of an accepted sender (:func:`irradiance`) is summed over its parts, opened down to

@@ -25,7 +25,7 @@ import numpy as np
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 from numba import njit, prange  # noqa: E402
 
-__all__ = ["sender_sums", "visibility_segments", "three_point_rows", "clear_rows"]
+__all__ = ["sender_sums", "visibility_segments", "traverse_pairs", "three_point_rows", "clear_rows"]
 
 _INV_2PI = 1.0 / (2.0 * math.pi)
 
@@ -323,3 +323,86 @@ def visibility_segments(x, n, pi, inv, Q, NQ, BQ, L):
                 T[i, c] = Q[u, j, c] + L[u, j] * NQ[u, j, c]
             i += 1
     return w, trace, O, T, NO, NT
+
+
+@njit(cache=True)
+def _walk(xp, nq, code, NP, EP, left, right, patch, child, theta, out, at, stack):
+    """Barnes-Hut walk from one (point, sender) pair (:func:`traverse_pairs`): the accepted
+    sender codes are written to ``out[at:]`` (when ``out`` is not empty); returns (how many,
+    the stack, grown if it had to)."""
+    xn = xp[0] * nq[0] + xp[1] * nq[1] + xp[2] * nq[2]
+    stack[0] = code
+    top = 1
+    m = 0
+    write = len(out) > 0
+    while top > 0:
+        top -= 1
+        c = stack[top]
+        if top + 4 >= len(stack):
+            bigger = np.empty(2 * len(stack), np.int64)
+            bigger[:top + 1] = stack[:top + 1]
+            stack = bigger
+        if c < 0:
+            node = -1 - c
+            dx, dy, dz = NP[node, 0] - xp[0], NP[node, 1] - xp[1], NP[node, 2] - xp[2]
+            h = (dx * nq[0] + dy * nq[1] + dz * nq[2]
+                 + NP[node, 3] * abs(nq[0]) + NP[node, 4] * abs(nq[1]) + NP[node, 5] * abs(nq[2]))
+            if not h > 0:                                   # box wholly behind the plane
+                continue
+            dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+            r = NP[node, 9]
+            if r < theta * dist and dist > r:
+                if write:
+                    out[at + m] = c
+                m += 1
+                continue
+            for kid in (left[node], right[node]):
+                stack[top] = patch[kid] if left[kid] < 0 else -1 - kid
+                top += 1
+            continue
+        g = EP[c]
+        facing = g[9] * (xp[0] - g[0]) + g[10] * (xp[1] - g[1]) + g[11] * (xp[2] - g[2])
+        h0 = g[0] * nq[0] + g[1] * nq[1] + g[2] * nq[2] - xn
+        h1 = g[3] * nq[0] + g[4] * nq[1] + g[5] * nq[2] - xn
+        h2 = g[6] * nq[0] + g[7] * nq[1] + g[8] * nq[2] - xn
+        if not (facing > 0 and max(max(h0, h1), h2) > 0):
+            continue
+        dx, dy, dz = g[12] - xp[0], g[13] - xp[1], g[14] - xp[2]
+        c0 = child[c]
+        if c0 < 0 or g[15] < theta * math.sqrt(dx * dx + dy * dy + dz * dz):
+            if write:
+                out[at + m] = c
+            m += 1
+            continue
+        for j in range(4):
+            stack[top + j] = c0 + 3 - j
+        top += 4
+    return m, stack
+
+
+@njit(cache=True, parallel=True)
+def traverse_pairs(x, n, pi, code, NP, EP, left, right, patch, child, theta):
+    """Barnes-Hut walk from (point, sender) pairs (:func:`radiosity.hr.gather.traverse`):
+    returns the accepted (point (A,), sender code (A,)) pairs, each input pair's in a fixed
+    depth-first order. Two passes (count, then fill), parallel over the input pairs."""
+    K = len(pi)
+    cnt = np.zeros(K, np.int64)
+    nblk = (K + BLOCK - 1) // BLOCK
+    none = np.empty(0, np.int64)
+    for blk in prange(nblk):
+        stack = np.empty(256, np.int64)
+        for k in range(blk * BLOCK, min(K, (blk + 1) * BLOCK)):
+            cnt[k], stack = _walk(x[pi[k]], n[pi[k]], code[k], NP, EP, left, right, patch,
+                                  child, theta, none, 0, stack)
+    start = np.zeros(K + 1, np.int64)
+    for k in range(K):
+        start[k + 1] = start[k] + cnt[k]
+    out_p = np.empty(start[K], np.int64)
+    out_c = np.empty(start[K], np.int64)
+    for blk in prange(nblk):
+        stack = np.empty(256, np.int64)
+        for k in range(blk * BLOCK, min(K, (blk + 1) * BLOCK)):
+            _, stack = _walk(x[pi[k]], n[pi[k]], code[k], NP, EP, left, right, patch, child,
+                             theta, out_c, start[k], stack)
+            out_p[start[k]:start[k + 1]] = pi[k]
+    return out_p, out_c
