@@ -50,7 +50,8 @@ import numpy as np
 
 from ..quality import preset
 from . import gather as point
-from .texel_interp import PairVisibility, blend, knn, sample_gradients, shepard_weights
+from .texel_interp import (WORKERS, PairVisibility, blend, knn, sample_gradients,
+                           shepard_weights)
 from .texel_lattice import (FOOT_RADIUS, MAX_PASSES, MIN_PAIR, NEAR_GEOMETRY_RAYS, RIM_RADIUS,
                             RING8, TexelIndex, cover, foot_texels, group_coords, pick_samples,
                             rim_texels, unresolved_midpoints)
@@ -162,7 +163,8 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
 
     near_geometry = np.zeros(T, bool)
     if len(flagged):
-        dd, _ = cKDTree(xyz[flagged]).query(xyz, k=1, distance_upper_bound=spacing + 1e-9)
+        dd, _ = cKDTree(xyz[flagged]).query(xyz, k=1, distance_upper_bound=spacing + 1e-9,
+                                            workers=WORKERS)
         near_geometry = np.isfinite(dd)
     fine_kw = dict(gather_kw, n_rays=min(16, NEAR_GEOMETRY_RAYS * int(gather_kw["n_rays"])))
     refined = 0

@@ -9,7 +9,11 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["PairVisibility", "knn", "shepard_weights", "sample_gradients", "blend",
-           "GRADIENT_NEIGHBOURS", "GRADIENT_RIDGE"]
+           "GRADIENT_NEIGHBOURS", "GRADIENT_RIDGE", "WORKERS"]
+
+#: Threads of the nearest-sample queries (``cKDTree.query(workers=)``; -1: every core). Each
+#: query is answered on its own, so the result does not depend on it.
+WORKERS = -1
 
 #: Samples a sample's gradient is fitted to (:func:`sample_gradients`).
 GRADIENT_NEIGHBOURS = 12
@@ -28,6 +32,7 @@ class PairVisibility:
         self.occ = sol.occluders
         self.x, self.n = x, n
         self.h = 16.0 * float(getattr(self.occ, "epsilon", 0.0)) if self.occ is not None else 0.0
+        self.lifted = x + self.h * n if self.occ is not None else x
         self.T = len(x)
         self.keys = np.zeros(0, np.int64)
         self.vals = np.zeros(0, bool)
@@ -37,9 +42,8 @@ class PairVisibility:
         """Blocked (k,) for texel index arrays ``a``, ``b`` (k,), without memory."""
         if self.occ is None or not len(a):
             return np.zeros(len(a), bool)
-        x, n, h = self.x, self.n, self.h
         self.rays += len(a)
-        return self.occ.occluded(x[a] + h * n[a], x[b] + h * n[b], n[a], n[b])
+        return self.occ.occluded(self.lifted[a], self.lifted[b], self.n[a], self.n[b])
 
     def blocked(self, a, b):
         """Blocked (k,), remembered per unordered pair."""
@@ -69,7 +73,7 @@ def knn(tree, sid, xyz, q, k, cap):
     (m, k) [texels] and the Shepard radius R (m,): the distance to the next-nearest sample,
     capped at ``cap``."""
     kq = min(k + 1, len(sid))
-    d, j = tree.query(xyz[q], k=kq)
+    d, j = tree.query(xyz[q], k=kq, workers=WORKERS)
     d = np.asarray(d, float).reshape(len(q), kq)
     j = np.asarray(j).reshape(len(q), kq)
     if kq > k:
@@ -110,7 +114,7 @@ def sample_gradients(vis, xyz, n, group, sid, E, tree, cos_max):
     g = np.zeros((S, 2))
     if kq < 2:
         return g, np.zeros((S, 0), np.int64), np.zeros((S, 0), bool)
-    d, j = tree.query(xyz[sid], k=kq)
+    d, j = tree.query(xyz[sid], k=kq, workers=WORKERS)
     d, j = d[:, 1:], j[:, 1:]                               # the first is the sample itself
     b = sid[j]                                              # (S, M) texels
     ok = (group[b] == group[sid][:, None]) & (d > 0)
