@@ -1,21 +1,30 @@
-"""The office stage against Radiance's area-source reference, before and after area luminaires.
+"""The office stage against Radiance's area-source reference: area luminaire against point source.
 
-    python3 bench/lights/office_area.py [--before REV] [--repeats K]
+    python3 bench/lights/office_area.py [--repeats K] [--quality Q] [--direct-only]
 
 Reuses ``bench/solve/office.py``: its 165 sensors, its Radiance export of the stage (``ies2rad``
-makes the 0.6 x 0.045 m opening two ``light`` rectangles), its cached runs
+makes the 0.6 x 0.045 m opening two ``light`` rectangles) and its cached runs
 (``bench/solve/out/office/radiance_runs.json``): direct light ``rtrace -ab 0 -dt 0 -ds 0.02``
-and the reference ``-ad 16384 -ab 12 -lr 12 -as 0 -aa 0 -lw 1e-8 -dt 0 -ds 0.02``. Ours:
-``usdgonio solve --no-lightmaps --quality Q`` (sensors only) for the working tree and for the
-commit ``--before`` (default: the last commit before the area luminaires), both from a fresh
-process, interleaved, wall-time medians over ``--repeats``; the stage as authored (kernel
-model) and its bilinear variant (``source.cal``'s interpolation, like for like). Writes
-``results_office_area.md`` next to this file.
+and the **reference**: the mean of two independent runs of ``-ad 8192 -ab 12 -lr 12 -as 0 -aa 0
+-lw 1e-8 -dt 0 -ds 0.02`` (``office.REFERENCE_CHECK``; with ``-as 0`` Radiance's estimate is pure
+Monte Carlo, so the mean of two runs is a run of twice the divisions, ``office.REFERENCE``, and
+their difference measures its noise: for independent Gaussian errors ``|A - B| / 2`` has the
+same expectation as ``|(A + B) / 2 - truth|``, reported as the reference's mean noise).
+
+Ours: ``usdgonio solve --no-lightmaps --quality Q`` (sensors only, default ``high``), each from
+a fresh process, on four stages: the luminaire as authored (``kernel`` model) and its bilinear
+variant (``source.cal``'s interpolation: like for like), each with its luminous opening (an area
+source, ``radiosity/area.py``) and with ``gonio:opening`` overridden to 0 (the point source every
+solve used before the area luminaires: **the baseline of the time goal**, same code, same run).
+``--repeats`` interleaved rounds; wall times are medians, every repeat's sensor CSV is checked
+byte-identical. Writes ``results_office_area.md`` / ``.json`` next to this file
+(``_direct`` with ``--direct-only``: ``--bounces 0`` against ``rtrace -ab 0``).
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import subprocess
@@ -31,27 +40,57 @@ ROOT = HERE.parents[1]
 sys.path.insert(0, str(ROOT / "bench" / "solve"))
 
 import office  # noqa: E402
+from common import bilinear_variant, override_layer  # noqa: E402
 from radiance_scene import export_stage  # noqa: E402
+from radiosity.atomic import atomic_path  # noqa: E402
 
-BEFORE = "34a9de3"  # main just before the area luminaires were merged
+#: issue 12 §1: mean |error| of E_total at the sensors, and our area / point solve-time ratio
+GOAL_MEAN = 0.005
+GOAL_TIME_RATIO = 1.3
 
 
-def _solve(tree: Path, stage: Path, sensors: Path, out: Path, extra: list[str]
-           ) -> tuple[np.ndarray, float]:
-    env = dict(os.environ, PYTHONPATH=str(tree))
+def point_variant(stage: Path) -> Path:
+    """A layer beside ``stage``'s variants that sublayers it and sets every light's
+    ``gonio:opening`` to 0: the same luminaire as a far-field point source."""
+    from pxr import Sdf, Gf
+
+    path = office.OUT / f"{stage.stem}.point_opening.usda"
+    source, layer, over = override_layer(stage)
+    for prim in source.Traverse():
+        if prim.HasAttribute("gonio:opening"):
+            over.OverridePrim(prim.GetPath()).CreateAttribute(
+                "gonio:opening", Sdf.ValueTypeNames.Double3,
+                variability=Sdf.VariabilityUniform).Set(Gf.Vec3d(0.0, 0.0, 0.0))
+    with atomic_path(path) as tmp:
+        layer.Export(str(tmp))
+    return path
+
+
+def _solve(stage: Path, sensors: Path, extra: list[str]) -> tuple[np.ndarray, float, str]:
+    """One solve in a fresh process: ``(E_direct, E_indirect, E_total) (n, 3), wall [s], csv
+    sha1``."""
+    out = Path(tempfile.mkdtemp(prefix="usdgonio_office_"))
     cmd = [sys.executable, "-m", "usdgonio", "solve", str(stage), "-o", str(out / "o.usda"),
            "--sensors", str(sensors), "--sensors-out", str(out / "E.csv"), "-q", *extra]
     t = time.perf_counter()
-    subprocess.run(cmd, check=True, env=env, cwd=str(tree), capture_output=True)
+    subprocess.run(cmd, check=True, env=dict(os.environ, PYTHONPATH=str(ROOT)), cwd=str(ROOT),
+                   capture_output=True)
     wall = time.perf_counter() - t
+    raw = (out / "E.csv").read_bytes()
     data = np.genfromtxt(out / "E.csv", delimiter=",", names=True)
-    return np.column_stack([data["E_direct"], data["E_indirect"], data["E_total"]]), wall
+    return (np.column_stack([data["E_direct"], data["E_indirect"], data["E_total"]]), wall,
+            hashlib.sha1(raw).hexdigest())
+
+
+def _err(E: np.ndarray, ref: np.ndarray, keep: np.ndarray) -> dict:
+    rel = E[keep] / ref[keep] - 1.0
+    return {"mean": float(np.mean(np.abs(rel))), "max": float(np.max(np.abs(rel))),
+            "bias": float(np.mean(rel))}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--before", default=BEFORE)
-    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--quality", default="high")
     ap.add_argument("--direct-only", action="store_true",
                     help="direct light only (--bounces 0) against rtrace -ab 0: no reference run")
@@ -59,66 +98,93 @@ def main() -> None:
     office.OUT.mkdir(parents=True, exist_ok=True)
     sensors_csv = office.OUT / "sensors.csv"
     pts, nrm, groups = office.write_sensors(sensors_csv)
+    groups = np.array(groups)
     scene = export_stage(office.STAGE, office.OUT / "radiance")
     runs = office.RadianceRuns(office.OUT / "radiance_runs.json", False)
     ab0, _ = runs.rtrace("area", scene, pts, nrm, office.AB0)
-    ref = (ab0 if args.direct_only else
-           runs.rtrace("area", scene, pts, nrm, office.REFERENCE, office.REFERENCE_NPROC)[0])
-    extra = ["--bounces", "0"] if args.direct_only else []
     lit = ab0 > 0
-    before_tree = Path(tempfile.mkdtemp(prefix="usdgonio_before_"))
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(before_tree),
-                    args.before], check=True, capture_output=True)
-    from run import bilinear_variant  # bench/solve/run.py
-
+    every = np.ones(len(ab0), bool)
+    if args.direct_only:
+        ref, noise = ab0, np.zeros_like(ab0)
+    else:
+        if runs.count("area", pts, nrm, office.REFERENCE_CHECK) < 2:
+            runs.rtrace("area", scene, pts, nrm, office.REFERENCE_CHECK, office.REFERENCE_NPROC)
+            runs.rtrace("area", scene, pts, nrm, office.REFERENCE_CHECK, office.REFERENCE_NPROC,
+                        retime=True)
+        a, b = runs.all_values("area", pts, nrm, office.REFERENCE_CHECK)[:2]
+        ref, noise = 0.5 * (a + b), 0.5 * np.abs(a - b)
+    extra = ["--no-lightmaps", "--quality", args.quality] + (
+        ["--bounces", "0"] if args.direct_only else [])
     bilinear = bilinear_variant(office.STAGE)
-    rows = []
+    stages = {("kernel", "area"): office.STAGE, ("kernel", "point"): point_variant(office.STAGE),
+              ("bilinear", "area"): bilinear, ("bilinear", "point"): point_variant(bilinear)}
+    walls: dict = {k: [] for k in stages}
+    values: dict = {}
+    digests: dict = {k: set() for k in stages}
     load0 = os.getloadavg()
-    try:
-        for variant, stage in (("kernel", office.STAGE), ("bilinear", bilinear)):
-            walls = {"before": [], "after": []}
-            values = {}
-            for _ in range(args.repeats):
-                for tag, tree in (("before", before_tree), ("after", ROOT)):
-                    out = Path(tempfile.mkdtemp(prefix=f"usdgonio_{tag}_"))
-                    v, wall = _solve(tree, stage, sensors_csv, out,
-                                     ["--no-lightmaps", "--quality", args.quality, *extra])
-                    walls[tag].append(wall)
-                    values[tag] = v
-            for tag in ("before", "after"):
-                d, i, t = values[tag].T
-                rows.append({"variant": variant, "code": tag,
-                             "wall_s": float(np.median(walls[tag])),
-                             "direct_mean": float(np.mean(np.abs(d[lit] / ab0[lit] - 1))),
-                             "direct_max": float(np.max(np.abs(d[lit] / ab0[lit] - 1))),
-                             "total_mean": float(np.mean(np.abs(t[lit] / ref[lit] - 1))),
-                             "total_max": float(np.max(np.abs(t[lit] / ref[lit] - 1))),
-                             "total_bias": float(np.mean(t[lit] / ref[lit] - 1))})
-                print(rows[-1], flush=True)
-    finally:
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
-                        str(before_tree)], capture_output=True)
+    for _ in range(args.repeats):
+        for key, stage in stages.items():  # interleaved: both light models see the same load
+            v, wall, digest = _solve(stage, sensors_csv, extra)
+            walls[key].append(wall)
+            values[key] = v
+            digests[key].add(digest)
+            print(key, f"{wall:.1f} s", flush=True)
     load1 = os.getloadavg()
-    only = "; direct light only (--bounces 0)" if args.direct_only else ""
-    title = ("direct light against `rtrace -ab 0`" if args.direct_only
-             else "against Radiance's area-source reference")
-    lines = [f"# Office stage: point source (before) and area source (after), {title}", "",
-             f"Generated by `python3 bench/lights/office_area.py --quality {args.quality}` "
-             f"(module doc). 165 sensors; `usdgonio solve --no-lightmaps --quality "
-             f"{args.quality}`; before = `{args.before}`; wall-time medians of "
-             f"{args.repeats} interleaved runs{only}; load average {load0[0]:.1f} at the start, "
-             f"{load1[0]:.1f} at the end. Direct errors against `rtrace -ab 0` (shadowed "
-             f"sensors excluded), totals against the reference.", "",
-             "| model | code | wall [s] | E_direct mean / max | E_total mean / max | bias |",
-             "|---|---|---|---|---|---|"]
+    rows = []
+    for (model, light), v in values.items():
+        d, i, t = v.T
+        rows.append({
+            "model": model, "light": light, "wall_s": float(np.median(walls[(model, light)])),
+            "walls_s": walls[(model, light)],
+            "identical_every_repeat": len(digests[(model, light)]) == 1,
+            "time_ratio_area_over_point": float(np.median(walls[(model, "area")])
+                                                / np.median(walls[(model, "point")])),
+            "direct": _err(d, ab0, lit), "total": _err(t, ref, every),
+            "indirect": _err(i, ref - ab0, (ref - ab0) > 0),
+            "total_by_group": {g: _err(t, ref, groups == g) for g in np.unique(groups)}})
+        print(json.dumps(rows[-1]), flush=True)
+    noise_rel = float(np.mean(noise / ref)) if not args.direct_only else 0.0
+    result = {"quality": args.quality, "repeats": args.repeats, "load_start": load0[0],
+              "load_end": load1[0], "reference": " ".join(office.REFERENCE_CHECK) + " (mean of 2)",
+              "reference_noise_mean_rel": noise_rel, "sensors": int(len(ref)),
+              "shadowed_sensors": int((~lit).sum()), "rows": rows}
+    only = "; direct light only (`--bounces 0`, E_total = E_direct)" if args.direct_only else ""
+    lines = [f"# Office stage: area luminaire against point source, {args.quality} quality", "",
+             f"Generated by `python3 bench/lights/office_area.py --quality {args.quality} "
+             f"--repeats {args.repeats}` (module doc). {len(ref)} sensors; `usdgonio solve "
+             f"--no-lightmaps --quality {args.quality}`, each in a fresh process, the four "
+             f"stages interleaved, wall-time medians of {args.repeats} rounds{only}; load "
+             f"average {load0[0]:.1f} at the start, {load1[0]:.1f} at the end. E_direct against "
+             f"`rtrace -ab 0 -dt 0 -ds 0.02` ({int((~lit).sum())} shadowed sensors excluded); "
+             + ("" if args.direct_only else
+                f"E_total and E_indirect against the reference `{result['reference']}` (its "
+                f"noise, |A - B| / 2 of the two runs: {100 * noise_rel:.2f} % of E_total on "
+                f"average)") + ".", "",
+             "| model | light | wall [s] | area / point time | E_direct mean / max | "
+             "E_indirect mean / max | E_total mean / max | E_total bias | goal (0.5 %, 1.3x) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['variant']} | {r['code']} | {r['wall_s']:.1f} | "
-                     f"{100 * r['direct_mean']:.2f} % / {100 * r['direct_max']:.2f} % | "
-                     f"{100 * r['total_mean']:.2f} % / {100 * r['total_max']:.2f} % | "
-                     f"{100 * r['total_bias']:+.2f} % |")
+        met = (r["light"] == "area" and r["total"]["mean"] <= GOAL_MEAN
+               and r["time_ratio_area_over_point"] <= GOAL_TIME_RATIO)
+        lines.append(
+            f"| {r['model']} | {r['light']} | {r['wall_s']:.1f} | "
+            + (f"{r['time_ratio_area_over_point']:.2f}" if r["light"] == "area" else "") + " | "
+            + " | ".join(f"{100 * r[k]['mean']:.2f} % / {100 * r[k]['max']:.2f} %"
+                         for k in ("direct", "indirect", "total"))
+            + f" | {100 * r['total']['bias']:+.2f} % | "
+            + (("met" if met else "not met") if r["light"] == "area" else "") + " |")
+    lines += ["", "E_total mean / max by surface:", "",
+              "| model | light | " + " | ".join(sorted(rows[0]["total_by_group"])) + " |",
+              "|---|---|" + "---|" * len(rows[0]["total_by_group"])]
+    for r in rows:
+        lines.append(f"| {r['model']} | {r['light']} | " + " | ".join(
+            f"{100 * e['mean']:.2f} % / {100 * e['max']:.2f} %"
+            for _, e in sorted(r["total_by_group"].items())) + " |")
     stem = "results_office_area" + ("_direct" if args.direct_only else "")
-    (HERE / f"{stem}.md").write_text("\n".join(lines) + "\n")
-    (HERE / f"{stem}.json").write_text(json.dumps(rows, indent=1) + "\n")
+    with atomic_path(HERE / f"{stem}.md") as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
+    with atomic_path(HERE / f"{stem}.json") as tmp:
+        tmp.write_text(json.dumps(result, indent=1) + "\n")
 
 
 if __name__ == "__main__":

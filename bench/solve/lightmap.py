@@ -80,7 +80,8 @@ from radiance_scene import export_stage, rtrace_irradiance, to_lux  # noqa: E402
 OUT = HERE / "out" / "lightmap"
 #: texel edge [m] of every run (draft's automatic size on the Slater room)
 TEXEL_SIZE = 0.05
-N_POINTS = 20_000
+#: independent surface points drawn per solve (the first ``--reference-points`` are used)
+N_SURFACE_POINTS = 2000
 N_REFERENCE = 500
 #: the convergence check (-ad 2048) runs on a random subset of this many reference points
 N_CHECK = 150
@@ -88,17 +89,21 @@ SEED = 0
 QUALITIES = ("draft", "default")
 VARIANTS = {"ours_bilinear": "gonio:model overridden to bilinear (as Radiance)",
             "ours": "stage as authored (gonio:model kernel)"}
-REFERENCE = ["-ab", "8", "-ad", "4096", "-aa", "0", "-lw", "1e-5", "-dt", "0"]
-REFERENCE_CHECK = ["-ab", "8", "-ad", "2048", "-aa", "0", "-lw", "1e-5", "-dt", "0"]
+#: source subdivision of every run: at Radiance's default -ds 0.2 the office's 0.6 m luminous
+#: opening is cut into 2-3 pieces (penumbra beside the desk wrong by up to 16 %, office.py);
+#: no effect on point sources (the Slater room's)
+DS = ["-ds", "0.02"]
+AB0 = ["-ab", "0", "-dt", "0", *DS]
+REFERENCE = ["-ab", "8", "-ad", "4096", "-aa", "0", "-lw", "1e-5", "-dt", "0", *DS]
+REFERENCE_CHECK = ["-ab", "8", "-ad", "2048", "-aa", "0", "-lw", "1e-5", "-dt", "0", *DS]
+#: issue 11's settings (the last its most accurate), then one finer
 CACHE_SWEEP = [
-    ["-ab", "2", "-ad", "512", "-as", "256", "-aa", "0.2", "-ar", "256"],
-    # not in the sensor sweep: -ab 2 misses the ceiling's higher bounces (100 % indirect there)
-    ["-ab", "4", "-ad", "512", "-as", "256", "-aa", "0.2", "-ar", "256"],
-    ["-ab", "3", "-ad", "1024", "-as", "512", "-aa", "0.15", "-ar", "512"],
-    ["-ab", "4", "-ad", "2048", "-as", "1024", "-aa", "0.1", "-ar", "512"],
-    ["-ab", "5", "-ad", "4096", "-as", "2048", "-aa", "0.07", "-ar", "1024"],
+    ["-ab", "2", "-ad", "512", "-aa", "0.2", "-ar", "64", *DS],
+    ["-ab", "4", "-ad", "512", "-aa", "0.2", "-ar", "64", *DS],
+    ["-ab", "6", "-ad", "1024", "-aa", "0.15", "-ar", "128", *DS],
+    ["-ab", "6", "-ad", "2048", "-aa", "0.1", "-ar", "256", *DS],
 ]
-MC_LW_SWEEP = [["-ab", "8", "-ad", str(n), "-aa", "0", "-lw", f"{0.5 / n:.3g}"]
+MC_LW_SWEEP = [["-ab", "8", "-ad", str(n), "-aa", "0", "-lw", f"{0.5 / n:.3g}", *DS]
                for n in (16, 32, 64, 256, 1024)]
 FAMILIES = {"radiance ambient cache": CACHE_SWEEP, "radiance pure MC -lw 0.5/ad": MC_LW_SWEEP}
 #: Families run on every texel centre (the rest: on the N points, time scaled per point).
@@ -124,12 +129,39 @@ def surface_of(mesh_path: str, normal: np.ndarray) -> str:
     return "floor" if normal[2] > 0.7 else "ceiling" if normal[2] < -0.7 else "walls"
 
 
+def surface_points(meshes, atlases, n: int, seed: int = SEED + 7) -> dict:
+    """``n`` points drawn uniformly by area (``seed``) on the charted triangles of ``meshes``
+    (:class:`radiosity.geometry.MeshData`, engine frame) - **independent** of the texel grid:
+    ``mesh`` index, ``position`` [m], front ``normal`` and lightmap ``uv`` (the triangle's
+    corner UVs interpolated with the point's barycentrics, the way a DCC reads a lightmap)."""
+    tri_pts, tri_uv, tri_n, owner = [], [], [], []
+    for i, (m, a) in enumerate(zip(meshes, atlases)):
+        good = (a.chart_of_triangle >= 0) & ~m.degenerate
+        tri_pts.append(m.points[m.triangles[good]])
+        tri_uv.append(a.triangle_uv[good])
+        tri_n.append(m.normals[good])
+        owner.append(np.full(int(good.sum()), i))
+    P, UV, N, owner = (np.concatenate(x) for x in (tri_pts, tri_uv, tri_n, owner))
+    area = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+    rng = np.random.default_rng(seed)
+    t = rng.choice(len(P), size=n, p=area / area.sum())
+    r1, r2 = np.sqrt(rng.random(n)), rng.random(n)
+    bary = np.column_stack([1 - r1, r1 * (1 - r2), r1 * r2])
+    return {"mesh": owner[t], "position": np.einsum("ij,ijk->ik", bary, P[t]),
+            "normal": N[t], "uv": np.einsum("ij,ijk->ik", bary, UV[t])}
+
+
 def ours_worker(stage: Path, prefix: Path, quality: str, texel_size: float) -> None:
     """One solve (fresh process): writes ``<prefix>.usda`` (+ layers, EXRs), ``<prefix>.json``
-    (the solve's report) and ``<prefix>.texels.npz`` (per texel: mesh index, row, col,
-    ``position_centre`` [m], normal, ``distance`` [texels], E_direct from the bake and E_total
-    read back from the EXR [lux])."""
+    (the solve's report) and ``<prefix>.texels.npz``: per texel (mesh index, row, col,
+    ``position`` - the centre clipped onto its triangle, where the bake starts its shadow rays
+    and where Radiance computes the same texel -, normal, ``distance`` [texels], E_direct from
+    the bake, E_total read back from the EXR [lux]), each mesh's image size, and the
+    :func:`surface_points` with E_total **read through their UVs** from the written EXRs
+    (bilinear, :func:`radiosity.lightmap.sample_lightmap`). The report gets
+    ``bench_seconds_after_solve``: the read-back's share of the process's wall time."""
     import usdgonio  # noqa: F401
+    from radiosity.lightmap import sample_lightmap
     from usdgonio.report import write_report_json
     from usdgonio.solve import SolveOptions, solve
     from usdgonio.stage.lightmap_io import read_lightmap_exr
@@ -137,44 +169,68 @@ def ours_worker(stage: Path, prefix: Path, quality: str, texel_size: float) -> N
     options = SolveOptions(texel_size=texel_size, quality=quality, bounces=1, seed=SEED)
     load = os.getloadavg()[0]
     result = solve(stage, prefix.with_suffix(".usda"), options)
+    t_done = time.perf_counter()
     # which solver was measured (other files change while the benchmark is developed)
     result.report["bench_load_before"] = load
     result.report["bench_source_sha1"] = {
         str(f.relative_to(ROOT)): hashlib.sha1(f.read_bytes()).hexdigest()[:12]
-        for f in sorted([*(ROOT / "radiosity" / "hr").glob("*.py"),
-                         ROOT / "usdgonio" / "solve.py"])}
-    write_report_json(prefix.with_suffix(".json"), result.report)
+        for f in sorted([*(ROOT / "radiosity").rglob("*.py"), ROOT / "usdgonio" / "solve.py"])}
     records = [r for r in result.geometry.meshes if r.writable]
     cols: dict[str, list] = {k: [] for k in ("mesh", "row", "col", "position", "normal",
                                              "distance", "direct", "total")}
-    names = []
+    names, sizes, images = [], [], []
     for i, (mb, rec) in enumerate(zip(result.bake.meshes, records)):
         tx = mb.texels
         names.append(rec.path)
+        sizes.append((mb.atlas.height, mb.atlas.width))
         if not len(tx):
+            images.append(np.zeros((1, 1)))
             continue
         image, meta = read_lightmap_exr(result.lightmaps[rec.path])
         if meta["prim"] and meta["prim"] != rec.path:
             raise SystemExit(f"{result.lightmaps[rec.path]}: lightmap of {meta['prim']}, "
                              f"expected {rec.path}")
+        images.append(image)
         cols["mesh"].append(np.full(len(tx), i))
         cols["row"].append(tx.rows)
         cols["col"].append(tx.cols)
-        cols["position"].append(tx.position_centre)
+        cols["position"].append(tx.position)
         cols["normal"].append(tx.normal)
         cols["distance"].append(tx.distance)
         cols["direct"].append(mb.direct)
         cols["total"].append(image[tx.rows, tx.cols])
     arrays = {k: np.concatenate(v) for k, v in cols.items()}
+    surf = surface_points([r.to_mesh_data() for r in records],
+                          [mb.atlas for mb in result.bake.meshes], N_SURFACE_POINTS)
+    surf_total = np.zeros(N_SURFACE_POINTS)
+    for i, image in enumerate(images):
+        at = surf["mesh"] == i
+        if at.any():
+            surf_total[at] = sample_lightmap(image, surf["uv"][at])
     with atomic_path(prefix.with_name(prefix.name + ".texels.npz")) as tmp:
-        np.savez(tmp, mesh_paths=np.array(names), **arrays)
+        np.savez(tmp, mesh_paths=np.array(names), image_size=np.array(sizes), **arrays,
+                 **{f"surface_{k}": v for k, v in surf.items()}, surface_total=surf_total)
+    result.report["bench_seconds_after_solve"] = time.perf_counter() - t_done
+    write_report_json(prefix.with_suffix(".json"), result.report)
 
 
-def run_ours(stage: Path, prefix: str, quality: str) -> None:
+def run_ours(stage: Path, prefix: str, quality: str) -> float:
+    """Run one solve in a fresh process; returns and records (``bench_process_seconds`` in its
+    report) the **whole process's** wall time minus the bench's own read-back after the solve."""
     cmd = [sys.executable, str(Path(__file__).resolve()), "ours", str(stage),
            str(OUT / f"{prefix}_{quality}"), quality, repr(TEXEL_SIZE)]
     print("  " + " ".join(cmd), flush=True)
+    t0 = time.perf_counter()
     subprocess.run(cmd, check=True)
+    wall = time.perf_counter() - t0
+    rep = OUT / f"{prefix}_{quality}.json"
+    report = json.loads(rep.read_text())
+    report["bench_process_seconds"] = wall - report["bench_seconds_after_solve"]
+    with atomic_path(rep) as tmp:
+        tmp.write_text(json.dumps(report, indent=1))
+    print(f"    {report['bench_process_seconds']:.1f} s (solve {report['seconds']['total']:.1f} s)",
+          flush=True)
+    return report["bench_process_seconds"]
 
 
 def read_ours(prefix: str, quality: str):
@@ -183,21 +239,58 @@ def read_ours(prefix: str, quality: str):
         return None
     with np.load(npz) as f:
         data = {k: f[k] for k in f.files}
-    return data, json.loads(rep.read_text())
+    report = json.loads(rep.read_text())
+    return (data, report) if "bench_process_seconds" in report else None
 
 
 # ------------------------------------------------------------------------------ points
-def choose_points(texels: dict, n: int, m: int, seed: int = SEED) -> tuple[np.ndarray, np.ndarray]:
-    """``(indices of n texels, indices into those n of the m reference points)``, both drawn
-    uniformly without replacement with ``seed``, among texels whose centre is on its triangle."""
-    inside = np.flatnonzero(texels["distance"] == 0)
-    if len(inside) < n:
-        raise SystemExit(f"only {len(inside)} texels with their centre on the surface, "
-                         f"asked for {n} points")
-    rng = np.random.default_rng(seed)
-    pick = np.sort(rng.choice(inside, size=n, replace=False))
-    ref = np.sort(rng.choice(n, size=m, replace=False))
-    return pick, ref
+def texel_keys(mesh: np.ndarray, row: np.ndarray, col: np.ndarray) -> np.ndarray:
+    """One int64 key per (mesh, row, col)."""
+    return (np.asarray(mesh, np.int64) << 40) | (np.asarray(row, np.int64) << 20) | col
+
+
+def bilinear_texels(texels: dict, mesh: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Indices into ``texels`` of the (up to) four texels a bilinear lookup at each point reads
+    (:func:`radiosity.lightmap.sample_lightmap`'s footprint), deduplicated; texels outside the
+    valued set (never, inside a chart: the ring) are left out."""
+    sizes = texels["image_size"]
+    h, w = sizes[mesh, 0], sizes[mesh, 1]
+    x = uv[:, 0] * w - 0.5
+    y = (1.0 - uv[:, 1]) * h - 0.5
+    keys = []
+    for dx in (0, 1):
+        for dy in (0, 1):
+            c = np.clip(np.floor(x).astype(np.int64) + dx, 0, w - 1)
+            r = np.clip(np.floor(y).astype(np.int64) + dy, 0, h - 1)
+            keys.append(texel_keys(mesh, r, c))
+    want = np.unique(np.concatenate(keys))
+    have = texel_keys(texels["mesh"], texels["row"], texels["col"])
+    order = np.argsort(have)
+    pos = np.searchsorted(have[order], want)
+    pos = np.clip(pos, 0, len(have) - 1)
+    found = have[order][pos] == want
+    return np.sort(order[pos[found]])
+
+
+def read_through_uvs(texels: dict, which: np.ndarray, values: np.ndarray, mesh: np.ndarray,
+                     uv: np.ndarray) -> np.ndarray:
+    """A lightmap holding ``values`` at the texels ``which`` (indices into ``texels``), gutters
+    filled as our bake fills them (:func:`radiosity.lightmap.fill_gutters`), read at ``uv`` of
+    ``mesh`` bilinearly - exactly how our EXRs are made and read."""
+    from radiosity.lightmap import fill_gutters, sample_lightmap
+
+    out = np.zeros(len(uv))
+    for i in np.unique(mesh):
+        h, w = texels["image_size"][i]
+        raw = np.zeros((h, w), np.float32)
+        valid = np.zeros((h, w), bool)
+        sel = which[texels["mesh"][which] == i]
+        at = np.isin(which, sel)
+        raw[texels["row"][sel], texels["col"][sel]] = values[at]
+        valid[texels["row"][sel], texels["col"][sel]] = True
+        here = mesh == i
+        out[here] = sample_lightmap(fill_gutters(raw, valid), uv[here])
+    return out
 
 
 def distance_to_other_surfaces(points: np.ndarray, normals: np.ndarray, scene,
@@ -277,10 +370,11 @@ def errors(E: np.ndarray, ref: np.ndarray, keep: np.ndarray | None = None) -> di
 # ------------------------------------------------------------------------------ main
 def main(args) -> None:
     """The lightmap workload (module doc); ``args`` from run.py (stage, run_ours, fresh,
-    budget)."""
-
+    budget, reference_points, repeats)."""
+    global OUT
     t_start = time.perf_counter()
     stage = Path(args.stage).resolve()
+    OUT = HERE / "out" / "lightmap" / stage.stem
     OUT.mkdir(parents=True, exist_ok=True)
     SOLVE_OUT.mkdir(exist_ok=True)
     variant_stage = {"ours": stage, "ours_bilinear": bilinear_variant(stage)}
@@ -299,126 +393,123 @@ def main(args) -> None:
         if not same_texels(data, base):
             raise SystemExit(f"{prefix} {q}: its texels differ from ours_bilinear draft's")
 
-    # 2. points
-    n_points = getattr(args, "points", None) or N_POINTS
+    # 2. the lightmap's texels (Radiance computes all of them) and the independent points
     n_ref = getattr(args, "reference_points", None) or N_REFERENCE
-    pick, ref_idx = choose_points(base, n_points, n_ref)
-    pts, nrm = base["position"][pick], base["normal"][pick]
+    all_pts, all_nrm = base["position"], base["normal"]
+    s_mesh = base["surface_mesh"][:n_ref]
+    s_uv = base["surface_uv"][:n_ref]
+    r_pts, r_nrm = base["surface_position"][:n_ref], base["surface_normal"][:n_ref]
     mesh_paths = [str(p) for p in base["mesh_paths"]]
-    surface = np.array([surface_of(mesh_paths[k], n) for k, n in zip(base["mesh"][pick], nrm)])
-    np.savetxt(OUT / "points.csv", np.hstack([pts, nrm]), delimiter=",",
-               header="x,y,z,nx,ny,nz", comments="", fmt="%.9g")
-    r_pts, r_nrm = pts[ref_idx], nrm[ref_idx]
-    inside = np.flatnonzero(base["distance"] == 0)  # the lightmap's texel centres (pick is in it)
-    all_pts, all_nrm = base["position"][inside], base["normal"][inside]
-    ref_in_all = np.searchsorted(inside, pick[ref_idx])
-    scale_mc = len(inside) / n_points
-    r_surface = surface[ref_idx]
+    r_surface = np.array([surface_of(mesh_paths[k], n) for k, n in zip(s_mesh, r_nrm)])
+    inside = base["distance"] == 0
+    mc_set = bilinear_texels(base, s_mesh, s_uv)   # what the reference points' lookups read
+    scale_mc = len(all_pts) / len(mc_set)
     import usdgonio  # noqa: F401
     from usdgonio.stage import read_scene
     from usdgonio.usd import open_stage
 
-    on_edge = distance_to_other_surfaces(pts, nrm, read_scene(open_stage(stage)).to_scene()) \
-        < EDGE_DISTANCE
-    r_edge = on_edge[ref_idx]
+    r_edge = distance_to_other_surfaces(r_pts, r_nrm,
+                                        read_scene(open_stage(stage)).to_scene()) < EDGE_DISTANCE
 
-    scene = export_stage(stage, SOLVE_OUT / "radiance")
+    scene = export_stage(stage, OUT / "radiance")
     runs = Runs(OUT / "radiance_runs.json", args.fresh, getattr(args, "timeout", None))
-    interior = int((base["distance"] == 0).sum())
     results: dict = {
         "stage": str(stage.relative_to(ROOT)), "texel_size_m": TEXEL_SIZE,
-        "texels_total": int(len(base["distance"])), "texels_centre_on_surface": interior,
-        "points": n_points, "reference_points": n_ref, "seed": SEED,
-        "points_per_surface": {s: int((surface == s).sum()) for s in np.unique(surface)},
-        "points_on_edges": int(on_edge.sum()), "reference_points_on_edges": int(r_edge.sum()),
+        "texels_total": int(len(all_pts)), "texels_centre_on_surface": int(inside.sum()),
+        "reference_points": n_ref, "seed": SEED, "mc_texels": int(len(mc_set)),
+        "reference_points_on_edges": int(r_edge.sum()),
         "reference_points_per_surface": {s: int((r_surface == s).sum())
                                          for s in np.unique(r_surface)},
-        "radiance_polygons": scene.n_polygons, "load_average_at_start": os.getloadavg(),
+        "radiance_polygons": scene.n_polygons,
+        "load_average_at_start": os.getloadavg(),
+        "area_lights": ours[("ours_bilinear", "draft")][1].get("area_lights"),
     }
 
-    # 3a. direct light check on all N points
-    e0, t0, l0 = runs.rtrace(scene, pts, nrm, ["-ab", "0", "-dt", "0"])
-    results["direct_validation"] = {"radiance_ab0_seconds": t0, "radiance_ab0_mean": float(e0.mean())}
+    # 3a. direct light at every texel (check of the export and of the light model)
+    e0, t0, _ = runs.rtrace(scene, all_pts, all_nrm, AB0)
+    results["direct_validation"] = {"radiance_ab0_seconds": t0,
+                                    "radiance_ab0_mean": float(e0[inside].mean())}
+    lit = inside & (e0 > 1e-3 * np.median(e0[e0 > 0]))
     for prefix in VARIANTS:
-        d = ours[(prefix, "draft")][0]["direct"][pick]
-        lit = e0 > 1e-3 * np.median(e0[e0 > 0])
+        d = ours[(prefix, "draft")][0]["direct"]
         results["direct_validation"][prefix] = {
-            "mean": float(d.mean()), "lit_points": int(lit.sum()),
-            "max_abs_unlit_lux": float(np.abs(d[~lit]).max()) if (~lit).any() else 0.0,
-            "radiance_max_abs_unlit_lux": float(np.abs(e0[~lit]).max()) if (~lit).any() else 0.0,
-            **errors(d, e0, lit)}
+            "mean": float(d[inside].mean()), "lit_texels": int(lit.sum()),
+            "max_abs_unlit_lux": float(np.abs(d[inside & ~lit]).max()) if (inside & ~lit).any()
+            else 0.0, **errors(d, e0, lit)}
     print("direct:", json.dumps(results["direct_validation"]), flush=True)
 
-    # 3b. reference on the M subset and its convergence
+    # 3b. reference at the independent points and its convergence
     runs.timeout, timeout = None, runs.timeout  # the reference always runs to the end
     ref, t_ref, l_ref = runs.rtrace(scene, r_pts, r_nrm, REFERENCE)
-    # the check: a random subset of the reference points (they are sorted by mesh)
+    e0_ref, _, _ = runs.rtrace(scene, r_pts, r_nrm, AB0)
     c_idx = np.sort(np.random.default_rng(SEED + 1).choice(n_ref, size=min(N_CHECK, n_ref),
                                                            replace=False))
-    chk, t_chk, l_chk = runs.rtrace(scene, r_pts[c_idx], r_nrm[c_idx], REFERENCE_CHECK)
+    chk, t_chk, _ = runs.rtrace(scene, r_pts[c_idx], r_nrm[c_idx], REFERENCE_CHECK)
     runs.timeout = timeout
-    keep = (ref > TINY_REFERENCE * np.median(ref)) & ~r_edge
+    tiny = ref <= TINY_REFERENCE * np.median(ref)
+    keep = ~tiny & ~r_edge
     c_keep, c_surface = keep[c_idx], r_surface[c_idx]
-    e0_ref = e0[ref_idx]
     results["reference"] = {
         "options": " ".join(REFERENCE), "seconds": t_ref, "load_before": l_ref,
         "mean_lux": float(ref.mean()), "mean_indirect_lux": float((ref - e0_ref).mean()),
-        "min_lux": float(ref.min()),
-        "excluded_tiny": int((ref <= TINY_REFERENCE * np.median(ref)).sum()),
+        "min_lux": float(ref.min()), "excluded_tiny": int(tiny.sum()),
         "excluded_on_edges": int(r_edge.sum()),
-        "on_edge_points": [{"point": r_pts[i].tolist(), "normal": r_nrm[i].tolist(),
-                            "reference_lux": float(ref[i])} for i in np.flatnonzero(r_edge)],
+        "excluded_points": [{"point": r_pts[i].tolist(), "normal": r_nrm[i].tolist(),
+                             "surface": str(r_surface[i]), "reference_lux": float(ref[i]),
+                             "why": "tiny" if tiny[i] else "edge"}
+                            for i in np.flatnonzero(~keep)],
         "check_options": " ".join(REFERENCE_CHECK), "check_seconds": t_chk,
-        "check_points": int(min(N_CHECK, n_ref)),
+        "check_points": int(len(c_idx)),
         "check_vs_reference": errors(chk, ref[c_idx], c_keep),
         "check_vs_reference_by_surface": {
-            s: errors(chk, ref[c_idx], c_keep & (c_surface == s))
-            for s in np.unique(c_surface)},
+            s: errors(chk, ref[c_idx], c_keep & (c_surface == s)) for s in np.unique(c_surface)},
         "indirect_fraction_by_surface": {
             s: float(((ref - e0_ref)[r_surface == s]).mean() / ref[r_surface == s].mean())
             for s in np.unique(r_surface)},
     }
-    print("reference:", json.dumps(results["reference"]), flush=True)
+    print("reference:", json.dumps({k: v for k, v in results["reference"].items()
+                                    if k != "excluded_points"}), flush=True)
 
-    # 3c. sweeps: the cache on the whole lightmap, MC on the N points (time scaled per point);
-    # errors on the M subset either way
-    results["lightmap_points"] = int(len(inside))
+    def score(values: np.ndarray, which: np.ndarray) -> dict:
+        at = read_through_uvs(base, which, values, s_mesh, s_uv)
+        return {**errors(at, ref, keep),
+                "by_surface": {s: errors(at, ref, keep & (r_surface == s))
+                               for s in np.unique(r_surface)},
+                "excluded_lux": at[~keep].tolist()}
+
+    # 3c. sweeps: the cache on the whole lightmap, MC on the texels the points read (time
+    # scaled per texel); both read through the UVs like ours
+    everything = np.arange(len(all_pts))
+    sets = {f: everything if f in WHOLE_SET else mc_set for f in FAMILIES}
     for family, sweep in FAMILIES.items():
-        whole = family in WHOLE_SET
-        f_pts, f_nrm = (all_pts, all_nrm) if whole else (pts, nrm)
-        at_ref = ref_in_all if whole else ref_idx
-        factor = 1.0 if whole else scale_mc
+        which = sets[family]
+        factor = 1.0 if family in WHOLE_SET else scale_mc
         rows = []
         for opts in sweep:
-            e, t, load = runs.rtrace(scene, f_pts, f_nrm, opts)
+            e, t, load = runs.rtrace(scene, all_pts[which], all_nrm[which], opts)
             if e is None:
                 rows.append({"options": " ".join(opts), "seconds": t * factor,
-                             "seconds_measured": t, "points_run": len(f_pts),
+                             "seconds_measured": t, "points_run": len(which),
                              "load_before": load, "killed": True})
                 break
             rows.append({"options": " ".join(opts), "seconds": t * factor, "seconds_measured": t,
-                         "points_run": len(f_pts), "scaled": not whole,
-                         "load_before": load, "seconds_per_point": t / len(f_pts),
-                         **errors(e[at_ref], ref, keep),
-                         "by_surface": {s: errors(e[at_ref], ref, keep & (r_surface == s))
-                                        for s in np.unique(r_surface)}})
+                         "points_run": len(which), "scaled": family not in WHOLE_SET,
+                         "load_before": load, "seconds_per_point": t / len(which),
+                         **score(e, which)})
             if t > args.budget:
                 break
         results[family] = rows
 
-    # 3d. timing pass (--repeats K): ours and the cheap Radiance runs interleaved, K rounds,
-    # so that both sides see the same machine load; their medians replace the first-pass times
-    sets = {f: ((all_pts, all_nrm, ref_in_all) if f in WHOLE_SET else (pts, nrm, ref_idx))
-            for f in FAMILIES}
-    timing = timing_pass(args, ours, variant_stage, scene, sets, results,
-                         lambda E, at: errors(E[at], ref, keep))
+    # 3d. timing pass (--repeats K): ours and the cheap Radiance runs interleaved
+    timing = timing_pass(args, ours, variant_stage, scene,
+                         {f: (all_pts[w], all_nrm[w], w) for f, w in sets.items()}, results,
+                         lambda E, w: score(E, w))
     results["timing_pass"] = timing
     for family in FAMILIES:
         factor = 1.0 if family in WHOLE_SET else scale_mc
         for r in results[family]:
             reps = timing.get("radiance", {}).get(r["options"])
             if reps and not r.get("killed"):
-                # times: median of the timing rounds; errors: median over all the runs
                 r["seconds_first_pass"] = r["seconds"]
                 r["seconds_measured"] = float(np.median([x["seconds"] for x in reps]))
                 r["seconds"] = r["seconds_measured"] * factor
@@ -431,29 +522,28 @@ def main(args) -> None:
                     r[k] = float(np.median(every))
                     r[f"{k}_range"] = [float(min(every)), float(max(every))]
 
-    # 4. ours at the reference points
+    # 4. ours at the independent points (read through the UVs from the EXRs)
     rows = []
+    worst = np.argsort(-np.abs(ours[("ours", "default")][0]["surface_total"][:n_ref] / ref - 1)
+                       * keep)[:8]
     for (prefix, q), (data, report) in ours.items():
-        tot = data["total"][pick][ref_idx]
-        dire = data["direct"][pick][ref_idx]
-        ind = tot - dire
-        ref_ind = ref - e0_ref
+        tot = data["surface_total"][:n_ref]
         rows.append({
             "variant": prefix, "quality": q, "seconds": _ours_seconds(timing, prefix, q, report),
-            "seconds_last_run": report["seconds"]["total"],
+            "seconds_last_run": report["bench_process_seconds"],
+            "solve_seconds_last_run": report["seconds"]["total"],
             "load_before": _ours_load(timing, prefix, q, report),
             "repeats": len(timing.get("ours", {}).get(f"{prefix} {q}", [])) or 1,
             "seconds_indirect": report["seconds"].get("indirect"),
             "peak_memory_mb": report.get("peak_memory_mb"), "rays": report.get("rays"),
             "texels": report.get("texels"), "indirect_stats": report.get("indirect"),
             "source_sha1": report.get("bench_source_sha1"),
-            "mean_direct_lux": float(dire.mean()), "mean_indirect_lux": float(ind.mean()),
-            "direct_vs_radiance_ab0": errors(dire, e0_ref, e0_ref > 1e-3 * np.median(e0_ref)),
-            "indirect_vs_reference_indirect": errors(ind, ref_ind, (ref_ind > 0) & keep),
-            "on_edge_lux": tot[r_edge].tolist(),
-            "indirect_vs_reference_indirect_by_surface": {
-                s: errors(ind, ref_ind, (ref_ind > 0) & keep & (r_surface == s))
-                for s in np.unique(r_surface)},
+            "mean_total_lux": float(tot[keep].mean()),
+            "direct_vs_radiance_ab0": errors(data["direct"], e0, lit),
+            "excluded_lux": tot[~keep].tolist(),
+            "worst_points": [{"point": r_pts[i].tolist(), "normal": r_nrm[i].tolist(),
+                              "surface": str(r_surface[i]), "ours_lux": float(tot[i]),
+                              "reference_lux": float(ref[i])} for i in worst],
             **errors(tot, ref, keep),
             "by_surface": {s: errors(tot, ref, keep & (r_surface == s))
                            for s in np.unique(r_surface)}})
@@ -462,12 +552,12 @@ def main(args) -> None:
     results["load_average_at_end"] = os.getloadavg()
     results["bench_seconds"] = time.perf_counter() - t_start
 
-    with atomic_path(HERE / "results_lightmap.json") as tmp:
+    stem = "results_lightmap" + ("" if stage.stem == "slater_room" else f"_{stage.stem}")
+    with atomic_path(HERE / f"{stem}.json") as tmp:
         tmp.write_text(json.dumps(results, indent=1))
-    plot(results, HERE / "pareto_lightmap.png")
-    write_markdown(results, HERE / "results_lightmap.md")
-    print(f"wrote {HERE / 'results_lightmap.md'}, {HERE / 'pareto_lightmap.png'} "
-          f"({results['bench_seconds']:.0f} s)")
+    plot(results, HERE / f"pareto_{stem[8:]}.png")
+    write_markdown(results, HERE / f"{stem}.md")
+    print(f"wrote {HERE / (stem + '.md')} ({results['bench_seconds']:.0f} s)")
 
 
 def same_texels(a: dict, b: dict) -> bool:
@@ -484,7 +574,8 @@ def _ours_load(timing: dict, prefix: str, q: str, report: dict):
 
 def _ours_seconds(timing: dict, prefix: str, q: str, report: dict) -> float:
     reps = timing.get("ours", {}).get(f"{prefix} {q}")
-    return float(np.median([x["seconds"] for x in reps])) if reps else report["seconds"]["total"]
+    return (float(np.median([x["seconds"] for x in reps])) if reps
+            else report["bench_process_seconds"])
 
 
 def timing_pass(args, ours: dict, variant_stage: dict, scene, sets: dict, results,
@@ -494,7 +585,7 @@ def timing_pass(args, ours: dict, variant_stage: dict, scene, sets: dict, result
     with fresh random numbers in every run (``-u+``, its default), so each repeat is also scored
     (``score(E, at) -> errors``, ``at`` the reference points' indices in the run's point set;
     ``sets[family] = (points, normals, at)``); ours are checked against the previous round
-    (``identical_to_previous``). The pass is saved in ``out/lightmap/timing.json`` and reused
+    (``identical_to_previous``). The pass is saved in ``out/lightmap/<stage>/timing.json`` and reused
     (for the same points) when not asked again."""
     path = OUT / "timing.json"
     key = points_hash(*next(iter(sets.values()))[:2])
@@ -520,7 +611,7 @@ def timing_pass(args, ours: dict, variant_stage: dict, scene, sets: dict, result
             same = bool(np.array_equal(data["total"], ours[(prefix, q)][0]["total"]))
             ours[(prefix, q)] = (data, report)
             out["ours"].setdefault(f"{prefix} {q}", []).append(
-                {"seconds": report["seconds"]["total"], "load": load,
+                {"seconds": report["bench_process_seconds"], "load": load,
                  "identical_to_previous": same})
         for family, opts in cheap:
             pts, nrm, at = sets[family]
@@ -612,9 +703,9 @@ def plot(results: dict, path: Path) -> None:
     ax.set_yscale("log")
     ax.set_xlabel("wall time [s] (shared 2-core machine; Radiance -n 1)")
     ax.set_ylabel("relative error of E_total vs reference [%]")
-    ax.set_title(f"{results['stage']}, lightmap workload: Radiance on {results['points']} texel "
-                 f"points, ours = the whole solve ({results['texels_total']} texels)\nerrors on "
-                 f"{results['reference_points']} of the points against rtrace "
+    ax.set_title(f"{results['stage']}, lightmap workload: the same {results['texels_total']}-texel "
+                 f"lightmap on both sides (MC scaled per texel)\nerrors read through the UVs at "
+                 f"{results['reference_points']} independent surface points against rtrace "
                  f"{results['reference']['options']}", fontsize=8)
     lo, hi = ax.get_xlim()
     ax.set_xlim(lo, hi * 1.5)
@@ -657,53 +748,60 @@ def _pct(x: float) -> str:
 def write_markdown(results: dict, path: Path) -> None:
     ref = results["reference"]
     d = results["direct_validation"]
-    n, m = results["points"], results["reference_points"]
-    ps = results["points_per_surface"]
+    m = results["reference_points"]
+    ex = ref["excluded_points"]
     lines = [
-        f"# bench/solve: {results['stage']}, lightmap workload ({n} texel points)", "",
-        "Generated by `python bench/solve/run.py --workload lightmap`; see "
-        "`results_lightmap.json` and `lightmap.py`. Wall times on a shared 2-core machine "
+        f"# bench/solve: {results['stage']}, lightmap workload", "",
+        "Generated by `python bench/solve/run.py --workload lightmap --stage "
+        f"{results['stage']}`; see the `.json` beside this file and `lightmap.py`. Wall times "
+        "on a shared 2-core machine "
         f"(load average at start {results['load_average_at_start'][0]:.1f}, at the end "
         f"{results['load_average_at_end'][0]:.1f}); rtrace runs one process (`-n 1`), scene "
         "load included.", "",
-        f"**Points.** {n} texel centres drawn uniformly (seed {results['seed']}) from the "
-        f"{results['texels_centre_on_surface']} texels of the {results['texel_size_m'] * 100:g} cm "
-        f"lightmaps whose centre lies on the surface ({results['texels_total']} texels in all, "
-        "with the one-texel gutter ring): "
-        + ", ".join(f"{v} {k}" for k, v in ps.items()) + ". Radiance gets exactly these points "
-        f"and normals. Errors are relative errors of E_total on a random subset of {m} of them "
-        "(" + ", ".join(f"{v} {k}" for k, v in results["reference_points_per_surface"].items())
-        + f") against the reference; {ref['excluded_tiny']} points excluded as ~0 "
-        f"(reference < {TINY_REFERENCE:g} x median; the smallest reference is "
-        f"{ref['min_lux']:.2f} lux) and {ref['excluded_on_edges']} as lying on an edge of the "
-        f"room (within {EDGE_DISTANCE * 1e3:g} mm of a surface of another orientation; "
-        f"{results['points_on_edges']} of the {n} points): xatlas puts chart borders on texel "
-        "centres, and at a point exactly on an edge of a wall (with the ceiling, the floor or the "
-        "next wall) part of Radiance's hemisphere leaks through the edge, while our texel holds "
-        "the limit from inside the room"
-        + ("" if not ref["on_edge_points"] else " (" + "; ".join(
-            f"({', '.join(f'{v:g}' for v in e['point'])}): reference {e['reference_lux']:.2f} lux, "
-            + ", ".join(f"{r['variant']} {r['quality']} {r['on_edge_lux'][i]:.2f}"
-                        for r in results.get("ours", []) if r["variant"] == "ours_bilinear")
-            for i, e in enumerate(ref["on_edge_points"])) + ")") + ".", "",
-        "**Times: the same lightmap on both sides.** Ours = the whole `usdgonio solve "
-        f"--bounces 1` (read, bake, radiosity, final gather of all {results['texels_total']} "
-        "texels, gutter ring included, EXR write). Radiance computes every texel centre on the "
-        f"surface ({results['lightmap_points']} points): the ambient cache on the whole set (its "
-        f"cache shares work between points); pure Monte Carlo is timed on the {n} points and "
-        f"its time scaled by {results['lightmap_points'] / n:.2f} (same cost per point), marked "
-        "*scaled*. " + _timing_note(results), "",
-        "## Direct light at the points (`rtrace -I -ab 0 -dt 0`, all points)", "",
-        "| variant | mean E_direct [lux] | lit points | mean rel | max rel | bias |",
+        f"**The same lightmap on both sides.** {results['texel_size_m'] * 100:g} cm texels on "
+        f"every surface: {results['texels_total']} valued texels "
+        f"({results['texels_centre_on_surface']} with their centre on the surface, the rest the "
+        "one-texel ring that bilinear lookups inside a chart read). Ours = the whole `usdgonio "
+        "solve --bounces 1` process (start-up, read, bake, radiosity, final gather, EXR write). "
+        "Radiance computes the same texels at the same points (each texel's centre clipped onto "
+        "its triangle, where our bake starts its shadow rays) and its values become a lightmap "
+        "exactly as ours do (same gutter fill): the ambient cache on every texel (its cache "
+        f"shares work between points); pure Monte Carlo on the {results['mc_texels']} texels "
+        "the error points' lookups read, its time scaled by "
+        f"{results['texels_total'] / results['mc_texels']:.1f} (same cost per texel), marked "
+        "*scaled*. Light model, the same on both sides: "
+        + (", ".join(f"`{k}` an area source ({a['shape']}) for {a['texels']} texels in ours, "
+                     f"`ies2rad`'s `light` polygons in Radiance"
+                     for k, a in results["area_lights"].items())
+           if results.get("area_lights") else "point sources (Radiance: `ies2rad`'s 0.5 mm "
+           "sphere)") + ". " + _timing_note(results),
+        "",
+        f"**Errors** at {m} **independent** points drawn uniformly by area on every surface "
+        f"(seed {results['seed'] + 7}; "
+        + ", ".join(f"{v} {k}" for k, v in results["reference_points_per_surface"].items())
+        + "), every lightmap read there through the mesh's UVs, bilinearly, the way a DCC reads "
+        "it, against Radiance's converged reference computed at the point itself. Excluded (for "
+        f"every method): {ref['excluded_tiny']} points whose reference is ~0 (< "
+        f"{TINY_REFERENCE:g} x median: inside a contact, e.g. under a desk leg) and "
+        f"{ref['excluded_on_edges']} within {EDGE_DISTANCE * 1e3:g} mm of a surface of another "
+        "orientation"
+        + ("" if not ex else " (" + "; ".join(
+            f"{e['surface']} ({', '.join(f'{v:.3f}' for v in e['point'])}) ref "
+            f"{e['reference_lux']:.2f} lux, "
+            + ", ".join(f"{r['variant']} {r['quality']} {r['excluded_lux'][i]:.2f}"
+                        for r in results.get("ours", []) if r["quality"] == "default")
+            for i, e in enumerate(ex)) + ")") + ".", "",
+        "## Direct light at every texel (`rtrace -I -ab 0 -dt 0 -ds 0.02`)", "",
+        "| variant | mean E_direct [lux] | lit texels | mean rel | max rel | bias |",
         "|---|---|---|---|---|---|",
         f"| Radiance ies2rad + source.cal | {d['radiance_ab0_mean']:.2f} | | | | |"]
     for prefix in VARIANTS:
         r = d[prefix]
-        lines.append(f"| {prefix} draft | {r['mean']:.2f} | {r['lit_points']} | "
+        lines.append(f"| {prefix} draft | {r['mean']:.2f} | {r['lit_texels']} | "
                      f"{_pct(r['mean_rel'])} | {_pct(r['max_rel'])} | {100 * r['bias_rel']:+.3f} % |")
     c = ref["check_vs_reference"]
     lines += ["", "## Reference", "",
-              f"`rtrace -I {ref['options']}` on the {m} points: mean E_total {ref['mean_lux']:.2f} "
+              f"`rtrace -I {ref['options']}` at the {m} points: mean E_total {ref['mean_lux']:.2f} "
               f"lux (indirect {ref['mean_indirect_lux']:.2f} lux = reference minus `-ab 0`), "
               f"{ref['seconds']:.0f} s. Convergence: `{ref['check_options']}` on a random "
               f"{ref['check_points']} of them ({ref['check_seconds']:.0f} s) differs from it by "
@@ -751,19 +849,18 @@ def write_markdown(results: dict, path: Path) -> None:
         lines.append(f"| {r['variant']} {r['quality']} | " + " | ".join(
             cell(r["by_surface"][s]) for s in surfaces) + " |")
     lines += ["", "### usdgonio solve in detail", "",
-              "| variant | quality | total [s], last run | indirect [s], last run | peak MB | "
-              "rays | mean E_dir | "
-              "mean E_ind | E_dir vs ab0 (mean/max) | E_ind vs ref indirect (mean/max, bias) | "
-              "E_ind bias by surface |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "| variant | quality | process [s], last run | solve [s] | indirect [s] | peak MB "
+              "| rays | E_direct at the texels vs `-ab 0` (mean / max) | worst points (ours / "
+              "reference lux) |", "|---|---|---|---|---|---|---|---|---|"]
     for r in results.get("ours", []):
-        dd, ii = r["direct_vs_radiance_ab0"], r["indirect_vs_reference_indirect"]
-        bs = ", ".join(f"{s} {100 * v['bias_rel']:+.1f} %"
-                       for s, v in r["indirect_vs_reference_indirect_by_surface"].items())
+        dd = r["direct_vs_radiance_ab0"]
+        wp = "; ".join(f"{w['surface']} ({', '.join(f'{v:.2f}' for v in w['point'])}) "
+                       f"{w['ours_lux']:.1f} / {w['reference_lux']:.1f}"
+                       for w in r["worst_points"][:4])
         lines.append(f"| {r['variant']} | {r['quality']} | {r['seconds_last_run']:.1f} | "
-                     f"{r['seconds_indirect']:.1f} | {r['peak_memory_mb']:.0f} | {r['rays']} | "
-                     f"{r['mean_direct_lux']:.2f} | {r['mean_indirect_lux']:.2f} | "
-                     f"{_pct(dd['mean_rel'])} / {_pct(dd['max_rel'])} | {_pct(ii['mean_rel'])} / "
-                     f"{_pct(ii['max_rel'])}, {100 * ii['bias_rel']:+.1f} % | {bs} |")
+                     f"{r['solve_seconds_last_run']:.1f} | {r['seconds_indirect']:.1f} | "
+                     f"{r['peak_memory_mb']:.0f} | {r['rays']} | "
+                     f"{_pct(dd['mean_rel'])} / {_pct(dd['max_rel'])} | {wp} |")
     lines += ["", f"## Goal: at equal mean error, >= {GOAL_SPEEDUP:g}x faster than Radiance's "
               "fastest setting on the same lightmap",
               "", "| mean error target | fastest Radiance reaching it | ours (bilinear) | speed-up |",
@@ -781,7 +878,7 @@ def write_markdown(results: dict, path: Path) -> None:
                else "not reached") + " | "
             + (f"{g['speedup']:.2f}x {'(met)' if g['met'] else '(not met)'}"
                if g["speedup"] is not None else "-") + " |")
-    verdict = HERE / "verdict_lightmap.md"
+    verdict = path.with_name(path.name.replace("results_", "verdict_"))
     lines += ["", "![error against time](pareto_lightmap.png)", "", "## Verdict", "",
               verdict.read_text().strip() if verdict.exists()
               else "(no verdict written yet: `bench/solve/verdict_lightmap.md`)", ""]
