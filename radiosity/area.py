@@ -526,9 +526,18 @@ class AreaLuminaire(PointLuminaire):
 
     def _groups(self, xe: np.ndarray, target: float):
         orders = self._orders(self._local(xe), target)
-        keys, inv = np.unique(orders, axis=0, return_inverse=True)
-        for g, key in enumerate(keys):
-            yield tuple(int(v) for v in key), np.flatnonzero(inv.reshape(-1) == g)
+        # one integer key per row (np.unique over rows is a slow lexicographic sort): each
+        # column's rank among its distinct values, mixed radix (<= 15 values per column)
+        key = np.zeros(len(orders), np.int64)
+        for col in orders.T:
+            values, rank = np.unique(col, return_inverse=True)
+            key = key * len(values) + rank.reshape(-1)
+        _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+        inv = inv.reshape(-1)
+        members = np.argsort(inv, kind="stable")
+        bounds = np.searchsorted(inv[members], np.arange(len(first) + 1))
+        for g, row in enumerate(first):
+            yield tuple(int(v) for v in orders[row]), members[bounds[g]:bounds[g + 1]]
 
     def _blocks(self, idx: np.ndarray, n_nodes: int):
         step = max(1, _BLOCK // max(n_nodes, 1))

@@ -1,57 +1,47 @@
-"""Speed against error on the Slater-like room, **lightmap workload** (issue 5 §3, corrected by
-issue 11: Radiance computes the same lightmap).
+"""Speed against error, **lightmap workload** (issue 5 §3, corrected by issue 11: Radiance
+computes the same lightmap; errors where a user reads it).
 
-    python bench/solve/run.py --workload lightmap [--run-ours] [--fresh] [--budget S]
-
-Illuminance at points covering every surface of the room at texel density:
+    python bench/solve/run.py --workload lightmap [--stage S] [--run-ours] [--fresh]
+                              [--budget S] [--reference-points M] [--repeats K]
 
 1. **Ours.** ``usdgonio.solve.solve`` (what ``usdgonio solve`` runs) with ``--bounces 1
-   --quality draft|default --texel-size 0.025`` on the stage as authored (``gonio:model
-   kernel``) and on the bilinear variant of the sensor workload (the luminaire exactly as
-   Radiance's ``ies2rad`` + ``source.cal`` interpolate it). Each solve runs in a fresh process
-   (``python lightmap.py ours ...``) so its ``peak_memory_mb`` is its own; its time is the
-   report's ``seconds.total``: the **whole** solve, which computes *every* texel. The texel
-   size is fixed at 5 cm for both qualities (issue 11's workload) so that both give values at
-   the *same* texel centres; the texel sets of all runs are checked identical.
-   E_total per texel is read back from the written EXR lightmaps (float32, the file a user gets)
-   at the texel's ``(row, col)``; E_direct from the bake.
-2. **Points.** ``N`` texels drawn uniformly without replacement (seed 0) from the texels whose
-   centre lies inside their triangle (``distance == 0``: there the texel value is the field at
-   the centre, ``position_centre``; the one-texel ring outside each chart is gutter support and
-   excluded). Uniform in texels is uniform in area: floor, ceiling and the four walls all get
-   points in proportion to their area.
-3. **Radiance** (``rtrace -I -n 1``) computes **the same lightmap**: every texel centre that
-   lies on the surface (the set the ``N`` points are drawn from). ``-ab 0 -dt 0`` on the ``N``
-   points (direct-light check of the export), a converged reference on a random subset of ``M``
-   of them (``-ab 8 -ad 4096 -aa 0 -lw 1e-5 -dt 0``, convergence shown by ``-ad 2048``), and the
-   sweeps: the **ambient cache** (``-ab 2 -ad 512 -aa 0.2`` and up) runs on the *whole* texel
-   set, since its cache shares work between points and a subset would not show its cost per
-   lightmap; **pure Monte Carlo** with ``-lw 0.5/ad`` costs the same per point, so it is timed
-   on the ``N`` points and its time scaled by (all texel centres / ``N``), which the tables say
-   (``scaled from N points``). A family stops after a run longer than ``--budget`` seconds. Pure
-   MC with the default ``-lw 1e-4`` is not swept: on the sensor workload it was ~10x slower
-   than ``-lw 0.5/ad`` at the same error. (Before issue 11 the Radiance rows were timed on the
-   ``N`` = 20 000 points alone while ours computed all 235 000 texels of a 2.5 cm lightmap: the
-   "1.2-2.9x" of that run compared different amounts of work.)
+   --quality draft|default --texel-size 0.05`` on the stage as authored (``gonio:model
+   kernel``) and on its bilinear variant (the luminaire exactly as Radiance's ``ies2rad`` +
+   ``source.cal`` interpolate it). Each solve runs in a fresh process (``python lightmap.py ours
+   ...``); its time is the **whole process's** wall time (start-up included) minus the bench's own
+   read-back after the solve. The texel sets of all runs are checked identical.
+2. **The same lightmap in Radiance** (``rtrace -I -n 1``): every valued texel of ours (centres
+   on the surface and the one-texel ring that bilinear lookups inside a chart read), at the
+   texel's centre clipped onto its triangle (where our bake starts its shadow rays), with its
+   triangle's front normal. Radiance's values become a lightmap exactly as ours do (same images,
+   same gutter fill, :func:`read_through_uvs`; on our own texel values it reproduces our EXR
+   read-back exactly). The **ambient cache** runs on the whole texel set (its cache shares work
+   between points); **pure Monte Carlo** (``-lw 0.5/ad``) costs the same per point, so it runs on
+   the texels the error points' lookups read and its time is scaled by (all texels / texels run),
+   which the tables mark *scaled*. A family stops after a run longer than ``--budget`` s;
+   ``--timeout`` kills a run (recorded as not finished). Every run uses ``-ds 0.02`` (the
+   office's 0.6 m luminous opening needs it; point sources are unaffected).
+3. **Errors** at ``M`` **independent** points (:func:`surface_points`: uniform by area on every
+   charted triangle, seed 7, not texel centres), each lightmap read there through the mesh's
+   UVs bilinearly, the way a DCC reads it, against a converged reference computed at the point
+   itself (:data:`REFERENCE`, convergence shown by half its divisions on a subset). Relative error of E_total per point: mean |e|, max |e|, bias. Excluded for every
+   method, and listed: points whose reference is below 1e-3 x the median (inside a contact, e.g.
+   the floor under a desk leg, which no one sees) and points within 0.1 mm of a surface of
+   another orientation.
+4. **Light model**: the same on both sides - point sources where the photometry has no opening
+   (Radiance: ``ies2rad``'s 0.5 mm sphere), the luminous opening as an area source where it has
+   one (ours: ``radiosity/area.py``; Radiance: ``ies2rad``'s ``light`` polygons); the report's
+   ``area_lights`` is copied into the results.
 
-Errors: relative error of E_total per point against the reference, on the ``M`` reference
-points, for every method: mean |e|, max |e|, and the bias (mean E / mean E_ref - 1). Excluded
-(for every method, and counted in the results): points whose reference is below 1e-3 x the
-median reference (none are expected in a closed room, where the ceiling gets interreflected
-light only), and points within 0.1 mm of a surface of another orientation - texel centres lying
-exactly on an edge of the room (xatlas puts chart borders on texel centres), where part of
-Radiance's hemisphere leaks through the edge while the texel holds the limit from inside.
+Timing (``--repeats K``): a timing pass re-runs our solves and every Radiance setting that took
+<= ``--retime-below`` s in K interleaved rounds and reports medians, so that the ratios that
+decide the goal are measured under the same load. Radiance draws fresh random numbers in every
+run (``-u+``): a re-run setting's errors are the median over its runs.
 
-Timing (``--repeats K``): the first pass runs Radiance, then ours, at whatever load the shared
-machine has; a timing pass then re-runs our four solves and every Radiance setting that took
-<= ``--retime-below`` s in K interleaved rounds, and the medians are reported, so that the
-ratios that decide the goal are measured under the same load. Radiance samples with fresh
-random numbers in every run (``-u+``, its default): a re-run setting's errors are the median
-over its runs.
-
-Writes ``results_lightmap.json``, ``results_lightmap.md`` (with ``verdict_lightmap.md`` if
-present) and ``pareto_lightmap.png`` next to this file; Radiance runs are cached in
-``out/lightmap/radiance_runs.json`` keyed by the points' hash and the option string.
+Writes ``results_lightmap[_<stage>].json`` / ``.md`` (with ``verdict_lightmap[_<stage>].md`` if
+present) and ``pareto_lightmap[_<stage>].png`` next to this file (no suffix for the Slater
+room); runs are cached in ``out/lightmap/<stage>/`` (Radiance: ``radiance_runs.json`` keyed by
+the points' hash and the options).
 """
 
 from __future__ import annotations
@@ -82,11 +72,12 @@ OUT = HERE / "out" / "lightmap"
 TEXEL_SIZE = 0.05
 #: independent surface points drawn per solve (the first ``--reference-points`` are used)
 N_SURFACE_POINTS = 2000
-N_REFERENCE = 500
-#: the convergence check (-ad 2048) runs on a random subset of this many reference points
-N_CHECK = 150
+N_REFERENCE = 150
+#: the convergence check runs on a random subset of this many reference points
+N_CHECK = 75
 SEED = 0
-QUALITIES = ("draft", "default")
+#: the solves run: (variant, quality); the first gives the texel set every other must match
+SOLVES = (("ours_bilinear", "draft"), ("ours_bilinear", "default"), ("ours", "default"))
 VARIANTS = {"ours_bilinear": "gonio:model overridden to bilinear (as Radiance)",
             "ours": "stage as authored (gonio:model kernel)"}
 #: source subdivision of every run: at Radiance's default -ds 0.2 the office's 0.6 m luminous
@@ -94,17 +85,20 @@ VARIANTS = {"ours_bilinear": "gonio:model overridden to bilinear (as Radiance)",
 #: no effect on point sources (the Slater room's)
 DS = ["-ds", "0.02"]
 AB0 = ["-ab", "0", "-dt", "0", *DS]
-REFERENCE = ["-ab", "8", "-ad", "4096", "-aa", "0", "-lw", "1e-5", "-dt", "0", *DS]
-REFERENCE_CHECK = ["-ab", "8", "-ad", "2048", "-aa", "0", "-lw", "1e-5", "-dt", "0", *DS]
-#: issue 11's settings (the last its most accurate), then one finer
+#: the reference: Radiance's pure Monte Carlo without its biases (office.py: the default
+#: adaptive super-sampling reads the indirect light low by ~1.3/sqrt(ad); no roulette, 12
+#: reflections), and its convergence check at half the divisions
+UNBIASED = ["-ab", "12", "-lr", "12", "-as", "0", "-aa", "0", "-lw", "1e-8", "-dt", "0", *DS]
+REFERENCE = ["-ad", "8192", *UNBIASED]
+REFERENCE_CHECK = ["-ad", "4096", *UNBIASED]
+#: issue 11's settings (the last its most accurate)
 CACHE_SWEEP = [
     ["-ab", "2", "-ad", "512", "-aa", "0.2", "-ar", "64", *DS],
     ["-ab", "4", "-ad", "512", "-aa", "0.2", "-ar", "64", *DS],
     ["-ab", "6", "-ad", "1024", "-aa", "0.15", "-ar", "128", *DS],
-    ["-ab", "6", "-ad", "2048", "-aa", "0.1", "-ar", "256", *DS],
 ]
 MC_LW_SWEEP = [["-ab", "8", "-ad", str(n), "-aa", "0", "-lw", f"{0.5 / n:.3g}", *DS]
-               for n in (16, 32, 64, 256, 1024)]
+               for n in (16, 32, 64, 256)]
 FAMILIES = {"radiance ambient cache": CACHE_SWEEP, "radiance pure MC -lw 0.5/ad": MC_LW_SWEEP}
 #: Families run on every texel centre (the rest: on the N points, time scaled per point).
 WHOLE_SET = ("radiance ambient cache",)
@@ -381,13 +375,12 @@ def main(args) -> None:
 
     # 1. ours (each solve in its own process)
     ours: dict = {}
-    for prefix in VARIANTS:
-        for q in QUALITIES:
-            if args.run_ours or read_ours(prefix, q) is None:
-                run_ours(variant_stage[prefix], prefix, q)
-            got = read_ours(prefix, q)
-            if got is not None:
-                ours[(prefix, q)] = got
+    for prefix, q in SOLVES:
+        if args.run_ours or read_ours(prefix, q) is None:
+            run_ours(variant_stage[prefix], prefix, q)
+        got = read_ours(prefix, q)
+        if got is not None:
+            ours[(prefix, q)] = got
     base = ours[("ours_bilinear", "draft")][0]
     for (prefix, q), (data, _) in ours.items():
         if not same_texels(data, base):
@@ -430,9 +423,11 @@ def main(args) -> None:
     results["direct_validation"] = {"radiance_ab0_seconds": t0,
                                     "radiance_ab0_mean": float(e0[inside].mean())}
     lit = inside & (e0 > 1e-3 * np.median(e0[e0 > 0]))
-    for prefix in VARIANTS:
-        d = ours[(prefix, "draft")][0]["direct"]
-        results["direct_validation"][prefix] = {
+    for prefix, q in SOLVES:
+        if f"{prefix} " in " ".join(results["direct_validation"]):
+            continue  # the direct term does not depend on the quality beyond its target
+        d = ours[(prefix, q)][0]["direct"]
+        results["direct_validation"][f"{prefix} {q}"] = {
             "mean": float(d[inside].mean()), "lit_texels": int(lit.sum()),
             "max_abs_unlit_lux": float(np.abs(d[inside & ~lit]).max()) if (inside & ~lit).any()
             else 0.0, **errors(d, e0, lit)}
@@ -795,9 +790,10 @@ def write_markdown(results: dict, path: Path) -> None:
         "| variant | mean E_direct [lux] | lit texels | mean rel | max rel | bias |",
         "|---|---|---|---|---|---|",
         f"| Radiance ies2rad + source.cal | {d['radiance_ab0_mean']:.2f} | | | | |"]
-    for prefix in VARIANTS:
-        r = d[prefix]
-        lines.append(f"| {prefix} draft | {r['mean']:.2f} | {r['lit_texels']} | "
+    for name, r in d.items():
+        if not isinstance(r, dict):
+            continue
+        lines.append(f"| {name} | {r['mean']:.2f} | {r['lit_texels']} | "
                      f"{_pct(r['mean_rel'])} | {_pct(r['max_rel'])} | {100 * r['bias_rel']:+.3f} % |")
     c = ref["check_vs_reference"]
     lines += ["", "## Reference", "",
