@@ -47,7 +47,7 @@ from .lights import PointLuminaire
 
 __all__ = ["Face", "EmitterShape", "AreaLuminaire", "is_area", "gauss_order", "ORDER_CONSTANT",
            "VISIBILITY_ORDER", "DEFAULT_TARGET", "set_targets", "rect_shape", "disk_shape",
-           "sphere_shape", "cylinder_shape", "box_shape"]
+           "sphere_shape", "cylinder_shape", "box_shape", "luminaire_bodies"]
 
 #: Measured constant of the Gauss error bound ``err <= C rho^(-2n)`` (relative to the face's
 #: illuminance; see the module doc).
@@ -342,6 +342,58 @@ def box_shape(lx: float, ly: float, lz: float) -> EmitterShape:
              Face("quad", (0.0, hy, 0.0), Z, X, lz, lx),     # +Y
              Face("quad", (0.0, -hy, 0.0), nZ, X, lz, lx))   # -Y
     return EmitterShape("box", faces, False)
+
+
+#: segments around a round face when it is tessellated as an occluder
+_BODY_SEGMENTS = 24
+
+
+def _face_triangles(f: Face) -> np.ndarray:
+    """(m, 3, 3) light-local triangles covering face ``f`` (round faces as polygons)."""
+    c, u, v = (np.asarray(x, float) for x in (f.centre, f.u, f.v))
+    ring = 2.0 * np.pi * np.arange(_BODY_SEGMENTS + 1) / _BODY_SEGMENTS
+    cos, sin = np.cos(ring)[:, None], np.sin(ring)[:, None]
+    if f.kind == "quad":
+        a, b = 0.5 * f.a * u, 0.5 * f.b * v
+        q = np.array([c - a - b, c + a - b, c + a + b, c - a + b])
+        return np.array([q[[0, 1, 2]], q[[0, 2, 3]]])
+    if f.kind == "disk":
+        rim = c + f.a * (cos * u + sin * v)
+        return np.stack([np.broadcast_to(c, rim[:-1].shape), rim[:-1], rim[1:]], axis=1)
+    if f.kind == "tube":
+        w = np.cross(u, v)
+        rim = f.b * (cos * v + sin * w)
+        lo, hi = c - 0.5 * f.a * u + rim, c + 0.5 * f.a * u + rim
+        return np.concatenate([np.stack([lo[:-1], lo[1:], hi[1:]], axis=1),
+                               np.stack([lo[:-1], hi[1:], hi[:-1]], axis=1)])
+    # sphere: latitude bands
+    w = np.cross(u, v)
+    lat = np.linspace(0.0, np.pi, _BODY_SEGMENTS // 2 + 1)
+    grid = c + f.a * (np.sin(lat)[:, None, None] * (cos * u + sin * v)[None]
+                      + np.cos(lat)[:, None, None] * w)
+    a, b, cc, d = grid[:-1, :-1], grid[:-1, 1:], grid[1:, 1:], grid[1:, :-1]
+    return np.concatenate([np.stack([a, b, cc], -2).reshape(-1, 3, 3),
+                           np.stack([a, cc, d], -2).reshape(-1, 3, 3)])
+
+
+def luminaire_bodies(lights) -> np.ndarray:
+    """(m, 3, 3) world triangles [m] of the luminous openings of the **measured** area
+    luminaires of ``lights`` (photometry files: metadata ``kind`` ``gonio`` or ``ies``).
+
+    A measured luminaire's luminous opening is a face of its housing: interreflected light does
+    not pass through it. These triangles join the occluders of the *interreflection* (the
+    solver's transport and the final gather), black (they absorb what reaches them) - as
+    Radiance's ``ies2rad`` makes the opening opaque ``light`` surfaces. The direct term keeps
+    the scene's occluders (a light's body never shadows its own light; one luminaire's body
+    does not shadow another's direct light: not modelled). UsdLux lights stay transparent."""
+    tris = []
+    for light in lights:
+        if not isinstance(light, AreaLuminaire) or (light.metadata or {}).get("kind") not in (
+                "gonio", "ies"):
+            continue
+        for f in light.shape.faces:
+            tris.append(light.position + _face_triangles(f) @ light.rotation.T)
+    return np.concatenate(tris) if tris else np.zeros((0, 3, 3))
 
 
 def set_targets(lights, quality) -> None:

@@ -658,6 +658,22 @@ def plan_indirect(geometry, bake) -> tuple[int, int]:
     return patches, links
 
 
+def _with_luminaire_bodies(occluders, geometry, lights: list):
+    """``occluders`` plus the luminous openings of the measured area luminaires
+    (:func:`radiosity.area.luminaire_bodies`), for the interreflection only; ``occluders``
+    itself when there are none."""
+    from radiosity.area import luminaire_bodies
+    from radiosity.bake import build_occluders
+    from radiosity.geometry import MeshData
+
+    tris = luminaire_bodies(lights)
+    if occluders is None or not len(tris):
+        return occluders
+    body = MeshData("luminaire bodies", tris.reshape(-1, 3),
+                    np.arange(3 * len(tris)).reshape(-1, 3))
+    return build_occluders([*geometry.to_scene(), body])
+
+
 def compute_indirect(bake, records, lights: list, geometry, occluders,
                      sensor_sets: list[SensorSet], options: SolveOptions,
                      progress: Progress | None = None
@@ -682,11 +698,17 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
     from radiosity.direct import direct_illuminance
 
     engine = _engine_lights(lights, geometry)
+    # interreflected light does not pass through a measured luminaire's opening (area.py)
+    transport = _with_luminaire_bodies(occluders, geometry, engine)
 
     def direct(points, normals, occluders=occluders):
         # the solver passes the occluders of its own mesh for its elements (a remeshed chord
-        # of a curved surface lies inside the input surface); texels and sensors keep the input
-        return direct_illuminance(points, normals, engine, occluders, False)
+        # of a curved surface lies inside the input surface); texels and sensors keep the input;
+        # luminaire bodies never shadow direct light
+        occ = plain if occluders is transport else occluders
+        return direct_illuminance(points, normals, engine, occ, False)
+
+    plain = occluders
 
     # sensors alone: refine only what they see (importance); with lightmaps every surface counts
     pts = [s.points for s in sensor_sets if len(s)]
@@ -703,7 +725,7 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
     say = (lambda msg: progress("indirect", 0, steps, msg)) if progress else None
     # a dome's quadrature steps between nearby points are not light to refine (radiosity.dome)
     resolution = max((float(getattr(L, "resolution", 0.0)) for L in engine), default=0.0)
-    solution = solve_indirect(geometry.to_scene(), direct, occluders, error_target=error_target,
+    solution = solve_indirect(geometry.to_scene(), direct, transport, error_target=error_target,
                               seed=options.seed, importance_points=importance, progress=say,
                               target_patches=patches, max_links=max_links,
                               direct_resolution=resolution)

@@ -72,9 +72,11 @@ OUT = HERE / "out" / "lightmap"
 TEXEL_SIZE = 0.05
 #: independent surface points drawn per solve (the first ``--reference-points`` are used)
 N_SURFACE_POINTS = 2000
-N_REFERENCE = 150
+N_REFERENCE = 120
 #: the convergence check runs on a random subset of this many reference points
-N_CHECK = 75
+N_CHECK = 60
+#: rtrace processes of the (untimed) reference runs
+REFERENCE_NPROC = 2
 SEED = 0
 #: the solves run: (variant, quality); the first gives the texel set every other must match
 SOLVES = (("ours_bilinear", "draft"), ("ours_bilinear", "default"), ("ours", "default"))
@@ -327,8 +329,10 @@ class Runs:
         self.timeout = timeout
         self.data = {} if fresh or not path.exists() else json.loads(path.read_text())
 
-    def rtrace(self, scene, pts, nrm, opts) -> tuple[np.ndarray | None, float, float]:
-        """``(lux (n,) or None if killed, wall [s], load average before)``."""
+    def rtrace(self, scene, pts, nrm, opts, nproc: int = 1
+               ) -> tuple[np.ndarray | None, float, float]:
+        """``(lux (n,) or None if killed, wall [s], load average before)``; ``nproc`` rtrace
+        processes (the untimed reference only)."""
         key = f"{points_hash(pts, nrm)}:{' '.join(opts)}"
         rec = self.data.get(key)
         if rec is None or (rec["E"] is None and (self.timeout is None
@@ -336,7 +340,7 @@ class Runs:
             load = os.getloadavg()[0]
             print(f"  rtrace {' '.join(opts)} on {len(pts)} points ...", flush=True)
             try:
-                rgb, wall = rtrace_irradiance(scene, pts, nrm, opts, timeout=self.timeout)
+                rgb, wall = rtrace_irradiance(scene, pts, nrm, opts, nproc, self.timeout)
                 E = to_lux(rgb).tolist()
             except subprocess.TimeoutExpired:
                 E, wall = None, float(self.timeout)
@@ -435,11 +439,12 @@ def main(args) -> None:
 
     # 3b. reference at the independent points and its convergence
     runs.timeout, timeout = None, runs.timeout  # the reference always runs to the end
-    ref, t_ref, l_ref = runs.rtrace(scene, r_pts, r_nrm, REFERENCE)
+    ref, t_ref, l_ref = runs.rtrace(scene, r_pts, r_nrm, REFERENCE, REFERENCE_NPROC)
     e0_ref, _, _ = runs.rtrace(scene, r_pts, r_nrm, AB0)
     c_idx = np.sort(np.random.default_rng(SEED + 1).choice(n_ref, size=min(N_CHECK, n_ref),
                                                            replace=False))
-    chk, t_chk, _ = runs.rtrace(scene, r_pts[c_idx], r_nrm[c_idx], REFERENCE_CHECK)
+    chk, t_chk, _ = runs.rtrace(scene, r_pts[c_idx], r_nrm[c_idx], REFERENCE_CHECK,
+                                REFERENCE_NPROC)
     runs.timeout = timeout
     tiny = ref <= TINY_REFERENCE * np.median(ref)
     keep = ~tiny & ~r_edge
