@@ -251,3 +251,42 @@ def test_luminous_opening_shapes(opening, version, fmt, name):
     if name == "rect" and fmt == "IES":  # length along X, width along Y
         f = shape.faces[0]
         assert (f.a, f.b) == (0.6, 0.3)
+
+
+@pytest.mark.parametrize("shape", [rect_shape(0.6, 0.045), disk_shape(0.1), sphere_shape(0.08),
+                                   cylinder_shape(0.05, 0.5, axis="z", caps=True),
+                                   box_shape(0.2, 0.3, 0.1)], ids=lambda s: s.name)
+def test_measured_opening_is_an_occluder_of_its_own_size_and_place(shape):
+    from radiosity.area import luminaire_bodies
+
+    c, s = math.cos(0.7), math.sin(0.7)
+    rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]]) @ np.array([[1, 0, 0], [0, c, -s],
+                                                                     [0, s, c]])
+    pos = np.array([1.0, -0.5, 2.0])
+    light = AreaLuminaire("m", pos, rot, IsotropicIntensity(1.0), shape=shape,
+                          metadata={"kind": "ies"})
+    tris = luminaire_bodies([light])
+    area = 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]),
+                                axis=1).sum()
+    # round faces as 24-gons (a disk's area x sin(2 pi / 24) / (2 pi / 24) = 0.989), a sphere
+    # as 12 x 24 latitude bands (0.986)
+    assert area == pytest.approx(shape.area, rel=0.015)
+    local = (tris.reshape(-1, 3) - pos) @ rot
+    assert np.all(np.abs(local) <= 0.5 * shape.size_m + 1e-9)
+    # a ray through the opening's centre along its axis is blocked, one beside it is not
+    occ = Occluders(tris.reshape(-1, 3), np.arange(3 * len(tris)).reshape(-1, 3))
+    axis = rot[:, 2]
+    side = rot[:, 0] * (shape.size_m + 0.1)
+    hits = occ.occluded(np.array([pos - axis, pos - axis + side]),
+                        np.array([pos + axis, pos + axis + side]))
+    assert hits.tolist() == [True, False]
+
+
+def test_only_measured_luminaires_have_bodies():
+    from radiosity.area import luminaire_bodies
+
+    usdlux = AreaLuminaire("r", np.zeros(3), np.eye(3), IsotropicIntensity(1.0),
+                           shape=rect_shape(1.0, 1.0), metadata={"kind": "rect"})
+    point = PointLuminaire("p", np.zeros(3), np.eye(3), IsotropicIntensity(1.0),
+                           metadata={"kind": "ies"})
+    assert luminaire_bodies([usdlux, point]).shape == (0, 3, 3)
