@@ -482,6 +482,8 @@ def main(args) -> None:
     everything = np.arange(len(all_pts))
     sets = {f: everything if f in WHOLE_SET else mc_set for f in FAMILIES}
     for family, sweep in FAMILIES.items():
+        if getattr(args, "no_sweeps", False):
+            break
         which = sets[family]
         factor = 1.0 if family in WHOLE_SET else scale_mc
         rows = []
@@ -507,7 +509,7 @@ def main(args) -> None:
     results["timing_pass"] = timing
     for family in FAMILIES:
         factor = 1.0 if family in WHOLE_SET else scale_mc
-        for r in results[family]:
+        for r in results.get(family, []):
             reps = timing.get("radiance", {}).get(r["options"])
             if reps and not r.get("killed"):
                 r["seconds_first_pass"] = r["seconds"]

@@ -131,6 +131,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=0,
                     help="lightmap workload: timing pass of K rounds interleaving our solves "
                          "and the cheap Radiance runs (same load; medians reported)")
+    ap.add_argument("--no-sweeps", action="store_true",
+                    help="lightmap workload: accuracy only (ours against the reference), no "
+                         "Radiance sweep")
     ap.add_argument("--retime-below", type=float, default=150.0,
                     help="lightmap workload: Radiance runs re-timed by --repeats are those that "
                          "took at most this many seconds [s]")
