@@ -16,8 +16,8 @@ a fresh process, on four stages: the luminaire as authored (``kernel`` model) an
 variant (``source.cal``'s interpolation: like for like), each with its luminous opening (an area
 source, ``radiosity/area.py``) and with ``gonio:opening`` overridden to 0 (the point source every
 solve used before the area luminaires: **the baseline of the time goal**, same code, same run).
-``--repeats`` interleaved rounds after one untimed warm-up solve (the first process compiles the
-gather's numba kernels); wall times are medians, every repeat's sensor CSV is checked
+``--repeats`` interleaved rounds after one untimed warm-up solve (the first process fills
+on-disk caches); wall times are medians, every repeat's sensor CSV is checked
 byte-identical. Writes ``results_office_area.md`` / ``.json`` next to this file
 (``_direct`` with ``--direct-only``: ``--bounces 0`` against ``rtrace -ab 0``).
 """
@@ -122,7 +122,7 @@ def main() -> None:
     walls: dict = {k: [] for k in stages}
     values: dict = {}
     digests: dict = {k: set() for k in stages}
-    # untimed warm-up: the first process compiles the gather's numba kernels (cached on disk)
+    # untimed warm-up: the first process fills on-disk caches (tabulated models, compiled code)
     _solve(stages[("bilinear", "point")], sensors_csv, extra)
     load0 = os.getloadavg()
     for _ in range(args.repeats):
