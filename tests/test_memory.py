@@ -101,11 +101,10 @@ def stage(tmp_path_factory) -> Path:
 
 
 def test_small_memory_limit_degrades_and_finishes(stage, tmp_path):
-    """Under ``--memory-limit`` just above the interpreter's own footprint (~0.34 GB with the
-    compiled gather kernels loaded) the solve
+    """Under ``--memory-limit`` just above the interpreter's own footprint (~0.25 GB) the solve
     finishes: the solver mesh is made coarser, the summary says so and why, the process stays
     within the limit (peak RSS), and the values stay finite and non-negative."""
-    limit_gb = 0.5
+    limit_gb = 0.35
     proc, rep = solve_capped(tmp_path, stage, 6 << 30, "--memory-limit", str(limit_gb))
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr

@@ -959,11 +959,6 @@ def solve(stage_path, out_path, options: SolveOptions | None = None,
     from radiosity import memory
 
     options = options or SolveOptions()
-    if options.bounces > 0:
-        # the compiled gather kernels (numba, LLVM) map ~0.1 GB of address space when loaded:
-        # load them before the plan sizes the phases, not after (under `ulimit -v` their late
-        # load failed once the links had taken the room: "Could not find/load libllvmlite.so")
-        import radiosity.hr.gather  # noqa: F401
     try:
         plan = memory.MemoryPlan.default(options.memory_limit)
     except ValueError as exc:
