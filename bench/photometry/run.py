@@ -36,42 +36,62 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from radiosity.gonio import AngularTable, build_model  # noqa: E402
-from radiosity.gonio.analytic import DISTRIBUTIONS, sample_table  # noqa: E402
+from radiosity.gonio.analytic import DISTRIBUTIONS, lobe, sample_table  # noqa: E402
 from radiosity.gonio.model import integrate_sphere  # noqa: E402
 from radiosity.gonio.tabulated import fibonacci_sphere  # noqa: E402
 from usdgonio.photometry.symmetry import expand_planes  # noqa: E402
 
 OUT = Path(__file__).resolve().parent
 MODELS = ("bilinear", "kernel-paper", "kernel-fit", "kernel", "tabulated")
-NOISES = (0.0, 0.02, 0.05)
+NOISES = (0.0, 0.02, 0.05, 0.10)
+SEEDS = (1, 2)
+#: The accuracy sweeps compare the default model with the baseline (the published
+#: ``kernel-paper`` and ``kernel-fit`` were measured in the run of 2026-12-15: git history of
+#: results.md). The tabulated path equals ``kernel`` within its own stated error
+#: (``model.error``, measured in the speed phase).
+ANALYTIC_MODELS = ("bilinear", "kernel")
+#: Truths with every symmetry (all grids below) and the bilateral one (C0 plane mirror).
 ROTATIONAL = ("cos^1", "cos^20", "batwing")
-#: The tabulated path equals ``kernel`` within its own stated error (``model.error``, measured in
-#: the speed phase); it is left out of the accuracy sweep, which it would only repeat.
-ANALYTIC_MODELS = ("bilinear", "kernel-paper", "kernel-fit", "kernel")
+BILATERAL = lobe(50.0, 0.0, 12.0, 8000.0, 500.0, name="lobe12 C0")
+TRUTHS = {**DISTRIBUTIONS, BILATERAL.name: BILATERAL}
+
+# Catalogue grids: regular steps of real files, and irregular ones (finer near the beam, as
+# manufacturers measure), stored with each symmetry a file format allows and expanded as the
+# reader expands them (usdgonio.photometry.symmetry).
+_IRREGULAR_POLAR = np.concatenate([np.arange(0, 30, 2.5), np.arange(30, 90, 5.0),
+                                   np.arange(90, 180.1, 10.0)])
+_IRREGULAR_HALF = np.array([0, 10, 20, 30, 45, 60, 75, 90, 105, 120, 135, 150, 165, 180.0])
+GRIDS = {  # name -> (symmetry, polar, stored planes)
+    "full 10x30": ("none", np.arange(0, 180.1, 10.0), np.arange(0, 360, 30.0)),
+    "full 5x15": ("none", np.arange(0, 180.1, 5.0), np.arange(0, 360, 15.0)),
+    "full irregular": ("none", _IRREGULAR_POLAR, np.array(
+        [0, 10, 20, 30, 45, 60, 75, 90, 105, 120, 135, 150, 165, 180, 200, 225, 250, 270, 290,
+         315, 340], float)),
+    "bilateral 5x15": ("bilateral 0-180", np.arange(0, 180.1, 5.0), np.arange(0, 180.1, 15.0)),
+    "bilateral irregular": ("bilateral 0-180", _IRREGULAR_POLAR, _IRREGULAR_HALF),
+    "quadrant 5x15": ("quadrant", np.arange(0, 180.1, 5.0), np.arange(0, 90.1, 15.0)),
+    "quadrant irregular": ("quadrant", _IRREGULAR_POLAR, _IRREGULAR_HALF[:8]),
+    "axial 10": ("rotational", np.arange(0, 180.1, 10.0), np.array([0.0])),
+    "axial 5": ("rotational", np.arange(0, 180.1, 5.0), np.array([0.0])),
+    "axial irregular": ("rotational", _IRREGULAR_POLAR, np.array([0.0])),
+}
 
 
-def grids() -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """(polar, planes) of each grid kind; planes from 0, without 360."""
-    nonuniform_polar = np.concatenate([np.arange(0, 30, 2.5), np.arange(30, 90, 5.0),
-                                       np.arange(90, 180.1, 10.0)])
-    nonuniform_planes = np.array([0, 10, 20, 30, 45, 60, 75, 90, 105, 120, 135, 150, 165, 180,
-                                  200, 225, 250, 270, 290, 315, 340], float)
-    return {
-        "coarse 10x30": (np.arange(0, 180.1, 10.0), np.arange(0, 360, 30.0)),
-        "standard 5x15": (np.arange(0, 180.1, 5.0), np.arange(0, 360, 15.0)),
-        "non-uniform": (nonuniform_polar, nonuniform_planes),
-    }
+def truth_grids(dist_name: str) -> list[str]:
+    """The grids a truth is sampled on: those whose symmetry the truth has."""
+    own = {BILATERAL.name: ("bilateral 0-180",), "lobe12": ("none",)}.get(dist_name)
+    return [g for g, (sym, _, _) in GRIDS.items() if own is None or sym in own]
 
 
-def symmetric_tables(dist, noise, seed) -> dict[str, AngularTable]:
-    """A rotational file (one plane) and a quadrant file (0..90) of a rotational truth."""
-    polar = np.arange(0, 180.1, 5.0)
-    out = {"rotational 1 plane": sample_table(dist, polar, np.array([0.0]), noise, seed)}
-    quad_planes = np.arange(0, 90.1, 15.0)
-    q = sample_table(dist, polar, quad_planes, noise, seed)  # periodic table of 0..90 + 360
-    planes, values, _ = expand_planes(quad_planes, q.candela[:quad_planes.size], "quadrant")
-    out["quadrant expanded"] = AngularTable(polar, planes, values)
-    return out
+def grid_table(dist, grid: str, noise: float, seed: int) -> AngularTable:
+    """``dist`` sampled on the stored planes of ``grid`` (noise on the stored values, as a file
+    holds them), then expanded to the full circle by its symmetry."""
+    symmetry, polar, planes = GRIDS[grid]
+    stored = sample_table(dist, polar, planes, noise, seed)
+    if symmetry in ("none", "rotational"):
+        return stored
+    full, values, _ = expand_planes(planes, stored.candela[:planes.size], symmetry)
+    return AngularTable(polar, full, values)
 
 
 def evaluate(model, dist, table, dirs, truth) -> dict:
@@ -85,27 +105,26 @@ def evaluate(model, dist, table, dirs, truth) -> dict:
             "flux_err": float(flux / dist.flux - 1.0), "eval_s": elapsed}
 
 
-def run_analytic(quick: bool) -> list[dict]:
+def run_analytic(quick: bool, models=ANALYTIC_MODELS) -> list[dict]:
     dirs = fibonacci_sphere(10000 if quick else 20000)
     rows = []
-    seeds = (1,) if quick else (1, 2)
-    for dist_name, dist in DISTRIBUTIONS.items():
+    seeds = SEEDS[:1] if quick else SEEDS
+    for dist_name, dist in TRUTHS.items():
         truth = dist(dirs)
         for noise in NOISES:
             for seed in (seeds if noise else (0,)):
-                tables = {g: sample_table(dist, *grid, noise=noise, seed=seed)
-                          for g, grid in grids().items()}
-                if dist_name in ROTATIONAL:
-                    tables.update(symmetric_tables(dist, noise, seed))
-                for grid_name, table in tables.items():
-                    for name in ANALYTIC_MODELS:
+                for grid in truth_grids(dist_name):
+                    table = grid_table(dist, grid, noise, seed)
+                    for name in models:
                         t0 = time.perf_counter()
                         model = build_model(name, table)
                         build = time.perf_counter() - t0
                         r = evaluate(model, dist, table, dirs, truth)
-                        rows.append({"dist": dist_name, "grid": grid_name, "noise": noise,
-                                     "seed": seed, "model": name, "build_s": build, **r})
-                print(f"  analytic {dist_name:8s} noise {noise:.2f} seed {seed}", flush=True)
+                        rows.append({"dist": dist_name, "grid": grid,
+                                     "symmetry": GRIDS[grid][0], "noise": noise, "seed": seed,
+                                     "model": name, "build_s": build,
+                                     "table_flux_err": table.flux() / dist.flux - 1.0, **r})
+                print(f"  analytic {dist_name:9s} noise {noise:.2f} seed {seed}", flush=True)
     return rows
 
 
@@ -174,9 +193,7 @@ def run_cv(quick: bool) -> list[dict]:
                 continue
             reduced, dirs, held = case
             peak = table.candela_max
-            for model_name in ("bilinear", "kernel-paper", "kernel-fit", "kernel"):
-                if model_name == "kernel-fit" and reduced.candela.size > 3000:
-                    continue  # its sparse bounded fit is too slow for larger files
+            for model_name in ANALYTIC_MODELS:
                 try:
                     model = build_model(model_name, reduced)
                     err = model(dirs) - held
@@ -279,7 +296,7 @@ def summarise(analytic, cv, speed) -> str:
               "| scheme | model | files | median | mean | better than bilinear |",
               "|---|---|---|---|---|---|"]
     for scheme in sorted({r["scheme"] for r in cv}):
-        for m in ("bilinear", "kernel-paper", "kernel-fit", "kernel"):
+        for m in ANALYTIC_MODELS:
             sel = [r for r in cv if r["scheme"] == scheme and r["model"] == m]
             if not sel:
                 continue
@@ -326,7 +343,7 @@ def plot(analytic, cv, path: Path) -> None:
     ax.legend(fontsize=8)
     ax = axes[1]
     schemes = sorted({r["scheme"] for r in cv})
-    cv_models = ("bilinear", "kernel-paper", "kernel-fit", "kernel")
+    cv_models = ANALYTIC_MODELS
     x = np.arange(len(schemes))
     for i, m in enumerate(cv_models):
         vals = [np.median([r["nrms"] for r in cv if r["model"] == m and r["scheme"] == s]

@@ -13,7 +13,7 @@ import numpy as np
 
 from .table import AngularTable, canonical_directions
 
-__all__ = ["AnalyticDistribution", "DISTRIBUTIONS", "sample_table"]
+__all__ = ["AnalyticDistribution", "DISTRIBUTIONS", "lobe", "sample_table"]
 
 
 @dataclass(frozen=True)
@@ -37,21 +37,20 @@ def _cos_power(p: float, peak: float) -> AnalyticDistribution:
                                 f"rotational downlight, I = {peak:g} cos^{p:g}(gamma)")
 
 
-def _lobe(axis_gamma_deg: float, axis_c_deg: float, width_deg: float, peak: float,
-          base: float) -> AnalyticDistribution:
+def lobe(axis_gamma_deg: float, axis_c_deg: float, width_deg: float, peak: float,
+         base: float, name: str | None = None) -> AnalyticDistribution:
     """Asymmetric road-light-like lobe over a cosine base (von Mises-Fisher lobe)."""
     g, c = np.radians(axis_gamma_deg), np.radians(axis_c_deg)
     axis = np.array([np.sin(g) * np.cos(c), np.sin(g) * np.sin(c), -np.cos(g)])
     kappa = 1.0 / np.radians(width_deg) ** 2
 
     def f(d):
-        lobe = peak * np.exp(kappa * (d @ axis - 1.0))
-        return lobe + base * np.clip(-d[..., 2], 0.0, None)
+        return peak * np.exp(kappa * (d @ axis - 1.0)) + base * np.clip(-d[..., 2], 0.0, None)
 
     # exact flux of exp(kappa (t - 1)) over the sphere: 2 pi (1 - exp(-2 kappa)) / kappa
     flux = peak * 2 * np.pi * (1 - np.exp(-2 * kappa)) / kappa + base * np.pi
     return AnalyticDistribution(
-        f"lobe{width_deg:g}", f, flux,
+        name or f"lobe{width_deg:g}", f, flux,
         f"lobe of {width_deg:g} deg at gamma={axis_gamma_deg:g}, C={axis_c_deg:g} over a cosine")
 
 
@@ -69,7 +68,7 @@ def _batwing(peak: float) -> AnalyticDistribution:
 DISTRIBUTIONS: dict[str, AnalyticDistribution] = {d.name: d for d in (
     _cos_power(1.0, 1000.0),
     _cos_power(20.0, 20000.0),
-    _lobe(60.0, 20.0, 12.0, 8000.0, 500.0),
+    lobe(60.0, 20.0, 12.0, 8000.0, 500.0),
     _batwing(1500.0),
 )}
 

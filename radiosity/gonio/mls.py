@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .axial import AxialSmoother
 from .bilinear import BilinearModel
 from .igloo import IglooIndex
 from .kernels import _PairwiseModel, estimate_noise
@@ -45,11 +46,6 @@ __all__ = ["LocalPolynomialModel", "CANDIDATES"]
 CANDIDATES: tuple[tuple[int, float], ...] = (
     (2, 1.5), (2, 1.75), (2, 2.0), (2, 2.5), (2, 3.0), (2, 3.5), (2, 4.0),
 )
-#: Wider supports also tried on a noisy rotationally symmetric table: its fit is 1-D (along
-#: gamma), so a support of s steps averages ~2s samples, not ~s^2, and noise needs wider ones.
-#: Clean tables keep :data:`CANDIDATES` (and their scored nodes) unchanged.
-CANDIDATES_1D: tuple[tuple[int, float], ...] = CANDIDATES + ((2, 5.0), (2, 6.0), (2, 8.0))
-
 #: Ridge on the linear and quadratic coefficients, relative to the weight sum, in coordinates
 #: scaled to unit weighted spread: negligible where the neighbourhood determines a coefficient,
 #: decisive where it does not (e.g. samples on only two planes of a coarse-azimuth file, where
@@ -85,8 +81,7 @@ class LocalPolynomialModel(_PairwiseModel):
     name = "kernel"
 
     def __init__(self, table: AngularTable, order: int | None = None,
-                 support: float | None = None, degree: int = 3, preserve_flux: bool = False,
-                 rotational_plane_step_deg: float = 10.0):
+                 support: float | None = None, degree: int = 3, preserve_flux: bool = False):
         super().__init__(table)
         if degree < 2:
             raise ValueError("kernel degree must be >= 2 for a C1 distribution")
@@ -97,30 +92,40 @@ class LocalPolynomialModel(_PairwiseModel):
         if support is not None and support < 1.0:
             raise ValueError("support must be >= 1 grid step, else the reconstruction has holes")
         self.degree = int(degree)
-        self.samples: SampleSet = table_samples(table, rotational_plane_step_deg)
-        self.centres = self.samples.directions
-        self.values = self.samples.candela
-        self._dark = (self.values <= _DARK * self.values.max()).astype(float)
-        # what "leave one out" leaves out: a sample, or for a rotationally symmetric file (one
-        # plane replicated around the circle) the whole ring of its copies
-        node = self.samples.node_index
-        self._loo_group = np.where(node[:, 0] < 0, -1 - node[:, 1], np.arange(len(node)))
-        self._bilinear = BilinearModel(table)
         self.noise = estimate_noise(table, mirror_pole=True)
-        if order is None:
-            order, support = self._cross_validate()
-        else:
-            self.cv_scores = {}
-        self.order, self.support = int(order), float(support)
-        self._configure(self.order, self.support)
+        self._bilinear = BilinearModel(table)
         self.scale = 1.0
+        self.axial = None
+        if table.periodic and table.plane_deg.size == 2:
+            # one plane, rotationally symmetric: smoothed along its one axis (module axial)
+            if order is not None and order != 2:
+                raise ValueError("a rotationally symmetric table is fitted with order 2")
+            self.axial = AxialSmoother(np.radians(table.polar_deg), table.candela[0],
+                                       self.noise, support, self.degree, _CLEAN_NOISE)
+            self.order, self.support = 2, self.axial.support
+            self.cv_scores = {(2, s): v for s, v in self.axial.scores.items()}
+        else:
+            self.samples: SampleSet = table_samples(table)
+            self.centres = self.samples.directions
+            self.values = self.samples.candela
+            self._dark = (self.values <= _DARK * self.values.max()).astype(float)
+            if order is None:
+                order, support = self._cross_validate()
+            else:
+                self.cv_scores = {}
+            self.order = int(order)
+            self.support = support if np.ndim(support) else float(support)
+            self._configure(self.order, self.support)
         if preserve_flux:
             unscaled = integrate_sphere(self, table)
             target = table.flux()
             self.scale = target / unscaled if unscaled > 0 else 1.0
 
     # -------------------------------------------------------------------------- set-up
-    def _configure(self, order: int, support: float) -> None:
+    def _configure(self, order: int, support) -> None:
+        """Set the fit's order and support: grid steps, one number or (along planes, along
+        the polar angle)."""
+        s_plane, s_polar = np.broadcast_to(np.asarray(support, dtype=float), (2,))
         s = self.samples
         c = self.centres @ self.table.rotation  # canonical
         self._theta = np.arccos(np.clip(-c[:, 2], -1.0, 1.0))
@@ -129,10 +134,10 @@ class LocalPolynomialModel(_PairwiseModel):
         pole = sin_t < 1e-9
         # plane spacing as an angle (the sample set holds it as an arc); a pole is on every plane
         plane_gap = np.where(pole, np.pi, s.plane_step / np.where(pole, 1.0, sin_t))
-        self._inv_h = np.stack([1.0 / (support * plane_gap), 1.0 / (support * s.polar_step)], 1)
+        self._inv_h = np.stack([1.0 / (s_plane * plane_gap), 1.0 / (s_polar * s.polar_step)], 1)
         self._pole = pole
-        theta_reach = support * s.polar_step
-        phi_reach = np.minimum(support * plane_gap, np.pi)
+        theta_reach = s_polar * s.polar_step
+        phi_reach = np.minimum(s_plane * plane_gap, np.pi)
         phi_reach[pole] = np.pi
         self.index = IglooIndex.from_angular_boxes(
             self._theta, theta_reach, np.mod(self._phi, 2 * np.pi), phi_reach,
@@ -141,52 +146,74 @@ class LocalPolynomialModel(_PairwiseModel):
         self._fit_order = order
 
     def _cross_validate(self) -> tuple[int, float]:
-        """The (order, support) of :data:`CANDIDATES` with the least leave-one-out residual.
+        """The (order, support) of :data:`CANDIDATES` with the least estimated error.
 
-        Every candidate is scored on the same nodes: those whose widest neighbourhood holds no
-        dark sample (cut-off neighbourhoods are the blend's, and a wider support must not be
-        rewarded for scoring fewer, easier nodes), poles excepted (a pole left out is
-        extrapolated from one side of the chart), at most :data:`_MAX_SCORED` of them, seeded.
+        Every candidate is scored on the same nodes (poles excepted: a pole left out is
+        extrapolated from one side of the chart; dark nodes excepted; at most :data:`_MAX_SCORED`, seeded), as the
+        model evaluates there: where dark samples share the weight, the fit blended into the
+        bilinear interpolant, which at a node is the node's own value. Each node counts for
+        the solid angle it stands for, since the error that matters is over the sphere.
         """
-        one_d = np.all(self.samples.node_index[:, 0] < 0)
-        candidates = CANDIDATES_1D if one_d and self.noise >= _CLEAN_NOISE else CANDIDATES
-        self._configure(*max(candidates, key=lambda c: c[1]))
         rng = np.random.default_rng(0)
-        scored = np.flatnonzero(~self._pole)
-        if scored.size > 3 * _MAX_SCORED:
-            scored = np.sort(rng.choice(scored, 3 * _MAX_SCORED, replace=False))
-        _, dark_share, _ = self._fit(self.centres[scored])
-        scored = scored[dark_share == 0]
+        # dark nodes excepted: there every candidate is the bilinear interpolant, and leaving
+        # out a node at a hinge (the horizon of a downlight) tests nothing but the hinge
+        scored = np.flatnonzero(~self._pole_samples() & (self._dark == 0))
         if scored.size > _MAX_SCORED:
             scored = np.sort(rng.choice(scored, _MAX_SCORED, replace=False))
         self._scored = scored
-        self.cv_scores = {c: self._risk(*c) for c in candidates}
-        return min(self.cv_scores, key=self.cv_scores.get)
+        s = self.samples
+        self._scored_area = s.polar_step[scored] * s.plane_step[scored]
+        self._scored_linear_loo = _linear_loo(self.table, s.node_index[scored])
+        self.cv_scores = {c: self._risk(*c) for c in CANDIDATES}
+        order, support = min(self.cv_scores, key=self.cv_scores.get)
+        # then the support along each angular direction on its own (the grid's two steps and
+        # the distribution's two widths differ): one pass over each axis, the other held
+        steps = sorted({c[1] for c in CANDIDATES})
+        best = (support, support)
+        for axis in (1, 0):
+            for step in steps:
+                trial = (step, best[1]) if axis == 0 else (best[0], step)
+                if (order, trial) not in self.cv_scores:
+                    self.cv_scores[order, trial] = self._risk(order, trial)
+                if self.cv_scores[order, trial] < self.cv_scores.get((order, best),
+                                                                    self.cv_scores[order, support]):
+                    best = trial
+        return order, best if best[0] != best[1] else support
 
-    def _risk(self, order: int, support: float) -> float:
+    def _pole_samples(self) -> np.ndarray:
+        c = self.centres @ self.table.rotation
+        return np.abs(c[:, 2]) > 1.0 - 1e-12
+
+    def _risk(self, order: int, support) -> float:
         """Estimated RMS error [cd] of one (order, support) at the scored measurements.
 
-        From the fit's residuals r and self-influences H (the hat-matrix diagonal):
+        From the model's residuals r and self-influences H (the hat-matrix diagonal) there:
 
         * no measurable noise (below :data:`_CLEAN_NOISE`): the error is bias, which
-          leave-one-out sees: ``rms(r / (1 - H))`` (exact for local least squares);
-        * noisy data: Stein's unbiased risk estimate ``mean(r^2 + 2 s^2 H - s^2)`` with
+          leave-one-out sees: ``r / (1 - H)`` (exact for local least squares), and for the
+          blended part linear interpolation across the gap the left-out node leaves;
+        * noisy data: Stein's unbiased risk estimate ``r^2 + 2 s^2 H - s^2`` with
           ``s = noise x value`` (:func:`~radiosity.gonio.kernels.estimate_noise`): bias plus the
           noise passed through. Leave-one-out would score a prediction across a two-step gap and
           reward small supports whose quadratic through noisy samples is worse *between* the
           nodes than linear interpolation.
+
+        Both are averaged with the nodes' solid angles as weights.
         """
         self._configure(order, support)
         idx = self._scored
         if idx.size == 0:
             return 0.0
-        pred, _, influence = self._fit(self.centres[idx], influence_of=idx)
-        r = pred - self.values[idx]
+        fit, dark_share, h_fit = self._fit(self.centres[idx], influence_of=idx)
+        blend = np.clip(_BLEND_GAIN * dark_share, 0.0, 1.0)
+        r = (1 - blend) * (fit - self.values[idx])
+        a = self._scored_area / self._scored_area.sum()
         if self.noise < _CLEAN_NOISE:
-            loo = r / np.maximum(1.0 - influence, 1e-6)
-            return float(np.sqrt(np.mean(loo ** 2)))
+            loo = r / np.maximum(1.0 - h_fit, 1e-6) + blend * self._scored_linear_loo
+            return float(np.sqrt(np.sum(a * loo ** 2)))
+        influence = (1 - blend) * h_fit + blend
         var = (self.noise * self.values[idx]) ** 2
-        risk = np.mean(r ** 2 + 2 * var * influence - var)
+        risk = np.sum(a * (r ** 2 + 2 * var * influence - var))
         return float(np.sqrt(max(risk, 0.0)))
 
     # -------------------------------------------------------------------------- evaluation
@@ -204,7 +231,6 @@ class LocalPolynomialModel(_PairwiseModel):
         out = np.zeros(directions.shape[0])
         dark_share = np.zeros(directions.shape[0])
         influence = np.zeros(directions.shape[0])
-        group = self._loo_group
         order = self._fit_order
         c = directions @ self.table.rotation
         theta_q = np.arccos(np.clip(-c[:, 2], -1.0, 1.0))
@@ -226,7 +252,7 @@ class LocalPolynomialModel(_PairwiseModel):
                 num = np.bincount(q, weights=w * self.values[k], minlength=n)
                 out[sl] = np.where(wsum > 0, num / sw, 0.0)
                 if influence_of is not None:
-                    own = group[k] == group[influence_of[sl][q]]
+                    own = k == influence_of[sl][q]
                     influence[sl] = np.bincount(q[own], weights=w[own], minlength=n) / sw
                 continue
             # per-query scaling of the coordinates, for conditioning (the fit is affine invariant)
@@ -251,12 +277,17 @@ class LocalPolynomialModel(_PairwiseModel):
             if influence_of is not None:
                 # row 0 of the inverse Gram matrix: d(value)/d(y_j) = w_j (G^-1 p_j)_0
                 row0 = np.linalg.solve(gram, np.eye(m)[None, :, :1].repeat(n, 0))[:, :, 0]
-                own = group[k] == group[influence_of[sl][q]]
+                own = k == influence_of[sl][q]
                 h = w[own] * np.einsum("ij,ij->i", p[own], row0[q[own]])
                 influence[sl] = np.bincount(q[own], weights=h, minlength=n)
         return out, dark_share, influence
 
     def _evaluate(self, directions: np.ndarray) -> np.ndarray:
+        if self.axial is not None:
+            polar, _ = self.table.table_angles(directions)
+            f = self.scale * self.axial(np.radians(polar))
+            f[~self.table.in_domain(directions)] = 0.0
+            return f
         fit, dark_share, _ = self._fit(directions)
         blend = np.clip(_BLEND_GAIN * dark_share, 0.0, 1.0)
         f = np.maximum(fit, 0.0)
@@ -266,6 +297,17 @@ class LocalPolynomialModel(_PairwiseModel):
         f *= self.scale
         f[~self.table.in_domain(directions)] = 0.0
         return f
+
+
+def _linear_loo(table: AngularTable, nodes: np.ndarray) -> np.ndarray:
+    """Residual of grid nodes (plane, polar index pairs) against linear interpolation along
+    their polar line between the two neighbours; 0 at the ends of the line."""
+    j, i = nodes[:, 0], nodes[:, 1]
+    x, cd = table.polar_deg, table.candela
+    inner = (i > 0) & (i < x.size - 1)
+    lo, hi = np.clip(i - 1, 0, None), np.clip(i + 1, None, x.size - 1)
+    t = np.where(inner, (x[i] - x[lo]) / np.where(inner, x[hi] - x[lo], 1.0), 0.0)
+    return np.where(inner, cd[j, i] - ((1 - t) * cd[j, lo] + t * cd[j, hi]), 0.0)
 
 
 def _segment_sum(out: np.ndarray, rows: np.ndarray, values: np.ndarray) -> None:
