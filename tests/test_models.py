@@ -234,3 +234,56 @@ def test_unknown_model_name_is_a_clear_error():
     table = sample_table(DISTRIBUTIONS["cos^1"], POLAR, PLANES)
     with pytest.raises(ValueError, match="unknown model 'nope'; choose one of"):
         build_model("nope", table)
+
+
+# ------------------------------------------------- issue 12 §4: a subset of bench/photometry
+_IRREGULAR_POLAR = np.concatenate([np.arange(0, 30, 2.5), np.arange(30, 90, 5.0),
+                                   np.arange(90, 180.1, 10.0)])
+_QUADRANT = np.arange(0.0, 90.1, 15.0)
+
+
+def _quadrant_table(dist, noise, seed) -> AngularTable:
+    from usdgonio.photometry.symmetry import expand_planes
+
+    stored = sample_table(dist, POLAR, _QUADRANT, noise, seed)
+    planes, values, _ = expand_planes(_QUADRANT, stored.candela[:_QUADRANT.size], "quadrant")
+    return AngularTable(POLAR, planes, values)
+
+
+@pytest.mark.parametrize("dist,grid,noise,seed", [
+    ("cos^1", "axial", 0.05, 1),           # the issue's Lambertian one-plane file
+    ("cos^20", "axial", 0.05, 1),          # and its spot
+    ("cos^20", "axial 10", 0.0, 0),        # a clean coarse line is interpolated
+    ("batwing", "axial irregular", 0.10, 1),
+    ("batwing", "quadrant", 0.10, 2),
+    ("lobe12", "full irregular", 0.10, 1),  # supports chosen per angular direction
+])
+def test_default_model_meets_the_bench_goal_on_a_subset(dist, grid, noise, seed):
+    # bench/photometry's goal per table: no worse than bilinear clean, better noisy
+    truth = DISTRIBUTIONS[dist]
+    if grid == "quadrant":
+        table = _quadrant_table(truth, noise, seed)
+    elif grid == "full irregular":
+        planes = np.array([0, 10, 20, 30, 45, 60, 75, 90, 105, 120, 135, 150, 165, 180, 200,
+                           225, 250, 270, 290, 315, 340], float)
+        table = sample_table(truth, _IRREGULAR_POLAR, planes, noise, seed)
+    else:
+        polar = {"axial": POLAR, "axial 10": np.arange(0.0, 180.1, 10.0),
+                 "axial irregular": _IRREGULAR_POLAR}[grid]
+        table = sample_table(truth, polar, np.array([0.0]), noise, seed)
+    ours = rms_error(build_model(DEFAULT_MODEL, table), truth)
+    baseline = rms_error(build_model("bilinear", table), truth)
+    assert ours <= baseline if noise == 0 else ours < baseline
+
+
+def test_rotational_model_is_even_through_the_pole_and_keeps_clean_flux():
+    # one plane: smoothed along gamma, mirrored through the pole (C1 there on the sphere)
+    truth = DISTRIBUTIONS["cos^20"]
+    model = build_model(DEFAULT_MODEL, sample_table(truth, POLAR, np.array([0.0])))
+    assert model.axial is not None
+    g = np.radians(np.array([1e-3, 0.5, 1.0]))
+    near = model.axial(g)
+    np.testing.assert_allclose(near, model.axial(-g), rtol=1e-12)
+    assert abs(near[0] - model.axial(np.array([0.0]))[0]) < 1e-6 * near[0]
+    table = sample_table(truth, POLAR, np.array([0.0]))
+    assert integrate_sphere(model, table, 0.5, 2.0) == pytest.approx(truth.flux, rel=5e-3)

@@ -37,7 +37,6 @@ sys.path.insert(0, str(ROOT))
 
 from radiosity.gonio import AngularTable, build_model  # noqa: E402
 from radiosity.gonio.analytic import DISTRIBUTIONS, lobe, sample_table  # noqa: E402
-from radiosity.gonio.model import integrate_sphere  # noqa: E402
 from radiosity.gonio.tabulated import fibonacci_sphere  # noqa: E402
 from usdgonio.photometry.symmetry import expand_planes  # noqa: E402
 
@@ -99,7 +98,7 @@ def evaluate(model, dist, table, dirs, truth) -> dict:
     values = model(dirs)
     elapsed = time.perf_counter() - t0
     peak = truth.max()
-    flux = integrate_sphere(model, table)
+    flux = model.flux()  # bilinear: exact; kernel: its integral (1-D for a rotational table)
     return {"nrms": float(np.sqrt(np.mean((values - truth) ** 2)) / peak),
             "max": float(np.max(np.abs(values - truth)) / peak),
             "flux_err": float(flux / dist.flux - 1.0), "eval_s": elapsed}
@@ -257,40 +256,76 @@ def _mean(rows, key):
     return float(np.mean([r[key] for r in rows])) if rows else float("nan")
 
 
+def pairs(analytic) -> list[tuple[dict, dict]]:
+    """(bilinear row, kernel row) of every analytic table (each seed its own table)."""
+    key = ("dist", "grid", "noise", "seed")
+    base = {tuple(r[k] for k in key): r for r in analytic if r["model"] == "bilinear"}
+    return [(base[tuple(r[k] for k in key)], r) for r in analytic if r["model"] == "kernel"]
+
+
+def wins(b: dict, k: dict) -> bool:
+    """The goal per table: no worse than bilinear on clean data, better on noisy data."""
+    return k["nrms"] <= b["nrms"] if b["noise"] == 0 else k["nrms"] < b["nrms"]
+
+
 def summarise(analytic, cv, speed) -> str:
     lines = ["# bench/photometry results", "",
              f"Run {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
-             f"{os.cpu_count()} cores. Errors relative to the true peak; means over seeds.", ""]
-    lines += ["## Analytic truth: normalised RMS error (x1e-3), by noise", "",
-              "| grid | dist | noise | " + " | ".join(ANALYTIC_MODELS) + " |",
-              "|---|---|---|" + "---|" * len(ANALYTIC_MODELS)]
-    keys = sorted({(r["grid"], r["dist"], r["noise"]) for r in analytic},
-                  key=lambda k: (k[0], k[1], k[2]))
-    for g, d, n in keys:
+             f"{os.cpu_count()} cores. Analytic truths sampled on catalogue grids, "
+             f"multiplicative noise (seeds {', '.join(map(str, SEEDS))}); nRMS = RMS error over "
+             "the sphere relative to the true peak, flux error against the exact flux.", ""]
+    pp = pairs(analytic)
+    lines += ["## Verdict: kernel vs bilinear, per table (each seed a table)", "",
+              "| symmetry | " + " | ".join(f"{n:.0%} noise" for n in NOISES) + " |",
+              "|---|" + "---|" * len(NOISES)]
+    for sym in dict.fromkeys(g[0] for g in GRIDS.values()):
         cells = []
-        sel = [r for r in analytic if (r["grid"], r["dist"], r["noise"]) == (g, d, n)]
-        best = min(_mean([r for r in sel if r["model"] == m], "nrms") for m in ANALYTIC_MODELS)
-        for m in ANALYTIC_MODELS:
-            v = _mean([r for r in sel if r["model"] == m], "nrms")
-            cells.append(f"**{1e3 * v:.3g}**" if v == best else f"{1e3 * v:.3g}")
-        lines.append(f"| {g} | {d} | {n:.0%} | " + " | ".join(cells) + " |")
-    lines += ["", "## Analytic truth: summary per model (all grids and distributions)", "",
-              "| model | noise | mean nRMS x1e-3 | vs bilinear (mean ratio) | wins vs bilinear "
-              "| mean max err | worst abs flux err | mean build s |", "|---|---|---|---|---|---|---|---|"]
-    for m in ANALYTIC_MODELS:
         for n in NOISES:
-            sel = [r for r in analytic if r["model"] == m and r["noise"] == n]
-            ratios, wins = [], 0
-            for r in sel:
-                b = next(x for x in analytic if x["model"] == "bilinear" and
-                         (x["grid"], x["dist"], x["noise"], x["seed"]) ==
-                         (r["grid"], r["dist"], r["noise"], r["seed"]))
-                ratios.append(r["nrms"] / b["nrms"])
-                wins += r["nrms"] <= b["nrms"]
-            lines.append(f"| {m} | {n:.0%} | {1e3 * _mean(sel, 'nrms'):.3g} | "
-                         f"{np.mean(ratios):.2f} | {wins}/{len(sel)} | {_mean(sel, 'max'):.3g} | "
-                         f"{100 * max(abs(r['flux_err']) for r in sel):.2f} % | "
-                         f"{_mean(sel, 'build_s'):.2f} |")
+            sel = [(b, k) for b, k in pp if b["symmetry"] == sym and b["noise"] == n]
+            ratio = np.mean([k["nrms"] / b["nrms"] for b, k in sel])
+            cells.append(f"{sum(wins(b, k) for b, k in sel)}/{len(sel)} (x{ratio:.2f})")
+        lines.append(f"| {sym} | " + " | ".join(cells) + " |")
+    cells = []
+    for n in NOISES:
+        sel = [(b, k) for b, k in pp if b["noise"] == n]
+        ratio = np.mean([k["nrms"] / b["nrms"] for b, k in sel])
+        cells.append(f"**{sum(wins(b, k) for b, k in sel)}/{len(sel)}** (x{ratio:.2f})")
+    lines += ["| all | " + " | ".join(cells) + " |", "",
+              "(wins/tables: kernel nRMS <= bilinear's when clean, < when noisy; x: mean ratio "
+              "kernel/bilinear.)", "", "Tables where the kernel does not meet the goal:", ""]
+    losses = [(b, k) for b, k in pp if not wins(b, k)]
+    for b, k in losses:
+        lines.append(f"- {k['dist']} on {k['grid']}, {k['noise']:.0%} noise, seed {k['seed']}: "
+                     f"{1e3 * k['nrms']:.3g} vs bilinear {1e3 * b['nrms']:.3g} x1e-3")
+    if not losses:
+        lines.append("- none")
+    lines += ["", "## Flux error against the exact flux", "",
+              "| noise | bilinear: median / worst | kernel: median / worst | kernel within "
+              "bilinear's | kernel vs the table's flux: worst |", "|---|---|---|---|---|"]
+    for n in NOISES:
+        sel = [(b, k) for b, k in pp if b["noise"] == n]
+        fb = np.abs([b["flux_err"] for b, _ in sel])
+        fk = np.abs([k["flux_err"] for _, k in sel])
+        vs_table = max(abs((1 + k["flux_err"]) / (1 + k["table_flux_err"]) - 1) for _, k in sel)
+        lines.append(f"| {n:.0%} | {100 * np.median(fb):.2f} / {100 * fb.max():.2f} % | "
+                     f"{100 * np.median(fk):.2f} / {100 * fk.max():.2f} % | "
+                     f"{int(np.sum(fk <= fb + 1e-4))}/{len(sel)} | {100 * vs_table:.2f} % |")
+    lines += ["", "## Analytic truth: nRMS (x1e-3), means over seeds", "",
+              "| grid | dist | noise | bilinear | kernel | kernel / bilinear | flux err bilinear "
+              "| flux err kernel |", "|---|---|---|---|---|---|---|---|"]
+    for g in GRIDS:
+        for d in TRUTHS:
+            for n in NOISES:
+                sel = [(b, k) for b, k in pp if (b["grid"], b["dist"], b["noise"]) == (g, d, n)]
+                if not sel:
+                    continue
+                vb = np.mean([b["nrms"] for b, _ in sel])
+                vk = np.mean([k["nrms"] for _, k in sel])
+                mark = "" if all(wins(b, k) for b, k in sel) else " (loses)"
+                lines.append(
+                    f"| {g} | {d} | {n:.0%} | {1e3 * vb:.3g} | {1e3 * vk:.3g} | "
+                    f"{vk / vb:.2f}{mark} | {100 * np.mean([b['flux_err'] for b, _ in sel]):+.2f} % "
+                    f"| {100 * np.mean([k['flux_err'] for _, k in sel]):+.2f} % |")
     lines += ["", "## Real corpus, leave-out cross-validation: RMS error on held-out nodes "
               "(x1e-3 of the file's peak)", "",
               "| scheme | model | files | median | mean | better than bilinear |",

@@ -84,22 +84,26 @@ class AxialSmoother:
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(fitted value, dark weight share, self-influence of node ``self_of``) at angles q."""
         d = self._x[None, :] - q[:, None]
-        w = np.clip(1.0 - (d / (support * self._step))[...] ** 2, 0.0, None) ** self.degree
+        w = np.clip(1.0 - (d / (support * self._step)) ** 2, 0.0, None) ** self.degree
         wsum = w.sum(1)
         sw = np.where(wsum > 0, wsum, 1.0)
         dark = (w @ self._dark) / sw
         scale = np.sqrt((w * d * d).sum(1) / sw)
         t = d / np.where(scale > 0, scale, 1.0)[:, None]
-        p = np.stack([np.ones_like(t), t, t * t], axis=2)            # (n, m, 3)
-        gram = np.einsum("nm,nmi,nmj->nij", w, p, p)
+        wt = w * t
+        wt2 = wt * t
+        m = [wsum, wt.sum(1), wt2.sum(1), (wt2 * t).sum(1), (wt2 * t * t).sum(1)]
+        gram = np.stack([np.stack(m[i:i + 3], 1) for i in range(3)], 1)     # (n, 3, 3) Hankel
         gram += sw[:, None, None] * np.diag(_RIDGE)[None]
         gram[wsum == 0] = np.eye(3)
+        # the value is row 0 of G^-1 applied to the moments of the data (G is symmetric)
         row0 = np.linalg.solve(gram, np.broadcast_to(np.eye(3)[:, :1], (q.size, 3, 1)))[:, :, 0]
-        shape = w * np.einsum("nmi,ni->nm", p, row0)                 # d value / d y_j
-        value = shape @ self._y
+        rhs = np.stack([w @ self._y, wt @ self._y, wt2 @ self._y], 1)
+        value = np.einsum("ni,ni->n", row0, rhs)
         influence = np.zeros(q.size)
         if self_of is not None:
             own = self._src[None, :] == self_of[:, None]
+            shape = w * (row0[:, :1] + row0[:, 1:2] * t + row0[:, 2:] * t * t)  # d value/d y_j
             influence = np.where(own, shape, 0.0).sum(1)
         return value, dark, influence
 

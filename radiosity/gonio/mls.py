@@ -79,6 +79,8 @@ class LocalPolynomialModel(_PairwiseModel):
     """
 
     name = "kernel"
+    #: 2: rotational tables smoothed along their axis (:mod:`.axial`), supports per direction
+    version = 2
 
     def __init__(self, table: AngularTable, order: int | None = None,
                  support: float | None = None, degree: int = 3, preserve_flux: bool = False):
@@ -117,7 +119,7 @@ class LocalPolynomialModel(_PairwiseModel):
             self.support = support if np.ndim(support) else float(support)
             self._configure(self.order, self.support)
         if preserve_flux:
-            unscaled = integrate_sphere(self, table)
+            unscaled = self.flux()
             target = table.flux()
             self.scale = target / unscaled if unscaled > 0 else 1.0
 
@@ -281,6 +283,17 @@ class LocalPolynomialModel(_PairwiseModel):
                 h = w[own] * np.einsum("ij,ij->i", p[own], row0[q[own]])
                 influence[sl] = np.bincount(q[own], weights=h, minlength=n)
         return out, dark_share, influence
+
+    def flux(self) -> float:
+        """Luminous flux [lm]: for a rotational table ``2 pi int I(gamma) sin(gamma) d gamma``
+        (midpoint rule on 0.02 deg steps), else the integral over the sphere."""
+        if self.axial is None:
+            return integrate_sphere(self, self.table)
+        lo, hi = np.radians(self.table.polar_deg[[0, -1]])
+        edges = np.linspace(lo, hi, int(np.ceil(np.degrees(hi - lo) / 0.02)) + 1)
+        band = np.cos(edges[:-1]) - np.cos(edges[1:])
+        return float(2 * np.pi * self.scale * np.sum(self.axial(0.5 * (edges[1:] + edges[:-1]))
+                                                     * band))
 
     def _evaluate(self, directions: np.ndarray) -> np.ndarray:
         if self.axial is not None:
