@@ -36,6 +36,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from radiosity.gonio import AngularTable, build_model  # noqa: E402
+from radiosity.gonio.model import integrate_sphere  # noqa: E402
 from radiosity.gonio.analytic import DISTRIBUTIONS, lobe, sample_table  # noqa: E402
 from radiosity.gonio.tabulated import fibonacci_sphere  # noqa: E402
 from usdgonio.photometry.symmetry import expand_planes  # noqa: E402
@@ -43,7 +44,7 @@ from usdgonio.photometry.symmetry import expand_planes  # noqa: E402
 OUT = Path(__file__).resolve().parent
 MODELS = ("bilinear", "kernel-paper", "kernel-fit", "kernel", "tabulated")
 NOISES = (0.0, 0.02, 0.05, 0.10)
-SEEDS = (1, 2)
+SEEDS = (1,)  # one fixed seed per noise level (a second doubles a 1-hour run)
 #: The accuracy sweeps compare the default model with the baseline (the published
 #: ``kernel-paper`` and ``kernel-fit`` were measured in the run of 2026-12-15: git history of
 #: results.md). The tabulated path equals ``kernel`` within its own stated error
@@ -98,32 +99,43 @@ def evaluate(model, dist, table, dirs, truth) -> dict:
     values = model(dirs)
     elapsed = time.perf_counter() - t0
     peak = truth.max()
-    flux = model.flux()  # bilinear: exact; kernel: its integral (1-D for a rotational table)
+    flux = table.flux() if model.name == "bilinear" else integrate_sphere(model, table)
     return {"nrms": float(np.sqrt(np.mean((values - truth) ** 2)) / peak),
             "max": float(np.max(np.abs(values - truth)) / peak),
             "flux_err": float(flux / dist.flux - 1.0), "eval_s": elapsed}
 
 
-def run_analytic(quick: bool, models=ANALYTIC_MODELS) -> list[dict]:
-    dirs = fibonacci_sphere(10000 if quick else 20000)
+def _analytic_case(args) -> list[dict]:
+    """Rows of every model on one table (dist, grid, noise, seed, number of directions)."""
+    dist_name, grid, noise, seed, n_dirs = args
+    dist = TRUTHS[dist_name]
+    dirs = fibonacci_sphere(n_dirs)
+    truth = dist(dirs)
+    table = grid_table(dist, grid, noise, seed)
     rows = []
+    for name in ANALYTIC_MODELS:
+        t0 = time.perf_counter()
+        model = build_model(name, table)
+        build = time.perf_counter() - t0
+        r = evaluate(model, dist, table, dirs, truth)
+        rows.append({"dist": dist_name, "grid": grid, "symmetry": GRIDS[grid][0],
+                     "noise": noise, "seed": seed, "model": name, "build_s": build,
+                     "table_flux_err": table.flux() / dist.flux - 1.0, **r})
+    return rows
+
+
+def run_analytic(quick: bool) -> list[dict]:
+    """Every truth on every grid its symmetry allows, at every noise level; the tables are
+    spread over two worker processes."""
     seeds = SEEDS[:1] if quick else SEEDS
-    for dist_name, dist in TRUTHS.items():
-        truth = dist(dirs)
-        for noise in NOISES:
-            for seed in (seeds if noise else (0,)):
-                for grid in truth_grids(dist_name):
-                    table = grid_table(dist, grid, noise, seed)
-                    for name in models:
-                        t0 = time.perf_counter()
-                        model = build_model(name, table)
-                        build = time.perf_counter() - t0
-                        r = evaluate(model, dist, table, dirs, truth)
-                        rows.append({"dist": dist_name, "grid": grid,
-                                     "symmetry": GRIDS[grid][0], "noise": noise, "seed": seed,
-                                     "model": name, "build_s": build,
-                                     "table_flux_err": table.flux() / dist.flux - 1.0, **r})
-                print(f"  analytic {dist_name:9s} noise {noise:.2f} seed {seed}", flush=True)
+    cases = [(d, g, n, s, 5000 if quick else 10000) for d in TRUTHS for n in NOISES
+             for s in (seeds if n else (0,)) for g in truth_grids(d)]
+    rows = []
+    with ProcessPoolExecutor(2) as pool:
+        for case, case_rows in zip(cases, pool.map(_analytic_case, cases)):
+            rows += case_rows
+            print(f"  analytic {case[0]:9s} {case[1]:20s} noise {case[2]:.2f} seed {case[3]}",
+                  flush=True)
     return rows
 
 

@@ -33,7 +33,7 @@ AXIAL_SUPPORTS: tuple[float, ...] = (1.5, 1.75, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0, 6.
                                      12.0, 16.0)
 #: Support of a clean line: the narrowest whose quadratic every query determines (>= 4 nodes),
 #: i.e. interpolation. Leave-one-out, which scores a prediction across a two-step gap, was
-#: measured to pick 2.5-3 steps on clean lines and lose to this by 2-15x.
+#: measured to pick 2.5-16 steps on the bench's clean lines and lose to this by 2.6-18x.
 CLEAN_SUPPORT = 2.0
 DARK = 1e-3
 _BLEND_GAIN = 3.0

@@ -17,9 +17,17 @@ grid spacing, ``w = (1 - q)^k`` with ``q = (u/h_plane)^2 + (v/h_polar)^2`` and
 ``h = support * spacing``; degree k >= 2 makes the weights C1, hence F C1 wherever it is
 positive (it is clamped at 0). The support is chosen per table from the measurements
 themselves (:meth:`LocalPolynomialModel._risk`: leave-one-out on clean tables, Stein's unbiased
-risk estimate on noisy ones): clean tables get small supports, noisy ones more smoothing. Flux is preserved by one global factor: the integral of the reconstruction equals the
-table's flux (:meth:`AngularTable.flux`, the integral of the bilinear interpolant - the flux a
-photometric report states) unless ``preserve_flux=False``.
+risk estimate on noisy ones), first the same along both grid directions, then along each
+direction on its own: clean tables get small supports, noisy ones more smoothing, and a
+coarse-azimuth grid is smoothed along its fine polar lines more than across its planes.
+
+A rotationally symmetric table (one plane) is smoothed along its one axis instead
+(:mod:`radiosity.gonio.axial`): the 2-D fit would spend its support on the redundant azimuth.
+
+Flux: the model's own integral (:meth:`LocalPolynomialModel.flux`). ``preserve_flux=True``
+scales it to the table's flux (:meth:`AngularTable.flux`, the bilinear integral a photometric
+report states), which ``bench/photometry`` measured to be the less accurate of the two on
+coarse grids.
 
 Cut-offs: a polynomial fitted across the edge of a beam or the horizon of a downlight (a hinge
 where the intensity reaches 0) rings. Where dark samples (below 0.1 % of the peak) carry part of
@@ -72,8 +80,9 @@ class LocalPolynomialModel(_PairwiseModel):
     Parameters
     ----------
     table : the measurement.
-    order, support : polynomial order (0, 1 or 2) and support half-width in grid steps; ``None``
-        chooses both by leave-one-out cross-validation over :data:`CANDIDATES`.
+    order, support : polynomial order (0, 1 or 2) and support half-width in grid steps (one
+        number, or a pair: along planes, along the polar angle); ``None`` chooses both from
+        the data (see :meth:`_cross_validate`).
     degree : k of the weight profile (1 - q)^k; k >= 2 for a C1 distribution.
     preserve_flux : scale globally so that the flux equals the table's.
     """
