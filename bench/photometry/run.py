@@ -275,7 +275,7 @@ def pairs(analytic) -> list[tuple[dict, dict]]:
     return [(base[tuple(r[k] for k in key)], r) for r in analytic if r["model"] == "kernel"]
 
 
-def wins(b: dict, k: dict) -> bool:
+def goal_met(b: dict, k: dict) -> bool:
     """The goal per table: no worse than bilinear on clean data, better on noisy data."""
     return k["nrms"] <= b["nrms"] if b["noise"] == 0 else k["nrms"] < b["nrms"]
 
@@ -295,17 +295,17 @@ def summarise(analytic, cv, speed) -> str:
         for n in NOISES:
             sel = [(b, k) for b, k in pp if b["symmetry"] == sym and b["noise"] == n]
             ratio = np.mean([k["nrms"] / b["nrms"] for b, k in sel])
-            cells.append(f"{sum(wins(b, k) for b, k in sel)}/{len(sel)} (x{ratio:.2f})")
+            cells.append(f"{sum(goal_met(b, k) for b, k in sel)}/{len(sel)} (x{ratio:.2f})")
         lines.append(f"| {sym} | " + " | ".join(cells) + " |")
     cells = []
     for n in NOISES:
         sel = [(b, k) for b, k in pp if b["noise"] == n]
         ratio = np.mean([k["nrms"] / b["nrms"] for b, k in sel])
-        cells.append(f"**{sum(wins(b, k) for b, k in sel)}/{len(sel)}** (x{ratio:.2f})")
+        cells.append(f"**{sum(goal_met(b, k) for b, k in sel)}/{len(sel)}** (x{ratio:.2f})")
     lines += ["| all | " + " | ".join(cells) + " |", "",
               "(wins/tables: kernel nRMS <= bilinear's when clean, < when noisy; x: mean ratio "
               "kernel/bilinear.)", "", "Tables where the kernel does not meet the goal:", ""]
-    losses = [(b, k) for b, k in pp if not wins(b, k)]
+    losses = [(b, k) for b, k in pp if not goal_met(b, k)]
     for b, k in losses:
         lines.append(f"- {k['dist']} on {k['grid']}, {k['noise']:.0%} noise, seed {k['seed']}: "
                      f"{1e3 * k['nrms']:.3g} vs bilinear {1e3 * b['nrms']:.3g} x1e-3")
@@ -333,7 +333,7 @@ def summarise(analytic, cv, speed) -> str:
                     continue
                 vb = np.mean([b["nrms"] for b, _ in sel])
                 vk = np.mean([k["nrms"] for _, k in sel])
-                mark = "" if all(wins(b, k) for b, k in sel) else " (loses)"
+                mark = "" if all(goal_met(b, k) for b, k in sel) else " (loses)"
                 lines.append(
                     f"| {g} | {d} | {n:.0%} | {1e3 * vb:.3g} | {1e3 * vk:.3g} | "
                     f"{vk / vb:.2f}{mark} | {100 * np.mean([b['flux_err'] for b, _ in sel]):+.2f} % "
