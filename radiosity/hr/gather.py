@@ -34,10 +34,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import gather_kernels as kernels
 from .cluster import normal_bins
-from .formfactor import point_triangle
 from .links import STRATA
-from .sender import code_node, node_code, root_code, tree_code
+from .sender import code_node, root_code, tree_code
 
 __all__ = ["gather", "traverse", "open_senders", "form_factors", "irradiance", "visibility",
            "SenderTables", "sender_tables"]
@@ -62,58 +62,21 @@ def open_senders(sol, pi, code):
     return np.concatenate(out_p), np.concatenate(out_c)
 
 
-def _plane_extent(tree, node, x, n):
-    """Lowest and highest height [m] of the boxes of ``node`` (k,) above the planes (x, n) (k, 3):
-    the box's support function, ``n . (centre - x) -+ |n| . half-extent``."""
-    half = 0.5 * (tree.hi[node] - tree.lo[node])
-    s = np.einsum("kc,kc->k", tree.center[node] - x, n)
-    e = np.einsum("kc,kc->k", half, np.abs(n))
-    return s - e, s + e
-
-
 def traverse(sol, x, n, pi, code, theta):
     """Barnes-Hut walk from (point, sender) pairs; returns accepted (point, sender) pairs.
 
     A cluster is dropped when its box lies wholly behind the point's tangent plane, accepted
     whole when ``radius < theta * distance`` (and the point is outside it), else opened; an
     element is dropped when it faces away or lies wholly behind the plane, accepted when it is a
-    leaf or ``radius < theta * distance``, else opened.
+    leaf or ``radius < theta * distance``, else opened (compiled:
+    :func:`~radiosity.hr.gather_kernels.traverse_pairs`).
     """
-    tree, elem = sol.clusters, sol.elements
-    acc_p, acc_c = [], []
-    while len(pi):
-        cl = code < 0
-        keep = np.zeros(len(pi), bool)
-        accept = np.zeros(len(pi), bool)
-        if cl.any():
-            ic = np.flatnonzero(cl)
-            node = code_node(code[ic])
-            xp = x[pi[ic]]
-            _, h = _plane_extent(tree, node, xp, n[pi[ic]])
-            front = h > 0
-            dist = np.linalg.norm(tree.center[node] - xp, axis=1)
-            a = front & (tree.radius[node] < theta * dist) & (dist > tree.radius[node])
-            keep[ic] = front
-            accept[ic] = a
-        if (~cl).any():
-            ie = np.flatnonzero(~cl)
-            e = code[ie]
-            xp = x[pi[ie]]
-            v = elem.verts[e]
-            facing = np.einsum("kc,kc->k", elem.normal[e], xp - v[:, 0]) > 0
-            above = np.einsum("kvc,kc->kv", v - xp[:, None], n[pi[ie]]).max(1) > 0
-            dist = np.linalg.norm(elem.centroid[e] - xp, axis=1)
-            leaf = elem.child[e] < 0
-            a = leaf | (elem.radius[e] < theta * dist)
-            keep[ie] = facing & above
-            accept[ie] = a
-        acc_p.append(pi[keep & accept])
-        acc_c.append(code[keep & accept])
-        op = keep & ~accept
-        pi, code = open_senders(sol, pi[op], code[op])
-    if not acc_p:
-        return pi[:0], code[:0]
-    return np.concatenate(acc_p), np.concatenate(acc_c)
+    tree = sol.clusters
+    NP, EP = sender_tables(sol).packed()
+    return kernels.traverse_pairs(np.ascontiguousarray(x, float), np.ascontiguousarray(n, float),
+                                  np.asarray(pi, np.int64), np.asarray(code, np.int64), NP, EP,
+                                  tree.left, tree.right, tree.patch, sol.elements.child,
+                                  float(theta))
 
 
 #: Light of an accepted sender (:func:`irradiance`) is summed over its parts, opened down to
@@ -208,44 +171,25 @@ def _packed(sol):
     return sender_tables(sol).packed()
 
 
-def _dot(a, b):
-    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
-
-
 def _three_point(g, x, n, B=None):
     """Point-to-element transfer (k,) by the degree-2 rule on the sender: three points at
     barycentrics (2/3, 1/6, 1/6) -- the centroids of the element's three corner children -- each
-    ``cos_r cos_s A / (3 pi r^2)``; ``g`` (k, 17) packed element rows (:meth:`SenderTables.packed`). Optional
-    ``B`` (k, 3) weights each point (a child's exitance: the rule then follows a linear exitance
-    gradient). For elements wholly in front of ``x`` with ``radius < 0.1 distance`` its
+    ``cos_r cos_s A / (3 pi r^2)``; ``g`` (k, 17) packed element rows
+    (:meth:`SenderTables.packed`). Optional ``B`` (k, 3) weights each point (a child's exitance:
+    the rule then follows a linear exitance gradient). For elements wholly in front of ``x`` with ``radius < 0.1 distance`` its
     form-factor error against the exact integral is below 1e-3 (mean 1e-6), at 0.3 below 4e-3
     (mean 5e-6)."""
-    v0, v1, v2, m = g[:, 0:3], g[:, 3:6], g[:, 6:9], g[:, 9:12]
-    c = (v0 + v1 + v2) / 6.0 - x
-    out = 0.0
-    for q, vq in enumerate((v0, v1, v2)):
-        d = c + 0.5 * vq                                        # the rule's q-th point - x
-        r2 = _dot(d, d)
-        k = np.maximum(0.0, _dot(d, n)) * np.maximum(0.0, -_dot(d, m)) / (r2 * r2)
-        out = out + (k if B is None else k * B[:, q])
-    return out * g[:, 16] / (3.0 * np.pi)
+    g, x, n = (np.ascontiguousarray(a, float) for a in (g, x, n))
+    B = np.ones((len(g), 3)) if B is None else np.ascontiguousarray(B, float)
+    return kernels.three_point_rows(g, x, n, B)
 
 
 def _point_triangle_clear(g, x, n):
     """Exact point-to-triangle form factor (k,) for triangles wholly above the point's tangent
-    plane and facing it (``g`` packed rows, :meth:`SenderTables.packed`): Lambert's contour integral
-    ``|sum_edges angle_k n . (u_a x u_b) / |u_a x u_b|| / (2 pi)`` -- the formula of
+    plane and facing it (``g`` packed rows, :meth:`SenderTables.packed`): Lambert's contour
+    integral ``|sum_edges angle_k n . (u_a x u_b) / |u_a x u_b|| / (2 pi)`` -- the formula of
     :func:`~radiosity.hr.formfactor.point_triangle` without its horizon clipping."""
-    u = []
-    for j in range(3):
-        r = g[:, 3 * j:3 * j + 3] - x
-        u.append(r / np.sqrt(_dot(r, r))[:, None])
-    total = 0.0
-    for a, b in ((0, 1), (1, 2), (2, 0)):
-        c = np.cross(u[a], u[b])
-        sn = np.sqrt(_dot(c, c))
-        total = total + np.arctan2(sn, _dot(u[a], u[b])) * _dot(n, c) / np.maximum(sn, 1e-300)
-    return np.minimum(np.abs(total) / (2.0 * np.pi), 1.0)
+    return kernels.clear_rows(*(np.ascontiguousarray(a, float) for a in (g, x, n)))
 
 
 def _sender_sum(sol, x, n, pi, code, weighted):
@@ -263,100 +207,15 @@ def _sender_sum(sol, x, n, pi, code, weighted):
     the plane) the rule weights its three points with its corner children's exitances (shifted
     to the element's mean), else it is opened.
     """
-    tree, elem = sol.clusters, sol.elements
     tables = sender_tables(sol)
     bins, nnz = tables.bins(sol.B_elem if weighted else None)
     NP, EP = tables.packed()
-    XN = np.concatenate([x, n, _dot(x, n)[:, None]], 1)          # point, normal, x . n
-    B = np.asarray(sol.B_elem) if weighted else None
-    child = elem.child
-    out = np.zeros(len(code))
-    own = np.arange(len(code))
-    cur = np.asarray(code, np.int64)
-    p = np.asarray(pi, np.int64)
-    while len(cur):
-        nxt_c, nxt_p, nxt_o = [], [], []
-        cl = cur < 0
-        ic = np.flatnonzero(cl)
-        if len(ic):
-            node, pc, oc = code_node(cur[ic]), p[ic], own[ic]
-            g, xn = NP[node], XN[pc]
-            xp, nq = xn[:, :3], xn[:, 3:6]
-            sc = _dot(g[:, 0:3], nq) - xn[:, 6]
-            ex = _dot(g[:, 3:6], np.abs(nq))
-            front = sc + ex > 0
-            straddle = sc - ex < 0
-            d = g[:, 6:9] - xp
-            r2 = _dot(d, d)
-            dist = np.sqrt(r2)
-            leaf = tree.left[node] < 0
-            small = g[:, 9] < np.where(straddle, 0.5 * FF_THETA, FF_THETA) * dist
-            pt = np.flatnonzero(front & small & ~leaf)         # one point per small node
-            if len(pt):
-                w = d[pt] / dist[pt, None]
-                cr = np.maximum(0.0, _dot(nq[pt], w))
-                nb = node[pt]
-                kb = int(nnz[nb].max())
-                P = np.maximum(0.0, np.einsum("kbc,kc->kb", bins[nb, :kb], -w)).sum(1)
-                out += np.bincount(oc[pt], cr * P / (np.pi * r2[pt]), len(out))
-            lf = np.flatnonzero(front & leaf)                  # patches: elements
-            nxt_c.append(tree.patch[node[lf]])
-            nxt_p.append(pc[lf])
-            nxt_o.append(oc[lf])
-            op = np.flatnonzero(front & ~leaf & ~small)
-            for kid in (tree.left, tree.right):
-                nxt_c.append(node_code(kid[node[op]]))
-                nxt_p.append(pc[op])
-                nxt_o.append(oc[op])
-        ie = np.flatnonzero(~cl)
-        if len(ie):
-            e, pe, oe = cur[ie], p[ie], own[ie]
-            g, xn = EP[e], XN[pe]
-            xp, nq = xn[:, :3], xn[:, 3:6]
-            h0, h1, h2 = (_dot(g[:, 3 * j:3 * j + 3], nq) - xn[:, 6] for j in range(3))
-            live = (_dot(g[:, 9:12], xp - g[:, 0:3]) > 0) & (
-                np.maximum(np.maximum(h0, h1), h2) > 0)
-            clear = live & (np.minimum(np.minimum(h0, h1), h2) > 0)   # wholly above the plane
-            dc = g[:, 12:15] - xp
-            rd2 = g[:, 15] ** 2 / _dot(dc, dc)                  # (radius / distance)^2
-            leaf = child[e] < 0
-            near = rd2 >= FF_THETA ** 2
-            if weighted:
-                ch = np.flatnonzero(~leaf & clear & (rd2 < RULE_RATIO ** 2))
-                op = np.flatnonzero(~leaf & live & ~(clear & (rd2 < RULE_RATIO ** 2)))
-                if len(ch):
-                    # corner children's exitances, shifted to keep the element's mean: the
-                    # rule then only adds how F and B co-vary over the element
-                    Bq = B[child[e[ch]][:, None] + np.arange(3)]
-                    Bq = Bq + (B[e[ch]] - Bq.mean(1))[:, None]
-                    out += np.bincount(oe[ch], _three_point(g[ch], xp[ch], nq[ch], Bq), len(out))
-                done = leaf
-            else:
-                op = e[:0]
-                done = np.ones(len(e), bool)
-            # small and clear: the rule; near and clear: the exact integral; straddling: clipped
-            for kind, sel in ((0, done & clear & ~near), (1, done & clear & near),
-                              (2, done & live & ~clear)):
-                idx = np.flatnonzero(sel)
-                if not len(idx):
-                    continue
-                if kind == 0:
-                    fe = _three_point(g[idx], xp[idx], nq[idx])
-                elif kind == 1:
-                    fe = _point_triangle_clear(g[idx], xp[idx], nq[idx])
-                else:
-                    fe = point_triangle(xp[idx], nq[idx], g[idx, :9].reshape(-1, 3, 3))
-                out += np.bincount(oe[idx], fe * B[e[idx]] if weighted else fe, len(out))
-            if len(op):
-                nxt_c.append((child[e[op]][:, None] + np.arange(4)).reshape(-1))
-                nxt_p.append(np.repeat(pe[op], 4))
-                nxt_o.append(np.repeat(oe[op], 4))
-        if not nxt_c:
-            break
-        cur = np.concatenate(nxt_c)
-        p = np.concatenate(nxt_p)
-        own = np.concatenate(nxt_o)
-    return out
+    tree = sol.clusters
+    B = np.asarray(sol.B_elem, float) if weighted else np.zeros(1)
+    return kernels.sender_sums(np.ascontiguousarray(x, float), np.ascontiguousarray(n, float),
+                               np.asarray(pi, np.int64), np.asarray(code, np.int64), NP, EP,
+                               bins, nnz, tree.left, tree.right, tree.patch, sol.elements.child,
+                               B, bool(weighted), FF_THETA, RULE_RATIO)
 
 
 def form_factors(sol, x, n, pi, code):
@@ -430,27 +289,15 @@ def visibility(sol, x, n, pi, code, n_rays, weighted=False):
             DQ[nc:] = dev[elem.root[ue]][:, None]
         if weighted:
             BQ[nc:] = _leaf_exitance(sol, np.repeat(ue, n_rays), uv[nc:].reshape(-1, 2)).reshape(-1, n_rays)
-    q, nq = Q[inv], NQ[inv]
-    xp = x[pi]
-    npp = n[pi]
-    d = q - xp[:, None]
-    r2 = np.maximum(np.einsum("lsc,lsc->ls", d, d), 1e-300)
-    w = (np.maximum(0.0, np.einsum("lc,lsc->ls", npp, d))
-         * np.maximum(0.0, -np.einsum("lsc,lsc->ls", nq, d)) / (r2 * r2))
-    if weighted:
-        w = w * BQ[inv]
-    ws = w.sum(1)
-    trace = (w > 0) | (ws <= 0)[:, None]
-    if dev is not None:
-        q = _lift(q, nq, DQ[inv])
-    if trace.all():
-        blocked = sol.occluders.occluded(np.repeat(xp, n_rays, 0), q.reshape(-1, 3),
-                                         np.repeat(npp, n_rays, 0), nq.reshape(-1, 3))
-        blocked = blocked.reshape(k, n_rays)
-    else:
-        li, si = np.nonzero(trace)
-        blocked = np.zeros((k, n_rays), bool)
-        blocked[li, si] = sol.occluders.occluded(xp[li], q[li, si], npp[li], nq[li, si])
+    if BQ is None:
+        BQ = np.ones((len(uniq), n_rays))
+    # sender points lifted off their patch (:data:`LIFT`); the weights use the unlifted ones
+    lift = np.zeros((len(uniq), n_rays)) if DQ is None else LIFT * DQ
+    w, trace, O, T, NO, NT = kernels.visibility_segments(
+        x, n, np.asarray(pi, np.int64), inv.astype(np.int64), Q, NQ, BQ, lift)
+    ws = w.sum(1)                   # as the visible sum below: all visible is exactly 1
+    blocked = np.zeros((k, n_rays), bool)
+    blocked[trace] = sol.occluders.occluded(O, T, NO, NT)
     return np.where(ws > 0, (w * ~blocked).sum(1) / np.where(ws > 0, ws, 1.0), (~blocked).mean(1))
 
 
@@ -460,23 +307,15 @@ VIS_DEEP = 4
 VIS_TOL = 0.01
 
 
-#: Sender sample points are lifted this many times their patch's deviation off the patch
-#: (:func:`_lift`).
+#: Sender sample points are lifted along their patch's unit normal by this many times its
+#: deviation from the input surface it stands for (:func:`~radiosity.hr.solver.patch_deviation`:
+#: input lying in front of the patch), so that this input surface cannot block them and they
+#: never lie outside it: a remeshed chord of a ball lies inside the ball (its light must leave
+#: through the input surface), and a patch crossing its input pokes out of it in places -- a
+#: shadow ray from outside an integrating sphere to such a point on its inner wall, at grazing
+#: incidence, reached it without crossing the wall. Lifting along the normal (not along the ray)
+#: does both at every angle.
 LIFT = 1.5
-
-
-def _lift(q, nq, dev):
-    """Sender sample points ``q`` (k, s, 3) lifted along their patch's unit normal ``nq`` by
-    :data:`LIFT` times its deviation ``dev`` [m] from the input surface it stands for
-    (:func:`~radiosity.hr.solver.patch_deviation`: input lying in front of the patch), so that
-    this input surface cannot block them and they never lie outside it: a remeshed chord of a
-    ball lies inside the ball (its light must leave through the input surface), and a patch
-    crossing its input pokes out of it in places -- a shadow ray from outside an integrating
-    sphere to such a point on its inner wall, at grazing incidence, reached it without crossing
-    the wall. Lifting along the normal (not along the ray) does both at every angle."""
-    if not (dev > 0).any():
-        return q
-    return q + (LIFT * dev)[..., None] * nq
 
 
 def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_rays: int = 8,
