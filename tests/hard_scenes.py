@@ -8,7 +8,9 @@ metres, Z-up) with an isotropic point luminaire, and their analytic references.
   known (``Phi rho / (A (1 - rho))`` in any closed enclosure of uniform rho).
 * :func:`box_with_opening` -- a light in a closed box whose only opening is a square hole; the
   sensors outside see nothing but the light escaping through it.
-* :func:`plate_gap` -- two parallel plates with an air gap in a lit room; sensors in the gap.
+* :func:`plate_gap` -- two parallel slabs with an air gap in a lit room; sensors in the gap at
+  depths from its rim to its centre (reference: converged Radiance,
+  ``bench/hard_cases/gap_reference.py``).
 
 Shared by ``tests/test_hr_curved.py`` (fast cases) and ``bench/hard_cases/run.py`` (the sweep).
 """
@@ -24,7 +26,7 @@ from radiosity.lights import IsotropicIntensity, PointLuminaire
 
 __all__ = ["icosphere", "torus_mesh", "sphere", "torus", "HardCase", "isotropic", "ball_in_room",
            "dirty_mesh", "uv_sphere_with_port", "sphere_with_port", "point_polygon_form_factor",
-           "direct_of", "area_of"]
+           "direct_of", "area_of", "plate_gap", "GAP_DEPTHS"]
 
 
 @dataclass
@@ -292,3 +294,42 @@ def _polygon_solid_angle(o, poly):
         den = la * lb * lc + np.dot(a, b) * lc + np.dot(a, c) * lb + np.dot(b, c) * la
         total += 2 * np.arctan2(num, den)
     return total
+
+
+#: Sensor depths [m] into a plate gap, measured from its rim (:func:`plate_gap`).
+GAP_DEPTHS = (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.3)
+
+
+def plate_gap(gap: float, rho: float = 0.5, side: float = 0.6, thickness: float = 0.02,
+              intensity: float = 100.0) -> HardCase:
+    """Two horizontal square slabs (closed boxes, ``side`` x ``side`` x ``thickness`` [m]) one
+    above the other with an air gap of ``gap`` [m], in the middle of a closed 3 x 3 x 2.5 m
+    room; everything of reflectance ``rho``; an isotropic source of ``intensity`` [cd] at
+    (1.2, 1.4, 2.2), above the slabs and off their axis, so no direct light enters the gap
+    deeper than its rim. Sensors, in this order: on the lower slab's top face facing up, then
+    on the upper slab's bottom face facing down, each at :data:`GAP_DEPTHS` from the rim
+    (x = 1.2 + depth, y = 1.5); then two bright references -- the upper slab's top (facing up)
+    and the floor at (0.5, 0.5) -- so that the point-by-point threshold (1e-3 of the scene's
+    maximum) has a scale."""
+    from radiosity.geometry import box_mesh
+
+    lo = 1.5 - 0.5 * side
+    z0 = 0.8
+    room = box_mesh("room", [0, 0, 0], [3, 3, 2.5], n=2, inward=True, reflectance=float(rho))
+    lower = box_mesh("lower", [lo, lo, z0 - thickness], [lo + side, lo + side, z0],
+                     reflectance=float(rho))
+    upper = box_mesh("upper", [lo, lo, z0 + gap], [lo + side, lo + side, z0 + gap + thickness],
+                     reflectance=float(rho))
+    scene = Scene([room, lower, upper])
+    d = np.asarray(GAP_DEPTHS, float)
+    d = d[d <= 0.5 * side]
+    k = len(d)
+    bottom = np.stack([lo + d, np.full(k, 1.5), np.full(k, z0)], 1)
+    top = np.stack([lo + d, np.full(k, 1.5), np.full(k, z0 + gap)], 1)
+    refs = np.array([[1.5, 1.5, z0 + gap + thickness], [0.5, 0.5, 0.0]])
+    x = np.concatenate([bottom, top, refs])
+    n = np.concatenate([np.tile([0.0, 0.0, 1.0], (k, 1)), np.tile([0.0, 0.0, -1.0], (k, 1)),
+                        np.tile([0.0, 0.0, 1.0], (2, 1))])
+    area = sum(area_of(m.points, m.triangles) for m in scene)
+    return HardCase(scene, [isotropic([1.2, 1.4, 2.2], intensity)], x, n,
+                    4 * np.pi * intensity, area, float(rho))

@@ -1,6 +1,7 @@
 """Issue 10 hard cases, point by point, through the same calls ``usdgonio solve`` makes.
 
-``python3 bench/hard_cases/run.py [--cases sphere_w_0.8,port_5cm,...] [--quality default]``
+``python3 bench/hard_cases/run.py [--cases sphere_w_0.8,port_5cm,gap_1cm,gap_1cm_sensors,...]
+[--quality default]``
 
 Each case: input occluders of the exact scene (``radiosity.bake.build_occluders``), exact direct
 light at the sensors, ``radiosity.hr.solve_indirect`` on the scene (it builds its own solver
@@ -23,7 +24,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parents[1] / "tests"))
 
-from hard_scenes import direct_of, sphere, sphere_with_port, torus  # noqa: E402
+from hard_scenes import direct_of, plate_gap, sphere, sphere_with_port, torus  # noqa: E402
 
 from radiosity.bake import build_occluders  # noqa: E402
 from radiosity.hr import solve_indirect  # noqa: E402
@@ -61,6 +62,14 @@ def closed_case_row(name, case, error_target, uniform):
     if uniform:
         row["mean"], row["max"] = point_errors(ed + ei, ed + truth)
         row["indirect_mean"], row["indirect_max"] = point_errors(ei, np.full(len(ei), truth))
+    elif name in REFERENCED:
+        # point by point against converged Radiance (gap_reference.py --tori)
+        ref = json.loads((HERE / "gap_reference.json").read_text())[name]
+        if not np.allclose(case.points, ref["points"]):
+            raise SystemExit(f"{name}: gap_reference.json is stale (sensors moved): rerun it")
+        R = np.asarray(ref["E_total"])
+        row["mean"], row["max"] = point_errors(ed + ei, R)
+        row["reference_max_rel_stderr"] = float(np.max(np.asarray(ref["stderr"]) / R))
     return row
 
 
@@ -79,6 +88,31 @@ def port_case_row(name, port, error_target):
     return row
 
 
+def gap_case_row(name, gap, error_target, sensors_only=False):
+    """Two slabs with an air gap of ``gap`` [m] in a room (``hard_scenes.plate_gap``); sensors
+    in the gap at depths; reference: converged Radiance (``gap_reference.json``, made by
+    ``gap_reference.py``). ``sensors_only``: refinement driven by the sensors' importance, as
+    ``usdgonio solve --no-lightmaps`` does."""
+    ref = json.loads((HERE / "gap_reference.json").read_text())[f"{gap:g}"]
+    case = plate_gap(gap)
+    if not np.allclose(case.points, ref["points"]):
+        raise SystemExit(f"{name}: gap_reference.json is stale (sensors moved): rerun it")
+    kw = {"importance_points": (case.points, case.normals)} if sensors_only else {}
+    t = time.perf_counter()
+    sol, ed, ei = solve_case(case, error_target, **kw)
+    wall = time.perf_counter() - t
+    R = np.asarray(ref["E_total"])
+    row = {"case": name, "wall_s": round(wall, 1), "root_patches": sol.stats.root_patches,
+           "links": sol.stats.links, "estimate": sol.error_estimate,
+           "reference_max_rel_stderr": float(np.max((np.asarray(ref["stderr"]) / R)[
+               R >= 1e-3 * R.max()]))}
+    row["mean"], row["max"] = point_errors(ed + ei, R)
+    row["per_sensor_rel"] = [round(float(v), 3) for v in (ed + ei) / R - 1]
+    return row
+
+
+GAPS = {"gap_2mm": 0.002, "gap_5mm": 0.005, "gap_1cm": 0.01, "gap_2cm": 0.02, "gap_5cm": 0.05}
+
 PORTS = {"port_1cm": 0.01, "port_2cm": 0.02, "port_5cm": 0.05, "port_10cm": 0.1,
          "port_20cm": 0.2}
 
@@ -89,20 +123,25 @@ CASES = {
     "sphere_w_0.8": lambda: (sphere(0.8, offset=1.2), True),
     "sphere_c_0.95": lambda: (sphere(0.95), True),
     "sphere_w_0.95": lambda: (sphere(0.95, offset=1.2), True),
-    "torus_0.5": lambda: (torus(0.5), False),
-    "torus_0.8": lambda: (torus(0.8), False),
+    "torus_0.5": lambda: (torus(0.5, n_sensors=30), False),
+    "torus_0.8": lambda: (torus(0.8, n_sensors=30), False),
 }
+#: Closed cases whose sensors have a Radiance reference (``gap_reference.json``).
+REFERENCED = ("torus_0.5", "torus_0.8")
 
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--cases", default=",".join(list(CASES) + list(PORTS)))
+    ap.add_argument("--cases", default=",".join(list(CASES) + list(PORTS) + list(GAPS)))
     ap.add_argument("--quality", default="default")
     args = ap.parse_args()
     rows = []
     for name in args.cases.split(","):
         if name in PORTS:
             row = port_case_row(name, PORTS[name], preset(args.quality).error_target)
+        elif name.removesuffix("_sensors") in GAPS:
+            row = gap_case_row(name, GAPS[name.removesuffix("_sensors")],
+                               preset(args.quality).error_target, name.endswith("_sensors"))
         else:
             case, uniform = CASES[name]()
             row = closed_case_row(name, case, preset(args.quality).error_target, uniform)
