@@ -32,7 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Apertures", "find", "aperture_light", "MAX_EDGES", "SAMPLES"]
+__all__ = ["Apertures", "find", "attach", "aperture_weights", "aperture_light", "MAX_EDGES",
+           "SAMPLES"]
 
 #: Largest opening treated as an aperture, in solver patch edges (its polygon's diameter).
 MAX_EDGES = 4.0
@@ -64,8 +65,13 @@ class Apertures:
     open: object = None
     closed: object = None
     #: Occluders of the solver mesh's front patches (primitive i = i-th unflipped patch): where
-    #: a ray continued through an aperture lands
+    #: a ray continued through an aperture lands (:func:`attach`)
     surfaces: object = None
+    #: (front patches (f,) in the order of ``surfaces``, each patch's back copy (-1: none))
+    front: np.ndarray | None = None
+    twin: np.ndarray | None = None
+    #: the solver's patch edge [m]
+    edge: float = 0.0
 
     def __len__(self) -> int:
         return len(self.area)
@@ -178,6 +184,15 @@ def find(points, triangles, occluders, max_diameter: float,
                      np.array(rad), np.array(samp), open=occluders, closed=closed)
 
 
+def attach(ap: Apertures, mesh, surfaces) -> None:
+    """Give ``ap`` the solver mesh's front patches (``surfaces``: their Occluders, primitive i =
+    the i-th unflipped patch, :func:`~radiosity.hr.solver.mesh_occluders`), which patch is whose
+    back copy, and the patch edge."""
+    ap.surfaces = surfaces
+    ap.front, ap.twin = _patch_index(mesh)
+    ap.edge = float(mesh.target_length)
+
+
 def _patch_index(mesh):
     """``(front, twin)``: the solver mesh's front (not flipped) patches in the order of its own
     occluders (:func:`~radiosity.hr.solver.mesh_occluders`), and each front patch's back copy
@@ -202,9 +217,10 @@ def _patch_index(mesh):
 SKIP = 0.1
 
 
-def _landing(ap, elem, front, twin, origin, dirs, skip):
+def _landing(ap, elem, origin, dirs, skip):
     """Where rays from points on an aperture land on the solver mesh: ``(root patch (k,) facing
     the ray, -1 for none; barycentrics u, v on it)``."""
+    front, twin = ap.front, ap.twin
     patch = np.full(len(origin), -1, np.int64)
     hu = np.zeros(len(origin))
     hv = np.zeros(len(origin))
@@ -230,60 +246,60 @@ def _landing(ap, elem, front, twin, origin, dirs, skip):
     return patch, hu, hv
 
 
+def aperture_weights(ap, elem, x, n, q, use=None):
+    """Aperture ``q`` seen from points ``x`` (k, 3) facing unit ``n`` (or only the points
+    ``use``): ``(point (K,), sample (K,), leaf element (K,), w (K,))`` with
+    ``E(point) = sum w B(leaf)`` [lux] over its samples (module doc)."""
+    from .gather import leaf_under
+
+    use = np.arange(len(x)) if use is None else use
+    m = ap.samples.shape[1]
+    nq = ap.normal[q]
+    s = ap.samples[q]                                           # (m, 3)
+    xp, npp = x[use], n[use]
+    d = s[None] - xp[:, None]                                   # (u, m, 3)
+    r2 = np.einsum("umc,umc->um", d, d)
+    rr = np.sqrt(r2)
+    cx = np.maximum(0.0, np.einsum("uc,umc->um", npp, d)) / rr
+    w = cx * (np.abs(d @ nq) / rr) / (np.pi * r2) * (ap.area[q] / m)
+    ui, si = np.nonzero(w > 0)
+    free = ~ap.open.occluded(xp[ui], s[si], npp[ui], None)
+    ui, si = ui[free], si[free]
+    dirs = d[ui, si] / rr[ui, si, None]
+    patch, hu, hv = _landing(ap, elem, s[si], dirs, SKIP * ap.edge)
+    ok = patch >= 0
+    ui, si = ui[ok], si[ok]
+    leaf = leaf_under(elem, patch[ok], np.stack([hu[ok], hv[ok]], 1))
+    return use[ui], si, leaf, w[ui, si]
+
+
 def aperture_light(sol, x, n, H):
     """Light through the apertures (module doc) at points ``x`` (k, 3) facing unit ``n``;
     ``H`` (k,) the point's light from the ordinary gather (decides which apertures are worth
     their rays, :data:`TOL`). Returns ``(E (k,) [lux], standard error (k,) [lux])``."""
-    from .gather import _leaf_exitance
-
     ap = sol.apertures
     k = len(x)
     E = np.zeros(k)
     var = np.zeros(k)
     if ap is None or not k:
-        return E, np.zeros(k)
-    elem = sol.elements
-    cache = getattr(sol, "_aperture_index", None)
-    if cache is None:
-        cache = _patch_index(sol.mesh)
-        sol._aperture_index = cache
-    front, twin = cache
-    b_max = float(np.max(sol.B_elem)) if len(sol.B_elem) else 0.0
-    skip = SKIP * float(sol.mesh.target_length)
-    m = SAMPLES
+        return E, var
+    B_elem = np.asarray(sol.B_elem)
+    b_max = float(B_elem.max()) if len(B_elem) else 0.0
+    m = ap.samples.shape[1]
     for q in range(len(ap)):
-        c, nq, r = ap.centroid[q], ap.normal[q], ap.radius[q]
-        dc = c - x
+        dc = ap.centroid[q] - x
+        r = ap.radius[q]
         dist = np.linalg.norm(dc, axis=1)
         bound = np.minimum(1.0, ap.area[q] / (np.pi * np.maximum(dist - r, 1e-3 * r) ** 2))
         use = np.flatnonzero((np.einsum("kc,kc->k", n, dc) > -r)
-                             & (np.abs(dc @ nq) > 1e-9 * r)
+                             & (np.abs(dc @ ap.normal[q]) > 1e-9 * r)
                              & (bound * b_max >= TOL * H))
         if not len(use):
             continue
-        s = ap.samples[q]                                           # (m, 3)
-        xp, npp = x[use], n[use]
-        d = s[None] - xp[:, None]                                   # (u, m, 3)
-        r2 = np.einsum("umc,umc->um", d, d)
-        rr = np.sqrt(r2)
-        cx = np.maximum(0.0, np.einsum("uc,umc->um", npp, d)) / rr
-        ca = np.abs(d @ nq) / rr
-        w = cx * ca / (np.pi * r2) * (ap.area[q] / m)
-        ui, si = np.nonzero(w > 0)
-        if not len(ui):
-            continue
-        free = ~ap.open.occluded(xp[ui], s[si], npp[ui], None)
-        ui, si = ui[free], si[free]
-        dirs = d[ui, si] / rr[ui, si, None]
-        patch, hu, hv = _landing(ap, elem, front, twin, s[si], dirs, skip)
-        ok = patch >= 0
-        ui, si, patch, hu, hv = ui[ok], si[ok], patch[ok], hu[ok], hv[ok]
-        if not len(ui):
-            continue
-        B = _leaf_exitance(sol, patch, np.stack([hu, hv], 1))
-        cj = np.zeros((len(use), m))
-        cj[ui, si] = w[ui, si] * B
-        e = cj.sum(1)
-        E[use] += e
-        var[use] += m / (m - 1) * ((cj - e[:, None] / m) ** 2).sum(1)
+        pt, _, leaf, w = aperture_weights(ap, sol.elements, x, n, q, use)
+        c = w * B_elem[leaf]
+        e = np.bincount(pt, c, k)
+        E += e
+        # the samples' spread (those that carry nothing count as zeros)
+        var += np.maximum(0.0, np.bincount(pt, c * c, k) - e * e / m) * m / (m - 1)
     return E, np.sqrt(var)

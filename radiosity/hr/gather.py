@@ -230,17 +230,16 @@ def irradiance(sol, x, n, pi, code):
     return _sender_sum(sol, x, n, pi, code, weighted=True)
 
 
-def _leaf_exitance(sol, e, uv):
-    """Exitance [lm/m^2] of the leaf element under each sample point: ``e`` (K,) elements,
-    ``uv`` (K, 2) the point's coordinates as :meth:`Elements.sample_points` reads them (folded
-    into the triangle). Walks each point down its element's quadtree by barycentrics."""
-    elem = sol.elements
+def leaf_under(elements, e, uv):
+    """The leaf element (K,) under each sample point: ``e`` (K,) elements, ``uv`` (K, 2) the
+    point's coordinates as :meth:`Elements.sample_points` reads them (folded into the
+    triangle). Walks each point down its element's quadtree by barycentrics."""
     a, b = uv[:, 0], uv[:, 1]
     f = a + b > 1
     l1, l2 = np.where(f, 1 - a, a), np.where(f, 1 - b, b)
     l0 = 1.0 - l1 - l2
     e = np.asarray(e, np.int64).copy()
-    live = np.flatnonzero(elem.child[e] >= 0)
+    live = np.flatnonzero(elements.child[e] >= 0)
     while len(live):
         L0, L1, L2 = l0[live], l1[live], l2[live]
         # midpoint split: corner children 0, 1, 2 where that barycentric exceeds 1/2, else the
@@ -249,9 +248,14 @@ def _leaf_exitance(sol, e, uv):
         n0 = np.choose(k, [2 * L0 - 1, 2 * L0, 2 * L0, 1 - 2 * L2])
         n1 = np.choose(k, [2 * L1, 2 * L1 - 1, 2 * L1, 1 - 2 * L0])
         l0[live], l1[live], l2[live] = n0, n1, 1.0 - n0 - n1
-        e[live] = elem.child[e[live]] + k
-        live = live[elem.child[e[live]] >= 0]
-    return np.asarray(sol.B_elem)[e]
+        e[live] = elements.child[e[live]] + k
+        live = live[elements.child[e[live]] >= 0]
+    return e
+
+
+def _leaf_exitance(sol, e, uv):
+    """Exitance [lm/m^2] of the leaf element under each sample point (:func:`leaf_under`)."""
+    return np.asarray(sol.B_elem)[leaf_under(sol.elements, e, uv)]
 
 
 def visibility(sol, x, n, pi, code, n_rays, weighted=False):

@@ -33,13 +33,15 @@ __all__ = ["sensor_weights", "element_importance"]
 
 
 def sensor_weights(elements, clusters, occluders, points: np.ndarray, normals: np.ndarray,
-                   theta: float = 0.3, n_rays: int = 4, vis_refine: int = 1, deviation=None):
+                   theta: float = 0.3, n_rays: int = 4, vis_refine: int = 1, deviation=None,
+                   apertures=None):
     """The sensors' gather as weights: ``(sensor (P,), sender code (P,), w (P,))`` with
     ``H_s = sum w B(code)`` -- element senders ``code >= 0``, cluster nodes ``-1 - code``.
 
     The same walk as :func:`radiosity.hr.gather.gather` (Barnes-Hut ``theta``, ``n_rays``
     visibility rays, partly visible senders opened ``vis_refine`` times) without the exitance.
-    ``occluders`` and ``deviation`` as the solution's (the sensors stand on the input).
+    ``occluders`` and ``deviation`` as the solution's (the sensors stand on the input); with
+    ``apertures`` (:mod:`.apertures`) the light through the small openings, as leaf elements.
     """
     view = SimpleNamespace(elements=elements, clusters=clusters, occluders=occluders,
                            deviation=deviation, senders=SenderTables(elements, clusters))
@@ -66,6 +68,13 @@ def sensor_weights(elements, clusters, occluders, points: np.ndarray, normals: n
         out_c.append(code[done])
         out_w.append((F * vis)[done])
         pi, code = open_senders(view, pi[redo], code[redo])
+    for q in range(len(apertures) if apertures is not None else 0):
+        from .apertures import aperture_weights
+
+        pt, _, leaf, wa = aperture_weights(apertures, elements, x, n, q)
+        out_p.append(pt)
+        out_c.append(leaf)
+        out_w.append(wa)
     if not out_p:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
     return np.concatenate(out_p), np.concatenate(out_c), np.concatenate(out_w)

@@ -259,7 +259,7 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
     direct = _with_occluders(direct, occluders)
     holes, unseen = None, 0
     if gather_occ is not None and not isinstance(scene, SolverMesh):
-        from .apertures import MAX_EDGES, find
+        from .apertures import MAX_EDGES, attach, find
 
         pts, tri = scene_arrays(scene)[:2]
         holes = find(pts, tri, gather_occ, MAX_EDGES * float(mesh.target_length),
@@ -267,7 +267,7 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
         if holes is not None and not apertures:
             holes, unseen = None, len(holes)
         if holes is not None:
-            holes.surfaces = occluders if own_occ else mesh_occluders(mesh)
+            attach(holes, mesh, occluders if own_occ else mesh_occluders(mesh))
             gather_occ = holes.closed
             say(f"apertures: {len(holes)} small openings integrated by the gather")
     say(f"solver mesh: {elem.n_roots} root patches (target edge {mesh.target_length:.3g} m)")
@@ -474,7 +474,7 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
             # the sensors' importance (adjoint solve) carries every later bounce itself
             eta, y, norm = _importance(elem, clusters, tree, raw_gather_t, row_s, col_s, C_pull,
                                        rho_l, area_l, B_elem, B_node, imp_pts, gather_occ,
-                                       deviation)
+                                       deviation, holes)
             w_link = eta[links.recv]
             e_dir = rho_l * area_l * dEd[leaves] * 0.5 * eta[leaves]
             e_res = float((y * np.abs(resid)).sum())
@@ -799,7 +799,7 @@ def _levels(elem: Elements):
 
 
 def _importance(elem, clusters, tree, gather_t, row_s, col_s, C_pull, rho_l, area_l, B_elem,
-                B_node, imp_pts, occluders, deviation=None):
+                B_node, imp_pts, occluders, deviation=None, apertures=None):
     """Importance density per element for the sensors ``imp_pts`` (:mod:`.importance`).
 
     Returns ``(eta (n_elem,) [1/lm], y (leaves,), S)``: ``S`` is the functional's value (the
@@ -808,7 +808,8 @@ def _importance(elem, clusters, tree, gather_t, row_s, col_s, C_pull, rho_l, are
     ``sum(e * eta) / S`` is a mean relative error over the sensors.
     """
     pts, nrm = imp_pts
-    sensor, code, w = sensor_weights(elem, clusters, occluders, pts, nrm, deviation=deviation)
+    sensor, code, w = sensor_weights(elem, clusters, occluders, pts, nrm, deviation=deviation,
+                                     apertures=apertures)
     B = np.where(code >= 0, B_elem[np.maximum(code, 0)], B_node[np.maximum(code_node(code), 0)])
     H_s = np.bincount(sensor, w * B, minlength=len(pts))
     floor = 0.05 * float(H_s.mean()) if len(H_s) else 0.0
