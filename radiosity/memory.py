@@ -173,13 +173,14 @@ class MemoryPlan:
     _ray_min: float = field(default=float("inf"), repr=False)
 
     @classmethod
-    def default(cls, limit_gb: float | None = None) -> "MemoryPlan":
-        """The plan for a solve starting now: ``limit_gb`` [GB] when given (> 0), else
-        :data:`MEMORY_FRACTION` of this process's resident memory plus what is available."""
+    def default(cls, limit_gb: float | None = None, source: str | None = None) -> "MemoryPlan":
+        """The plan for a solve starting now: ``limit_gb`` [GB] when given (> 0; ``source`` says
+        where it comes from, default ``--memory-limit``), else :data:`MEMORY_FRACTION` of this
+        process's resident memory plus what is available."""
         if limit_gb is not None:
             if not (limit_gb > 0) or limit_gb != limit_gb or limit_gb == float("inf"):
                 raise ValueError(f"memory limit must be a positive number of GB, got {limit_gb!r}")
-            return cls(float(limit_gb) * 1e9, f"--memory-limit {limit_gb:g}")
+            return cls(float(limit_gb) * 1e9, source or f"--memory-limit {limit_gb:g}")
         free = memory_available_bytes()
         if free is None:
             return cls(float("inf"), "memory available unknown")

@@ -14,6 +14,8 @@ import json
 import os
 import shutil
 import signal
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -25,7 +27,8 @@ from click.testing import CliRunner
 
 pytest.importorskip("distributed")
 
-from usdgonio.batch import Job, dask_client, job_complete, load_jobs, run_batch  # noqa: E402
+from usdgonio.batch import (Job, dask_client, job_complete, job_memory_limit,  # noqa: E402
+                            load_jobs, run_batch)
 from usdgonio.cli import cli  # noqa: E402
 from usdgonio.solve import SolveOptions, solve  # noqa: E402
 
@@ -177,6 +180,27 @@ def test_batch_matches_solves_one_by_one(batch_out, plain):
     assert not list(out.glob(".tmp-*"))
 
 
+def test_jobs_plan_their_memory_in_their_workers_limit(batch_out, client):
+    """Each job's solve plans its memory in 0.9 of its own worker's limit (the nanny kills at
+    0.95), not in half of the machine as a lone solve does."""
+    out, _, records = batch_out
+    limits = {w["memory_limit"] for w in client.scheduler_info()["workers"].values()}
+    assert len(limits) == 1  # the LocalCluster's per-worker share
+    worker_gb = limits.pop() / 1e9
+    for r in records:
+        if r["status"] != "ok":
+            continue
+        mem = json.loads((out / r["job"] / "report.json").read_text())["memory"]
+        assert mem["limit_gb"] == pytest.approx(0.9 * worker_gb, rel=1e-3), mem
+        assert "Dask worker's memory limit" in mem["source"], mem
+    # a cap below the worker's limit wins (batch --memory-limit GB)
+    capped = client.submit(job_memory_limit, 0.3, pure=False).result()
+    assert capped == (0.3, "batch --memory-limit 0.3")
+    assert client.submit(job_memory_limit, None, pure=False).result()[0] == pytest.approx(
+        0.9 * worker_gb, rel=1e-3)
+    assert job_memory_limit(None) == (None, None)  # not in a worker: the solve's own default
+
+
 def test_broken_stage_fails_alone(batch_out):
     out, _, records = batch_out
     failed = [r for r in records if r["status"] == "failed"]
@@ -218,6 +242,65 @@ def test_worker_killed_mid_job(inputs, client, plain, tmp_path):
     for name, digests in plain.items():
         assert job_complete(tmp_path / name) and _digests(tmp_path / name, name) == digests
     assert not list(tmp_path.glob(".tmp-*"))
+    # the nanny restarts the killed worker (a new process: seconds under load); the next tests
+    # count on both workers again
+    client.wait_for_workers(2, timeout=180)
+    # ... and the restarted worker, too, imported pymeshlab on its main thread before any job
+    assert set(map(str, client.run(_main_thread_imports).values())) == {"{'pymeshlab': True}"}
+
+
+def _main_thread_imports():
+    from usdgonio.batch import MAIN_THREAD_IMPORTED
+
+    return dict(MAIN_THREAD_IMPORTED)
+
+
+#: A batch worker's lifetime in one process: the main thread (with ``worker``: after what each
+#: batch worker runs there, :class:`MainThreadImports`), a job on a task thread that uses
+#: pymeshlab, the task thread exits (the worker closes), the process exits. A C-level exit
+#: handler registered first runs last, after every library's static destructors, and
+#: consolidates every malloc arena: a write into freed heap memory aborts the process there.
+_WORKER_LIFETIME = """
+import ctypes, sys, threading
+libc = ctypes.CDLL(None)
+libc.__cxa_atexit(libc.malloc_trim, None, None)
+if sys.argv[1] == "worker":
+    from usdgonio.batch import MainThreadImports
+    MainThreadImports().setup(None)
+def job():
+    import numpy as np
+    import pymeshlab
+    ms = pymeshlab.MeshSet()
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v, face_matrix=np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]], np.int32)))
+    ms.meshing_surface_subdivision_midpoint(iterations=2)
+    assert ms.current_mesh().face_number() == 64
+task = threading.Thread(target=job)
+task.start()
+task.join()
+print("exited")
+"""
+
+
+def test_worker_lifetime_keeps_the_heap_sound():
+    """The cause of 'malloc_consolidate(): unaligned fastbin chunk detected' at worker shutdown:
+    pymeshlab first imported on a task thread that exits before the process corrupts the heap
+    at exit (its plugins' Qt thread data is freed with the thread, then written by pymeshlab's
+    static destructors); imported on the main thread first, as every batch worker does, the
+    same lifetime exits cleanly, every time."""
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+
+    def run(mode):
+        return subprocess.run([sys.executable, "-c", _WORKER_LIFETIME, mode], env=env,
+                              capture_output=True, text=True, timeout=120)
+
+    bare = run("bare")  # the failing lifetime, reproduced: the heap check at exit aborts
+    assert bare.returncode != 0 and "malloc" in bare.stderr, (bare.returncode, bare.stderr)
+    for _ in range(2):
+        fixed = run("worker")
+        assert fixed.returncode == 0 and fixed.stdout.strip() == "exited", fixed.stderr
+        assert "malloc" not in fixed.stderr
+
 
 
 def test_resume_solves_only_what_is_missing(batch_out, client, plain, tmp_path):
@@ -288,6 +371,7 @@ def test_split_gather_equals_local(client):
     k = 4 * ALIGN + 17              # over MIN_POINTS, not a multiple of the chunk size
     x = np.column_stack([rng.uniform(0.05, 1.95, (k, 2)), np.zeros(k)])
     n = np.tile([0.0, 0.0, 1.0], (k, 1))
+    client.wait_for_workers(2, timeout=180)  # a worker restarted by an earlier test, under load
     split = SplitGather(client, sol)
     assert np.array_equal(split(sol, x, n, n_rays=4), gather(sol, x, n, n_rays=4))
     assert split.stats["workers"] == 2 and split.stats["chunks"] >= 2

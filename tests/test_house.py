@@ -25,8 +25,30 @@ def test_cli_import_does_not_load_the_engine():
                          check=True, cwd=ROOT)
     loaded = set(json.loads(out.stdout))
     heavy = {"numpy", "scipy", "matplotlib", "OpenImageIO", "embreex", "pymeshlab", "xatlas",
-             "pxr.Usd", "pxr.Sdf", "pxr.UsdGeom"}
+             "pxr", "pxr.Tf", "pxr.Plug", "pxr.Usd", "pxr.Sdf", "pxr.UsdGeom"}
     assert not heavy & loaded, sorted(heavy & loaded)
+
+
+@pytest.mark.parametrize("first", ["usdgonio", "pxr"])
+def test_schema_plugin_is_live_whether_usd_loads_before_or_after(first):
+    """``import usdgonio`` does not load OpenUSD (the plugin folder goes on PXR_PLUGINPATH_NAME,
+    read when OpenUSD loads) and the schemas are live either way: OpenUSD loaded after usdgonio,
+    or already loaded before it (then the plugin is registered directly)."""
+    code = ("import sys\n"
+            + ("from pxr import Usd\n" if first == "pxr" else "")
+            + "import usdgonio\n"
+            + "assert ('pxr.Tf' in sys.modules) == (sys.argv[1] == 'pxr')\n"
+            + "from pxr import Usd\n"
+            + "s = Usd.Stage.CreateInMemory()\n"
+            + "p = s.DefinePrim('/L', 'SphereLight')\n"
+            + "p.ApplyAPI('GonioLightAPI')\n"
+            + "assert p.HasAPI('GonioLightAPI') and p.GetAttribute('gonio:file').IsDefined()\n"
+            + "print('live')\n")
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env.pop("PXR_PLUGINPATH_NAME", None)
+    out = subprocess.run([sys.executable, "-c", code, first], capture_output=True, text=True,
+                         env=env, cwd=ROOT)
+    assert out.returncode == 0 and out.stdout.strip() == "live", out.stderr
 
 
 # ------------------------------------------------------------------------- quality presets

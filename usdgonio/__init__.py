@@ -1,12 +1,13 @@
 """usdgonio: radiosity global illumination for OpenUSD stages with measured luminaires.
 
-Importing the package registers the codeless usdGonio schema plugin (``GonioLightAPI``,
-``GonioLightmapAPI``, ``GonioBakeSettings``, ``GonioSensorGrid``) with OpenUSD before anything
-else can build the schema registry: import ``usdgonio`` before opening stages.
+Importing the package makes the codeless usdGonio schema plugin (``GonioLightAPI``,
+``GonioLightmapAPI``, ``GonioBakeSettings``, ``GonioSensorGrid``) known to OpenUSD before anything
+else can build the schema registry (:func:`usdgonio.usd.register.ensure_plugin`): import
+``usdgonio`` before opening stages. It does not load OpenUSD itself.
 """
 
-from .usd.register import register_plugin as _register_plugin
+from .usd.register import ensure_plugin as _ensure_plugin
 
-_register_plugin()
+_ensure_plugin()
 
 __version__ = "0.1.0"

@@ -58,6 +58,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from distributed.diagnostics.plugin import WorkerPlugin
+
 from radiosity.memory import peak_resident_bytes
 
 from .dgather import IN_WORKER
@@ -65,7 +67,8 @@ from .errors import UsdGonioError
 from .fileio import atomic_write
 
 __all__ = ["Job", "BatchError", "SOLVE_OPTIONS", "load_jobs", "run_job", "run_batch",
-           "format_table", "input_digest", "job_complete"]
+           "format_table", "input_digest", "job_complete", "job_memory_limit",
+           "MainThreadImports", "MAIN_THREAD_MODULES", "prepare_workers"]
 
 #: Solve options a job may set, with their types (names of :class:`usdgonio.solve.SolveOptions`).
 SOLVE_OPTIONS = {"quality": str, "texel_size": float, "error_target": float, "bounces": int,
@@ -352,6 +355,33 @@ def _reset_peak_rss() -> bool:
         return False
 
 
+#: A job plans its solve in its worker's memory limit times the nanny's kill fraction
+#: (``distributed.worker.memory.terminate``, 0.95) less this margin: 0.90 of the limit.
+WORKER_MEMORY_MARGIN = 0.05
+
+
+def job_memory_limit(cap_gb: float | None = None) -> tuple[float | None, str | None]:
+    """(GB, why) the solve of a job running in this Dask worker plans its memory in
+    (:class:`radiosity.memory.MemoryPlan`): its worker's memory limit times the nanny's kill
+    fraction less :data:`WORKER_MEMORY_MARGIN`, at most ``cap_gb``; outside a worker, or for a
+    worker without a limit, ``cap_gb`` or ``(None, None)`` (the solve's own default)."""
+    share = worker_gb = None
+    with contextlib.suppress(ImportError, ValueError, AttributeError):
+        import dask
+        from distributed import get_worker
+
+        limit = get_worker().memory_manager.memory_limit
+        kill = dask.config.get("distributed.worker.memory.terminate", 0.95) or 1.0
+        if limit:
+            worker_gb = limit / 1e9
+            share = max(float(kill) - WORKER_MEMORY_MARGIN, 0.5)
+    if worker_gb and (cap_gb is None or share * worker_gb < cap_gb):
+        return share * worker_gb, f"{share:g} of the Dask worker's memory limit of {worker_gb:.3g} GB"
+    if cap_gb is not None:
+        return float(cap_gb), f"batch --memory-limit {cap_gb:g}"
+    return None, None
+
+
 def _one_line(exc: BaseException) -> str:
     text = "; ".join(p.strip() for p in str(exc).splitlines() if p.strip())
     if isinstance(exc, (UsdGonioError, OSError)):
@@ -367,7 +397,8 @@ def _summary(report: dict) -> dict:
             "illuminance_lux": grids, "warnings": list(report.get("messages", []))}
 
 
-def _solve_job(job: Job, tmp: Path, final: Path, resume: bool, split: bool) -> dict:
+def _solve_job(job: Job, tmp: Path, final: Path, resume: bool, split: bool,
+               memory_cap: float | None) -> dict:
     from .report import write_report_json
     from .solve import SolveOptions, solve
 
@@ -385,7 +416,9 @@ def _solve_job(job: Job, tmp: Path, final: Path, resume: bool, split: bool) -> d
         return {"status": "skipped", **record.get("summary", {})}
     opts = dict(job.options)
     sensors = opts.pop("sensors", None)
+    memory_limit, memory_source = job_memory_limit(memory_cap)
     options = SolveOptions(time_code=job.time, sensors=Path(sensors) if sensors else None,
+                           memory_limit=memory_limit, memory_source=memory_source,
                            scheduler=IN_WORKER if split else None,
                            sensors_out=tmp / f"{job.name}.sensors.csv" if sensors else None,
                            **opts)
@@ -408,10 +441,12 @@ def _solve_job(job: Job, tmp: Path, final: Path, resume: bool, split: bool) -> d
     return {"status": "ok", **summary}
 
 
-def run_job(spec: dict, outdir: str, resume: bool = False, split_gather: bool = False) -> dict:
+def run_job(spec: dict, outdir: str, resume: bool = False, split_gather: bool = False,
+            memory_limit: float | None = None) -> dict:
     """Solve one job (:meth:`Job.spec`) into ``outdir/<name>/`` (module doc); with
     ``split_gather`` its final gather is split across the cluster's workers (the job's task
-    frees its thread meanwhile; same result). Never raises for a job's own failure: returns its
+    frees its thread meanwhile; same result). The solve plans its memory in its Dask worker's
+    limit, at most ``memory_limit`` [GB] (:func:`job_memory_limit`). Never raises for a job's own failure: returns its
     record (``status`` ok / skipped / failed, ``error`` one line, ``seconds`` (wall),
     ``cpu_seconds``, ``peak_memory_mb``, ``error_estimate``, ``illuminance_lux``, ``warnings``,
     ``worker``)."""
@@ -433,7 +468,7 @@ def run_job(spec: dict, outdir: str, resume: bool = False, split_gather: bool = 
         tmp.mkdir(parents=True)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            record.update(_solve_job(job, tmp, final, resume, split_gather))
+            record.update(_solve_job(job, tmp, final, resume, split_gather, memory_limit))
     except Exception as exc:  # noqa: BLE001 - a job's failure is its record, never the batch's
         record.update(status="failed", error=_one_line(exc))
     finally:
@@ -444,12 +479,52 @@ def run_job(spec: dict, outdir: str, resume: bool = False, split_gather: bool = 
     return record
 
 
+# ---------------------------------------------------------------------------- workers
+#: Native libraries a worker imports on its main thread before it runs any job.
+#: ``pymeshlab`` loads its ~100 filter plugins as Qt objects owned by the importing thread.
+#: Imported from a Dask task thread, the plugins outlive that thread (it exits when the worker
+#: closes, and Qt frees the thread's data then); at process exit pymeshlab's static plugin
+#: manager destroys them and each one decrements the freed thread data's reference count: a
+#: write into freed heap memory, seen as ``malloc_consolidate(): unaligned fastbin chunk
+#: detected`` (an abort) at worker shutdown. The main thread lives until the process exits.
+MAIN_THREAD_MODULES = ("pymeshlab",)
+
+
+class MainThreadImports(WorkerPlugin):
+    """Imports :data:`MAIN_THREAD_MODULES` on each worker's main thread (a worker plugin's
+    ``setup`` runs in the worker's event loop, on its main thread), on every worker the
+    scheduler has or gets (a restarted one included). ``threads`` (worker side) maps each
+    module to whether it was imported on the main thread."""
+
+    name = "usdgonio-main-thread-imports"
+
+    def setup(self, worker) -> None:
+        import importlib
+        import threading
+
+        on_main = threading.current_thread() is threading.main_thread()
+        for module in MAIN_THREAD_MODULES:
+            if module not in sys.modules:
+                importlib.import_module(module)
+                MAIN_THREAD_IMPORTED[module] = on_main
+
+
+#: Worker side: module -> True if :class:`MainThreadImports` imported it on the main thread.
+MAIN_THREAD_IMPORTED: dict[str, bool] = {}
+
+
+def prepare_workers(client) -> None:
+    """Register :class:`MainThreadImports` with ``client``'s scheduler (idempotent)."""
+    client.register_plugin(MainThreadImports(), name=MainThreadImports.name)
+
+
 # ------------------------------------------------------------------------------ batch
 @contextlib.contextmanager
-def dask_client(scheduler: str | None = None, workers: int | None = None, retries: int = 1):
+def dask_client(scheduler: str | None = None, workers: int | None = None, retries: int = 1,
+                memory_limit: float | None = None):
     """A ``distributed.Client``: of ``scheduler`` (an address), else of a new LocalCluster of
     ``workers`` processes (default one per core), one thread each, each with a memory limit of
-    its share of the available memory. A worker that dies costs its task ``retries`` more
+    ``memory_limit`` [GB] (default its share of the available memory). A worker that dies costs its task ``retries`` more
     attempts (``distributed.scheduler.allowed-failures``; an existing scheduler keeps its own)."""
     import logging
     import warnings
@@ -472,16 +547,18 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, retrie
     with dask.config.set(config):
         if scheduler is not None:
             with Client(scheduler, timeout="30s") as client:
+                prepare_workers(client)
                 yield client
             return
         n = int(workers or os.cpu_count() or 1)
-        mem = memory_available_bytes()
+        mem = memory_limit * 1e9 * n if memory_limit else memory_available_bytes()
         with warnings.catch_warnings():  # e.g. "port 8787 in use": Dask's, not the user's
             warnings.simplefilter("ignore")
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    memory_limit=int(mem / n) if mem else "auto",
                                    dashboard_address=None, silence_logs=logging.CRITICAL)
         with cluster, Client(cluster) as client:
+            prepare_workers(client)
             yield client
 
 
@@ -500,9 +577,10 @@ def _write_batch_json(outdir: Path, records: list[dict], meta: dict) -> None:
 
 def run_batch(jobs: list[Job], outdir, *, scheduler: str | None = None,
               workers: int | None = None, retries: int = 1, resume: bool = False,
-              split_gather: bool = False,
+              split_gather: bool = False, memory_limit: float | None = None,
               progress=None, client=None) -> list[dict]:
-    """Run ``jobs`` on Dask (:func:`dask_client`, or ``client``), one :func:`run_job` task each;
+    """Run ``jobs`` on Dask (:func:`dask_client`, or ``client``), one :func:`run_job` task each
+    (``memory_limit`` [GB]: each local worker's limit, and at most what a job plans in);
     returns their records in ``jobs`` order and writes ``outdir/batch.json`` (rewritten as jobs
     finish). ``progress(done, total, failed)`` is called as jobs finish. A task lost with its
     worker more often than allowed is a failed record."""
@@ -515,12 +593,13 @@ def run_batch(jobs: list[Job], outdir, *, scheduler: str | None = None,
     records: dict[str, dict] = {}
     meta = {"outdir": str(out.resolve()), "scheduler": scheduler}
     context = contextlib.nullcontext(client) if client is not None else dask_client(
-        scheduler, workers, retries)
+        scheduler, workers, retries, memory_limit)
     try:
         with context as c:
+            prepare_workers(c)
             meta["workers"] = len(c.scheduler_info().get("workers", {}))
             futures = {c.submit(run_job, job.spec(), str(out.resolve()), resume, split_gather,
-                                pure=False,
+                                memory_limit, pure=False,
                                 key=f"usdgonio-job-{job.name}-{os.urandom(4).hex()}"): job
                        for job in jobs}
             if progress:

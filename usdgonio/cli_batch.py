@@ -4,7 +4,8 @@
 
     usdgonio batch JOBS -o OUTDIR [--scheduler ADDRESS] [--workers N] [--retries K] [--resume]
                    [--quality Q] [--texel-size M] [--error-target E] [--bounces N]
-                   [--max-texels N] [--seed N] [--sensors S.csv] [--split-gather] [-q]
+                   [--max-texels N] [--seed N] [--sensors S.csv] [--memory-limit GB]
+                   [--split-gather] [-q]
 
 JOBS is a TOML jobs file or a (quoted) glob pattern of stages. The solve options given here apply
 to every job that does not set its own. Exit status: the number of failed jobs (at most 100);
@@ -68,13 +69,17 @@ class _JobsProgress:
 @click.option("--seed", type=int, default=None)
 @click.option("--sensors", type=click.Path(path_type=Path, dir_okay=False), default=None,
               help="Sensors CSV of every job (results in OUTDIR/<job>/<job>.sensors.csv).")
+@click.option("--memory-limit", "memory_limit", type=click.FloatRange(min=0, min_open=True),
+              default=None, metavar="GB",
+              help="Memory of each worker of the local cluster (default: the available memory "
+                   "shared between them); every job plans its solve within its worker's limit.")
 @click.option("--split-gather", is_flag=True,
               help="Also split each job's texel final gather across the workers (for batches "
                    "of fewer jobs than workers; same results).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress line.")
 def batch_command(jobs: str, outdir: Path, scheduler, workers, retries, resume, quality,
-                  texel_size, error_target, bounces, max_texels, seed, sensors, split_gather,
-                  quiet) -> int:
+                  texel_size, error_target, bounces, max_texels, seed, sensors, memory_limit,
+                  split_gather, quiet) -> int:
     """Solve every job of JOBS (a TOML jobs file or a quoted glob of stages) on Dask: one
     folder per job in OUTDIR, OUTDIR/batch.json, a table at the end."""
     from .batch import format_table, load_jobs, run_batch
@@ -86,6 +91,7 @@ def batch_command(jobs: str, outdir: Path, scheduler, workers, retries, resume, 
     progress = _JobsProgress(enabled=not quiet and sys.stderr.isatty())
     records = run_batch(job_list, outdir, scheduler=scheduler, workers=workers,
                         retries=retries, resume=resume, split_gather=split_gather,
+                        memory_limit=memory_limit,
                         progress=progress)
     click.echo(format_table(records))
     return min(sum(r["status"] == "failed" for r in records), MAX_EXIT)

@@ -103,6 +103,8 @@ class SolveOptions:
     memory_limit : memory the whole solve may hold [GB]; default half of the available memory
         (:class:`radiosity.memory.MemoryPlan`). Phases that would exceed it degrade (noted in
         the summary) or end in a one-line :class:`SolveError`.
+    memory_source : where ``memory_limit`` comes from, for messages (default ``--memory-limit``;
+        a batch job: its Dask worker's limit).
     model_cache : keep the luminaires' tabulated models on disk (:mod:`radiosity.gonio.cache`,
         ``$USDGONIO_CACHE_DIR`` or ``$XDG_CACHE_HOME/usdgonio/models``), so a second solve does
         not rebuild them; False (``--no-cache``) builds them every time.
@@ -125,6 +127,7 @@ class SolveOptions:
     look: str = "authored"
     scheduler: str | None = None
     memory_limit: float | None = None
+    memory_source: str | None = None
     model_cache: bool = True
 
 
@@ -960,7 +963,7 @@ def solve(stage_path, out_path, options: SolveOptions | None = None,
 
     options = options or SolveOptions()
     try:
-        plan = memory.MemoryPlan.default(options.memory_limit)
+        plan = memory.MemoryPlan.default(options.memory_limit, options.memory_source)
     except ValueError as exc:
         raise SolveError(f"--memory-limit: {exc}") from None
     where = {"phase": "read"}
