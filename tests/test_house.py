@@ -31,18 +31,20 @@ def test_cli_import_does_not_load_the_engine():
 
 @pytest.mark.parametrize("first", ["usdgonio", "pxr"])
 def test_schema_plugin_is_live_whether_usd_loads_before_or_after(first):
-    """``import usdgonio`` does not load OpenUSD (the plugin folder goes on PXR_PLUGINPATH_NAME,
-    read when OpenUSD loads) and the schemas are live either way: OpenUSD loaded after usdgonio,
-    or already loaded before it (then the plugin is registered directly)."""
+    """``import usdgonio`` does not load OpenUSD (the plugin is registered on the first import
+    of ``pxr.Usd``) and the schemas are live either way: OpenUSD loaded after usdgonio, or
+    already loaded before it (then the plugin is registered directly); the environment of child
+    processes is left alone."""
     code = ("import sys\n"
             + ("from pxr import Usd\n" if first == "pxr" else "")
             + "import usdgonio\n"
-            + "assert ('pxr.Tf' in sys.modules) == (sys.argv[1] == 'pxr')\n"
+            + "assert ('pxr.Usd' in sys.modules) == (sys.argv[1] == 'pxr')\n"
             + "from pxr import Usd\n"
             + "s = Usd.Stage.CreateInMemory()\n"
             + "p = s.DefinePrim('/L', 'SphereLight')\n"
             + "p.ApplyAPI('GonioLightAPI')\n"
             + "assert p.HasAPI('GonioLightAPI') and p.GetAttribute('gonio:file').IsDefined()\n"
+            + "assert 'PXR_PLUGINPATH_NAME' not in __import__('os').environ\n"
             + "print('live')\n")
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     env.pop("PXR_PLUGINPATH_NAME", None)

@@ -3,27 +3,29 @@
 OpenUSD reads a schema plugin only if it is registered before the schema registry is first built
 (opening a stage with typed prims builds it); a late registration declares the types but the
 schemas never appear in that process (research/usd.md §1.4). ``import usdgonio`` therefore calls
-:func:`ensure_plugin` first thing: before OpenUSD is loaded it only adds :func:`plugin_dir` to
-``PXR_PLUGINPATH_NAME``, which OpenUSD reads when it loads (``import pxr.Tf``, ~0.3 s of CPU a
-command such as ``usdgonio --help`` never pays); once loaded it registers the plugin directly.
-Outside Python (usdview, Houdini, Maya...), point ``PXR_PLUGINPATH_NAME`` at :func:`plugin_dir`.
+:func:`ensure_plugin` first thing: if OpenUSD's ``pxr.Usd`` is already loaded it registers the
+plugin now; otherwise it registers it the moment ``pxr.Usd`` is first imported (an import hook
+that removes itself), before anything can use the schema registry, so that importing usdgonio
+costs nothing a command such as ``usdgonio --help`` would not use (loading OpenUSD is ~0.3 s of
+CPU). Outside Python (usdview, Houdini, Maya...), point ``PXR_PLUGINPATH_NAME`` at
+:func:`plugin_dir`.
 
 :func:`register_plugin` imports ``pxr.Plug``; :func:`schemas_available` imports ``pxr.Usd``.
 """
 
 from __future__ import annotations
 
-import os
+import importlib.abc
+import importlib.machinery
 import sys
 from pathlib import Path
 
-__all__ = ["PLUGIN_NAME", "PLUGIN_PATH_VAR", "plugin_dir", "ensure_plugin", "register_plugin",
-           "schemas_available"]
+__all__ = ["PLUGIN_NAME", "plugin_dir", "ensure_plugin", "register_plugin", "schemas_available"]
 
 #: Name of the plugin in plugInfo.json.
 PLUGIN_NAME = "usdGonio"
-#: The environment variable OpenUSD reads its extra plugin folders from when it loads.
-PLUGIN_PATH_VAR = "PXR_PLUGINPATH_NAME"
+#: The OpenUSD module whose first import registers the plugin (the schema registry's own).
+_TRIGGER = "pxr.Usd"
 
 
 def plugin_dir() -> Path:
@@ -31,17 +33,35 @@ def plugin_dir() -> Path:
     return Path(__file__).resolve().parent / "resources"
 
 
-def ensure_plugin() -> None:
-    """Make the plugin known to OpenUSD at no cost before OpenUSD is loaded: add
-    :func:`plugin_dir` to :data:`PLUGIN_PATH_VAR` (read when ``pxr.Tf`` loads; child processes
-    inherit it); if any ``pxr`` module is already loaded, :func:`register_plugin` instead."""
-    if any(name == "pxr" or name.startswith("pxr.") for name in sys.modules):
+class _RegisterOnImport(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+    """Import hook: the first import of :data:`_TRIGGER` runs as usual, then registers the
+    plugin; the hook leaves ``sys.meta_path`` on that first import."""
+
+    def find_spec(self, fullname, path, target=None):
+        if fullname != _TRIGGER:
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.machinery.PathFinder.find_spec(fullname, path, target)
+        if spec is None or spec.loader is None:
+            return spec
+        self._loader = spec.loader
+        spec.loader = self
+        return spec
+
+    def create_module(self, spec):
+        return self._loader.create_module(spec)
+
+    def exec_module(self, module) -> None:
+        self._loader.exec_module(module)
         register_plugin()
-        return
-    here = str(plugin_dir())
-    paths = [p for p in os.environ.get(PLUGIN_PATH_VAR, "").split(os.pathsep) if p]
-    if here not in paths:
-        os.environ[PLUGIN_PATH_VAR] = os.pathsep.join([here] + paths)
+
+
+def ensure_plugin() -> None:
+    """Register the plugin now if ``pxr.Usd`` is loaded, else on its first import."""
+    if _TRIGGER in sys.modules:
+        register_plugin()
+    elif not any(isinstance(f, _RegisterOnImport) for f in sys.meta_path):
+        sys.meta_path.insert(0, _RegisterOnImport())
 
 
 def register_plugin() -> bool:
