@@ -10,6 +10,7 @@ evaluates the kernels of one cell only (Albin & Peroche 2003, after Noe & Peroch
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 __all__ = ["IglooIndex"]
 
@@ -112,8 +113,6 @@ class IglooIndex:
         return d @ self.rotation.T, bound
 
     def _build_lists(self, centres, radii, mid, height) -> None:
-        from scipy.spatial import cKDTree  # imported on use: a cached model's key must not pay
-
         cell_centres, cell_bound = self._cell_geometry(mid, height)
         tree = cKDTree(centres)
         reach = np.minimum(cell_bound + radii.max(), np.pi)

@@ -35,17 +35,13 @@ Two models share the igloo index of :mod:`radiosity.gonio.igloo`:
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
+import scipy.sparse as sp
 
 from .igloo import IglooIndex
 from .model import IntensityModel
 from .samples import SampleSet, table_samples
 from .table import AngularTable, canonical_directions
-
-if TYPE_CHECKING:
-    import scipy.sparse as sp
 
 __all__ = ["KernelPaperModel", "KernelModel", "paper_support", "estimate_noise"]
 
@@ -232,7 +228,6 @@ class KernelModel(_PairwiseModel):
 
     def basis_matrix(self, directions: np.ndarray) -> sp.csr_matrix:
         """Sparse matrix of the normalised basis B_j / sum B at the directions (domain-masked)."""
-        import scipy.sparse as sp  # imported on use: a cached model's key must not pay for it
         rows, cols, vals = [], [], []
         inside = self.table.in_domain(directions)
         for sl, q, k, w in self._basis_pairs(directions):
@@ -285,7 +280,6 @@ class KernelModel(_PairwiseModel):
         return m
 
     def _fit(self, clean_below: float) -> tuple[np.ndarray, float]:
-        import scipy.sparse as sp
         from scipy.optimize import lsq_linear  # 0.4 s to import: only kernel-fit needs it
 
         f = self.samples.candela
