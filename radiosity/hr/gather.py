@@ -382,13 +382,15 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
                 if len(z):
                     vis[z] = visibility(sol, x, n, pi[z], code[z], retest, weighted=True)
                     m_ray[z] = retest
+            # weighted visibilities may exceed 1 by rounding: their binomial variance is >= 0
+            spread = np.clip(vis * (1 - vis), 0.0, None)
             openable = (code < 0) | (sol.elements.child[np.maximum(code, 0)] >= 0)
             total = H + np.bincount(pi, E * vis, len(x))
             # a leaf cannot be opened: where its visible share's sampling error matters to the
             # point (a coarse leaf seen through a small opening: 1 of 8 rays is 2x the light),
             # trace it with the most rays instead
             fine = np.flatnonzero((vis > 0) & (vis < 1) & ~openable
-                                  & (E * np.sqrt(vis * (1 - vis) / n_rays)
+                                  & (E * np.sqrt(spread / n_rays)
                                      > VIS_TOL * total[pi]))
             if len(fine):
                 vis[fine] = visibility(sol, x, n, pi[fine], code[fine], max(STRATA),
@@ -400,13 +402,14 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
                 # still matters to the point: light through a small opening is a few partly
                 # visible senders carrying all of it (an integrating sphere's 5 cm port seen
                 # from outside: 19 % mean error with two rounds)
-                sd = E * np.sqrt(vis * (1 - vis) / n_rays)
+                spread = np.clip(vis * (1 - vis), 0.0, None)
+                sd = E * np.sqrt(spread / n_rays)
                 partly &= (sd > VIS_TOL * total[pi]) & (rnd < vis_refine + VIS_DEEP)
             redo = partly
             H += np.bincount(pi[~redo], (E * vis)[~redo], len(x))
             if return_error:
                 d = ~redo
-                var += np.bincount(pi[d], E[d] ** 2 * vis[d] * (1 - vis[d]) / m_ray[d], len(x))
+                var += np.bincount(pi[d], E[d] ** 2 * np.clip(vis[d] * (1 - vis[d]), 0.0, None) / m_ray[d], len(x))
                 if unseen:
                     b = d & (vis <= 0)
                     hidden += np.bincount(pi[b], E[b] / (m_ray[b] + 1.0), len(x))
