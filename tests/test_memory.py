@@ -97,14 +97,21 @@ def solve_capped(tmp_path: Path, stage: Path, as_limit: int, *args: str):
 
 @pytest.fixture(scope="module")
 def stage(tmp_path_factory) -> Path:
-    return write_stage(tmp_path_factory.mktemp("mem") / "canopy.usda")
+    """The canopy stage, solved once without a limit first: a machine's first solve compiles
+    the gather kernels into their on-disk cache (LLVM's transient ~0.13 GB), which a solve
+    under a tight limit must not pay inside its budget."""
+    path = write_stage(tmp_path_factory.mktemp("mem") / "canopy.usda")
+    proc, _ = solve_capped(tmp_path_factory.mktemp("warm"), path, 0)
+    assert proc.returncode == 0, proc.stderr
+    return path
 
 
 def test_small_memory_limit_degrades_and_finishes(stage, tmp_path):
-    """Under ``--memory-limit`` just above the interpreter's own footprint (~0.25 GB) the solve
+    """Under ``--memory-limit`` just above the interpreter's own footprint (~0.4 GB with the
+    compiled gather loaded) the solve
     finishes: the solver mesh is made coarser, the summary says so and why, the process stays
     within the limit (peak RSS), and the values stay finite and non-negative."""
-    limit_gb = 0.35
+    limit_gb = 0.45
     proc, rep = solve_capped(tmp_path, stage, 6 << 30, "--memory-limit", str(limit_gb))
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr
