@@ -7,16 +7,24 @@ import numpy as np
 import pytest
 
 from radiosity.hr import SolverMesh, solve_indirect
+from radiosity.hr.formfactor import subdivide_triangles
 
-from hard_scenes import icosphere
 from helpers import rect_grid  # noqa: E402
 
 
 # ----------------------------------------------------------------------------- scenes
-def sphere_triangles(level: int, radius: float = 1.0) -> np.ndarray:
-    """Inward-facing icosphere triangles (20 * 4**level, 3, 3) (``hard_scenes.icosphere``)."""
-    pts, tri = icosphere(level, radius)
-    return pts[tri]
+def icosphere(level: int, radius: float = 1.0) -> np.ndarray:
+    """Inward-facing icosphere triangles (20 * 4**level, 3, 3)."""
+    t = (1 + 5 ** 0.5) / 2
+    v = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],
+                  [0, -1, -t], [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], float)
+    f = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9],
+                  [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2],
+                  [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10],
+                  [8, 6, 7], [9, 8, 1]])
+    tri = subdivide_triangles(v[f], level)
+    tri = tri / np.linalg.norm(tri, axis=2, keepdims=True) * radius
+    return tri[:, [0, 2, 1]]
 
 
 def box(lo, hi, n, inward=True):
@@ -75,7 +83,7 @@ def expected_mean(sol, rho):
 # ----------------------------------------------------------------------------- closed sphere
 @pytest.fixture(scope="module")
 def sphere_solution():
-    tri = sphere_triangles(3)
+    tri = icosphere(3)
     # off-centre light: the direct light varies by 2.5x, the indirect must still be uniform
     return tri, solve_indirect(mesh_of(tri, 0.5), point_light([0.2, 0.0, 0.1], 100.0), None,
                                error_target=0.01, seed=1)
@@ -97,7 +105,7 @@ def test_closed_sphere_indirect_is_uniform(sphere_solution):
 
 
 def test_reflectance_095_converges_in_sphere():
-    tri = sphere_triangles(2)
+    tri = icosphere(2)
     sol = solve_indirect(mesh_of(tri, 0.95), point_light([0.3, 0.1, 0.0], 50.0), None,
                          error_target=0.05)
     assert sol.stats.converged
