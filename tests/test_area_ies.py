@@ -5,7 +5,6 @@ from every point of its surface (divided by the profile's mean intensity under
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest

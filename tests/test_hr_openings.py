@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from radiosity.bake import build_occluders
-from radiosity.geometry import MeshData, Scene, box_mesh, grid_mesh
+from radiosity.geometry import MeshData, Scene, grid_mesh
 from radiosity.hr import solve_indirect
 from radiosity.hr import apertures
 

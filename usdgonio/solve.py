@@ -34,7 +34,6 @@ The input stage is only ever opened for reading; every output is written atomica
 from __future__ import annotations
 
 import math
-import os
 import re
 import time
 import warnings as _warnings
