@@ -120,12 +120,11 @@ def _child(args) -> None:
             log.append(f"{time.perf_counter() - t_solve:8.1f}s rss {_rss_mb():7.0f} MB  {msg}")
             print(log[-1], file=sys.stderr, flush=True)
 
-        if args.chunk_rays:
-            _chunk_retest(args.chunk_rays)
         out["rss_before_mb"] = _rss_mb()
         t = time.perf_counter()
+        kw = {"visibility": _chunked_visibility(args.chunk_rays)} if args.chunk_rays else {}
         sol = solve_indirect(m, point_light(occ), occ, error_target=args.error_target, seed=0,
-                             progress=say)
+                             progress=say, **kw)
         out["solve_s"] = time.perf_counter() - t
         st = sol.stats.as_dict()
         out["stats"] = st
@@ -143,23 +142,22 @@ def _child(args) -> None:
     print("RESULT " + json.dumps(out), flush=True)
 
 
-def _chunk_retest(max_rays: int) -> None:
-    """Experiment (``--chunk-rays``), *not* the solver's code: the solver re-tests wholly blocked
-    links with up to 256 rays each in one ``link_visibility`` call; wrap the function the solver
-    calls so that each call casts at most ``max_rays`` rays (same estimator, other random
-    draws), to measure what chunking would save in peak memory."""
-    import radiosity.hr.solver as S
-
-    inner = S.link_visibility
+def _chunked_visibility(max_rays: int):
+    """Experiment (``--chunk-rays``), *not* the solver's default: the links' visibility
+    (``solve_indirect(visibility=...)``, new links and re-tests of blocked links with up to 256
+    rays each) cast at most ``max_rays`` rays per call (same estimator, other random draws), to
+    measure what chunking would save in peak memory."""
+    from radiosity.hr.links import link_visibility
 
     def chunked(elem, tree, recv, send, occluders, n_rays, rng):
         step = max(1, int(max_rays) // int(n_rays))
         if len(recv) <= step:
-            return inner(elem, tree, recv, send, occluders, n_rays, rng)
-        return np.concatenate([inner(elem, tree, recv[i:i + step], send[i:i + step], occluders,
-                                     n_rays, rng) for i in range(0, len(recv), step)])
+            return link_visibility(elem, tree, recv, send, occluders, n_rays, rng)
+        return np.concatenate([link_visibility(elem, tree, recv[i:i + step], send[i:i + step],
+                                               occluders, n_rays, rng)
+                               for i in range(0, len(recv), step)])
 
-    S.link_visibility = chunked
+    return chunked
 
 
 # ------------------------------------------------------------------------------- parent

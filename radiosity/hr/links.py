@@ -311,8 +311,10 @@ def _link_visibility(elem, tree, recv, send, occluders, n_rays, rot) -> np.ndarr
 
 
 def evaluate_links(elem: Elements, tree: ClusterTree, recv: np.ndarray, send: np.ndarray,
-                   occluders, n_rays: int, rng: np.random.Generator, chunk: int = 1 << 17):
-    """Form factors with visibility for new links, in chunks.
+                   occluders, n_rays: int, rng: np.random.Generator, chunk: int = 1 << 17,
+                   visibility=link_visibility):
+    """Form factors with visibility (``visibility``: :func:`link_visibility`'s signature) for
+    new links, in chunks.
 
     Returns (F (L,), dF (L,), vis (L,), F0 (L,) unoccluded, rays cast, tw (L x nodes*N_BINS)
     the cluster links' unoccluded transport weights). Links with zero unoccluded form factor and
@@ -336,7 +338,7 @@ def evaluate_links(elem: Elements, tree: ClusterTree, recv: np.ndarray, send: np
         tws.append(tw)
     live = np.flatnonzero((F0 > 0) | (dF > 0))
     if len(live) and occluders is not None:
-        vis[live] = link_visibility(elem, tree, recv[live], send[live], occluders, n_rays, rng)
+        vis[live] = visibility(elem, tree, recv[live], send[live], occluders, n_rays, rng)
         rays += len(live) * n_rays
     F = F0 * vis
     tw = sp.vstack(tws, format="csr") if tws else sp.csr_matrix((0, tree.n_nodes * N_BINS))

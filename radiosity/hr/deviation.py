@@ -1,0 +1,77 @@
+"""The solver mesh against the exact input: its own occluders, and how far its patches lie off.
+
+A remeshed curved surface is a set of chords *inside* the input surface: traced against the
+input, the elements would shadow themselves. So the solver's element-to-element visibility uses
+the solver mesh's own triangles (:func:`mesh_occluders`), and the final gather, which traces
+against the input, ignores input geometry within each sender patch's deviation from it
+(:func:`patch_deviation`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .formfactor import QUAD_BARY
+from .mesh import SolverMesh
+
+__all__ = ["mesh_occluders", "patch_deviation", "DEVIATION_REACH"]
+
+
+def mesh_occluders(mesh: SolverMesh):
+    """An Embree scene of the solver mesh's own triangles (front copies once)."""
+    from radiosity.visibility import Occluders
+
+    tri = mesh.tri[~np.asarray(mesh.flipped, bool)]
+    return Occluders(tri.reshape(-1, 3), np.arange(3 * len(tri)).reshape(-1, 3))
+
+
+#: Largest deviation of a root patch from its input surface that :func:`patch_deviation`
+#: looks for, as a fraction of the target edge (the remesher keeps it under 0.05).
+DEVIATION_REACH = 0.1
+
+
+def patch_deviation(mesh: SolverMesh, occluders) -> np.ndarray:
+    """(n_patches,) [m]: how far each root patch lies from the input surface it stands for.
+
+    From the centroid, the three degree-2 points and three points next to the vertices of each
+    patch a ray is cast each way along its normal against the exact input (``occluders``); the
+    nearest hit within :data:`DEVIATION_REACH` of the target edge on a surface of the patch's
+    authored orientation (normals within 60 degrees) is a candidate (none: 0). It is the
+    patch's *own* input surface only if its distance varies over the patch -- somewhere at
+    most half its largest (a sphere's chord lies ~0 from it near the corners, its sagitta at
+    the centroid; a simplified patch crosses its input) -- so a parallel surface nearby (the
+    other plate of a gap, a slab over a floor) does not count. The deviation is the largest
+    distance; 0 for patches on planar input.
+    """
+    tri = np.asarray(mesh.tri, float)
+    k = len(tri)
+    reach = DEVIATION_REACH * float(mesh.target_length)
+    if k == 0 or not (reach > 0) or occluders is None:
+        return np.zeros(k)
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
+    authored = np.where(np.asarray(mesh.flipped, bool)[:, None], -nrm, nrm)
+    corner = np.full((3, 3), 0.02) + 0.94 * np.eye(3)
+    bary = np.concatenate([[[1 / 3, 1 / 3, 1 / 3]], QUAD_BARY, corner])   # (7, 3)
+    m = len(bary)
+    p = np.einsum("qj,kjc->kqc", bary, tri).reshape(-1, 3)
+    nq = np.repeat(nrm, m, axis=0)
+    na = np.repeat(authored, m, axis=0)
+    dist = np.full(len(p), np.inf)
+    ahead = np.zeros(len(p), bool)
+    for sign in (1.0, -1.0):
+        hit = occluders.intersect(p, sign * nq, reach, origin_normals=sign * nq, full=True)
+        own = np.isfinite(hit.t) & (np.einsum("ij,ij->i", hit.normal, na) > 0.5)
+        t = np.where(own, hit.t, np.inf)
+        ahead = np.where(t < dist, sign > 0, ahead)
+        dist = np.minimum(dist, t)
+    dist = np.where(np.isfinite(dist), dist, 0.0).reshape(k, m)
+    far = dist.max(axis=1)
+    own = dist.min(axis=1) <= 0.5 * far
+    # only input *in front* of the patch can block what it sends; input behind it (a sphere's
+    # chords seen from inside) never does, and pulling senders toward a receiver there would
+    # carry them through the input surface (a grazing sender on an integrating sphere's wall
+    # then shone through its own wall onto a point outside)
+    dev = np.where(ahead.reshape(k, m), dist, 0.0).max(axis=1)
+    return np.where(own, dev, 0.0)
+

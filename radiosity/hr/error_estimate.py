@@ -1,0 +1,197 @@
+"""The solver's error estimate: misplaced reflected flux [lm] per link, per leaf and in the solve.
+
+Three parts (:class:`ErrorEstimate`), all in lumens of *reflected* light put in the wrong place:
+
+* ``link`` (per link): the oracle's bound (:func:`~radiosity.hr.oracle.link_error_parts`:
+  form factor, visibility, sender non-uniformity), combined per receiver (:data:`COMBINE`);
+* ``direct`` (per leaf): ``rho A dEd / 2`` of the direct light's quadrature, as it feeds the
+  first bounce;
+* ``residual``: what the linear solve leaves, ``sum A |b - (I - rho G) x|``.
+
+Without sensors each part is amplified by ``1 / (1 - rho_eff)`` (transport errors recur at
+every bounce) and the relative estimate divides by the reflected indirect flux ``sum rho A H``.
+With sensors (:class:`Sensors`) every part is weighted by the importance of where it lands
+(:mod:`.importance`, an adjoint solve that carries every later bounce itself) and the estimate
+is a mean relative error over the sensors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .importance import element_importance, sensor_weights
+from .oracle import link_error_parts
+from .sender import code_node
+
+__all__ = ["ErrorEstimate", "Sensors", "estimate_errors", "COMBINE"]
+
+#: How the errors of the links into one receiver combine: "rss" (root sum of squares -- the
+#: link errors are independent once the cluster transport is unbiased) or "sum" (a strict bound).
+COMBINE = "rss"
+
+
+@dataclass
+class ErrorEstimate:
+    """The error parts of one round [lm] and what they are relative to.
+
+    ``norm`` is the reflected indirect flux ``sum rho A H`` [lm] (with sensors: the functional
+    ``S``, the number of sensors that see indirect light, and the parts are importance-weighted,
+    dimensionless). ``link`` (links,) is each link's share of its receiver's combined error;
+    ``link_parts`` the oracle's three terms per link (weighted like ``link``, before combining);
+    ``direct`` (leaves,) the direct light's quadrature error; ``residual`` the linear solve's.
+    """
+
+    norm: float
+    link: np.ndarray
+    link_parts: dict = field(default_factory=dict)
+    direct: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    residual: float = 0.0
+
+    @property
+    def total(self) -> float:
+        """All parts [lm]: ``link.sum() + direct.sum() + residual``."""
+        return float(self.link.sum() + self.direct.sum() + self.residual)
+
+    @property
+    def relative(self) -> float:
+        """The relative error estimate the target is met by: ``total / norm`` (0 when dark)."""
+        return self.total / self.norm if self.norm > 0 else 0.0
+
+    def shares(self) -> dict:
+        """The relative estimate by part: ``links`` (split into ``links_form_factor``,
+        ``links_visibility``, ``links_sender`` in proportion to the oracle's terms),
+        ``direct`` and ``residual``; ``links + direct + residual`` is :attr:`relative`."""
+        norm = self.norm
+        rel = (lambda v: float(v) / norm) if norm > 0 else (lambda v: 0.0)
+        e_link = self.link.sum()
+        link_sum = float(sum(v.sum() for v in self.link_parts.values())) or 1.0
+        return {"links": rel(e_link),
+                **{f"links_{k}": rel(v.sum() / link_sum * e_link)
+                   for k, v in self.link_parts.items()},
+                "direct": rel(self.direct.sum()), "residual": rel(self.residual)}
+
+
+@dataclass
+class Sensors:
+    """Sensors that drive the refinement through their importance (:mod:`.importance`).
+
+    ``points`` (s, 3) [m] and unit ``normals`` (s, 3); ``occluders``, ``deviation`` and
+    ``apertures`` as the final gather's (the sensors stand on the input surfaces);
+    ``cluster_pull`` the :func:`~.transport.cluster_pull_matrix` of the cluster tree.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    occluders: object
+    cluster_pull: object
+    deviation: np.ndarray | None = None
+    apertures: object = None
+
+    def importance(self, elements, clusters, op, B_elem, B_node):
+        """Importance density per element for the sensors.
+
+        Returns ``(eta (n_elem,) [1/lm], y (leaves,), S)``: ``S`` is the functional's value (the
+        number of sensors that see indirect light: each is weighted by ``1 / H_s``, its own
+        indirect illuminance, floored at 5 % of the mean so that dark sensors do not dominate),
+        so ``sum(e * eta) / S`` is a mean relative error over the sensors.
+        """
+        pts = self.points
+        sensor, code, w = sensor_weights(elements, clusters, self.occluders, pts, self.normals,
+                                         deviation=self.deviation, apertures=self.apertures)
+        B = np.where(code >= 0, B_elem[np.maximum(code, 0)],
+                     B_node[np.maximum(code_node(code), 0)])
+        H_s = np.bincount(sensor, w * B, minlength=len(pts))
+        floor = 0.05 * float(H_s.mean()) if len(H_s) else 0.0
+        if floor <= 0:
+            return np.zeros(elements.n), np.zeros(len(op.rho)), 0.0
+        scale = 1.0 / np.maximum(H_s, floor)
+        eta, y = element_importance(elements.n, elements.n_roots, op.tree.pull_m, op.rmatvec,
+                                    self.cluster_pull, op.rho, op.area, sensor, code, w, scale)
+        return eta, y, float((scale * H_s).sum())
+
+
+def sender_spread(elements, clusters, links, bin_pull, pull_m, x: np.ndarray,
+                  B_elem: np.ndarray):
+    """Each link's sender exitance and its spread, ``(B_s, dB_s)`` (links,) [lm/m^2].
+
+    ``B_s`` is the sender element's mean, or for a cluster link the mean of its (node, normal
+    bin) senders weighted by the link's transport weights. ``dB_s`` is twice the mean absolute
+    deviation of the leaves' ``x`` over the sender (Hoelder: ``|int (F - F_mean)(B - B_mean)| <=
+    max|F - F_mean| A MAD``), times ``min(1, r_S / d)``: a non-uniform sender is only
+    misrepresented by its mean as far as ``F`` varies across it (clusters too: they send per
+    normal bin, so the two faces of a thin wall do not mix).
+    """
+    nroot = elements.n_roots
+    el = links.send >= 0
+    B_bin = bin_pull @ B_elem[:nroot]
+    mad_e = _mad(pull_m, x, B_elem)
+    cb = bin_pull.tocoo()
+    mad_b = np.bincount(cb.row, cb.data * (np.abs(B_elem[cb.col] - B_bin[cb.row])
+                                           + mad_e[cb.col]), minlength=bin_pull.shape[0])
+    F0c = np.where(links.F0 > 0, links.F0, 1.0)
+    Bs = np.where(el, B_elem[np.where(el, links.send, 0)], (links.tw @ B_bin) / F0c)
+    dBs = 2.0 * np.where(el, mad_e[np.where(el, links.send, 0)], (links.tw @ mad_b) / F0c)
+    s_rad = np.where(el, elements.radius[np.where(el, links.send, 0)],
+                     clusters.radius[np.where(el, 0, code_node(links.send))])
+    s_cen = np.where(el[:, None], elements.centroid[np.where(el, links.send, 0)],
+                     clusters.centroid[np.where(el, 0, code_node(links.send))])
+    dist = np.linalg.norm(s_cen - elements.centroid[links.recv], axis=1)
+    dBs = dBs * np.minimum(1.0, s_rad / np.maximum(dist, 1e-300))
+    return Bs, dBs
+
+
+def estimate_errors(elements, clusters, links, op, sol, Ed_leaf: np.ndarray,
+                    dEd_leaf: np.ndarray, bin_pull, sensors: Sensors | None = None
+                    ) -> ErrorEstimate:
+    """The :class:`ErrorEstimate` of a solved round (module doc).
+
+    ``op`` is the round's :class:`~.transport.TransportOperator`; ``sol`` its solution (``x``
+    leaf exitance [lm/m^2], ``H_leaf`` [lux], ``resid`` the linear residual, ``B_elem``,
+    ``B_node``); ``Ed_leaf``, ``dEd_leaf`` [lux] the leaves' direct light and its error;
+    ``bin_pull`` the :func:`~.transport.bin_pull_matrix`.
+    """
+    rho_l, area_l = op.rho, op.area
+    norm = float((rho_l * area_l * sol.H_leaf).sum())
+    Bs, dBs = sender_spread(elements, clusters, links, bin_pull, op.tree.pull_m, sol.x,
+                            sol.B_elem)
+    parts = link_error_parts(elements.rho[links.recv], elements.area[links.recv], Bs, dBs,
+                             links.F, links.F0, links.dF, links.vis, links.nray)
+    rho_max = float(rho_l.max()) if len(rho_l) else 0.0
+    if sensors is None:
+        # transport errors recur at every bounce: amplify by 1 / (1 - rho_eff), rho_eff the
+        # irradiance-weighted reflectance (exact for the uniform room, conservative when
+        # light escapes); direct-light errors matter through the exitance they feed into
+        # the next bounce
+        irr = area_l * (Ed_leaf + sol.H_leaf)
+        rho_eff = float((rho_l * irr).sum() / irr.sum()) if irr.sum() > 0 else 0.0
+        amp = 1.0 / max(1e-3, 1.0 - rho_eff)
+        w_link = np.full(len(links), amp)
+        e_dir = rho_l * area_l * dEd_leaf * 0.5 * float(rho_l.mean()) * amp
+        e_res = float((area_l * np.abs(sol.resid)).sum()) / max(1e-12, 1 - rho_max)
+    else:
+        eta, y, norm = sensors.importance(elements, clusters, op, sol.B_elem, sol.B_node)
+        w_link = eta[links.recv]
+        e_dir = rho_l * area_l * dEd_leaf * 0.5 * eta[op.leaves]
+        e_res = float((y * np.abs(sol.resid)).sum())
+    parts = {k: v * w_link for k, v in parts.items()}
+    e_link = parts["form_factor"] + parts["visibility"] + parts["sender"]
+    e_link = _marginal(e_link, links.recv, elements.n) if COMBINE == "rss" else e_link
+    return ErrorEstimate(norm=norm, link=e_link, link_parts=parts, direct=e_dir, residual=e_res)
+
+
+def _marginal(e: np.ndarray, recv: np.ndarray, n: int) -> np.ndarray:
+    """Per-link share of its receiver's root-sum-square error: ``e_l^2 / sqrt(sum_R e^2)``, so
+    the shares add up to each receiver's RSS error and rank links by what refining them saves."""
+    e2 = np.bincount(recv, e * e, minlength=n)
+    rss = np.sqrt(e2)[recv]
+    return np.where(rss > 0, e * e / np.where(rss > 0, rss, 1.0), 0.0)
+
+
+def _mad(pull_m, x: np.ndarray, B_elem: np.ndarray) -> np.ndarray:
+    """Mean absolute deviation (n_elem,) of the leaf exitances ``x`` over each element's leaves
+    (area-weighted, as ``pull_m``), about the element's mean ``B_elem``."""
+    pm = pull_m.tocoo()
+    return np.bincount(pm.row, pm.data * np.abs(x[pm.col] - B_elem[pm.row]),
+                       minlength=pull_m.shape[0])
