@@ -163,3 +163,66 @@ def test_atomic_path_unwritable_directory_raises_the_given_error(tmp_path):
     with pytest.raises(UsdGonioError, match="missing/out.exr: cannot write"):
         with atomic_path(tmp_path / "missing" / "out.exr", error=UsdGonioError):
             pass
+
+
+# --------------------------------------------------------------------------- the HR solver
+def test_solver_object_steps_compose_and_visibility_is_passed_in():
+    """``solve_indirect`` is a :class:`HierarchicalSolver`: its transport operator's ``rmatvec``
+    is the adjoint of ``matvec``, the error estimate's parts add up to the reported estimate,
+    and every link visibility goes through the ``visibility`` passed in (no monkeypatching)."""
+    np = pytest.importorskip("numpy")
+    from radiosity.hr import links as hr_links
+    from radiosity.hr import solve_indirect
+    from radiosity.hr.error_estimate import ErrorEstimate
+    from radiosity.hr.solver import HierarchicalSolver, RoundSolution, SolverSettings
+    from radiosity.hr.transport import TransportOperator
+    from radiosity.visibility import Occluders
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_hr_solver import box, mesh_of, point_light
+
+    tri = box([0, 0, 0], [2, 1.5, 1], 2)
+    pts = tri.reshape(-1, 3)
+    occ = Occluders(pts, np.arange(len(pts)).reshape(-1, 3))
+    direct = point_light([0.6, 0.7, 0.8], 20.0, occ)
+    calls = []
+
+    def counting(*args):
+        calls.append(args[5])                        # n_rays
+        return hr_links.link_visibility(*args)
+
+    solver = HierarchicalSolver(mesh_of(tri, 0.6), direct, occ, SolverSettings(error_target=0.1),
+                                seed=3, visibility=counting)
+    solver.start()
+    assert calls and solver.links is not None and len(solver.links) > 0
+    op = solver.assemble()
+    assert isinstance(op, TransportOperator) and op.shape == (len(op.leaves),) * 2
+    rng = np.random.default_rng(0)
+    x, u = rng.random(op.shape[0]), rng.random(op.shape[0])
+    assert u @ op.matvec(x) == pytest.approx(op.rmatvec(u) @ x, rel=1e-12)
+    sol = solver.solve(op)
+    assert isinstance(sol, RoundSolution)
+    b = op.rho * solver.direct.Ed[op.leaves]
+    np.testing.assert_allclose(sol.resid, b - (sol.x - op.rho * op.matvec(sol.x)), atol=1e-12)
+    errors = solver.estimate_errors(op, sol)
+    assert isinstance(errors, ErrorEstimate) and errors.norm > 0
+    assert errors.total == pytest.approx(errors.link.sum() + errors.direct.sum()
+                                         + errors.residual, rel=1e-12)
+    shares = errors.shares()
+    assert shares["links"] + shares["direct"] + shares["residual"] == pytest.approx(
+        errors.relative, rel=1e-12)
+    assert sum(shares[f"links_{k}"] for k in errors.link_parts) == pytest.approx(
+        shares["links"], rel=1e-12)
+    n_links = len(solver.links)
+    assert solver.refine(op, sol, errors) is None          # 0.1 is not met by the root links
+    assert len(solver.links) != n_links and solver.x_start is not None
+
+    calls.clear()
+    a = solve_indirect(mesh_of(tri, 0.6), direct, occ, error_target=0.1, seed=3,
+                       visibility=counting)
+    b_ = solve_indirect(mesh_of(tri, 0.6), direct, occ, error_target=0.1, seed=3)
+    assert calls and a.stats.converged
+    np.testing.assert_array_equal(a.H_leaf, b_.H_leaf)     # the default is link_visibility
+    p = a.stats.error_parts
+    assert p["links"] + p["direct"] + p["residual"] == pytest.approx(a.error_estimate, rel=1e-12)
+    assert "link_visibility =" not in (ROOT / "bench" / "scaling" / "run.py").read_text()
