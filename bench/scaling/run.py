@@ -230,12 +230,10 @@ def fit(n, y):
 
 
 def _atomic_write(path: Path, text: str | bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    if isinstance(text, bytes):
-        tmp.write_bytes(text)
-    else:
-        tmp.write_text(text)
-    os.replace(tmp, path)
+    from radiosity.atomic import atomic_open
+
+    with atomic_open(path, "wb" if isinstance(text, bytes) else "w") as f:
+        f.write(text)
 
 
 def summarise(runs: list[dict]) -> dict:
@@ -409,10 +407,11 @@ def plot(runs: list[dict], summ: dict, path: Path) -> None:
     for a in ax:
         a.legend(fontsize=7)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}.png")
-    fig.savefig(tmp, dpi=110)
+    from radiosity.atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def main(argv=None) -> int:
