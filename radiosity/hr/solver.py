@@ -54,7 +54,7 @@ from .gather import SenderTables
 from .links import LinkSet, evaluate_links, link_visibility
 from .mesh import SolverMesh, build_solver_mesh, scene_arrays
 from .oracle import CONFIRM_RAYS
-from .refine import Refinement, Refiner, warm_start
+from .refine import Refiner, warm_start
 from .transport import N_BINS, TransportOperator, bin_pull_matrix, cluster_pull_matrix
 
 __all__ = ["solve_indirect", "HierarchicalSolver", "SolverSettings", "RoundSolution",
