@@ -29,7 +29,7 @@ import resource
 from dataclasses import dataclass, field
 
 __all__ = ["MemoryPlan", "MemoryBudgetError", "using", "active", "ray_batch", "gb",
-           "memory_available_bytes", "resident_bytes", "MEMORY_FRACTION", "RAY_BATCH",
+           "memory_available_bytes", "resident_bytes", "jit_state", "MEMORY_FRACTION", "RAY_BATCH",
            "BYTES_PER_RAY", "BYTES_PER_LINK", "BYTES_PER_OCCLUDER_TRIANGLE"]
 
 #: Share of the available memory a solve plans to use by default.
@@ -147,6 +147,27 @@ def peak_resident_bytes() -> int:
 def resident_bytes() -> int:
     """Resident memory of this process now [bytes]."""
     return _statm()[1]
+
+
+def jit_state(module) -> str:
+    """What the first call of ``module``'s numba dispatchers (``cache=True``) will cost this
+    process: ``"loaded"`` (one already ran here: nothing more), ``"cached"`` (compiled code on
+    disk for the current source: it is loaded) or ``"cold"`` (no such code, or a source newer
+    than it: LLVM compiles, a transient several times the size of the code it leaves).
+
+    Read from numba's on-disk cache index (stale entries are dropped by numba itself); when that
+    cannot be read (another numba, no cache), ``"cold"``: the conservative answer.
+    """
+    dispatchers = [d for d in vars(module).values() if hasattr(d, "signatures")
+                   and hasattr(d, "py_func")]
+    if any(d.signatures for d in dispatchers):
+        return "loaded"
+    try:
+        if any(d._cache._cache_file._load_index() for d in dispatchers):
+            return "cached"
+    except Exception:  # noqa: BLE001 - numba internals; unknown means plan for the compile
+        pass
+    return "cold"
 
 
 def _address_space_free() -> int | None:

@@ -98,22 +98,21 @@ def solve_capped(tmp_path: Path, stage: Path, as_limit: int, *args: str):
 @pytest.fixture(scope="module")
 def stage(tmp_path_factory) -> Path:
     """The canopy stage, solved once without a limit first: a machine's first solve compiles
-    the gather kernels into their on-disk cache (LLVM's transient ~0.13 GB), which a solve
-    under a tight limit must not pay inside its budget."""
+    the gather kernels into their on-disk cache (~0.16 GB of LLVM's memory, which the plan
+    keeps room for when the cache is cold: the tight limit below would then have no room left
+    for links)."""
     path = write_stage(tmp_path_factory.mktemp("mem") / "canopy.usda")
     proc, _ = solve_capped(tmp_path_factory.mktemp("warm"), path, 0)
     assert proc.returncode == 0, proc.stderr
     return path
 
 
-@pytest.mark.xfail(strict=False, reason="issue 9: near the interpreter's footprint with the compiled "
-                   "gather loaded the plan either overshoots its limit by ~4 % (0.40-0.42 GB) or "
-                   "needs no indirect degradation (0.45 GB), depending on the run: open bug")
 def test_small_memory_limit_degrades_and_finishes(stage, tmp_path):
-    """Under ``--memory-limit`` just above the interpreter's own footprint (~0.4 GB with the
-    compiled gather loaded) the solve
-    finishes: the solver mesh is made coarser, the summary says so and why, the process stays
-    within the limit (peak RSS), and the values stay finite and non-negative."""
+    """Under ``--memory-limit`` just above the interpreter's own footprint (~0.26 GB resident
+    when the indirect phase is planned, ~0.1 GB more once pymeshlab and the compiled gather
+    kernels are loaded) the solve finishes: the solver mesh is made coarser, the summary says so
+    and why, the process stays within the limit (peak RSS), and the values stay finite and
+    non-negative."""
     limit_gb = 0.45
     proc, rep = solve_capped(tmp_path, stage, 6 << 30, "--memory-limit", str(limit_gb))
     assert proc.returncode == 0, proc.stderr
@@ -134,6 +133,36 @@ def test_small_memory_limit_degrades_and_finishes(stage, tmp_path):
     assert tex["n"] > 0 and 0.0 <= tex["min"] <= tex["mean"] and np.isfinite(tex["max"])
     assert rep["indirect"]["links"] > 0
     assert any(d.startswith("indirect: solver mesh of ") for d in mem["degraded"]), mem
+
+
+_CODE_STATE = textwrap.dedent("""
+    from radiosity import memory
+    from radiosity.hr import gather_kernels
+    from usdgonio.solve import indirect_code_bytes
+    before = memory.jit_state(gather_kernels), indirect_code_bytes()
+    import pymeshlab  # noqa: F401
+    print(before[0], before[1][0], indirect_code_bytes()[0])
+""")
+
+
+def test_plan_keeps_room_for_the_code_the_indirect_phase_loads(stage, tmp_path):
+    """What the indirect phase's libraries will add is planned from their state: with an empty
+    numba cache (``NUMBA_CACHE_DIR``) the kernels' compile, with the cache the solve above
+    filled only loading them; pymeshlab only while it is not imported."""
+    from usdgonio import solve as s
+
+    env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
+    seen = {}
+    for name, extra in (("cold", {"NUMBA_CACHE_DIR": str(tmp_path / "nb")}), ("warm", {})):
+        out = subprocess.run([sys.executable, "-c", _CODE_STATE], capture_output=True, text=True,
+                             timeout=120, env={**env, **extra})
+        assert out.returncode == 0, out.stderr
+        state, need, after = out.stdout.split()
+        seen[name] = state, float(need), float(after)
+    assert seen["cold"] == ("cold", s.PYMESHLAB_BYTES + s.GATHER_COMPILE_BYTES,
+                            s.GATHER_COMPILE_BYTES)
+    assert seen["warm"] == ("cached", s.PYMESHLAB_BYTES + s.GATHER_KERNELS_BYTES,
+                            s.GATHER_KERNELS_BYTES)
 
 
 def test_address_space_limit_degrades_or_says_why(stage, tmp_path):

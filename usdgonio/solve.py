@@ -625,6 +625,38 @@ LINK_SHARE = 0.6
 #: Working memory of the solver-mesh build per input triangle [bytes] (pymeshlab's mesh and
 #: cleaning filters, the merged arrays).
 BYTES_PER_MESH_TRIANGLE = 2000
+#: Resident memory the indirect phase's code adds whatever the scene's size [bytes], measured
+#: (``bench/memory/costs.py --kinds code``), rounded up: pymeshlab's libraries on import
+#: (45 MiB); numba's runtime and the gather kernels loaded from their on-disk cache (48 MiB),
+#: or compiled when that cache is cold (160 MiB: LLVM's working memory, which the allocator
+#: keeps; 3 min wall at a load of 11).
+PYMESHLAB_BYTES = 55e6
+GATHER_KERNELS_BYTES = 55e6
+GATHER_COMPILE_BYTES = 180e6
+
+
+def indirect_code_bytes() -> tuple[float, str]:
+    """``(bytes, what)``: the resident memory the indirect phase's libraries will add to this
+    process (none for what is already loaded), and a description for messages. The plan
+    measures what the process holds (its resident memory now); this is what it does not hold
+    yet but will, before the first link is allocated."""
+    import sys
+
+    from radiosity import memory
+    from radiosity.hr import gather_kernels
+
+    need, what = 0.0, []
+    if "pymeshlab" not in sys.modules:
+        need += PYMESHLAB_BYTES
+        what.append("pymeshlab")
+    state = memory.jit_state(gather_kernels)
+    if state == "cached":
+        need += GATHER_KERNELS_BYTES
+        what.append("the compiled gather kernels")
+    elif state == "cold":
+        need += GATHER_COMPILE_BYTES
+        what.append("compiling the gather kernels (their on-disk cache is cold)")
+    return need, " and ".join(what)
 
 
 def plan_indirect(geometry, bake) -> tuple[int, int]:
@@ -644,19 +676,22 @@ def plan_indirect(geometry, bake) -> tuple[int, int]:
         return TARGET_PATCHES, MAX_LINKS
     n_tri = int(geometry.n_triangles)
     hint = "--bounces 0 solves direct light only"
-    plan.require("indirect", n_tri * BYTES_PER_MESH_TRIANGLE,
-                 f"the solver mesh of {n_tri} input triangles", hint)
-    links = plan.fit(MAX_LINKS, memory.BYTES_PER_LINK, LINK_SHARE)
+    code, code_what = indirect_code_bytes()
+    also = f" and {memory.gb(code)} for {code_what}" if code else ""
+    plan.require("indirect", n_tri * BYTES_PER_MESH_TRIANGLE + code,
+                 f"the solver mesh of {n_tri} input triangles{also}", hint)
+    links = plan.fit(MAX_LINKS, memory.BYTES_PER_LINK, LINK_SHARE, reserved=code)
     patches = min(TARGET_PATCHES, links // LINKS_PER_PATCH)
     if patches < MIN_PATCHES:
         plan.require("indirect", MIN_PATCHES * LINKS_PER_PATCH * memory.BYTES_PER_LINK
-                     / LINK_SHARE, f"{MIN_PATCHES * LINKS_PER_PATCH} links over "
-                     f"{MIN_PATCHES} solver patches, the coarsest indirect solve", hint)
+                     / LINK_SHARE + code, f"{MIN_PATCHES * LINKS_PER_PATCH} links over "
+                     f"{MIN_PATCHES} solver patches, the coarsest indirect solve{also}", hint)
         patches = MIN_PATCHES
     if patches < TARGET_PATCHES:
         plan.degrade("indirect", f"solver mesh of {patches} root patches instead of "
                                  f"{TARGET_PATCHES} (room for {links} links under the memory "
-                                 f"limit {memory.gb(plan.limit)}, {plan.source})")
+                                 f"limit {memory.gb(plan.limit)}, {plan.source}"
+                                 f"{f'; {memory.gb(code)} kept for {code_what}' if code else ''})")
     return patches, links
 
 

@@ -8,7 +8,11 @@ Each measurement runs in its own process, so peaks do not mix:
   batch on the stage's solver mesh, per ray;
 * ``link``: the tracemalloc peak of ``solve_indirect`` on the stage, per final link;
 * ``mesh``: the growth of the peak resident memory (``ru_maxrss``, which also sees pymeshlab's
-  C++ heap) over ``build_solver_mesh``, per input triangle.
+  C++ heap) over ``build_solver_mesh``, per input triangle;
+* ``code``: the resident growth of importing pymeshlab and of loading the gather kernels from
+  numba's on-disk cache (every signature it holds), ``code_cold`` of compiling them with an
+  empty cache (``usdgonio.solve.PYMESHLAB_BYTES``, ``GATHER_KERNELS_BYTES``,
+  ``GATHER_COMPILE_BYTES``; ``code_cold`` needs a warm cache to read the signatures from).
 
 Prints one JSON line per measurement.
 """
@@ -37,7 +41,57 @@ def _scene(stage: str):
     return geometry, occ, (lambda p, n: direct_illuminance(p, n, engine, occ, False))
 
 
+def _kernel_signatures() -> dict:
+    """``{kernel name: [numba signature, ...]}`` in the gather kernels' on-disk cache."""
+    from radiosity.hr import gather_kernels as k
+
+    return {n: [key[0] for key in getattr(k, n)._cache._cache_file._load_index()]
+            for n in k.__all__}
+
+
+def measure_code(cold: bool) -> dict:
+    """Resident growth [MiB] of pymeshlab's import and the gather kernels' load (or compile)."""
+    import pickle
+    import tempfile
+
+    from radiosity import memory
+    from radiosity.hr import solve_indirect  # noqa: F401  (what is loaded when the plan runs)
+
+    mib = lambda: memory.resident_bytes() / 2**20  # noqa: E731
+    out = {"kind": "code_cold" if cold else "code"}
+    if cold:
+        with tempfile.TemporaryDirectory() as tmp:
+            sigs = Path(tmp) / "sigs.pkl"
+            sigs.write_bytes(pickle.dumps(_kernel_signatures()))
+            code = ("import pickle, sys; sys.path.insert(0, %r); from costs import _load; "
+                    "print(_load(pickle.load(open(%r, 'rb'))))" % (str(Path(__file__).parent),
+                                                                   str(sigs)))
+            r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                               env={**__import__("os").environ, "NUMBA_CACHE_DIR": tmp})
+            out["kernels_mb"] = json.loads(r.stdout.strip().splitlines()[-1])
+        return out
+    a = mib()
+    import pymeshlab  # noqa: F401
+    out["pymeshlab_mb"] = round(mib() - a, 1)
+    out["kernels_mb"] = _load(_kernel_signatures())
+    return out
+
+
+def _load(sigs: dict) -> float:
+    """Resident growth [MiB] of compiling (or loading from cache) ``sigs``' kernels."""
+    from radiosity import memory
+    from radiosity.hr import gather_kernels as k
+
+    a = memory.resident_bytes()
+    for name, ss in sigs.items():
+        for sig in ss:
+            getattr(k, name).compile(sig)
+    return round((memory.resident_bytes() - a) / 2**20, 1)
+
+
 def measure(kind: str, stage: str, quality: str) -> dict:
+    if kind in ("code", "code_cold"):
+        return measure_code(kind == "code_cold")
     import numpy as np
 
     from radiosity.hr import solve_indirect
