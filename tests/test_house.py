@@ -226,3 +226,95 @@ def test_solver_object_steps_compose_and_visibility_is_passed_in():
     p = a.stats.error_parts
     assert p["links"] + p["direct"] + p["residual"] == pytest.approx(a.error_estimate, rel=1e-12)
     assert "link_visibility =" not in (ROOT / "bench" / "scaling" / "run.py").read_text()
+
+
+# ------------------------------------------------------------------------- one of each
+def _modules(*packages):
+    """{module name: parsed AST} of every .py file under ``packages`` (repository paths)."""
+    import ast
+
+    out = {}
+    for pkg in packages:
+        for f in sorted((ROOT / pkg).rglob("*.py")):
+            parts = list(f.relative_to(ROOT).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            out[".".join(parts)] = (f, ast.parse(f.read_text()))
+    return out
+
+
+def _imports(name, path, nodes, known):
+    """The modules of ``known`` that the import statements among ``nodes`` name."""
+    import ast
+
+    base = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
+    deps = set()
+    for n in nodes:
+        if isinstance(n, ast.Import):
+            deps.update(a.name for a in n.names)
+        elif isinstance(n, ast.ImportFrom):
+            pkg = ".".join((base[:len(base) - n.level + 1] if n.level else [])
+                           + ([n.module] if n.module else []))
+            subs = {f"{pkg}.{a.name}" for a in n.names} & set(known)
+            deps |= subs | ({pkg} if len(subs) < len(n.names) else set())
+    return deps & set(known) - {name}
+
+
+def test_no_class_is_defined_twice_in_the_packages():
+    """Same name, same thing: one ``StageError``, one ``MeshBake``, one ``SampleSet``..."""
+    import ast
+    import collections
+
+    where = collections.defaultdict(list)
+    for name, (_, tree) in _modules("radiosity", "usdgonio").items():
+        for n in tree.body:
+            if isinstance(n, ast.ClassDef):
+                where[n.name].append(name)
+    assert {k: v for k, v in where.items() if len(v) > 1} == {}
+
+
+def test_no_import_circles():
+    """No module-level import cycle in the packages; no module but the entry point (lazy
+    imports too) imports ``usdgonio.cli``, so the command modules share helpers through
+    ``cli_common``; ``bench/solve``'s modules never import its ``run``."""
+    import ast
+
+    mods = _modules("radiosity", "usdgonio")
+    graph = {m: _imports(m, f, t.body, mods) for m, (f, t) in mods.items()}
+    state: dict = {}
+
+    def visit(m, path):
+        state[m] = "open"
+        for d in sorted(graph[m]):
+            assert state.get(d) != "open", " -> ".join(path + [m, d])
+            if d not in state:
+                visit(d, path + [m])
+        state[m] = "done"
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m, [])
+    for m, (f, t) in mods.items():
+        if m != "usdgonio.__main__":  # the entry point
+            assert "usdgonio.cli" not in _imports(m, f, ast.walk(t), mods), m
+    bench = _modules("bench/solve")
+    for m, (f, t) in bench.items():
+        names = {a.name for n in ast.walk(t) if isinstance(n, (ast.Import, ast.ImportFrom))
+                 for a in n.names} | {n.module for n in ast.walk(t)
+                                      if isinstance(n, ast.ImportFrom) and n.module}
+        assert m.endswith(".run") or "run" not in names, m
+
+
+def test_files_are_moved_into_place_only_by_the_atomic_module():
+    """``os.replace`` / ``os.rename`` appear in the packages only in :mod:`radiosity.atomic`
+    (and the batch's swap of a whole job directory, which it is not made for)."""
+    import ast
+
+    found = set()
+    for name, (_, tree) in _modules("radiosity", "usdgonio", "bench/scaling").items():
+        for n in ast.walk(tree):
+            if (isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)
+                    and n.func.attr in ("replace", "rename") and isinstance(n.func.value, ast.Name)
+                    and n.func.value.id == "os"):
+                found.add(name)
+    assert found == {"radiosity.atomic", "usdgonio.batch"}
