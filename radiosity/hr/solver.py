@@ -220,6 +220,7 @@ class HierarchicalSolver:
     visibility : ``(elements, clusters, recv, send, occluders, n_rays, rng) -> vis (L,)``, the
         links' visible fraction (:func:`~.links.link_visibility`).
     progress : optional callable receiving one-line progress messages.
+    started : :func:`time.perf_counter` value the ``total`` time counts from (default: now).
 
     Use :meth:`run`, or the steps: :meth:`start`, then per round :meth:`assemble`,
     :meth:`solve`, :meth:`estimate_errors`, :meth:`refine`.
@@ -388,7 +389,8 @@ class HierarchicalSolver:
                started: float | None = None) -> str | None:
         """Refine the largest errors (:meth:`.Refiner.plan`): re-test, open and split, evaluate
         the new elements' direct light and the new links; the next solve starts from ``sol``.
-        Returns the reason to stop when nothing can be refined, else None."""
+        Returns the reason to stop when nothing can be refined, else None. ``started``: the
+        :func:`time.perf_counter` value the ``refine`` time counts from (default: now)."""
         t0 = time.perf_counter() if started is None else started
         elem, links = self.elements, self.links
         # the residual is not refined away but iterated away: tighten the next solve instead
