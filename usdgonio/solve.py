@@ -613,6 +613,11 @@ SENSOR_THETA = 0.3
 #: Root patches of the solver mesh asked for by default, and the link cap without memory pressure
 #: (the solver's own defaults).
 TARGET_PATCHES = 1000
+#: Root patches of a sensors-only solve (``--no-lightmaps``): its error target is one of the
+#: sensors' total light, and the importance-driven refinement adds elements only where they
+#: look, so it starts coarse (the Slater room's 169 sensors: 0.15 % mean of E_total from the
+#: first round at ~250 patches, 0.03 % at 1000 for 2.5x the solve's CPU).
+SENSOR_PATCHES = 250
 MAX_LINKS = 30_000_000
 #: Fewest root patches the solver mesh is cut to before the indirect phase gives up.
 MIN_PATCHES = 100
@@ -747,10 +752,12 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
 
     plain = occluders
 
-    # sensors alone: refine only what they see (importance); with lightmaps every surface counts
-    pts = [s.points for s in sensor_sets if len(s)]
-    importance = ((np.concatenate(pts), np.concatenate([s.normals for s in sensor_sets if len(s)]))
-                  if pts and not options.lightmaps else None)
+    # sensors alone: refine only what they see (importance), to the error target on their total
+    # light (their direct light is exact); with lightmaps every surface counts
+    seen = [s for s in sensor_sets if len(s)]
+    importance = (tuple(np.concatenate([getattr(s, k) for s in seen])
+                        for k in ("points", "normals", "e_direct"))
+                  if seen and not options.lightmaps else None)
     error_target = (options.error_target if options.error_target is not None
                     else preset(options.quality).error_target)
     steps = 1 + sum(1 for mb in bake.meshes if len(mb.texels)) + sum(1 for s in sensor_sets
@@ -759,6 +766,8 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
     if progress:
         progress("indirect", 0, steps)
     patches, max_links = plan_indirect(geometry, bake)
+    if importance is not None:
+        patches = min(patches, SENSOR_PATCHES)
     say = (lambda msg: progress("indirect", 0, steps, msg)) if progress else None
     # a dome's quadrature steps between nearby points are not light to refine (radiosity.dome)
     resolution = max((float(getattr(L, "resolution", 0.0)) for L in engine), default=0.0)
@@ -806,7 +815,9 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
             # theta only sets how finely visibility is traced: 0.3 agrees with 0.05 to 0.01 %
             h, e = exact(solution, s.points, s.normals, theta=SENSOR_THETA, return_error=True)
             sensors[j] = np.asarray(h, float)
-            gather_err.append((sensors[j], np.asarray(e, float)))
+            # sensors alone: the target is on their total light (as the solve's importance)
+            ed = s.e_direct if importance is not None else np.zeros(len(s))
+            gather_err.append((sensors[j] + ed, np.asarray(e, float)))
             done += 1
     exact.close()
     if progress:
@@ -821,8 +832,9 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
 
 def _fold_gather_error(stats: dict, parts, error_target: float) -> None:
     """Add the sensors' gather error to the solve's estimate (in place): the mean over the
-    sensors of the gather's own error estimate relative to each sensor's indirect light (floored
-    at 5 % of their mean, as the importance weights are), ``gather_error_estimate``; the
+    sensors of the gather's own error estimate relative to each sensor's light ``parts[i][0]``
+    (its indirect light, or its total in a sensors-only solve; floored at 5 % of their mean, as
+    the importance weights are), ``gather_error_estimate``; the
     estimate becomes the larger of the two, and a gather that misses the target (light through
     an opening its rays cannot resolve) says so in ``stop_reason``."""
     h = np.concatenate([p[0] for p in parts])

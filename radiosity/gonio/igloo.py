@@ -10,7 +10,6 @@ evaluates the kernels of one cell only (Albin & Peroche 2003, after Noe & Peroch
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 __all__ = ["IglooIndex"]
 
@@ -114,6 +113,8 @@ class IglooIndex:
 
     def _build_lists(self, centres, radii, mid, height) -> None:
         cell_centres, cell_bound = self._cell_geometry(mid, height)
+        from scipy.spatial import cKDTree  # ~1 s to import: only when a model is built
+
         tree = cKDTree(centres)
         reach = np.minimum(cell_bound + radii.max(), np.pi)
         chord = 2 * np.sin(reach / 2)

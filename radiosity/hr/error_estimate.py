@@ -79,7 +79,9 @@ class Sensors:
 
     ``points`` (s, 3) [m] and unit ``normals`` (s, 3); ``occluders``, ``deviation`` and
     ``apertures`` as the final gather's (the sensors stand on the input surfaces);
-    ``cluster_pull`` the :func:`~.transport.cluster_pull_matrix` of the cluster tree.
+    ``cluster_pull`` the :func:`~.transport.cluster_pull_matrix` of the cluster tree;
+    ``direct`` (s,) [lux] their direct illuminance, if known: the error that counts is then one
+    of their total light (direct is exact).
     """
 
     points: np.ndarray
@@ -88,14 +90,16 @@ class Sensors:
     cluster_pull: object
     deviation: np.ndarray | None = None
     apertures: object = None
+    direct: np.ndarray | None = None
 
     def importance(self, elements, clusters, op, B_elem, B_node):
         """Importance density per element for the sensors.
 
         Returns ``(eta (n_elem,) [1/lm], y (leaves,), S)``: ``S`` is the functional's value (the
         number of sensors that see indirect light: each is weighted by ``1 / H_s``, its own
-        indirect illuminance, floored at 5 % of the mean so that dark sensors do not dominate),
-        so ``sum(e * eta) / S`` is a mean relative error over the sensors.
+        indirect illuminance -- ``1 / (Ed_s + H_s)``, its total, with :attr:`direct` --
+        floored at 5 % of the mean so that dark sensors do not dominate), so
+        ``sum(e * eta) / S`` is a mean relative error over the sensors.
         """
         pts = self.points
         sensor, code, w = sensor_weights(elements, clusters, self.occluders, pts, self.normals,
@@ -103,13 +107,14 @@ class Sensors:
         B = np.where(code >= 0, B_elem[np.maximum(code, 0)],
                      B_node[np.maximum(code_node(code), 0)])
         H_s = np.bincount(sensor, w * B, minlength=len(pts))
-        floor = 0.05 * float(H_s.mean()) if len(H_s) else 0.0
+        E_s = H_s if self.direct is None else H_s + self.direct
+        floor = 0.05 * float(E_s.mean()) if len(E_s) else 0.0
         if floor <= 0:
             return np.zeros(elements.n), np.zeros(len(op.rho)), 0.0
-        scale = 1.0 / np.maximum(H_s, floor)
+        scale = 1.0 / np.maximum(E_s, floor)
         eta, y = element_importance(elements.n, elements.n_roots, op.tree.pull_m, op.rmatvec,
                                     self.cluster_pull, op.rho, op.area, sensor, code, w, scale)
-        return eta, y, float((scale * H_s).sum())
+        return eta, y, float((scale * E_s).sum())
 
 
 def sender_spread(elements, clusters, links, bin_pull, pull_m, x: np.ndarray,

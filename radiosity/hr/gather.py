@@ -34,13 +34,30 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import gather_kernels as kernels
 from .cluster import normal_bins
 from .links import STRATA
 from .sender import code_node, root_code, tree_code
 
 __all__ = ["gather", "traverse", "open_senders", "form_factors", "irradiance", "visibility",
-           "SenderTables", "sender_tables"]
+           "SenderTables", "sender_tables", "kernels_for"]
+
+#: Gathers of fewer points than this run the numpy inner loops (:mod:`.gather_numpy`), larger
+#: ones the compiled ones (:mod:`.gather_kernels`): numba's import and first cached call cost
+#: ~1.2 s of CPU, what the numpy loops spend on ~1000 points (~1.3 ms more per point at the
+#: Slater room's default), so a sensor grid's gather does not pay for the compiler.
+COMPILED_POINTS = 1024
+
+
+def kernels_for(points: int):
+    """The inner-loop module for a gather of ``points`` points (:data:`COMPILED_POINTS`)."""
+    if points >= COMPILED_POINTS:
+        from . import gather_kernels
+
+        return gather_kernels
+    from . import gather_numpy
+
+    return gather_numpy
+
 
 def open_senders(sol, pi, code):
     """Children of senders: clusters -> 2 nodes (leaf nodes -> their patch), elements -> 4."""
@@ -62,18 +79,19 @@ def open_senders(sol, pi, code):
     return np.concatenate(out_p), np.concatenate(out_c)
 
 
-def traverse(sol, x, n, pi, code, theta):
+def traverse(sol, x, n, pi, code, theta, kernels=None):
     """Barnes-Hut walk from (point, sender) pairs; returns accepted (point, sender) pairs.
 
     A cluster is dropped when its box lies wholly behind the point's tangent plane, accepted
     whole when ``radius < theta * distance`` (and the point is outside it), else opened; an
     element is dropped when it faces away or lies wholly behind the plane, accepted when it is a
     leaf or ``radius < theta * distance``, else opened (compiled:
-    :func:`~radiosity.hr.gather_kernels.traverse_pairs`).
+    :func:`~radiosity.hr.gather_kernels.traverse_pairs`; ``kernels``: the inner-loop module,
+    default :func:`kernels_for` the number of points).
     """
     tree = sol.clusters
     NP, EP = sender_tables(sol).packed()
-    return kernels.traverse_pairs(np.ascontiguousarray(x, float), np.ascontiguousarray(n, float),
+    return (kernels or kernels_for(len(x))).traverse_pairs(np.ascontiguousarray(x, float), np.ascontiguousarray(n, float),
                                   np.asarray(pi, np.int64), np.asarray(code, np.int64), NP, EP,
                                   tree.left, tree.right, tree.patch, sol.elements.child,
                                   float(theta))
@@ -181,7 +199,7 @@ def _three_point(g, x, n, B=None):
     (mean 5e-6)."""
     g, x, n = (np.ascontiguousarray(a, float) for a in (g, x, n))
     B = np.ones((len(g), 3)) if B is None else np.ascontiguousarray(B, float)
-    return kernels.three_point_rows(g, x, n, B)
+    return kernels_for(len(g)).three_point_rows(g, x, n, B)
 
 
 def _point_triangle_clear(g, x, n):
@@ -189,10 +207,10 @@ def _point_triangle_clear(g, x, n):
     plane and facing it (``g`` packed rows, :meth:`SenderTables.packed`): Lambert's contour
     integral ``|sum_edges angle_k n . (u_a x u_b) / |u_a x u_b|| / (2 pi)`` -- the formula of
     :func:`~radiosity.hr.formfactor.point_triangle` without its horizon clipping."""
-    return kernels.clear_rows(*(np.ascontiguousarray(a, float) for a in (g, x, n)))
+    return kernels_for(len(g)).clear_rows(*(np.ascontiguousarray(a, float) for a in (g, x, n)))
 
 
-def _sender_sum(sol, x, n, pi, code, weighted):
+def _sender_sum(sol, x, n, pi, code, weighted, kernels=None):
     """Unoccluded form factor (``weighted=False``, dimensionless) or irradiance per unit
     visibility (``weighted=True``, [lux]) of whole senders ``code`` (k,) (clusters ``< 0``,
     elements ``>= 0``) seen from points ``x[pi]`` facing ``n[pi]`` (:data:`FF_THETA`).
@@ -212,22 +230,22 @@ def _sender_sum(sol, x, n, pi, code, weighted):
     NP, EP = tables.packed()
     tree = sol.clusters
     B = np.asarray(sol.B_elem, float) if weighted else np.zeros(1)
-    return kernels.sender_sums(np.ascontiguousarray(x, float), np.ascontiguousarray(n, float),
+    return (kernels or kernels_for(len(x))).sender_sums(np.ascontiguousarray(x, float), np.ascontiguousarray(n, float),
                                np.asarray(pi, np.int64), np.asarray(code, np.int64), NP, EP,
                                bins, nnz, tree.left, tree.right, tree.patch, sol.elements.child,
                                B, bool(weighted), FF_THETA, RULE_RATIO)
 
 
-def form_factors(sol, x, n, pi, code):
+def form_factors(sol, x, n, pi, code, kernels=None):
     """Unoccluded point form factors (dimensionless) of (point, sender) pairs: exact
     point-to-triangle for elements, :func:`_sender_sum` for clusters. Needs no exitance."""
-    return _sender_sum(sol, x, n, pi, code, weighted=False)
+    return _sender_sum(sol, x, n, pi, code, False, kernels)
 
 
-def irradiance(sol, x, n, pi, code):
+def irradiance(sol, x, n, pi, code, kernels=None):
     """Unoccluded irradiance [lux] each (point, sender) pair delivers, every part of the sender
     with its own exitance (:func:`_sender_sum`)."""
-    return _sender_sum(sol, x, n, pi, code, weighted=True)
+    return _sender_sum(sol, x, n, pi, code, True, kernels)
 
 
 def leaf_under(elements, e, uv):
@@ -258,7 +276,7 @@ def _leaf_exitance(sol, e, uv):
     return np.asarray(sol.B_elem)[leaf_under(sol.elements, e, uv)]
 
 
-def visibility(sol, x, n, pi, code, n_rays, weighted=False):
+def visibility(sol, x, n, pi, code, n_rays, weighted=False, kernels=None):
     """Visible fraction (k,) of (point, sender) pairs: ``n_rays`` segments from the point to a
     fixed stratified pattern of points on the sender, weighted by ``cos cos / r^2`` -- and with
     ``weighted`` also by the exitance of the leaf element under each sample point, so that it is
@@ -297,7 +315,7 @@ def visibility(sol, x, n, pi, code, n_rays, weighted=False):
         BQ = np.ones((len(uniq), n_rays))
     # sender points lifted off their patch (:data:`LIFT`); the weights use the unlifted ones
     lift = np.zeros((len(uniq), n_rays)) if DQ is None else LIFT * DQ
-    w, trace, O, T, NO, NT = kernels.visibility_segments(
+    w, trace, O, T, NO, NT = (kernels or kernels_for(len(x))).visibility_segments(
         x, n, np.asarray(pi, np.int64), inv.astype(np.int64), Q, NQ, BQ, lift)
     ws = w.sum(1)                   # as the visible sum below: all visible is exactly 1
     blocked = np.zeros((k, n_rays), bool)
@@ -357,6 +375,7 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
     out = np.zeros(len(x_all))
     err_out = np.zeros(len(x_all))
     unseen = getattr(sol, "unseen_openings", 0) > 0
+    kern = kernels_for(len(x_all))
     for s in range(0, len(x_all), chunk):
         x = x_all[s:s + chunk]
         n = n_all[s:s + chunk]
@@ -366,21 +385,21 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
         var = np.zeros(len(x))
         hidden = np.zeros(len(x))
         for rnd in range(vis_refine + VIS_DEEP + 1):
-            pi, code = traverse(sol, x, n, pi, code, theta)
+            pi, code = traverse(sol, x, n, pi, code, theta, kern)
             if not len(pi):
                 break
-            E = irradiance(sol, x, n, pi, code)
+            E = irradiance(sol, x, n, pi, code, kern)
             live = E > 0
             pi, code, E = pi[live], code[live], E[live]
             vis = np.ones(len(pi))
             m_ray = np.full(len(pi), n_rays)
             if sol.occluders is not None and len(pi):
-                vis = visibility(sol, x, n, pi, code, n_rays, weighted=True)
+                vis = visibility(sol, x, n, pi, code, n_rays, True, kern)
                 # all rays blocked is the least certain verdict (a sender half hidden behind a
                 # block can hide its visible half from a few rays): re-test with more rays
                 z = np.flatnonzero(vis <= 0)
                 if len(z):
-                    vis[z] = visibility(sol, x, n, pi[z], code[z], retest, weighted=True)
+                    vis[z] = visibility(sol, x, n, pi[z], code[z], retest, True, kern)
                     m_ray[z] = retest
             # weighted visibilities may exceed 1 by rounding: their binomial variance is >= 0
             spread = np.clip(vis * (1 - vis), 0.0, None)
@@ -393,8 +412,8 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
                                   & (E * np.sqrt(spread / n_rays)
                                      > VIS_TOL * total[pi]))
             if len(fine):
-                vis[fine] = visibility(sol, x, n, pi[fine], code[fine], max(STRATA),
-                                        weighted=True)
+                vis[fine] = visibility(sol, x, n, pi[fine], code[fine], max(STRATA), True,
+                                       kern)
                 m_ray[fine] = max(STRATA)
             partly = (vis > 0) & (vis < 1) & openable
             if rnd >= vis_refine:

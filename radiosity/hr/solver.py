@@ -211,8 +211,9 @@ class HierarchicalSolver:
         (links, the enclosure test), or None when nothing can be occluded.
     settings : :class:`SolverSettings`.
     seed : seeds the stratified shadow-ray rotations.
-    sensors : optional ``(points (s,3) [m], normals (s,3))``: refinement driven by their
-        importance (then the direct-light pre-refinement is left to the loop).
+    sensors : optional ``(points (s,3) [m], normals (s,3)[, direct lux (s,)])``: refinement
+        driven by their importance (then the direct-light pre-refinement is left to the loop);
+        with their direct light the error target is one of their total light.
     gather_occluders, deviation, apertures, unseen_openings : what the final gather of the
         :class:`RadiositySolution` traces against (the input), each root patch's deviation from
         it (:func:`~.deviation.patch_deviation`), the small openings it integrates
@@ -257,9 +258,10 @@ class HierarchicalSolver:
         self.direct = DirectLight(elem, direct, settings.direct_resolution)
         self.sensor_points = None
         if sensors is not None:
-            ip, inn = sensors
+            ip, inn, *ed = sensors
             self.sensor_points = (np.asarray(ip, float).reshape(-1, 3),
-                                  np.asarray(inn, float).reshape(-1, 3))
+                                  np.asarray(inn, float).reshape(-1, 3),
+                                  np.asarray(ed[0], float).reshape(-1) if ed else None)
         self.clusters: ClusterTree | None = None
         self.links: LinkSet | None = None
         self.sensors: Sensors | None = None
@@ -324,7 +326,8 @@ class HierarchicalSolver:
         self.times["link"] = time.perf_counter() - t0
         self.say(f"initial links: {len(r)}")
         if self.sensor_points is not None:
-            self.sensors = Sensors(*self.sensor_points, occluders=self.gather_occluders,
+            pts, nrm, ed = self.sensor_points
+            self.sensors = Sensors(pts, nrm, occluders=self.gather_occluders, direct=ed,
                                    cluster_pull=cluster_pull_matrix(clusters),
                                    deviation=self.deviation, apertures=self.apertures)
         #: (nodes * N_BINS x root patches) the directional cluster pull (:mod:`.transport`)
@@ -492,8 +495,10 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
     error_target : relative error target of the indirect light (a preset's
         :attr:`~radiosity.quality.Quality.error_target`).
     seed : seeds the stratified shadow-ray rotations (results are deterministic per seed).
-    importance_points : optional ``(points (s,3), normals (s,3))`` of sensors: refinement is
-        then driven by their importance.
+    importance_points : optional ``(points (s,3), normals (s,3)[, direct lux (s,)])`` of
+        sensors: refinement is then driven by their importance. With their direct illuminance
+        ``error_target`` is the mean relative error of their *total* illuminance (direct is
+        exact, so where indirect is a small share of it the solve may be that much coarser).
     progress : optional callable receiving one-line progress messages.
     remesh, target_patches : solver-mesh options (:func:`build_solver_mesh`).
     theta : Barnes-Hut opening ratio for cluster links; n_rays : shadow rays per link.
