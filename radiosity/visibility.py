@@ -49,6 +49,38 @@ _ABS_EPS = 1e-9
 _MISS = np.float32(1e37)
 
 
+#: Most triangles :meth:`Occluders.convex_inside` tests for a convex region (the test is
+#: triangles x vertices).
+CONVEX_TRIANGLES = 20_000
+
+
+def _convex_planes(p, tri, eps: float):
+    """``(unit normals (m, 3), offsets (m,))`` of the triangles' planes, oriented so that every
+    vertex lies on or in front of every plane (within ``eps``), or ``None`` when no orientation
+    does (the triangles do not bound a convex region) or there are too many to test."""
+    if not 0 < len(tri) <= CONVEX_TRIANGLES:
+        return None
+    v = p[tri]
+    n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    ln = np.linalg.norm(n, axis=1)
+    good = ln > 0
+    n = n[good] / ln[good, None]
+    off = np.einsum("ij,ij->i", n, v[good, 0])
+    used = p[np.unique(tri)]
+    for sign in (1.0, -1.0):
+        ok = True
+        for s in range(0, len(n), 512):        # (512 planes x vertices) at a time
+            if (sign * (used @ n[s:s + 512].T - off[s:s + 512]) < -eps).any():
+                ok = False
+                break
+        if ok:
+            # one row per distinct plane (a room of 10^3 triangles has 6): the per-point test
+            # costs planes, not triangles
+            planes = np.unique(np.round(sign * np.c_[n, off], 9), axis=0)
+            return planes[:, :3], planes[:, 3]
+    return None
+
+
 class Hit(NamedTuple):
     """Full result of :meth:`Occluders.intersect` with ``full=True``."""
 
@@ -184,6 +216,21 @@ class Occluders:
         return points + (sign * eps)[:, None] * normals
 
     # ------------------------------------------------------------------ queries
+    def convex_inside(self, points: np.ndarray) -> np.ndarray | None:
+        """Where visibility is certain: ``None`` unless the triangles bound a convex region (an
+        empty room: every vertex on the same side of every triangle's plane, within epsilon;
+        checked once, for up to :data:`CONVEX_TRIANGLES` triangles), else per point ``(k,)``
+        whether it lies in that region -- then no segment from it to another point of the
+        region (one on the triangles) can be blocked: the region holds the segment, and each
+        triangle's plane bounds it."""
+        if not hasattr(self, "_convex"):
+            self._convex = _convex_planes(self._p0, self._tri, self.epsilon)
+        if self._convex is None:
+            return None
+        nrm, off = self._convex
+        local = np.asarray(points, float).reshape(-1, 3) - self.centre
+        return (local @ nrm.T - off >= -self.epsilon).all(axis=1)
+
     def occluded(self, origins: np.ndarray, targets: np.ndarray,
                  origin_normals: np.ndarray | None = None,
                  target_normals: np.ndarray | None = None) -> np.ndarray:

@@ -139,11 +139,10 @@ def test_closed_box_gathers_all_the_light_that_leaves(slater_small):
     assert received == pytest.approx(sent, rel=2e-3)
 
 
-def test_visibility_past_a_block_agrees_with_a_near_exact_gather():
-    """A 1 x 1 x 0.8 m block on the floor under the lights: ceiling and floor points see its
-    bright top and the dark floor behind it within one cluster. A cluster all of whose rays hit
-    the block is re-tested with more rays instead of being believed dark: believed dark, the
-    ceiling read 10 % low on average (15 % at the 95th percentile)."""
+@pytest.fixture(scope="module")
+def block_room():
+    """A 1 x 1 x 0.8 m block on the floor of a 4 x 3 x 2.7 m room under two downlights, solved;
+    150 ceiling points facing down and the floor points off the block facing up."""
     from radiosity.visibility import Occluders
 
     tri_r, rho_r = room(4.0, 3.0, 2.7, 2.0)
@@ -166,6 +165,15 @@ def test_visibility_past_a_block_agrees_with_a_near_exact_gather():
     floor = floor[~((np.abs(floor[:, 0] - 2.0) < 0.5) & (np.abs(floor[:, 1] - 1.5) < 0.5))]
     x = np.concatenate([ceil, floor])
     n = np.concatenate([np.tile([0.0, 0.0, -1.0], (k, 1)), np.tile([0.0, 0.0, 1.0], (len(floor), 1))])
+    return sol, x, n, k
+
+
+def test_visibility_past_a_block_agrees_with_a_near_exact_gather(block_room):
+    """Ceiling and floor points see the block's bright top and the dark floor behind it within
+    one cluster. A cluster all of whose rays hit the block is re-tested with more rays instead
+    of being believed dark: believed dark, the ceiling read 10 % low on average (15 % at the
+    95th percentile)."""
+    sol, x, n, k = block_room
     ref = gather(sol, x, n, theta=0.03, n_rays=16)
     g = gather(sol, x, n, theta=0.3, n_rays=4)
     r = g / ref - 1
@@ -175,6 +183,56 @@ def test_visibility_past_a_block_agrees_with_a_near_exact_gather():
     assert abs(g[:k].mean() / ref[:k].mean() - 1) < 0.01
     assert abs(g[k:].mean() / ref[k:].mean() - 1) < 0.01
     assert np.percentile(np.abs(r), 95) < 0.025
+
+
+def test_numpy_and_compiled_inner_loops_agree(block_room, monkeypatch):
+    """Small gathers (a sensor grid) run the numpy loops, large ones the compiled kernels
+    (:data:`~radiosity.hr.gather.COMPILED_POINTS`): the same gather, its error estimate and the
+    sensors' importance weights either way, to rounding."""
+    from radiosity.hr import gather as G
+    from radiosity.hr.importance import sensor_weights
+
+    sol, x, n, _ = block_room
+    out = {}
+    for name, at in (("numpy", 10 ** 9), ("compiled", 0)):
+        monkeypatch.setattr(G, "COMPILED_POINTS", at)
+        assert G.kernels_for(len(x)).__name__.endswith("gather_" + ("numpy" if at else "kernels"))
+        h, e = gather(sol, x, n, return_error=True)
+        s, c, w = sensor_weights(sol.elements, sol.clusters, sol.occluders, x, n)
+        order = np.lexsort((c, s))
+        out[name] = (h, e, s[order], c[order], w[order])
+    (h0, e0, s0, c0, w0), (h1, e1, s1, c1, w1) = out["numpy"], out["compiled"]
+    assert (e0 > 0).any() and len(w0) > 10 * len(x)
+    np.testing.assert_allclose(h0, h1, rtol=1e-12)
+    np.testing.assert_allclose(e0, e1, rtol=1e-9, atol=1e-12 * h0.max())
+    np.testing.assert_array_equal(s0, s1)
+    np.testing.assert_array_equal(c0, c1)
+    np.testing.assert_allclose(w0, w1, rtol=1e-12)
+
+
+def test_empty_room_gathers_without_shadow_rays(slater_small, block_room, monkeypatch):
+    """In a convex enclosure (an empty room) every segment between points inside is clear: the
+    gather casts no shadow ray there and gives what tracing them gives. A furnished room is not
+    convex; a point outside the room is not inside it."""
+    from radiosity.visibility import Occluders
+
+    tri, _ = slater_small
+    pts = tri.reshape(-1, 3)
+    occ = Occluders(pts, np.arange(len(pts)).reshape(-1, 3))
+    sol = solve_indirect(mesh_of(tri, slater_small[1].elements.rho[: len(tri)]),
+                         downlights(LIGHTS, 300.0, occ), occ, error_target=0.05, seed=0)
+    x, n = query_points(tri, np.random.default_rng(3))
+    assert occ.convex_inside(x).all()
+    assert not occ.convex_inside([[5.0, 1.0, 1.0], [1.0, 1.0, 2.81]]).any()
+    r0 = occ.rays_cast
+    g = gather(sol, x, n)
+    assert occ.rays_cast == r0
+    monkeypatch.setattr(Occluders, "convex_inside", lambda self, p: None)
+    traced = gather(sol, x, n)
+    assert occ.rays_cast > r0 + 100 * len(x)
+    np.testing.assert_allclose(g, traced, rtol=1e-12)
+    monkeypatch.undo()
+    assert block_room[0].occluders.convex_inside(x) is None
 
 
 def test_three_point_rule_and_clear_contour_against_point_triangle():

@@ -4,11 +4,13 @@
 
 The 169 sensors of ``stages/slater_room.usda``'s grid. Ours: the whole ``usdgonio solve``
 process (start-up, read, direct, the importance-driven radiosity solve, final gather, write),
-sensors only (``--no-lightmaps``), at a sweep of ``--error-target``, on the stage as authored
+sensors only (``--no-lightmaps``), at a sweep of ``--error-target`` (there: the mean relative
+error of the sensors' total illuminance), on the stage as authored
 (``kernel`` model) and on its ``bilinear`` variant (the same luminaire interpolation as Radiance's
 ``ies2rad`` / ``source.cal``). Radiance: ``rtrace -I`` pure Monte Carlo with ``-lw 0.5/ad`` at
 a sweep of ``-ad`` (the fastest family in ``results.md``), the same points, ``-n 1``. Both are
-timed here, alternately, so they share the machine's load; medians over ``--repeats``. Errors:
+timed here, alternately, so they share the machine's load; medians over ``--repeats`` of the wall
+time and of the CPU time (user + system of the child process: less sensitive to the load). Errors:
 mean and max relative |E_total - ref| / ref per sensor against the converged reference of
 ``run.py`` (``-ab 8 -ad 4096 -aa 0 -lw 1e-5 -dt 0``, cached in ``out/radiance_runs.json``).
 
@@ -20,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -38,9 +41,15 @@ from common import OUT, REFERENCE, bilinear_variant, sensors_of  # noqa: E402
 from radiosity.atomic import atomic_path  # noqa: E402
 
 STAGE = ROOT / "stages" / "slater_room.usda"
-TARGETS = (1.0, 0.5, 0.2, 0.05, 0.02, 0.005)
+TARGETS = (0.02, 0.01, 0.005, 0.002, 0.001, 0.0005)
 RADIANCE = [["-ab", "8", "-ad", str(n), "-aa", "0", "-lw", f"{0.5 / n:.3g}"]
             for n in (8, 16, 32, 64, 256)]
+
+
+def child_cpu() -> float:
+    """User + system CPU time [s] of the finished child processes so far."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 def ours(stage: Path, target: float, tag: str) -> tuple[np.ndarray, float, dict]:
@@ -79,16 +88,19 @@ def main() -> None:
     load0 = os.getloadavg()[0]
     for rep in range(args.repeats):
         for opts in RADIANCE:
+            c0 = child_cpu()
             rgb, wall = rtrace_irradiance(scene, pts, nrm, opts)
             rows.append({"method": "radiance", "settings": " ".join(opts), "wall": wall,
-                         **errors(to_lux(rgb), ref)})
+                         "cpu": child_cpu() - c0, **errors(to_lux(rgb), ref)})
             print(f"  rtrace {' '.join(opts)}: {wall:.2f} s, {rows[-1]['mean_rel']:.4%}", flush=True)
         for name, stage in variants.items():
             for t in TARGETS:
+                c0 = child_cpu()
                 e, wall, report = ours(stage, t, f"{name}_{t:g}")
                 ind = report["indirect"]
                 rows.append({"method": f"usdgonio ({name})", "settings": f"--error-target {t:g}",
-                             "wall": wall, "elements": ind["elements"], "links": ind["links"],
+                             "wall": wall, "cpu": child_cpu() - c0, "elements": ind["elements"],
+                             "links": ind["links"],
                              "rays": ind["rays"], "estimate": ind["error_estimate"],
                              "peak_mb": report["peak_memory_mb"], **errors(e, ref)})
                 print(f"  ours {name} {t:g}: {wall:.2f} s, {rows[-1]['mean_rel']:.4%}", flush=True)
@@ -97,6 +109,7 @@ def main() -> None:
         same = [r for r in rows if (r["method"], r["settings"]) == key]
         med = dict(same[0])
         med["wall"] = statistics.median(r["wall"] for r in same)
+        med["cpu"] = statistics.median(r["cpu"] for r in same)
         med["repeats"] = len(same)
         table.append(med)
     result = {"stage": str(STAGE.relative_to(ROOT)), "sensors": len(ref),
@@ -122,20 +135,23 @@ def write_markdown(result: dict, path: Path) -> None:
              f"average {result['load_average'][0]:.1f} at the start, "
              f"{result['load_average'][1]:.1f} at the end. Error of E_total per sensor against "
              f"`rtrace -I {result['reference']}`.", "",
-             "| method | settings | wall [s] | mean rel | max rel | bias | links | estimate |",
-             "|---|---|---:|---:|---:|---:|---:|---:|"]
+             "| method | settings | wall [s] | CPU [s] | mean rel | max rel | bias | links | "
+             "estimate |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in t:
         extra = (f"{r['links']:,} | {r['estimate']:.3g}" if "links" in r else "- | -")
-        lines.append(f"| {r['method']} | `{r['settings']}` | {r['wall']:.2f} | "
+        lines.append(f"| {r['method']} | `{r['settings']}` | {r['wall']:.2f} | {r['cpu']:.2f} | "
                      f"{r['mean_rel']:.3%} | {r['max_rel']:.3%} | {r['bias_rel']:+.3%} | {extra} |")
     lines += ["", "## At equal error", "",
-              "| mean error ≤ | Radiance fastest | ours (bilinear) fastest | ratio ours / Radiance |",
+              "| mean error ≤ | Radiance fastest | ours (bilinear) fastest | ratio ours / Radiance "
+              "(wall, CPU) |",
               "|---:|---|---|---:|"]
     for err in (0.01, 0.005, 0.002, 0.001, 0.0005):
         rad = fastest_at(t, "radiance", err)
         us = fastest_at(t, "usdgonio (bilinear)", err)
         fmt = (lambda r: f"`{r['settings']}` {r['wall']:.2f} s" if r else "not reached")
-        ratio = f"{us['wall'] / rad['wall']:.2f}" if rad and us else "-"
+        ratio = (f"{us['wall'] / rad['wall']:.2f}, {us['cpu'] / rad['cpu']:.2f}" if rad and us
+                 else "-")
         lines.append(f"| {err:.2%} | {fmt(rad)} | {fmt(us)} | {ratio} |")
     path.write_text("\n".join(lines) + "\n")
 

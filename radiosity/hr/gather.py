@@ -283,7 +283,20 @@ def visibility(sol, x, n, pi, code, n_rays, weighted=False, kernels=None):
     the visible share of the *light* (a bright block top seen past a dim floor), matching
     :func:`irradiance` -- an unweighted fraction where every weight is 0. The pattern depends on
     the sender only, so it is built once per distinct sender; segments of weight 0 are not
-    traced."""
+    traced, nor those of points inside a convex scene (an empty room: every pair is visible,
+    :meth:`~radiosity.visibility.Occluders.convex_inside`)."""
+    inside = sol.occluders.convex_inside(x)
+    if inside is None or not inside[pi].any():
+        return _traced(sol, x, n, pi, code, n_rays, weighted, kernels)
+    vis = np.ones(len(pi))
+    rest = np.flatnonzero(~inside[pi])
+    if len(rest):
+        vis[rest] = _traced(sol, x, n, pi[rest], code[rest], n_rays, weighted, kernels)
+    return vis
+
+
+def _traced(sol, x, n, pi, code, n_rays, weighted, kernels):
+    """:func:`visibility` by shadow rays."""
     tree, elem = sol.clusters, sol.elements
     k = len(pi)
     base = STRATA[n_rays]

@@ -300,6 +300,23 @@ def _halvings(pts, tri, split_len: float) -> int:
 
 #: Cap on the midpoint-subdivision passes before remeshing (2**-20 of the longest input edge).
 MAX_HALVINGS = 20
+#: Worst triangle shape (``4 sqrt(3) area / sum of squared edges``: 1 equilateral, 0.87 a
+#: square's half) an input may have to be kept as root patches without remeshing.
+KEEP_SHAPE = 0.5
+
+
+def _within_budget(pts, tri, target_patches: int, target_length: float) -> bool:
+    """Whether the input already is a patch set the remesher would barely change: within the
+    patch budget, no edge it would split (4/3 of the target), every triangle well shaped, no two
+    faces on the same vertices (merging those needs the weld)."""
+    if len(tri) > target_patches or _halvings(pts, tri, 4.0 / 3.0 * target_length):
+        return False
+    v = pts[tri]
+    e2 = ((v - np.roll(v, 1, axis=1)) ** 2).sum(-1).sum(1)
+    area = 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
+    ids = np.unique(pts, axis=0, return_inverse=True)[1].reshape(-1)[tri]
+    return bool((4 * np.sqrt(3) * area >= KEEP_SHAPE * e2).all()
+                and len(np.unique(np.sort(ids, axis=1), axis=0)) == len(tri))
 
 
 def build_solver_mesh(scene, target_patches: int = 3000, target_length: float | None = None,
@@ -328,6 +345,8 @@ def build_solver_mesh(scene, target_patches: int = 3000, target_length: float | 
     if target_length is None:
         target_length = float(np.sqrt(4 * total_area / (np.sqrt(3) * max(1, target_patches))))
     simple = simplify_scene(scene, target_length) if remesh else None
+    if remesh and simple is None and _within_budget(pts, tri, target_patches, target_length):
+        remesh = False  # already a patch set: pymeshlab is not even imported
     if simple is not None:
         pts, tri, rows = simple
         mats, mat_of_tri = np.unique(rows, axis=0, return_inverse=True)

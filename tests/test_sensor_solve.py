@@ -1,0 +1,98 @@
+"""The sensors-only solve (``--no-lightmaps``): its error target is one of the sensors' *total*
+illuminance, and it pays only for what a few hundred points need.
+
+* Against analytic truth: inside a closed sphere of uniform reflectance the indirect
+  illuminance is uniform, ``Phi rho / (A (1 - rho))`` (``hard_scenes.sphere``); the direct light
+  of an off-centre source is exact. The E_total target is met, and the solve is coarser than one
+  asked for the same target on the indirect light alone.
+* Start-up: ``usdgonio --help`` loads no numerical library; a sensor grid's solve never loads
+  the compiler (numba) its gather does not need.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from radiosity.bake import build_occluders
+from radiosity.hr import solve_indirect
+
+from hard_scenes import direct_of, sphere
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def lit_sphere():
+    # a source 0.8 m off the centre of a 1.5 m sphere: direct light varies 20x over the wall,
+    # indirect is 28 % of the mean total
+    case = sphere(0.3, level=3, radius=1.5, offset=0.8, n_sensors=100)
+    occ = build_occluders(case.scene)
+    direct = direct_of(case.lights, occ)
+    ed = direct(case.points, case.normals)
+    truth = case.flux * case.rho / (case.area * (1 - case.rho))
+    return case, occ, direct, ed, truth
+
+
+def _solve(lit_sphere, target, with_direct):
+    case, occ, direct, ed, _ = lit_sphere
+    imp = (case.points, case.normals) + ((ed,) if with_direct else ())
+    return solve_indirect(case.scene, direct, occ, error_target=target, importance_points=imp,
+                          target_patches=250, seed=0)
+
+
+def test_total_light_target_is_met_against_the_analytic_sphere(lit_sphere):
+    case, _, _, ed, truth = lit_sphere
+    sol = _solve(lit_sphere, 0.01, True)
+    assert sol.stats.converged and sol.error_estimate <= 0.01
+    g = sol.gather(case.points, case.normals, theta=0.3)
+    err = np.abs((ed + g) / (ed + truth) - 1)
+    assert err.mean() <= 0.01
+    # the estimate bounds what was reached (it is an estimate of the same quantity)
+    assert err.mean() <= sol.error_estimate
+
+
+def test_total_light_target_refines_less_than_the_same_target_on_indirect(lit_sphere):
+    on_total = _solve(lit_sphere, 0.002, True)
+    on_indirect = _solve(lit_sphere, 0.002, False)
+    assert on_total.stats.converged and on_indirect.stats.converged
+    # indirect is ~28 % of the total here: the same number on E_total allows ~3x the error
+    assert on_total.stats.links < 0.8 * on_indirect.stats.links
+
+
+def _imported(args: list[str], modules: list[str]) -> dict:
+    """Run ``usdgonio ARGS`` in a fresh interpreter; which of ``modules`` it imported."""
+    code = ("import sys, json, runpy\n"
+            f"sys.argv = ['usdgonio'] + {args!r}\n"
+            "try:\n    runpy.run_module('usdgonio', run_name='__main__')\n"
+            "except SystemExit as e:\n    assert not e.code, e.code\n"
+            f"print(json.dumps({{m: m in sys.modules for m in {modules!r}}}))\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT),
+                                                                   os.environ.get("PYTHONPATH")])))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         cwd=ROOT, check=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def test_help_imports_no_numerical_library():
+    heavy = ["numba", "pymeshlab", "scipy", "pxr", "embreex", "radiosity.hr"]
+    assert not any(_imported(["--help"], heavy).values())
+    assert not any(_imported(["solve", "--help"], heavy).values())
+
+
+def test_sensor_grid_solve_loads_no_compiler(tmp_path):
+    stage = ROOT / "stages" / "slater_room.usda"
+    got = _imported(["solve", str(stage), "-o", str(tmp_path / "out.usda"), "--no-lightmaps",
+                     "--error-target", "0.01", "-q", "--report", str(tmp_path / "r.json")],
+                    ["numba", "radiosity.hr.gather_kernels", "radiosity.hr.gather_numpy",
+                     "scipy.spatial"])
+    assert got == {"numba": False, "radiosity.hr.gather_kernels": False,
+                   "radiosity.hr.gather_numpy": True, "scipy.spatial": False}
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["indirect"]["converged"] and report["indirect"]["error_estimate"] <= 0.01
