@@ -640,20 +640,24 @@ GATHER_KERNELS_BYTES = 55e6
 GATHER_COMPILE_BYTES = 180e6
 
 
-def indirect_code_bytes() -> tuple[float, str]:
+def indirect_code_bytes(compiled: bool = True) -> tuple[float, str]:
     """``(bytes, what)``: the resident memory the indirect phase's libraries will add to this
     process (none for what is already loaded), and a description for messages. The plan
     measures what the process holds (its resident memory now); this is what it does not hold
-    yet but will, before the first link is allocated."""
+    yet but will, before the first link is allocated. ``compiled`` False: the gather will not
+    load its compiled kernels (a sensor grid's: :func:`radiosity.hr.gather.kernels_for`)."""
     import sys
 
     from radiosity import memory
-    from radiosity.hr import gather_kernels
 
     need, what = 0.0, []
     if "pymeshlab" not in sys.modules:
         need += PYMESHLAB_BYTES
         what.append("pymeshlab")
+    if not compiled:
+        return need, " and ".join(what)
+    from radiosity.hr import gather_kernels
+
     state = memory.jit_state(gather_kernels)
     if state == "cached":
         need += GATHER_KERNELS_BYTES
@@ -664,7 +668,7 @@ def indirect_code_bytes() -> tuple[float, str]:
     return need, " and ".join(what)
 
 
-def plan_indirect(geometry, bake) -> tuple[int, int]:
+def plan_indirect(geometry, bake, compiled: bool = True) -> tuple[int, int]:
     """``(target root patches, link cap)`` of the indirect solve under the memory plan in force.
 
     The solver mesh needs :data:`BYTES_PER_MESH_TRIANGLE` per input triangle (no degradation:
@@ -672,7 +676,7 @@ def plan_indirect(geometry, bake) -> tuple[int, int]:
     :data:`LINK_SHARE` of the headroom at :data:`~radiosity.memory.BYTES_PER_LINK` each. When
     those cannot hold :data:`LINKS_PER_PATCH` links for each of :data:`TARGET_PATCHES` patches,
     the solver mesh is made coarser (down to :data:`MIN_PATCHES`, else the error), as the plan's
-    ``degraded`` list says.
+    ``degraded`` list says. ``compiled``: as :func:`indirect_code_bytes`.
     """
     from radiosity import memory
 
@@ -681,7 +685,7 @@ def plan_indirect(geometry, bake) -> tuple[int, int]:
         return TARGET_PATCHES, MAX_LINKS
     n_tri = int(geometry.n_triangles)
     hint = "--bounces 0 solves direct light only"
-    code, code_what = indirect_code_bytes()
+    code, code_what = indirect_code_bytes(compiled)
     also = f" and {memory.gb(code)} for {code_what}" if code else ""
     plan.require("indirect", n_tri * BYTES_PER_MESH_TRIANGLE + code,
                  f"the solver mesh of {n_tri} input triangles{also}", hint)
@@ -765,7 +769,11 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
     done = 0
     if progress:
         progress("indirect", 0, steps)
-    patches, max_links = plan_indirect(geometry, bake)
+    from radiosity.hr.gather import COMPILED_POINTS
+
+    # a sensor grid's gather runs without the compiled kernels (radiosity.hr.gather.kernels_for)
+    compiled = importance is None or len(importance[0]) >= COMPILED_POINTS
+    patches, max_links = plan_indirect(geometry, bake, compiled)
     if importance is not None:
         patches = min(patches, SENSOR_PATCHES)
     say = (lambda msg: progress("indirect", 0, steps, msg)) if progress else None
