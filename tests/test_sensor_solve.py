@@ -96,3 +96,25 @@ def test_sensor_grid_solve_loads_no_compiler(tmp_path):
                    "radiosity.hr.gather_numpy": True, "scipy.spatial": False}
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["indirect"]["converged"] and report["indirect"]["error_estimate"] <= 0.01
+
+
+def test_input_within_the_patch_budget_is_kept_without_remeshing():
+    """A well-shaped input no larger than the patch budget becomes the root patches as it is
+    (no pymeshlab); over the budget, or with a sliver, it is remeshed."""
+    from radiosity.geometry import MeshData, Scene
+    from radiosity.hr import build_solver_mesh
+
+    from helpers import rect_grid
+
+    X, Y = np.array([3.0, 0, 0]), np.array([0, 2.0, 0])
+    tri = rect_grid(np.zeros(3), X, Y, 6, 4)                      # 48 triangles, 0.5 m cells
+    scene = Scene([MeshData("floor", tri.reshape(-1, 3), np.arange(3 * len(tri)).reshape(-1, 3),
+                            reflectance=0.4)])
+    kept = build_solver_mesh(scene, target_patches=48)  # target edge 0.54 m: none to split
+    np.testing.assert_array_equal(kept.tri, tri)
+    assert len(build_solver_mesh(scene, target_patches=20)) < len(tri)   # over the budget
+    sliver = tri.copy()
+    sliver[0, 2] = sliver[0, 0] + 1e-3 * (sliver[0, 1] - sliver[0, 0]) + [0, 1e-3, 0]
+    other = Scene([MeshData("floor", sliver.reshape(-1, 3),
+                            np.arange(3 * len(tri)).reshape(-1, 3), reflectance=0.4)])
+    assert not np.array_equal(build_solver_mesh(other, target_patches=48).tri, sliver)

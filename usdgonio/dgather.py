@@ -55,7 +55,7 @@ class SplitGather:
                       "chunks": 0, "points": 0, "remote_seconds": 0.0}
 
     def __call__(self, sol, points, normals, **kw):
-        from radiosity.hr.gather import gather
+        from radiosity.hr.gather import COMPILED_POINTS, gather
 
         x = np.asarray(points, float).reshape(-1, 3)
         n = np.asarray(normals, float).reshape(-1, 3)
@@ -65,6 +65,8 @@ class SplitGather:
         parts = self.n_workers * self.chunks_per_worker
         step = max(ALIGN, -(-len(x) // parts // ALIGN) * ALIGN)
         bounds = list(range(0, len(x), step)) + [len(x)]
+        # the chunks run the inner loops the whole would (radiosity.hr.gather.kernels_for)
+        kw = {"compiled": len(x) >= COMPILED_POINTS, **kw}
         futures = [self.client.submit(_gather_chunk, self.handle, x[a:b], n[a:b], kw,
                                       pure=False) for a, b in zip(bounds[:-1], bounds[1:])]
         parts = self.client.gather(futures)

@@ -87,12 +87,14 @@ class SolveOptions:
     uv_set : name of the lightmap UV primvar.
     preview : write the preview layer (grey-ramp displayColor, preview material binding).
     error_target : relative error target of the indirect light (default: the quality's
-        :attr:`~radiosity.quality.Quality.error_target`).
+        :attr:`~radiosity.quality.Quality.error_target`); sensors only (``lightmaps`` False):
+        the mean relative error of the sensors' total illuminance (their direct light is exact).
     time_code : the time code the stage is read at (default: its ``startTimeCode``).
     default_reflectance : reflectance of faces whose material cannot be read and that have no
         ``displayColor`` (default :data:`usdgonio.stage.materials.DEFAULT_REFLECTANCE`).
     lightmaps : False = sensors only: no lightmaps are baked, and the interreflection solve is
-        driven by the sensors' importance (it refines only what the sensors see).
+        driven by the sensors' importance (it refines only what the sensors see, from a coarser
+        solver mesh, :data:`SENSOR_PATCHES`).
     emissive_scale : luminance [cd/m^2] of an emissive material per unit of its emission's
         Rec. 709 luminance (``emissiveColor`` has no physical unit).
     look : the ``gonioLook`` variant selected in OUT: ``authored`` (the user's materials for

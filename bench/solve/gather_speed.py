@@ -109,7 +109,11 @@ def main(argv=None):
     res["exact"]["max_rel_diff"] = float(np.max(np.abs(new - ref) / np.maximum(ref, 1e-9)))
     tx = {"old": [], "new": []}
     for _ in range(a.repeats):
-        for name, fn in (("old", old.gather_texels), ("new", gather_texels)):
+        # a baseline after the gather split (4931e00) has no gather_texels of its own: the
+        # current one with the baseline's exact gather
+        old_texels = getattr(old, "gather_texels", None) or (
+            lambda *args, **kw: gather_texels(*args, exact=old.gather, **kw))
+        for name, fn in (("old", old_texels), ("new", gather_texels)):
             tot_c = tot_w = 0.0
             outs = []
             for cl in calls:

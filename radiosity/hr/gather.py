@@ -354,13 +354,17 @@ LIFT = 1.5
 
 
 def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_rays: int = 8,
-           vis_refine: int = 2, chunk: int = 256, return_error: bool = False):
+           vis_refine: int = 2, chunk: int = 256, return_error: bool = False,
+           compiled: bool | None = None):
     """Indirect illuminance [lux] at ``points`` (k, 3) [m] with unit ``normals`` (k, 3).
 
     ``theta``: opening ratio (of what is traced as one sender; form factors are resolved finer,
     :data:`FF_THETA`); ``n_rays``: shadow rays per sender (1, 2, 4, 8 or 16; a sender all of
     whose rays are blocked is re-tested with ``max(16, 4 n_rays)``); ``vis_refine``: how many
     times partly visible senders are opened and traced again. ``chunk``: points per batch.
+    ``compiled``: run the compiled inner loops (True) or the numpy ones (False); default by the
+    number of points (:func:`kernels_for`), so that one gather split in parts (Dask) can keep
+    the whole's choice.
     The solution's small openings (``sol.apertures``) are integrated over their area
     (:mod:`.apertures`).
 
@@ -388,7 +392,7 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
     out = np.zeros(len(x_all))
     err_out = np.zeros(len(x_all))
     unseen = getattr(sol, "unseen_openings", 0) > 0
-    kern = kernels_for(len(x_all))
+    kern = kernels_for(len(x_all) if compiled is None else COMPILED_POINTS * bool(compiled))
     for s in range(0, len(x_all), chunk):
         x = x_all[s:s + chunk]
         n = n_all[s:s + chunk]
