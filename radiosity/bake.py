@@ -229,7 +229,8 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
     scene : meshes in world metres, Z-up (every mesh receives and occludes).
     lights : point luminaires (``light_link`` restricts the receivers by mesh name,
         ``shadow_link`` the occluders).
-    texel_size : metres per texel; ``None`` picks :func:`auto_texel_size` for the quality.
+    texel_size : metres per texel; ``None``: as coarse as the lighting allows, at least the
+        quality's :func:`auto_texel_size` (:func:`radiosity.texel_size.lighting_texel_size`).
     quality : a :class:`~radiosity.quality.Quality` preset or its name (``"draft" | "default" |
         "high"``); the bake reads its texel budget and shadow-edge sampling.
     seed : seeds the stratified shadow-edge samples (results are deterministic for a seed).
@@ -257,8 +258,13 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
 
     t = time.perf_counter()
     # --- texel size and budget
-    if texel_size is None:
-        texel_size = auto_texel_size(scene, q.target_texels)
+    if texel_size is None:  # as coarse as the lighting allows, within the texel budget
+        from .texel_size import lighting_texel_size
+
+        occluders = build_occluders(scene) if occluders is None else occluders
+        texel_size = lighting_texel_size(scene, lights, occluders,
+                                         auto_texel_size(scene, q.target_texels),
+                                         q.error_target, seed)
     elif not (texel_size > 0 and math.isfinite(texel_size)):
         raise ValueError(f"texel size must be a positive number of metres, got {texel_size!r}")
     area = float(sum(m.areas[~m.degenerate].sum() for m in scene))

@@ -812,10 +812,10 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
             chart = np.asarray(mb.atlas.chart_of_triangle)[tx.triangle]
             args = (tx.rows, tx.cols, chart)
             texels[i] = gather_texels(solution, tx.position, tx.normal, *args, spacing=k,
-                                      exact=exact)
+                                      exact=exact, direct=mb.direct)
             if records[i].double_sided:  # both faces: a flipped normal gathers the back side
                 texels[i] = texels[i] + gather_texels(solution, tx.position, -tx.normal, *args,
-                                                      spacing=k, exact=exact)
+                                                      spacing=k, exact=exact, direct=mb.direct)
             done += 1
     for j, s in enumerate(sensor_sets):
         if len(s):

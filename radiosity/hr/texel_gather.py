@@ -75,7 +75,7 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
                   cols: np.ndarray, group: np.ndarray, spacing: int = 8, neighbours: int = 4,
                   max_normal_angle: float = 30.0, info: dict | None = None,
                   interpolant: str = "linear", refine: bool = True, tolerance: float = 0.01,
-                  budget: float = 2.0, exact=None, **gather_kw) -> np.ndarray:
+                  budget: float = 2.0, exact=None, direct=None, **gather_kw) -> np.ndarray:
     """Indirect illuminance [lux] at lightmap texels by sparse gather + interpolation (module doc).
 
     Parameters
@@ -103,6 +103,10 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
     exact : the exact gather, ``exact(sol, points, normals, **gather_kw)`` (default
         :func:`radiosity.hr.gather.gather`; e.g. one split across Dask workers,
         :mod:`usdgonio.dgather`).
+    direct : optional (T,) direct illuminance [lux] of the texels: ``tolerance`` is then relative
+        to the total illuminance ``direct + indirect`` the texel receives, not to its indirect part
+        alone (where indirect light is a tenth of the total, a 5 % indirect miss is 0.5 % of the
+        answer).
     gather_kw : passed to the exact gather for the samples (default ``n_rays=4``).
     """
     from scipy.spatial import cKDTree
@@ -142,6 +146,10 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
         raise ValueError("gather_texels: zero or non-finite normal")
     n = n / ln[:, None]
     cos_max = np.cos(np.radians(max_normal_angle))
+    if direct is not None:
+        direct = np.asarray(direct, float).reshape(-1)
+        if len(direct) != T or not np.all(np.isfinite(direct)):
+            raise ValueError(f"gather_texels: direct must be {T} finite values")
     cap = 3.0 * spacing
     vis = PairVisibility(sol, x, n)
 
@@ -225,9 +233,12 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
             g, b, okb = sample_gradients(vis, xyz, n, group, sid, out, tree, cos_max)
             if not refine or tolerance <= 0 or it == MAX_PASSES:
                 break
-            floor = 1e-3 * float(np.median(out[sid]))
+            # the miss counts against the texel's total illuminance when its direct part is known
+            scale = out if direct is None else out + direct
+            floor = 1e-3 * float(np.median(scale[sid]))
             new, ratio = unresolved_midpoints(xyz, rows, cols, group, index, sid, out, g, b,
-                                               okb, tree, tolerance, floor, min_pair)
+                                               okb, tree, tolerance, floor, min_pair,
+                                               scale=scale)
             keep = ~sample[new]
             new, ratio = new[keep], ratio[keep]
             room = most - stats["bisected"]

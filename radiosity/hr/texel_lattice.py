@@ -97,14 +97,16 @@ class TexelIndex:
 
 
 def unresolved_midpoints(xyz, rows, cols, group, index, sid, E, g, b, ok, tree, tol, floor,
-                          min_dist):
+                          min_dist, scale=None):
     """Texels at the midpoints of pairs of neighbouring samples (``b``, ``ok`` from
     :func:`sample_gradients`) that the linear interpolant does not resolve: the first's linear
     extension misses the second by more than ``4 tol`` of the larger value plus ``floor`` [lux]
     (for a quadratic the blend's error at the midpoint is a quarter of that miss), the two are
     more than ``min_dist`` (T,) texels apart (the larger of the pair's two), and no sample lies
-    within a quarter of their distance of the midpoint (a shorter pair resolves it). Returns the
-    texels (unique) and each one's largest miss over its threshold."""
+    within a quarter of their distance of the midpoint (a shorter pair resolves it). ``scale``
+    (T,), default ``E``: the values the threshold is relative to (the total illuminance when
+    ``E`` is the indirect part of it). Returns the texels (unique) and each one's largest miss
+    over its threshold."""
     if not b.shape[1]:
         return sid[:0], np.zeros(0)
     a = np.broadcast_to(sid[:, None], b.shape)
@@ -113,7 +115,8 @@ def unresolved_midpoints(xyz, rows, cols, group, index, sid, E, g, b, ok, tree, 
     dist = np.sqrt((D ** 2).sum(-1))
     # where both samples are dark the threshold is 0 (floor 0 when most samples are dark): a
     # miss there is unresolved (inf), no miss is resolved (0) -- never 0 / 0
-    den = 4.0 * tol * np.maximum(E[a], E[b]) + floor
+    S = E if scale is None else scale
+    den = 4.0 * tol * np.maximum(S[a], S[b]) + floor
     ratio = np.where(den > 0, miss / np.where(den > 0, den, 1.0), np.where(miss > 0, np.inf, 0.0))
     bad = ok & (dist > np.maximum(min_dist[a], min_dist[b])) & (ratio > 1.0)
     si, mj = np.nonzero(bad)
