@@ -220,3 +220,66 @@ def test_gather_texels_bad_options(two_rooms):
         gather_texels(sol, p, n, rows, cols, g, tolerance=-1.0)
     with pytest.raises(ValueError, match="budget"):
         gather_texels(sol, p, n, rows, cols, g, budget=float("nan"))
+
+
+def test_tolerance_relative_to_the_total_illuminance(two_rooms):
+    """With the texels' direct light the bisection's tolerance counts against the total a texel
+    receives: fewer samples, the same error of the total; deterministic."""
+    sol, direct, p, n, rows, cols = two_rooms
+    g = np.zeros(len(p), int)
+    ed = direct(p, n)
+    alone, total = {}, {}
+    ind = gather_texels(sol, p, n, rows, cols, g, spacing=6, info=alone)
+    tot = gather_texels(sol, p, n, rows, cols, g, spacing=6, info=total, direct=ed)
+    assert total["bisected"] < alone["bisected"]               # measured 8 -> 0
+    rng = np.random.default_rng(5)
+    pick = rng.choice(np.flatnonzero(p[:, 0] < 0.999), 300, replace=False)
+    exact = gather(sol, p[pick], n[pick], n_rays=4)
+    for v in (ind, tot):      # measured 0.15 / 0.42 / 1.16 % and 0.15 / 0.44 / 1.16 %
+        err = np.abs(v[pick] - exact) / (exact + ed[pick])
+        assert np.median(err) < 0.005
+        assert np.percentile(err, 95) < 0.015
+        assert err.max() < 0.03
+    again = gather_texels(sol, p, n, rows, cols, g, spacing=6, direct=ed)
+    np.testing.assert_array_equal(tot, again)
+    with pytest.raises(ValueError, match="direct"):
+        gather_texels(sol, p, n, rows, cols, g, spacing=6, direct=ed[:-1])
+
+
+def test_automatic_texel_size_follows_the_light():
+    """A bare room gets coarser texels than the texel budget's; a block on its floor casts a
+    shadow edge and brings the budget's size back; the coarse map still reads the light."""
+    from radiosity.bake import auto_texel_size, bake_direct
+    from radiosity.direct import direct_illuminance
+    from radiosity.geometry import box_mesh
+    from radiosity.lightmap import sample_lightmap
+    from radiosity.lights import PointLuminaire
+    from radiosity.quality import preset
+
+    room = box_mesh("room", [0, 0, 0], [6, 4, 3], 1, inward=True)
+    block = box_mesh("block", [2.0, 1.0, 0.0], [3.5, 2.5, 0.8], 1)
+    light = PointLuminaire("L", [3.0, 2.0, 2.9], np.eye(3),
+                           lambda d: np.full(np.shape(d)[:-1], 300.0))
+    budget = auto_texel_size([room], preset("draft").target_texels)
+    bare = bake_direct([room], [light], quality="draft")
+    shaded = bake_direct([room, block], [light], quality="draft")
+    assert bare.texel_size > budget                  # measured 0.05 m against 0.025 m
+    assert shaded.texel_size < bare.texel_size       # measured 0.025 m
+    again = bake_direct([room], [light], quality="draft")
+    assert again.texel_size == bare.texel_size
+    # bilinear lookups of the bare room's map against the exact direct light
+    mb = bare.meshes[0]
+    rng = np.random.default_rng(2)
+    a = room.areas * ~room.degenerate
+    tri = rng.choice(len(a), 4000, p=a / a.sum())
+    r1, r2 = np.sqrt(rng.random(4000)), rng.random(4000)
+    bary = np.column_stack([1 - r1, r1 * (1 - r2), r1 * r2])
+    pts = np.einsum("ij,ijk->ik", bary, room.points[room.triangles[tri]])
+    got = sample_lightmap(mb.image, np.einsum("ij,ijk->ik", bary, mb.atlas.triangle_uv[tri]))
+    ref = direct_illuminance(pts, room.normals[tri], [light], bare.occluders)
+    rel = np.abs(got - ref) / ref
+    # measured median 0.006 %, p95 0.11 %, p99.5 0.90 %, max 4.4 % (a point 0.1 m from the
+    # light); what the size is chosen for (radiosity.texel_size): a quarter of draft's 5 % over all but
+    # 0.5 % of the area
+    assert np.percentile(rel, 99.5) < 0.25 * preset("draft").error_target
+    assert np.median(rel) < 1e-3

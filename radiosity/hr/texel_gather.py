@@ -20,7 +20,8 @@ at the foot of a box on a floor it falls by a third within a few centimetres.
      rays (4 rays per sender scatter there by ~1 %, up to 4 %);
    * then, up to 8 times, each pair of neighbouring samples whose linear extension (below)
      misses the other by more than ``4 tolerance`` (for a quadratic: ``tolerance`` at the
-     midpoint) gets a sample at its midpoint -- down to neighbouring texels near standing
+     midpoint) of the larger value -- of the texels' *total* illuminance when the caller passes
+     their direct light, the error the user sees -- gets a sample at its midpoint -- down to neighbouring texels near standing
      geometry, to pairs ``spacing / 3`` apart elsewhere (finer pairs would chase the noise of
      the exact gather, ~1 % per texel under a desk), and at most ``budget`` times the
      lattice's samples (each pass at most half of what is left, the worst-resolved pairs
