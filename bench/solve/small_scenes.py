@@ -15,9 +15,12 @@ process's CPU time (user + system, from ``wait4``) and wall time, the phase time
 count of its ``--report``, and ``uptime``'s load before and after. ``cpu_after_startup``
 subtracts the CPU of a process that only imports what a solve imports (numpy, usd-core, numba's
 kernels, embreex), measured the same way. One warm-up solve per tree and stage first (numba's
-kernel cache, the luminaire model cache) is not counted.
+kernel cache, the luminaire model cache) is not counted; the exported trees are kept in
+``--out``/trees and reused.
 
-    python3 bench/solve/small_scenes.py [--baseline main] [--repeats 3] [--out DIR]
+    python3 bench/solve/small_scenes.py [--baseline main] [--repeats 3] [--scenes room12,open]
+
+Results: ``bench/solve/small_scenes_<scenes>.{json,md}``.
 """
 
 from __future__ import annotations
@@ -160,7 +163,9 @@ def main(argv=None):
     ap.add_argument("--current", default="HEAD", help="git revision measured against it")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--scenes", default=",".join(SCENES))
-    ap.add_argument("--out", default=str(ROOT / "bench" / "solve" / "small_scenes"))
+    ap.add_argument("--out", default="/tmp/small_scenes",
+                    help="stages, exported trees, results (results.json/.md are also copied "
+                         "next to this script)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -170,19 +175,22 @@ def main(argv=None):
         p = out / f"{name}.usda"
         p.write_text(SCENES[name][1]())
         stages[name] = p
+    rev = lambda r: subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", r],
+                                   capture_output=True, text=True).stdout.strip()
+    res = {"baseline": rev(a.baseline), "head": rev(a.current), "repeats": a.repeats,
+           "runs": {}}
+    # both trees exported (kept, with their numba caches, for the next run), so that editing
+    # this one while the bench runs changes nothing
+    trees = {}
+    for t, r in (("baseline", res["baseline"]), ("current", res["head"])):
+        trees[t] = out / "trees" / r
+        if not trees[t].exists():
+            export(r, trees[t])
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        # both trees exported, so that editing this one while the bench runs changes nothing
-        trees = {"baseline": export(a.baseline, tmp / "baseline"),
-                 "current": export(a.current, tmp / "current")}
-        cache = tmp / "cache"
-        rev = lambda r: subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", r],
-                                       capture_output=True, text=True).stdout.strip()
-        res = {"baseline": rev(a.baseline), "head": rev(a.current), "repeats": a.repeats,
-               "runs": {}}
-        for t, tree in trees.items():                       # warm-up: caches, not counted
-            for name in scenes:
-                solve(tree, stages[name], SCENES[name][0], tmp, cache)
+        cache = out / "trees" / "model_cache"
+        for t, tree in trees.items():       # warm-up (kernels, luminaire models): not counted
+            solve(tree, stages[scenes[0]], SCENES[scenes[0]][0], tmp, cache)
         load = [os.getloadavg()]
         runs = {(t, name): [] for t in trees for name in scenes + ["startup"]}
         for _ in range(a.repeats):
@@ -201,7 +209,9 @@ def main(argv=None):
             for t in trees:
                 m = res["runs"][name][t]
                 m["cpu_after_startup_s"] = m["cpu_s"] - res["runs"]["startup"][t]["cpu_s"]
-    (out / "results.json").write_text(json.dumps(res, indent=1) + "\n")
+    stem = "small_scenes_" + "_".join(scenes)
+    for d in (out, Path(__file__).parent):
+        (d / f"{stem}.json").write_text(json.dumps(res, indent=1) + "\n")
     lines = [f"# Small scenes: {res['baseline']} vs {res['head']} (medians of {a.repeats}, "
              f"load {' / '.join(f'{l[0]:.1f}' for l in res['load'])})", "",
              "| scene | tree | texels | texel size | CPU s | CPU after start-up s | wall s | "
@@ -213,7 +223,8 @@ def main(argv=None):
             lines.append(f"| {name} | {t} | {r0['texels']} | {r0['texel_size_m']} | "
                          f"{m['cpu_s']:.2f} | {m['cpu_after_startup_s']:.2f} | {m['wall_s']:.1f} | "
                          f"{np.median([r['times'].get('indirect', np.nan) for r in m['all']]):.1f} |")
-    (out / "results.md").write_text("\n".join(lines) + "\n")
+    for d in (out, Path(__file__).parent):
+        (d / f"{stem}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
