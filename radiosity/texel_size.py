@@ -12,14 +12,18 @@ to the illuminance itself:
    (``|E'' | ~ 2 miss / mean squared distance``); a shadow edge between neighbours shows as a
    large miss;
 3. the texel size each probe needs, ``h = sqrt(8 tol (E + floor) / |E''|)``, ``tol`` a quarter of
-   the quality's error target (the error of the *total* illuminance: direct light is a lower
-   bound of it; ``floor``, 1 % of the probes' mean, keeps a dark corner from asking for
-   infinite resolution), and of those the size that resolves all but ``UNRESOLVED`` of the
-   area.
+   the quality's error target: the error counts against the *total* illuminance, and ``floor``
+   is a cautious estimate of the indirect part -- half the integrating-sphere value
+   ``rho f E_mean / (1 - rho f_mean)`` (``rho`` the mean reflectance, ``E_mean`` the probes'
+   mean direct light), ``f`` the share of ``ENCLOSURE_RAYS`` cosine rays from the probe that hit
+   the scene (in a closed room 1, on open ground what stands on it), and at least 1 % of
+   ``E_mean`` (a dark corner never asks for infinite resolution); of those sizes, the one that
+   resolves all but ``UNRESOLVED`` of the area.
 
 The result lies between the budget's size (:func:`radiosity.bake.auto_texel_size`, what the
 quality's texel budget buys: the size used whenever shadow edges or beam edges cover more than
-``UNRESOLVED`` of the area) and ``MAX_FACTOR`` times it, rounded down to 1, 2, 2.5 or 5 x 10^k m.
+``UNRESOLVED`` of the area) and ``MAX_FACTOR`` times it, rounded down to a round number of
+metres (1, 1.25, 1.5, 2, 2.5, 3, 4, 5, 6 or 8 x 10^k).
 A user's explicit texel size is never changed.
 """
 
@@ -39,13 +43,15 @@ UNRESOLVED = 0.005
 MAX_FACTOR = 4.0
 #: Neighbouring probes of the curvature fit.
 NEIGHBOURS = 8
+#: Cosine-distributed rays per probe of its enclosure share (the indirect light's estimate).
+ENCLOSURE_RAYS = 16
 
 
 def _nice_floor(x: float) -> float:
-    """Largest value of the form {1, 2, 2.5, 5} x 10^k that is <= x."""
+    """Largest value of the form {1, 1.25, 1.5, 2, 2.5, 3, 4, 5, 6, 8} x 10^k that is <= x."""
     k = math.floor(math.log10(x))
     best = 10.0 ** k
-    for m in (1.0, 2.0, 2.5, 5.0, 10.0):
+    for m in (1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0):
         v = m * 10.0 ** k
         if v <= x * (1 + 1e-12):
             best = v
@@ -53,17 +59,16 @@ def _nice_floor(x: float) -> float:
 
 
 def _probes(scene, n: int, rng):
-    """(points (n, 3), unit normals (n, 3), double-sided (n,)) spread over the scene's
-    triangles by area."""
-    tri, area, ds = [], [], []
+    """(points (n, 3), unit normals (n, 3), double-sided (n,), reflectance (n,)) spread over
+    the scene's triangles by area."""
+    tri, area, ds, rho = [], [], [], []
     for m in scene:
         keep = ~m.degenerate
         tri.append(np.asarray(m.points, float)[np.asarray(m.triangles)[keep]])
         area.append(np.asarray(m.areas, float)[keep])
         ds.append(np.full(int(keep.sum()), bool(m.double_sided)))
-    tri = np.concatenate(tri)
-    area = np.concatenate(area)
-    ds = np.concatenate(ds)
+        rho.append(np.broadcast_to(np.asarray(m.reflectance, float), keep.shape)[keep])
+    tri, area, ds, rho = (np.concatenate(v) for v in (tri, area, ds, rho))
     cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     nt = cr / np.maximum(np.linalg.norm(cr, axis=1, keepdims=True), 1e-300)
     cdf = np.cumsum(area) / area.sum()
@@ -73,7 +78,27 @@ def _probes(scene, n: int, rng):
     u, v = np.where(flip, 1 - u, u), np.where(flip, 1 - v, v)
     t = tri[k]
     x = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
-    return x, nt[k], ds[k]
+    return x, nt[k], ds[k], rho[k]
+
+
+def enclosure(x, n, occluders, rng):
+    """(n,) share of :data:`ENCLOSURE_RAYS` cosine-distributed rays from each probe that hit the
+    scene."""
+    if occluders is None:
+        return np.ones(len(x))
+    m = ENCLOSURE_RAYS
+    t1 = np.cross(n, np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
+    t1 /= np.linalg.norm(t1, axis=1)[:, None]
+    t2 = np.cross(n, t1)
+    u = rng.random((len(x), m, 2))
+    r, phi = np.sqrt(u[..., 0]), 2 * np.pi * u[..., 1]
+    d = (r[..., None] * np.cos(phi)[..., None] * t1[:, None]
+         + r[..., None] * np.sin(phi)[..., None] * t2[:, None]
+         + np.sqrt(np.maximum(0.0, 1 - r * r))[..., None] * n[:, None]).reshape(-1, 3)
+    far = 4.0 * float(np.linalg.norm(np.ptp(x, axis=0))) + 1.0
+    t, _ = occluders.intersect(np.repeat(x, m, axis=0), d, far,
+                               origin_normals=np.repeat(n, m, axis=0))
+    return np.isfinite(t).reshape(len(x), m).mean(1)
 
 
 def needed_sizes(x, n, E, tol, floor):
@@ -118,11 +143,14 @@ def lighting_texel_size(scene, lights, occluders, budget_size: float, error_targ
     if not lights or not (budget_size > 0) or not (area > 0):
         return budget_size
     rng = np.random.default_rng(seed)
-    x, n, ds = _probes(scene, PROBES, rng)
+    x, n, ds, rho = _probes(scene, PROBES, rng)
     E = np.asarray(direct_illuminance(x, n, lights, occluders, ds), float)
     if not np.all(np.isfinite(E)) or E.max() <= 0:
         return budget_size
-    need = needed_sizes(x, n, E, 0.25 * error_target, 0.01 * float(E.mean()))
+    f = enclosure(x, n, occluders, rng)
+    mean, r = float(E.mean()), float(np.clip(rho.mean(), 0.0, 0.99))
+    indirect = 0.5 * r * f * mean / (1.0 - r * float(f.mean()))
+    need = needed_sizes(x, n, E, 0.25 * error_target, np.maximum(indirect, 0.01 * mean))
     h = float(np.quantile(need, UNRESOLVED))
     if not math.isfinite(h):
         h = MAX_FACTOR * budget_size

@@ -247,8 +247,9 @@ def test_tolerance_relative_to_the_total_illuminance(two_rooms):
 
 
 def test_automatic_texel_size_follows_the_light():
-    """A bare room gets coarser texels than the texel budget's; a block on its floor casts a
-    shadow edge and brings the budget's size back; the coarse map still reads the light."""
+    """A bare room gets coarser texels than the texel budget's, a block casting a shadow on its
+    floor finer ones; the coarse map still reads the light within what the size was chosen for
+    (radiosity.texel_size: a quarter of the error target, relative to the total illuminance)."""
     from radiosity.bake import auto_texel_size, bake_direct
     from radiosity.direct import direct_illuminance
     from radiosity.geometry import box_mesh
@@ -256,18 +257,21 @@ def test_automatic_texel_size_follows_the_light():
     from radiosity.lights import PointLuminaire
     from radiosity.quality import preset
 
-    room = box_mesh("room", [0, 0, 0], [6, 4, 3], 1, inward=True)
-    block = box_mesh("block", [2.0, 1.0, 0.0], [3.5, 2.5, 0.8], 1)
+    rho, cd = 0.5, 300.0
+    room = box_mesh("room", [0, 0, 0], [6, 4, 3], 1, inward=True, reflectance=rho)
+    block = box_mesh("block", [2.0, 1.0, 0.0], [3.5, 2.5, 0.8], 1, reflectance=rho)
     light = PointLuminaire("L", [3.0, 2.0, 2.9], np.eye(3),
-                           lambda d: np.full(np.shape(d)[:-1], 300.0))
+                           lambda d: np.full(np.shape(d)[:-1], cd))
     budget = auto_texel_size([room], preset("draft").target_texels)
     bare = bake_direct([room], [light], quality="draft")
     shaded = bake_direct([room, block], [light], quality="draft")
-    assert bare.texel_size > budget                  # measured 0.05 m against 0.025 m
-    assert shaded.texel_size < bare.texel_size       # measured 0.025 m
+    assert bare.texel_size > budget                  # measured 0.06 m against 0.025 m
+    assert shaded.texel_size < bare.texel_size       # measured 0.04 m
     again = bake_direct([room], [light], quality="draft")
     assert again.texel_size == bare.texel_size
-    # bilinear lookups of the bare room's map against the exact direct light
+    # bilinear lookups of the bare room's map against the exact direct light, relative to the
+    # total: direct + the closed room's mean indirect rho / (1 - rho) * flux / area (the
+    # integrating sphere), halved as the size's criterion halves it
     mb = bare.meshes[0]
     rng = np.random.default_rng(2)
     a = room.areas * ~room.degenerate
@@ -277,9 +281,8 @@ def test_automatic_texel_size_follows_the_light():
     pts = np.einsum("ij,ijk->ik", bary, room.points[room.triangles[tri]])
     got = sample_lightmap(mb.image, np.einsum("ij,ijk->ik", bary, mb.atlas.triangle_uv[tri]))
     ref = direct_illuminance(pts, room.normals[tri], [light], bare.occluders)
-    rel = np.abs(got - ref) / ref
-    # measured median 0.006 %, p95 0.11 %, p99.5 0.90 %, max 4.4 % (a point 0.1 m from the
-    # light); what the size is chosen for (radiosity.texel_size): a quarter of draft's 5 % over all but
-    # 0.5 % of the area
+    indirect = 0.5 * rho / (1 - rho) * 4 * np.pi * cd / a.sum()
+    rel = np.abs(got - ref) / (ref + indirect)
+    # measured median 0.004 %, p95 0.054 %, p99.5 1.13 %, max 4.9 % (0.1 m from the light)
     assert np.percentile(rel, 99.5) < 0.25 * preset("draft").error_target
     assert np.median(rel) < 1e-3

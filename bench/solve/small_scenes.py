@@ -160,7 +160,8 @@ def export(rev: str, dest: Path) -> Path:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--baseline", default="main", help="git revision to compare with")
-    ap.add_argument("--current", default="HEAD", help="git revision measured against it")
+    ap.add_argument("--current", default="HEAD",
+                    help="git revision measured against it, or a source tree used as it is")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--scenes", default=",".join(SCENES))
     ap.add_argument("--out", default="/tmp/small_scenes",
@@ -177,13 +178,14 @@ def main(argv=None):
         stages[name] = p
     rev = lambda r: subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", r],
                                    capture_output=True, text=True).stdout.strip()
-    res = {"baseline": rev(a.baseline), "head": rev(a.current), "repeats": a.repeats,
-           "runs": {}}
+    here = Path(a.current).is_dir()             # a source tree as it is (its caches warm)
+    res = {"baseline": rev(a.baseline), "head": rev("HEAD") + " (tree " + a.current + ")"
+           if here else rev(a.current), "repeats": a.repeats, "runs": {}}
     # both trees exported (kept, with their numba caches, for the next run), so that editing
     # this one while the bench runs changes nothing
     trees = {}
     for t, r in (("baseline", res["baseline"]), ("current", res["head"])):
-        trees[t] = out / "trees" / r
+        trees[t] = Path(a.current) if t == "current" and here else out / "trees" / r
         if not trees[t].exists():
             export(r, trees[t])
     with tempfile.TemporaryDirectory() as tmp:
