@@ -264,7 +264,7 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
         occluders = build_occluders(scene) if occluders is None else occluders
         texel_size = lighting_texel_size(scene, lights, occluders,
                                          auto_texel_size(scene, q.target_texels),
-                                         q.error_target, seed)
+                                         q.error_target)
     elif not (texel_size > 0 and math.isfinite(texel_size)):
         raise ValueError(f"texel size must be a positive number of metres, got {texel_size!r}")
     area = float(sum(m.areas[~m.degenerate].sum() for m in scene))

@@ -121,7 +121,7 @@ def needed_sizes(x, n, E, tol, floor):
     s2 = np.where(ok, d * d, 0.0).sum(1) / np.maximum(w.sum(1), 1)
     M[:, 1:, 1:] += 1e-3 * s2[:, None, None] * np.eye(3)
     r = np.einsum("pk,pki,pk->pi", w, A, E[j])
-    good = w.sum(1) >= 4
+    good = (w.sum(1) >= 4) & (s2 > 0)
     coef = np.zeros((len(x), 4))
     coef[good] = np.linalg.solve(M[good], r[good][..., None])[..., 0]
     miss = np.abs(E - coef[:, 0])

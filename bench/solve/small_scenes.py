@@ -191,8 +191,11 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         cache = out / "trees" / "model_cache"
-        for t, tree in trees.items():       # warm-up (kernels, luminaire models): not counted
-            solve(tree, stages[scenes[0]], SCENES[scenes[0]][0], tmp, cache)
+        # warm-up (kernels, luminaire models -- both stages use one): not counted
+        warm = out / "room12.usda"
+        warm.write_text(SCENES["room12"][1]())
+        for t, tree in trees.items():
+            solve(tree, warm, SCENES["room12"][0], tmp, cache)
         load = [os.getloadavg()]
         runs = {(t, name): [] for t in trees for name in scenes + ["startup"]}
         for _ in range(a.repeats):
