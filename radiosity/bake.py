@@ -262,6 +262,7 @@ def bake_direct(scene: Sequence[MeshData], lights: Sequence[PointLuminaire],
         from .texel_size import lighting_texel_size
 
         occluders = build_occluders(scene) if occluders is None else occluders
+        report("direct probes", 0, 1)  # the direct light at probe points decides the size
         texel_size = lighting_texel_size(scene, lights, occluders,
                                          auto_texel_size(scene, q.target_texels),
                                          q.error_target)
