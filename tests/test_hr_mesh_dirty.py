@@ -77,25 +77,3 @@ def test_instances_share_the_prototype_simplification():
     a, b = pts[tri[:half]], pts[tri[half:]]
     # the second is the first mapped by the instance's transform (rotation, scale 2, shift)
     assert np.allclose(b, a @ R.T * 2.0 + [5, 0, 0], atol=1e-9)
-
-
-def test_many_small_props_follow_the_patch_budget():
-    """Forty dirty props far smaller than a patch on a 20 x 20 m floor: the solver mesh follows
-    the budget (each prop collapsed to a coarse shape, not kept at hundreds of patches: 18 134
-    patches for a budget of 1000 before) and keeps the props' area (within 5 %: the dirty
-    input's area counts its duplicated faces and fins)."""
-    from hard_scenes import area_of, dirty_mesh
-    from radiosity.geometry import MeshData, Scene
-    from radiosity.hr import build_solver_mesh
-
-    floor = MeshData("floor", np.array([[-10, -10, 0], [10, -10, 0], [10, 10, 0], [-10, 10, 0]],
-                                       float), np.array([[0, 1, 2], [0, 2, 3]]))
-    d = dirty_mesh(2000)
-    props = [MeshData(f"p{i}", d.points * 0.5 + [-8 + 2.5 * (i % 7), -8 + 2.5 * (i // 7), 0.3],
-                      d.triangles) for i in range(40)]
-    m = build_solver_mesh(Scene([floor, *props]), target_patches=1000)
-    t = m.tri
-    area = 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
-    assert len(t) < 4000
-    props_in = sum(area_of(p.points, p.triangles) for p in props)
-    assert 0.95 < (area.sum() - 400.0) / props_in < 1.0

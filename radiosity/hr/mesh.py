@@ -5,7 +5,7 @@ Steps (research/libs.md §3):
 1. **Simplify first** (:func:`simplify_scene`): a mesh with far more triangles than its area
    needs at the target edge (more than 2 x 4 x area / patch area, and more than 1000) is
    welded and collapsed by pymeshlab's quadric edge collapse to ~4x what it needs (at least
-   :data:`SIMPLIFY_FLOOR` faces, the coarsest shape a prop smaller than a patch keeps), on its own, material ids in face quality; copies of one
+   :data:`SIMPLIFY_FLOOR` faces), on its own, material ids in face quality; copies of one
    prototype (same topology and reflectances, points related by an affine map: instances)
    share one collapse. The solver needs 10^3-10^5 patches, not the input's 10^6 triangles, and
    nothing after this step sees the input's size.
@@ -176,12 +176,8 @@ def detach_non_manifold(pts, tri):
 
 #: A mesh is simplified first when it has more than twice :data:`SIMPLIFY_OVER` times the
 #: triangles its area needs at the target edge (and more than twice :data:`SIMPLIFY_FLOOR`).
-#: The floor is the coarsest shape a small object keeps (a prop far smaller than a patch): at
-#: 500 the props of ``bench/assets`` dirty_1e5 (47 meshes needing 2-50 patches each) became
-#: 5790 patches for a budget of 1000 and the solve's links followed; at 48, 2167 (the quadric
-#: collapse keeps the shape's area within a few percent; at 24 a bumpy sphere lost half).
 SIMPLIFY_OVER = 4
-SIMPLIFY_FLOOR = 48
+SIMPLIFY_FLOOR = 500
 #: Faces of a simplified mesh below this fraction of its mean face area are dropped first
 #: (at most this fraction of its area).
 SPECK = 1e-3
