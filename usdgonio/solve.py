@@ -689,6 +689,8 @@ def plan_indirect(geometry, bake, compiled: bool = True) -> tuple[int, int]:
     hint = "--bounces 0 solves direct light only"
     code, code_what = indirect_code_bytes(compiled)
     also = f" and {memory.gb(code)} for {code_what}" if code else ""
+    if "cold" in code_what:
+        hint += "; one solve under a larger limit fills the kernels' cache for the next ones"
     plan.require("indirect", n_tri * BYTES_PER_MESH_TRIANGLE + code,
                  f"the solver mesh of {n_tri} input triangles{also}", hint)
     links = plan.fit(MAX_LINKS, memory.BYTES_PER_LINK, LINK_SHARE, reserved=code)
