@@ -67,17 +67,19 @@ def run_one(stage: Path, bounces: int, cap_gb: float, work: Path) -> dict:
 
 
 def table(runs: list[dict]) -> str:
-    head = ["stage", "bounces", "triangles", "texels", *PHASES, "total s", "peak MB",
+    head = ["stage", "bounces", "triangles", "texels", *PHASES, "total s", "CPU s", "peak MB",
             "load", "bake: " + " / ".join(BAKE_PHASES)]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in runs:
         if r["exit"] != 0:
             lines.append(f"| {r['stage']} | {r['bounces']} | | | failed (exit {r['exit']}, "
-                         f"{r['wall_s']} s, peak {r['peak_mb']:.0f} MB): {r.get('error', '')} |")
+                         f"{r['wall_s']} s wall, {r['cpu_s']} s CPU, peak {r['peak_mb']:.0f} MB, "
+                         f"load {r['load_before']:.1f}-{r['load_after']:.1f}): "
+                         f"{r.get('error', '')} |")
             continue
         s, b = r["seconds"], r["bake_seconds"]
         cells = [r["stage"], str(r["bounces"]), f"{r['triangles']:,}", f"{r['texels']:,}",
-                 *(f"{s.get(p, 0):.1f}" for p in PHASES), f"{s['total']:.1f}",
+                 *(f"{s.get(p, 0):.1f}" for p in PHASES), f"{s['total']:.1f}", f"{r['cpu_s']:.1f}",
                  f"{r['peak_mb']:.0f}", f"{r['load_before']:.1f}-{r['load_after']:.1f}",
                  " / ".join(f"{b.get(p, 0):.1f}" for p in BAKE_PHASES)]
         lines.append("| " + " | ".join(cells) + " |")
