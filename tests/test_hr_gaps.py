@@ -51,3 +51,63 @@ def test_gap_point_by_point_goal(gap_1cm):
     ok = R >= 1e-3 * R.max()
     e = np.abs(E[ok] / R[ok] - 1)
     assert e.mean() <= 0.08 and e.max() <= 0.25
+
+
+# ------------------------------------------------------------------ close-facing surfaces
+def _elements_of(*meshes):
+    from radiosity.hr.elements import Elements
+    from radiosity.visibility import Occluders
+
+    tri = np.concatenate([m.points[m.triangles] for m in meshes])
+    occ = Occluders(tri.reshape(-1, 3), np.arange(3 * len(tri)).reshape(-1, 3))
+    return Elements(tri, np.full(len(tri), 0.5)), occ
+
+
+def test_facing_distance_is_the_gap_width_and_inf_in_a_room():
+    from radiosity.geometry import box_mesh
+    from radiosity.hr.gaps import GapErrors, facing_distance, facing_weight
+
+    # two 0.6 m slabs 1 cm apart: every patch of the gap's two faces faces the other at 1 cm
+    case = plate_gap(0.01)
+    lower, upper = list(case.scene)[1:3]
+    elem, occ = _elements_of(lower, upper)
+    d = facing_distance(elem, np.arange(elem.n), occ)
+    z = elem.centroid[:, 2]
+    gap_faces = (np.abs(z - 0.8) < 1e-9) | (np.abs(z - 0.81) < 1e-9)
+    assert gap_faces.sum() == 4
+    np.testing.assert_allclose(d[gap_faces], 0.01, rtol=1e-3)   # from the ray-offset origin
+    assert np.isinf(d[~gap_faces]).all()
+    w = facing_weight(elem.radius, d)
+    assert (w[gap_faces] == 1).all() and (w[~gap_faces] == 0).all()
+    # an element no larger than its facing distance is no longer coarse
+    assert facing_weight(np.array([0.01, 0.015, 0.03]), np.full(3, 0.01)).tolist() == [0, 0.5, 1]
+    assert GapErrors(elem, occ).area == pytest.approx(2 * 0.36)
+    # a closed room: nothing faces anything nearer than a patch's size
+    room = box_mesh("room", [0, 0, 0], [3, 3, 2.5], n=4, inward=True)
+    elem, occ = _elements_of(room)
+    assert GapErrors(elem, occ).area == 0 and not GapErrors(elem, occ).active
+
+
+def test_receiver_spread_sees_light_falling_off_over_a_receiver():
+    from radiosity.hr.gaps import receiver_spread
+
+    # a small sender straight above one corner of a large receiver: the light on the receiver
+    # falls off from that corner, while over a receiver small for the distance it is flat
+    from radiosity.hr.elements import Elements
+
+    big = np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], float)
+    small = 0.01 * big + [0.3, 0.3, 0]
+    sender = np.array([[[0, 0, 0.05], [0, 0.02, 0.05], [0.02, 0, 0.05]]], float)
+    far = sender + [0.3, 0.3, 10.0]
+    elem = Elements(np.concatenate([big, small, sender, far]), np.full(4, 0.5))
+    from radiosity.hr.formfactor import point_triangle
+
+    recv, send = np.array([0, 1]), np.array([2, 3])
+    X = elem.quad_points(recv)
+    F0 = np.mean([point_triangle(X[:, q], elem.normal[recv], elem.verts[send])
+                  for q in range(3)], axis=0)
+    s = receiver_spread(elem, None, recv, send, F0, np.ones(2))
+    assert s[0] > 0.5 * F0[0] and s[1] < 1e-3 * F0[1]
+    # partly visible: the rays from the lit part pass, from the rest not
+    s = receiver_spread(elem, None, np.array([1]), np.array([3]), np.ones(1), np.array([0.5]))
+    assert s[0] == pytest.approx(0.5, rel=1e-3)

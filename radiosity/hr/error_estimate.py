@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .gaps import GapErrors, GapEstimate
 from .importance import element_importance, sensor_weights
 from .oracle import link_error_parts
 from .sender import code_node
@@ -48,6 +49,8 @@ class ErrorEstimate:
     link_parts: dict = field(default_factory=dict)
     direct: np.ndarray = field(default_factory=lambda: np.zeros(0))
     residual: float = 0.0
+    #: the relative error on surfaces seen from nearer than their size (:mod:`.gaps`), or None
+    gap: GapEstimate | None = None
 
     @property
     def total(self) -> float:
@@ -55,14 +58,22 @@ class ErrorEstimate:
         return float(self.link.sum() + self.direct.sum() + self.residual)
 
     @property
-    def relative(self) -> float:
-        """The relative error estimate the target is met by: ``total / norm`` (0 when dark)."""
+    def flux_relative(self) -> float:
+        """The flux-weighted relative estimate ``total / norm`` (0 when dark)."""
         return self.total / self.norm if self.norm > 0 else 0.0
+
+    @property
+    def relative(self) -> float:
+        """The relative error estimate the target is met by: the larger of
+        :attr:`flux_relative` and the gap estimate."""
+        g = self.gap.estimate if self.gap is not None else 0.0
+        return max(self.flux_relative, g)
 
     def shares(self) -> dict:
         """The relative estimate by part: ``links`` (split into ``links_form_factor``,
         ``links_visibility``, ``links_sender`` in proportion to the oracle's terms),
-        ``direct`` and ``residual``; ``links + direct + residual`` is :attr:`relative`."""
+        ``direct`` and ``residual``; ``links + direct + residual`` is :attr:`flux_relative`;
+        ``gaps`` the gap estimate where the scene has gaps."""
         norm = self.norm
         rel = (lambda v: float(v) / norm) if norm > 0 else (lambda v: 0.0)
         e_link = self.link.sum()
@@ -70,7 +81,8 @@ class ErrorEstimate:
         return {"links": rel(e_link),
                 **{f"links_{k}": rel(v.sum() / link_sum * e_link)
                    for k, v in self.link_parts.items()},
-                "direct": rel(self.direct.sum()), "residual": rel(self.residual)}
+                "direct": rel(self.direct.sum()), "residual": rel(self.residual),
+                **({"gaps": self.gap.estimate} if self.gap is not None else {})}
 
 
 @dataclass
@@ -148,14 +160,15 @@ def sender_spread(elements, clusters, links, bin_pull, pull_m, x: np.ndarray,
 
 
 def estimate_errors(elements, clusters, links, op, sol, Ed_leaf: np.ndarray,
-                    dEd_leaf: np.ndarray, bin_pull, sensors: Sensors | None = None
-                    ) -> ErrorEstimate:
+                    dEd_leaf: np.ndarray, bin_pull, sensors: Sensors | None = None,
+                    gaps: GapErrors | None = None) -> ErrorEstimate:
     """The :class:`ErrorEstimate` of a solved round (module doc).
 
     ``op`` is the round's :class:`~.transport.TransportOperator`; ``sol`` its solution (``x``
     leaf exitance [lm/m^2], ``H_leaf`` [lux], ``resid`` the linear residual, ``B_elem``,
     ``B_node``); ``Ed_leaf``, ``dEd_leaf`` [lux] the leaves' direct light and its error;
-    ``bin_pull`` the :func:`~.transport.bin_pull_matrix`.
+    ``bin_pull`` the :func:`~.transport.bin_pull_matrix`; ``gaps`` the scene's close-facing
+    surfaces (:class:`~.gaps.GapErrors`: adds their relative error, ``ErrorEstimate.gap``).
     """
     rho_l, area_l = op.rho, op.area
     norm = float((rho_l * area_l * sol.H_leaf).sum())
@@ -163,6 +176,11 @@ def estimate_errors(elements, clusters, links, op, sol, Ed_leaf: np.ndarray,
                             sol.B_elem)
     parts = link_error_parts(elements.rho[links.recv], elements.area[links.recv], Bs, dBs,
                              links.F, links.F0, links.dF, links.vis, links.nray)
+    gap = None
+    if gaps is not None and gaps.active:
+        gap = gaps.errors(elements, clusters, links, parts, Bs,
+                          op.tree.pull_m @ (Ed_leaf + sol.H_leaf), op.leaves,
+                          rho_l * area_l * dEd_leaf * 0.5)
     rho_max = float(rho_l.max()) if len(rho_l) else 0.0
     if sensors is None:
         # transport errors recur at every bounce: amplify by 1 / (1 - rho_eff), rho_eff the
@@ -183,7 +201,8 @@ def estimate_errors(elements, clusters, links, op, sol, Ed_leaf: np.ndarray,
     parts = {k: v * w_link for k, v in parts.items()}
     e_link = parts["form_factor"] + parts["visibility"] + parts["sender"]
     e_link = _marginal(e_link, links.recv, elements.n) if COMBINE == "rss" else e_link
-    return ErrorEstimate(norm=norm, link=e_link, link_parts=parts, direct=e_dir, residual=e_res)
+    return ErrorEstimate(norm=norm, link=e_link, link_parts=parts, direct=e_dir, residual=e_res,
+                         gap=gap)
 
 
 def _marginal(e: np.ndarray, recv: np.ndarray, n: int) -> np.ndarray:

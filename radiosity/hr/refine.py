@@ -127,9 +127,16 @@ class Refiner:
         # (direct light) a split adds, and a split leaves each child the same uncertainty
         # (the Teapot: half the estimate, falling ~links^-0.2 by splitting)
         pv = parts["visibility"]
+        gap = errors.gap
+        # a link whose light varies over a close-facing receiver more than it is uncertain
+        # splits the receiver; an all-clear one from beyond the facing surface is re-tested
+        # (module gaps)
+        by_r = r_ok & gap.split_receiver if gap is not None else np.zeros(len(links), bool)
         partial = ((links.vis > 0) & (links.vis < 1) & (links.nray < PARTIAL_RAYS)
-                   & (pv > parts["sender"] + parts["form_factor"]))
+                   & (pv > parts["sender"] + parts["form_factor"]) & ~by_r)
         retest = ((links.vis <= 0) & (links.nray < CONFIRM_RAYS)) | partial
+        if gap is not None:
+            retest |= gap.suspect
         can = retest | ((links.vis > 0) & (is_cl | r_ok | s_ok))
         can &= ~self.floored(links.recv, links.send)
         d_ok = self.refinable(leaves)
@@ -137,21 +144,31 @@ class Refiner:
                                    np.where(d_ok, errors.direct, 0.0)])
         # the residual is not refined away but iterated away (the solver tightens its solve)
         excess = errors.total - errors.residual - 0.5 * self.error_target * errors.norm
-        sel = select_largest(cand_err, excess)
-        sel = sel[cand_err[sel] > 0]
+        sel = (select_largest(cand_err, excess) if errors.flux_relative > self.error_target
+               else np.zeros(0, np.int64))
+        # each selection's share of its own estimate ranks it against the other's
+        key = cand_err / max(errors.total, 1e-300)
+        if gap is not None and gap.estimate - gap.floor > 0.5 * self.error_target:
+            g_err = np.concatenate([np.where(can, gap.link, 0.0), np.where(d_ok, gap.leaf, 0.0)])
+            sel = np.union1d(sel, select_largest(
+                g_err, gap.estimate - gap.floor - 0.5 * self.error_target))
+            key = np.maximum(key, g_err / gap.estimate)
+        sel = sel[key[sel] > 0]
         # the link cap holds within the round too: a refined link becomes up to 4, so refine
         # the largest errors the room left allows
         room = (self.max_links - len(links)) // 4
         if len(sel) > room:
             if room <= 0:
                 return f"link budget ({self.max_links}) exhausted"
-            sel = sel[np.argsort(-cand_err[sel], kind="stable")[:room]]
+            sel = sel[np.argsort(-key[sel], kind="stable")[:room]]
         if len(sel) == 0:
             return "nothing left to refine (element size floors)"
         sel_l = sel[sel < len(links)]
         sel_d = leaves[sel[sel >= len(links)] - len(links)]
         sel_t = sel_l[retest[sel_l]]
         sel_l = sel_l[~retest[sel_l]]
+        by_recv = sel_l[by_r[sel_l]]
+        sel_l = sel_l[~by_r[sel_l]]
         ell = sel_l[~is_cl[sel_l]]
         rr, ss = links.recv[ell], links.send[ell]
         # the sender term falls only by splitting the sender (a split receiver's children keep
@@ -160,7 +177,8 @@ class Refiner:
         split_r = r_ok[ell] & (~s_ok[ell] | ((self.elements.area[rr] >= self.elements.area[ss])
                                              & ~by_s))
         return Refinement(retest=sel_t, open_clusters=sel_l[is_cl[sel_l]],
-                          split_receiver=ell[split_r], split_sender=ell[~split_r],
+                          split_receiver=np.concatenate([by_recv, ell[split_r]]),
+                          split_sender=ell[~split_r],
                           split_leaves=sel_d)
 
     def split(self, links, clusters, plan: Refinement):

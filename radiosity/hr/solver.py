@@ -50,6 +50,7 @@ from .direct_light import DirectLight, with_occluders
 from .elements import Elements
 from .enclosure import ENCLOSURE_RAYS, enclosed_patches
 from .error_estimate import ErrorEstimate, Sensors, estimate_errors
+from .gaps import GapErrors
 from .gather import SenderTables
 from .links import LinkSet, evaluate_links, link_visibility
 from .mesh import SolverMesh, build_solver_mesh, scene_arrays
@@ -265,6 +266,7 @@ class HierarchicalSolver:
         self.clusters: ClusterTree | None = None
         self.links: LinkSet | None = None
         self.sensors: Sensors | None = None
+        self.gaps: GapErrors | None = None
         #: the next solve's start values (None: ``rho Ed``), set by :meth:`refine`
         self.x_start: np.ndarray | None = None
         #: GMRES relative tolerance, tightened when the residual matters to the estimate
@@ -336,6 +338,8 @@ class HierarchicalSolver:
         self.enclosed = enclosed_patches(elem, self.occluders, self.rng)
         stats.enclosed_fraction = float(np.average(self.enclosed, weights=elem.area[:nr]))
         stats.rays += nr * ENCLOSURE_RAYS if self.occluders is not None else 0
+        #: the surfaces seen from nearer than their size (:mod:`.gaps`)
+        self.gaps = GapErrors(elem, self.occluders)
 
         self.links = LinkSet(clusters.n_nodes * N_BINS)
         t0 = time.perf_counter()
@@ -386,7 +390,7 @@ class HierarchicalSolver:
         leaves = op.leaves
         return estimate_errors(self.elements, self.clusters, self.links, op, sol,
                                self.direct.Ed[leaves], self.direct.dEd[leaves], self.bin_pull,
-                               self.sensors)
+                               self.sensors, self.gaps)
 
     def refine(self, op: TransportOperator, sol: RoundSolution, errors: ErrorEstimate,
                started: float | None = None) -> str | None:

@@ -1,0 +1,230 @@
+"""Close-facing receivers: surfaces seen from nearer than their own size (thin gaps).
+
+An element's exitance is one number over its area. Seen from a distance larger than its size
+the final gather blurs it anyway; seen from nearer (the other plate of a 1 cm gap facing a
+0.3 m patch), a point sees the exitance of the part of the element right in front of it -- and
+in a gap that falls from the rim inward by orders of magnitude within a few gap widths, so the
+element's mean is the rim's light and a deep point reads 10-50x too much (issue 10).
+
+Nothing in the flux-weighted error bounds (:mod:`.oracle`) sees this: the light in a gap is a
+tiny share of a room's reflected flux, and the variation of a *receiver's* irradiance over it
+(from the rim's lit part to its dark inside) is no error of the link's mean. This module adds
+both, only where an element is seen from nearer than its size:
+
+* the **facing distance** ``d_f`` of an element: along its normal, from its centroid and its
+  degree-2 points, the distance to the nearest surface facing back at it (normals within
+  60 degrees of opposite); the element's *facing weight* ``w = clip(r / d_f - 1, 0, 1)`` is 1
+  where its radius ``r`` is at least twice that distance and 0 once it is no larger (then the
+  facing points blur it over more than its size, as everywhere in a room);
+* the **receiver spread** of a link: how much the irradiance it delivers varies over the
+  receiver -- the spread of the unoccluded point form factor over the receiver's three points
+  plus ``F0 sqrt(v (1 - v))`` for a partly visible one (the rays from the receiver's lit part
+  pass, those from its shadowed part do not: the light through a gap's slit). Splitting the
+  *receiver* reduces it; it vanishes where the irradiance is smooth;
+* the **gap estimate**: over the close-facing elements, each link's error (the oracle's parts
+  plus the receiver spread) *relative to its receiver's own illuminance*, area- and
+  weight-averaged over the area of the close-facing root patches -- the mean relative error of
+  the light on the surfaces of gaps, as a sensor or a texel there would read it. The
+  illuminance is floored at :data:`FLOOR` of the largest root patch's, the point-by-point
+  accuracy threshold of issue 10.
+
+The solver reports the larger of its flux-weighted estimate and this one and refines the
+largest relative errors of both. Bounded: an element stops counting once its radius reaches its
+facing distance, and a receiver stops splitting where its irradiance is smooth; on a room with
+no surface facing another closer than its patches' size nothing changes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .formfactor import QUAD_BARY, point_triangle
+from .oracle import CONFIRM_RAYS
+
+__all__ = ["facing_distance", "facing_weight", "receiver_spread", "GapErrors", "GapEstimate",
+           "FLOOR"]
+
+#: Illuminance floor of the relative errors, as a fraction of the largest root patch's mean
+#: illuminance (issue 10 counts points whose reference is at least 1e-3 of the maximum).
+FLOOR = 1e-3
+
+_PTS = np.concatenate([[[1 / 3, 1 / 3, 1 / 3]], QUAD_BARY])      # centroid + degree-2 points
+
+
+def facing_distance(elem, ids: np.ndarray, occluders) -> np.ndarray:
+    """(len(ids),) [m] distance from elements ``ids`` along their normals to the nearest surface
+    facing back at them (module doc), the smallest over the centroid and three degree-2 points;
+    inf when none lies within twice the element's radius (or there are no occluders)."""
+    ids = np.asarray(ids, np.int64)
+    out = np.full(len(ids), np.inf)
+    if len(ids) == 0 or occluders is None:
+        return out
+    m = len(_PTS)
+    p = np.einsum("qj,kjc->kqc", _PTS, elem.verts[ids]).reshape(-1, 3)
+    n = np.repeat(elem.normal[ids], m, axis=0)
+    reach = np.repeat(2.0 * elem.radius[ids], m)
+    hit = occluders.intersect(p, n, reach, origin_normals=n, full=True)
+    back = np.isfinite(hit.t) & (np.einsum("ij,ij->i", hit.normal, n) < -0.5)
+    t = np.where(back, hit.t, np.inf).reshape(-1, m)
+    return t.min(axis=1)
+
+
+def facing_weight(radius: np.ndarray, d_f: np.ndarray) -> np.ndarray:
+    """``clip(r / d_f - 1, 0, 1)``: 1 for an element at least twice its facing distance across,
+    0 once it is no larger than it (module doc)."""
+    with np.errstate(divide="ignore"):
+        q = np.where(np.isfinite(d_f), radius / np.maximum(d_f, 1e-300), 0.0)
+    return np.clip(q - 1.0, 0.0, 1.0)
+
+
+def _cluster_point(tree, node, x, n):
+    d = tree.centroid[node] - x
+    r2 = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+    w = d / np.sqrt(r2)[:, None]
+    cr = np.maximum(0.0, np.einsum("ij,ij->i", n, w))
+    return cr * tree.projected_area(node, -w) / (np.pi * r2)
+
+
+def receiver_spread(elem, tree, recv, send, F0, vis) -> np.ndarray:
+    """(L,) spread over the receiver of the irradiance per unit sender exitance a link delivers
+    (module doc): ``vis * mean_q |f_q - mean f| + F0 sqrt(v (1 - v))`` over the receiver's
+    degree-2 points ``q`` (a cluster sender's ``f_q`` from its centroid and projected area,
+    scaled to the link's ``F0``)."""
+    L = len(recv)
+    out = np.zeros(L)
+    if L == 0:
+        return out
+    X = elem.quad_points(recv)
+    n = elem.normal[recv]
+    f = np.zeros((L, 3))
+    ie = np.flatnonzero(send >= 0)
+    if len(ie):
+        tri = elem.verts[send[ie]]
+        f[ie] = np.stack([point_triangle(X[ie, q], n[ie], tri) for q in range(3)], 1)
+    ic = np.flatnonzero(send < 0)
+    if len(ic):
+        node = -1 - send[ic]
+        fc = np.stack([_cluster_point(tree, node, X[ic, q], n[ic]) for q in range(3)], 1)
+        mc = fc.mean(1, keepdims=True)
+        f[ic] = np.where(mc > 0, fc / np.where(mc > 0, mc, 1.0), 1.0) * F0[ic, None]
+    geo = np.abs(f - f.mean(1, keepdims=True)).mean(1)
+    return vis * geo + F0 * np.sqrt(np.clip(vis * (1 - vis), 0.0, None))
+
+
+@dataclass
+class GapEstimate:
+    """The gap estimate of one round (module doc): ``estimate`` the mean relative error over
+    the close-facing area; ``link`` (links,) and ``leaf`` (leaves,) the refinable shares of it of
+    each link and of each leaf's direct light (with ``floor`` they add up to ``estimate``); ``split_receiver``
+    (links,) the links whose receiver spread dominates their error (refined by splitting the
+    receiver); ``suspect`` (links,) all-clear links from beyond the facing surface (re-tested)."""
+
+    estimate: float
+    link: np.ndarray
+    leaf: np.ndarray
+    split_receiver: np.ndarray
+    suspect: np.ndarray
+    #: the part of ``estimate`` no refinement reduces: receivers no larger than their facing
+    #: distance whose irradiance still varies over them
+    floor: float = 0.0
+
+
+class GapErrors:
+    """Facing distances of the elements (kept up to date as they split) and the gap estimate."""
+
+    def __init__(self, elem, occluders):
+        self.occluders = occluders
+        self.d_f = facing_distance(elem, np.arange(elem.n), occluders)
+        k = elem.n_roots
+        w0 = facing_weight(elem.radius[:k], self.d_f[:k])
+        #: area [m^2] of the close-facing root patches: the gap estimate's denominator
+        self.area = float((elem.area[:k] * w0).sum())
+
+    @property
+    def active(self) -> bool:
+        return self.area > 0
+
+    def weight(self, elem) -> np.ndarray:
+        """(n_elem,) facing weights, the facing distances of new elements found first."""
+        if len(self.d_f) < elem.n:
+            new = np.arange(len(self.d_f), elem.n)
+            self.d_f = np.concatenate([self.d_f, facing_distance(elem, new, self.occluders)])
+        return facing_weight(elem.radius, self.d_f[: elem.n])
+
+    def errors(self, elem, tree, links, parts: dict, Bs: np.ndarray, E_elem: np.ndarray,
+               leaves: np.ndarray, e_dir_leaf: np.ndarray):
+        """The gap estimate and its candidates.
+
+        ``parts`` the oracle's per-link errors [lm] (unweighted), ``Bs`` (L,) the senders' mean
+        exitance, ``E_elem`` (n_elem,) each element's mean total illuminance [lux],
+        ``e_dir_leaf`` (leaves,) the leaves' direct-light errors [lm].
+        Returns a :class:`GapEstimate` (per receiver the link errors combine as a root sum of
+        squares, as the oracle's).
+        """
+        L = len(links)
+        w = self.weight(elem)
+        if not self.active or L == 0:
+            return GapEstimate(0.0, np.zeros(L), np.zeros(len(leaves)), np.zeros(L, bool),
+                               np.zeros(L, bool))
+        k = elem.n_roots
+        floor = FLOOR * float(E_elem[:k].max()) if k else 0.0
+        # a receiver counts with its root patch's weight (it is in a gap however small it
+        # became: its mean is what the other side sees, blurred with its neighbours which
+        # share its errors); its spread with its own (blurred away once it is no larger than
+        # its facing distance)
+        w_in = w[elem.root]
+        on = np.flatnonzero(w_in[links.recv] > 0)
+        recv_part = np.zeros(L)
+        if len(on):
+            r = links.recv[on]
+            spread = receiver_spread(elem, tree, r, links.send[on], links.F0[on], links.vis[on])
+            recv_part[on] = elem.rho[r] * elem.area[r] * Bs[on] * spread
+        # light from beyond the facing surface reaches a close-facing receiver only through the
+        # gap's opening: a link whose few rays all passed may have found only the opening
+        # (a deep point in a 1 cm gap sees a wall through the slit: v ~ 0.2, all four rays
+        # clear one draw in ten) -- uncertain as an all-blocked link until re-tested
+        clear = np.zeros(L, bool)
+        if len(on):
+            sus = (links.vis[on] >= 1) & (links.nray[on] < CONFIRM_RAYS)
+            clear[on] = sus & self._beyond(elem, tree, r, links.send[on])
+        vis_part = parts["visibility"] + np.where(
+            clear, elem.rho[links.recv] * elem.area[links.recv] * Bs * links.F0
+            / (links.nray + 1.0), 0.0)
+        mean_part = parts["form_factor"] + vis_part + parts["sender"]
+        # the spread counts in full, but refining it stops at the facing distance: what a
+        # receiver no larger than that still spreads is the resolution floor
+        wl = w[links.recv]
+        e = mean_part + recv_part
+        e_ref = mean_part + recv_part * wl
+        # each receiver's root-sum-square error, shared among its links by e^2 / rss
+        e2 = np.bincount(links.recv, e * e, minlength=elem.n)
+        rss = np.sqrt(e2)[links.recv]
+        share = np.where(rss > 0, e * e / np.where(rss > 0, rss, 1.0), 0.0)
+        share_ref = np.where(e > 0, share * e_ref / np.where(e > 0, e, 1.0), 0.0)
+        ref = elem.rho * elem.area * np.maximum(E_elem, floor)
+        rel = np.where(ref > 0, elem.area * w_in / np.where(ref > 0, ref, 1.0), 0.0) / self.area
+        link_share = share_ref * rel[links.recv]
+        leaf_share = e_dir_leaf * rel[leaves]
+        floor_part = float(((share - share_ref) * rel[links.recv]).sum())
+        est = float(link_share.sum() + leaf_share.sum()) + floor_part
+        split_r = (recv_part * wl > mean_part) & (wl > 0)
+        return GapEstimate(est, link_share, leaf_share, split_r & ~clear, clear, floor_part)
+
+    def _beyond(self, elem, tree, recv, send) -> np.ndarray:
+        """Whether each sender reaches farther along its receiver's normal than 1.5 times the
+        receiver's facing distance (it lies beyond the surface facing the receiver)."""
+        n = elem.normal[recv]
+        h0 = np.einsum("ij,ij->i", elem.centroid[recv], n)
+        far = np.zeros(len(recv))
+        ie = np.flatnonzero(send >= 0)
+        if len(ie):
+            far[ie] = np.einsum("kvc,kc->kv", elem.verts[send[ie]], n[ie]).max(1)
+        ic = np.flatnonzero(send < 0)
+        if len(ic):
+            node = -1 - send[ic]
+            lo, hi = tree.lo[node], tree.hi[node]
+            # the bounding box's farthest corner along n
+            far[ic] = np.einsum("kc,kc->k", np.where(n[ic] > 0, hi, lo), n[ic])
+        return far - h0 > 1.5 * self.d_f[recv]
