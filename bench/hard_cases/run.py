@@ -103,7 +103,9 @@ def gap_case_row(name, gap, error_target, sensors_only=False):
     wall = time.perf_counter() - t
     R = np.asarray(ref["E_total"])
     row = {"case": name, "wall_s": round(wall, 1), "root_patches": sol.stats.root_patches,
-           "links": sol.stats.links, "estimate": sol.error_estimate,
+           "elements": sol.stats.elements, "links": sol.stats.links,
+           "estimate": sol.error_estimate, "gap_estimate": sol.stats.error_parts.get("gaps"),
+           "converged": sol.stats.converged, "stop_reason": sol.stats.stop_reason,
            "reference_max_rel_stderr": float(np.max((np.asarray(ref["stderr"]) / R)[
                R >= 1e-3 * R.max()]))}
     row["mean"], row["max"] = point_errors(ed + ei, R)

@@ -59,8 +59,10 @@ class Refiner:
     """
 
     def __init__(self, elements: Elements, error_target: float, max_level: int,
-                 min_radius: float, max_links: int):
+                 min_radius: float, max_links: int, refine_gaps: bool = False):
         self.elements = elements
+        #: refine for the gap estimate too (:mod:`.gaps`; else it is only reported)
+        self.refine_gaps = bool(refine_gaps)
         self.error_target = float(error_target)
         self.max_level = int(max_level)
         self.min_radius = float(min_radius)
@@ -127,7 +129,7 @@ class Refiner:
         # (direct light) a split adds, and a split leaves each child the same uncertainty
         # (the Teapot: half the estimate, falling ~links^-0.2 by splitting)
         pv = parts["visibility"]
-        gap = errors.gap
+        gap = errors.gap if self.refine_gaps else None
         # a link whose light varies over a close-facing receiver more than it is uncertain
         # splits the receiver; an all-clear one from beyond the facing surface is re-tested
         # (module gaps)
@@ -162,6 +164,9 @@ class Refiner:
                 return f"link budget ({self.max_links}) exhausted"
             sel = sel[np.argsort(-key[sel], kind="stable")[:room]]
         if len(sel) == 0:
+            if errors.gap is not None and errors.gap.estimate > self.error_target:
+                return (f"thin gaps unresolved: their relative error {errors.gap.estimate:.3g}"
+                        + ("" if self.refine_gaps else " (refine_gaps off)"))
             return "nothing left to refine (element size floors)"
         sel_l = sel[sel < len(links)]
         sel_d = leaves[sel[sel >= len(links)] - len(links)]

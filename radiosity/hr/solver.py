@@ -179,6 +179,9 @@ class SolverSettings:
     max_links: int = 30_000_000
     #: relative resolution of the ``direct`` callable's own quadrature
     direct_resolution: float = 0.0
+    #: refine the surfaces of thin gaps for their relative error (:mod:`.gaps`); off, the
+    #: estimate still reports it
+    refine_gaps: bool = False
 
 
 @dataclass
@@ -255,7 +258,7 @@ class HierarchicalSolver:
             diag = float(np.linalg.norm(np.ptp(mesh.tri.reshape(-1, 3), axis=0)))
             min_radius = 1e-4 * diag
         self.refiner = Refiner(elem, settings.error_target, settings.max_level, min_radius,
-                               settings.max_links)
+                               settings.max_links, refine_gaps=settings.refine_gaps)
         self.direct = DirectLight(elem, direct, settings.direct_resolution)
         self.sensor_points = None
         if sensors is not None:
@@ -475,7 +478,7 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
                    target_patches: int = 1000, theta: float = 0.5, n_rays: int = 4,
                    max_level: int = 8, min_radius: float | None = None, max_rounds: int = 40,
                    max_links: int = 30_000_000, direct_resolution: float = 0.0,
-                   visibility=link_visibility) -> RadiositySolution:
+                   visibility=link_visibility, refine_gaps: bool = False) -> RadiositySolution:
     """Solve the interreflected (indirect) light of a scene to a relative error target.
 
     Parameters
@@ -512,6 +515,9 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
         its quadrature cannot resolve (a dome's, :attr:`radiosity.dome.DomeLuminaire.resolution`);
         the direct-light error of an element counts only what exceeds it, so that the
         quadrature's steps are not refined as if they were light.
+    refine_gaps : also refine the surfaces of thin gaps until their relative error (the gap
+        estimate, :mod:`.gaps`) meets the target (slow: a 1 cm gap takes ~10x the links); off,
+        the estimate still includes it, so a gap it cannot resolve is reported unmet.
     visibility : the links' visible fraction, :func:`~radiosity.hr.links.link_visibility`'s
         signature (a bench may pass an instrumented one).
     """
@@ -545,7 +551,8 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
             say(f"apertures: {len(holes)} small openings integrated by the gather")
     settings = SolverSettings(error_target=error_target, theta=theta, n_rays=n_rays,
                               max_level=max_level, min_radius=min_radius, max_rounds=max_rounds,
-                              max_links=max_links, direct_resolution=direct_resolution)
+                              max_links=max_links, direct_resolution=direct_resolution,
+                              refine_gaps=refine_gaps)
     solver = HierarchicalSolver(mesh, with_occluders(direct, elem_occ), elem_occ, settings,
                                 seed=seed, sensors=importance_points, gather_occluders=gather_occ,
                                 deviation=deviation, apertures=holes, unseen_openings=unseen,
