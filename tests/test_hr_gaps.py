@@ -6,8 +6,10 @@ settings it records; its standard error on the counted sensors is at most 5.4 %)
 The open surfaces agree (which checks the reference's export: light, units, reflectance); the
 gap does **not** meet issue 10's goal (mean <= 8 %, max <= 25 %): the solver's coarse patches
 on the gap's faces average the light falling from the rim inward (deep sensors read 3-35x the
-reference), and nothing in the error estimate sees a receiver's irradiance varying over it.
-The goal test is marked as an expected failure (strict), so it says when that is fixed.
+reference). The error estimate now sees it (``radiosity.hr.gaps``: the relative error on
+surfaces seen from nearer than their size): the solve does not report its target met. The goal
+test is marked as an expected failure (strict), so it says when that is fixed. Below: unit
+tests of the facing distance and the receiver spread.
 """
 
 from __future__ import annotations
@@ -35,11 +37,11 @@ def gap_1cm():
     direct = direct_of(case.lights, occ)
     sol = solve_indirect(case.scene, direct, occ, error_target=0.05)
     E = direct(case.points, case.normals, occ) + sol.gather(case.points, case.normals, theta=0.3)
-    return np.asarray(ref["E_total"]), E
+    return np.asarray(ref["E_total"]), E, sol
 
 
 def test_open_surfaces_agree_with_radiance(gap_1cm):
-    R, E = gap_1cm
+    R, E, _ = gap_1cm
     # the slab's top and the floor (the last two sensors): direct + open-room indirect
     assert np.allclose(E[-2:], R[-2:], rtol=0.01)
 
@@ -47,10 +49,22 @@ def test_open_surfaces_agree_with_radiance(gap_1cm):
 @pytest.mark.xfail(strict=True, reason="issue 10: gap sensors read 3-35x the reference deep in "
                                        "the gap (coarse receivers average the fall-off)")
 def test_gap_point_by_point_goal(gap_1cm):
-    R, E = gap_1cm
+    R, E, _ = gap_1cm
     ok = R >= 1e-3 * R.max()
     e = np.abs(E[ok] / R[ok] - 1)
     assert e.mean() <= 0.08 and e.max() <= 0.25
+
+
+def test_estimate_sees_the_gap(gap_1cm):
+    """Where the gap is wrong the solver must not report that it met its target: the gap
+    estimate (module radiosity.hr.gaps) is part of the reported one."""
+    R, E, sol = gap_1cm
+    ok = R >= 1e-3 * R.max()
+    e = np.abs(E[ok] / R[ok] - 1)
+    assert "gaps" in sol.stats.error_parts
+    if e.mean() > 0.08:
+        assert not sol.stats.converged and sol.error_estimate > 0.05
+        assert "gaps" in sol.stats.stop_reason
 
 
 # ------------------------------------------------------------------ close-facing surfaces
