@@ -122,3 +122,23 @@ def test_location_and_solve_lights_use_the_cache(tmp_path, monkeypatch):
     for a, b, c in zip(cold, warm, plain):
         assert a.metadata.get("evaluated_as") == c.metadata.get("evaluated_as")
         np.testing.assert_array_equal(b.intensity(d), c.intensity(d))
+
+
+def test_non_uniform_grid_round_trips_and_tolerance_is_part_of_the_key(tmp_path, monkeypatch):
+    # an asymmetric table: the grid is refined where the model needs it, stored and read back
+    from radiosity.gonio import cache
+    from radiosity.gonio.analytic import DISTRIBUTIONS, sample_table
+
+    table = sample_table(DISTRIBUTIONS["lobe12"], np.arange(0.0, 180.1, 10.0),
+                         np.arange(0.0, 360.0, 30.0))
+    stats: dict = {}
+    built = cached_tabulation(table, "kernel", directory=tmp_path, stats=stats)
+    assert np.ptp(np.diff(built.grid.plane_deg)) > 1e-6 or np.ptp(np.diff(built.grid.polar_deg)) > 1e-6
+    read = cached_tabulation(table, "kernel", directory=tmp_path, stats=stats)
+    assert stats == {"misses": 1, "hits": 1}
+    d = fibonacci_sphere(5000)
+    np.testing.assert_array_equal(read(d), built(d))
+    assert read.flux() == built.flux()
+    before = cache_key(table, "kernel")
+    monkeypatch.setattr(cache, "TOLERANCE", cache.TOLERANCE / 2)
+    assert cache_key(table, "kernel") != before

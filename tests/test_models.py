@@ -257,6 +257,7 @@ def _quadrant_table(dist, noise, seed) -> AngularTable:
     ("batwing", "axial irregular", 0.10, 1),
     ("batwing", "quadrant", 0.10, 2),
     ("lobe12", "full irregular", 0.10, 1),  # supports chosen per angular direction
+    ("batwing", "axial irregular", 0.02, 1),  # a noisy line scored between its nodes too
 ])
 def test_default_model_meets_the_bench_goal_on_a_subset(dist, grid, noise, seed):
     # bench/photometry's goal per table: no worse than bilinear clean, better noisy
@@ -287,3 +288,83 @@ def test_rotational_model_is_even_through_the_pole_and_keeps_clean_flux():
     assert abs(near[0] - model.axial(np.array([0.0]))[0]) < 1e-6 * near[0]
     table = sample_table(truth, POLAR, np.array([0.0]))
     assert integrate_sphere(model, table, 0.5, 2.0) == pytest.approx(truth.flux, rel=5e-3)
+
+
+# ------------------------------------------- between the nodes: supports, tabulation, flux
+def test_default_model_between_planes_beats_bilinear():
+    # a lobe on 20 deg planes predicts the planes half-way between them (the corpus's
+    # every-other-plane hold-out): a support that only nodes were scored on (1.5 steps: two
+    # planes feed the quadratic half-way) was no better than bilinear there
+    full = sample_table(DISTRIBUTIONS["lobe12"], POLAR, np.arange(0.0, 360.0, 10.0))
+    keep = np.arange(full.plane_deg.size) % 2 == 0
+    reduced = AngularTable(POLAR, full.plane_deg[keep], full.candela[keep])
+    held, truth = full.node_directions()[~keep].reshape(-1, 3), full.candela[~keep].ravel()
+    model = build_model(DEFAULT_MODEL, reduced)
+    assert np.min(model.support) >= 1.75
+
+    def err(m):
+        return np.sqrt(np.mean((m(held) - truth) ** 2))
+
+    assert err(model) < 0.6 * err(build_model("bilinear", reduced))
+
+
+def _random_directions(n: int, seed: int) -> np.ndarray:
+    d = np.random.default_rng(seed).standard_normal((n, 3))
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("dist,noise", [("lobe12", 0.0), ("cos^20", 0.05)])
+def test_tabulated_follows_the_kernel_at_random_directions(dist, noise):
+    # the solver's fast path is what a solve evaluates: its error is the user's error
+    table = sample_table(DISTRIBUTIONS[dist], POLAR, PLANES, noise=noise, seed=8)
+    source = build_model("kernel", table)
+    fast = build_model(FAST_MODEL, table, source=source, error_samples=0)
+    d = _random_directions(30000, 9)
+    ref = source(d)
+    diff = np.abs(fast(d) - ref) / ref.max()
+    assert np.sqrt(np.mean(diff ** 2)) < 3e-5 and diff.max() < 5e-4
+    from radiosity.gonio.tabulated import MAX_VALUES
+
+    assert fast.grid.candela.size <= MAX_VALUES
+    # adaptive: refined beyond the 0.5 x 1 deg start, at less than half the cost of the finest
+    # step everywhere
+    n_plane, n_polar = fast.grid.candela.shape
+    assert n_plane * n_polar > 361 * 361
+    finest = (180 / np.diff(fast.grid.polar_deg).min() + 1) * (360 / np.diff(
+        fast.grid.plane_deg).min() + 1)
+    assert n_plane * n_polar < 0.5 * finest
+
+
+def test_tabulated_lookup_on_a_non_uniform_grid_is_bilinear():
+    # the index-arithmetic lookup against a search-based bilinear interpolant on the same grid
+    from radiosity.gonio.bilinear import bilinear_lookup
+    from radiosity.gonio.tabulated import TabulatedModel
+
+    rng = np.random.default_rng(4)
+    polar = np.unique(np.r_[0.0, np.sort(rng.uniform(0, 180, 60)), 180.0])
+    plane = np.unique(np.r_[0.0, np.sort(rng.uniform(0, 360, 40)), 360.0])
+    values = rng.uniform(0, 100, (plane.size, polar.size))
+    values[-1] = values[0]
+    table = AngularTable(polar, plane, values)
+    fast = TabulatedModel.from_grid(table, polar, plane, values)
+    d = _random_directions(20000, 5)
+    p, c = table.table_angles(d)
+    np.testing.assert_allclose(fast(d), bilinear_lookup(polar, plane, values, p, c),
+                               rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("plane_deg", [PLANES, np.array([0.0])])
+def test_flux_kept_exactly_by_the_fast_path_and_preserve_flux(plane_deg):
+    table = sample_table(DISTRIBUTIONS["lobe12" if plane_deg.size > 1 else "cos^20"], POLAR,
+                         plane_deg, noise=0.05, seed=12)
+    source = build_model(DEFAULT_MODEL, table)
+    fast = build_model(FAST_MODEL, table, source=source, error_samples=0)
+    # what the solver emits is the default model's flux, to round-off
+    assert fast.flux() == pytest.approx(source.flux(), rel=1e-12)
+    assert fast.flux() == pytest.approx(integrate_sphere(fast, table, 0.1, 0.5), rel=1e-3)
+    # preserve_flux: the table's flux, by the model's own quadrature and a finer independent one
+    kept = build_model(DEFAULT_MODEL, table, preserve_flux=True)
+    assert kept.flux() == pytest.approx(table.flux(), rel=1e-12)
+    if kept.axial is None:
+        assert integrate_sphere(kept, table) == pytest.approx(table.flux(), rel=1e-6)
+    assert integrate_sphere(kept, table, 0.1, 0.5) == pytest.approx(table.flux(), rel=1e-4)

@@ -22,6 +22,7 @@ Writes ``bench/photometry/results.md`` (tables), ``results.json`` (every number)
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import statistics
@@ -36,7 +37,6 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from radiosity.gonio import AngularTable, build_model  # noqa: E402
-from radiosity.gonio.model import integrate_sphere  # noqa: E402
 from radiosity.gonio.analytic import DISTRIBUTIONS, lobe, sample_table  # noqa: E402
 from radiosity.gonio.tabulated import fibonacci_sphere  # noqa: E402
 from usdgonio.photometry.symmetry import expand_planes  # noqa: E402
@@ -50,6 +50,8 @@ SEEDS = (1,)  # one fixed seed per noise level (a second doubles a 1-hour run)
 #: results.md). The tabulated path equals ``kernel`` within its own stated error
 #: (``model.error``, measured in the speed phase).
 ANALYTIC_MODELS = ("bilinear", "kernel")
+#: The default model scaled to the table's flux (``preserve_flux=True``): the flux decision.
+TABLE_FLUX = "kernel, table flux"
 #: Truths with every symmetry (all grids below) and the bilateral one (C0 plane mirror).
 ROTATIONAL = ("cos^1", "cos^20", "batwing")
 BILATERAL = lobe(50.0, 0.0, 12.0, 8000.0, 500.0, name="lobe12 C0")
@@ -99,7 +101,9 @@ def evaluate(model, dist, table, dirs, truth) -> dict:
     values = model(dirs)
     elapsed = time.perf_counter() - t0
     peak = truth.max()
-    flux = table.flux() if model.name == "bilinear" else integrate_sphere(model, table)
+    # each model's own flux (bilinear: the table's; kernel: its integral, computed once and
+    # kept: integrate_sphere's quadrature, or for a one-plane file the 1-D rule)
+    flux = model.flux()
     return {"nrms": float(np.sqrt(np.mean((values - truth) ** 2)) / peak),
             "max": float(np.max(np.abs(values - truth)) / peak),
             "flux_err": float(flux / dist.flux - 1.0), "eval_s": elapsed}
@@ -117,10 +121,16 @@ def _analytic_case(args) -> list[dict]:
         t0 = time.perf_counter()
         model = build_model(name, table)
         build = time.perf_counter() - t0
-        r = evaluate(model, dist, table, dirs, truth)
-        rows.append({"dist": dist_name, "grid": grid, "symmetry": GRIDS[grid][0],
-                     "noise": noise, "seed": seed, "model": name, "build_s": build,
-                     "table_flux_err": table.flux() / dist.flux - 1.0, **r})
+        variants = [(name, model)]
+        if name == "kernel":  # the same model scaled to the table's flux (preserve_flux=True)
+            scaled = copy.copy(model)
+            scaled.scale, scaled._flux = model.scale * table.flux() / model.flux(), table.flux()
+            variants.append((TABLE_FLUX, scaled))
+        for label, m in variants:
+            r = evaluate(m, dist, table, dirs, truth)
+            rows.append({"dist": dist_name, "grid": grid, "symmetry": GRIDS[grid][0],
+                         "noise": noise, "seed": seed, "model": label, "build_s": build,
+                         "table_flux_err": table.flux() / dist.flux - 1.0, **r})
     return rows
 
 
@@ -218,6 +228,10 @@ def run_cv(quick: bool) -> list[dict]:
 
 
 # --------------------------------------------------------------------------------- speed
+#: Tables whose tabulation error is measured (the default grid and the uniform one).
+TABULATION_CASES = (("lobe12", "full 5x15", 0.0), ("cos^20", "full 10x30", 0.0),
+                    ("lobe12", "full irregular", 0.10), ("batwing", "axial irregular", 0.02))
+
 def _eval_chunk(args):
     name, table, dirs = args
     model = build_model(name, table)
@@ -255,8 +269,24 @@ def run_speed(quick: bool) -> list[dict]:
                      "dirs_per_s_1core": statistics.median(one),
                      "dirs_per_s_2cores": statistics.median(two)})
         print(f"  speed {name}", flush=True)
+    for dist_name, grid, noise in TABULATION_CASES:
+        t = grid_table(TRUTHS[dist_name], grid, noise, SEEDS[0] if noise else 0)
+        source = build_model("kernel", t)
+        t0 = time.perf_counter()
+        fast = build_model("tabulated", t, source=source)
+        build = time.perf_counter() - t0
+        uniform = build_model("tabulated", t, source=source, tolerance=0.0)
+        rows.append({"model": "tabulation", "dist": dist_name, "grid": grid, "noise": noise,
+                     "support": np.ravel(source.support).tolist(), "build_s": build,
+                     "shape": list(fast.grid.candela.shape), "error": fast.error,
+                     "uniform_shape": list(uniform.grid.candela.shape),
+                     "uniform_error": uniform.error,
+                     "flux_vs_source": fast.flux() / source.flux() - 1.0})
+        print(f"  tabulation {dist_name} {grid} {noise}", flush=True)
     base = next(r for r in rows if r["model"] == "bilinear")
     for r in rows:
+        if r["model"] == "tabulation":
+            continue
         r["speed_ratio_1core"] = r["dirs_per_s_1core"] / base["dirs_per_s_1core"]
         r["speed_ratio_2cores"] = r["dirs_per_s_2cores"] / base["dirs_per_s_2cores"]
         r["build_ratio"] = r["build_s"] / max(base["build_s"], 1e-9)
@@ -268,11 +298,11 @@ def _mean(rows, key):
     return float(np.mean([r[key] for r in rows])) if rows else float("nan")
 
 
-def pairs(analytic) -> list[tuple[dict, dict]]:
-    """(bilinear row, kernel row) of every analytic table (each seed its own table)."""
+def pairs(analytic, model: str = "kernel") -> list[tuple[dict, dict]]:
+    """(bilinear row, ``model`` row) of every analytic table (each seed its own table)."""
     key = ("dist", "grid", "noise", "seed")
     base = {tuple(r[k] for k in key): r for r in analytic if r["model"] == "bilinear"}
-    return [(base[tuple(r[k] for k in key)], r) for r in analytic if r["model"] == "kernel"]
+    return [(base[tuple(r[k] for k in key)], r) for r in analytic if r["model"] == model]
 
 
 def goal_met(b: dict, k: dict) -> bool:
@@ -322,6 +352,20 @@ def summarise(analytic, cv, speed) -> str:
         lines.append(f"| {n:.0%} | {100 * np.median(fb):.2f} / {100 * fb.max():.2f} % | "
                      f"{100 * np.median(fk):.2f} / {100 * fk.max():.2f} % | "
                      f"{int(np.sum(fk <= fb + 1e-4))}/{len(sel)} | {100 * vs_table:.2f} % |")
+    scaled = pairs(analytic, TABLE_FLUX)
+    if scaled:
+        lines += ["", "The default model scaled to the table's flux (`preserve_flux=True`): its "
+                  "flux error is the table's (bilinear column); its accuracy against bilinear "
+                  "and against the unscaled model:", "",
+                  "| noise | scaled: wins/tables vs bilinear | mean nRMS ratio scaled/unscaled "
+                  "| tables where scaling lowers the nRMS |", "|---|---|---|---|"]
+        own = {(k["dist"], k["grid"], k["noise"], k["seed"]): k for _, k in pp}
+        for n in NOISES:
+            sel = [(b, k) for b, k in scaled if b["noise"] == n]
+            ratios = [k["nrms"] / own[k["dist"], k["grid"], k["noise"], k["seed"]]["nrms"]
+                      for _, k in sel]
+            lines.append(f"| {n:.0%} | {sum(goal_met(b, k) for b, k in sel)}/{len(sel)} | "
+                         f"x{np.mean(ratios):.3f} | {sum(r < 1 for r in ratios)}/{len(sel)} |")
     lines += ["", "## Analytic truth: nRMS (x1e-3), means over seeds", "",
               "| grid | dist | noise | bilinear | kernel | kernel / bilinear | flux err bilinear "
               "| flux err kernel |", "|---|---|---|---|---|---|---|---|"]
@@ -358,7 +402,7 @@ def summarise(analytic, cv, speed) -> str:
     lines += ["", "## Speed (lobe12 on 5x15 deg; medians of 3)", "",
               "| model | build s | Mdir/s 1 core | vs bilinear | Mdir/s 2 cores | vs bilinear |",
               "|---|---|---|---|---|---|"]
-    for r in speed:
+    for r in (r for r in speed if r["model"] != "tabulation"):
         lines.append(f"| {r['model']} | {r['build_s']:.3f} | {r['dirs_per_s_1core'] / 1e6:.3g} | "
                      f"{r['speed_ratio_1core']:.3g} | {r['dirs_per_s_2cores'] / 1e6:.3g} | "
                      f"{r['speed_ratio_2cores']:.3g} |")
@@ -366,6 +410,18 @@ def summarise(analytic, cv, speed) -> str:
             e = r["tabulation_error"]
             lines.append(f"\n(tabulated vs the kernel it tabulates: RMS {e['rms']:.2g}, max "
                          f"{e['max']:.2g} of the peak over {e['samples']} directions)\n")
+    tab = [r for r in speed if r["model"] == "tabulation"]
+    if tab:
+        lines += ["", "## Tabulated fast path against the kernel it tabulates (20k directions, "
+                  "relative to the peak)", "",
+                  "| table | kernel support | adaptive grid | RMS / max | uniform 0.5x1 deg | "
+                  "RMS / max | flux vs kernel |", "|---|---|---|---|---|---|---|"]
+        for r in tab:
+            e, u = r["error"], r["uniform_error"]
+            lines.append(f"| {r['dist']} {r['grid']} {r['noise']:.0%} | {r['support']} | "
+                         f"{r['shape'][0]}x{r['shape'][1]} | {e['rms']:.2g} / {e['max']:.2g} | "
+                         f"{r['uniform_shape'][0]}x{r['uniform_shape'][1]} | "
+                         f"{u['rms']:.2g} / {u['max']:.2g} | {r['flux_vs_source']:+.1e} |")
     return "\n".join(lines) + "\n"
 
 
@@ -419,11 +475,22 @@ def main() -> None:
     suffix = "_quick" if args.quick else ""
     runners = {"analytic": run_analytic, "cv": run_cv, "speed": run_speed}
     results = {}
+    meta_path = OUT / f"results_load{suffix}.json"
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
     for phase in runners:
         path = OUT / f"results_{phase}{suffix}.json"
         if not args.report_only and phase in args.phases.split(","):
             print(f"{phase} ...", flush=True)
+            start, load = time.time(), os.getloadavg()[0]
             results[phase] = runners[phase](args.quick)
+            # phases may run in parallel processes: merge into what the others wrote meanwhile
+            meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+            meta[phase] = {"start": time.strftime("%H:%M", time.gmtime(start)),
+                           "end": time.strftime("%H:%M", time.gmtime()),
+                           "load_start": load, "load_end": os.getloadavg()[0]}
+            tmp = meta_path.with_suffix(".json.tmp")
+            tmp.write_text(json.dumps(meta, indent=1))
+            os.replace(tmp, meta_path)
             tmp = path.with_suffix(".json.tmp")
             tmp.write_text(json.dumps(results[phase], indent=1))
             os.replace(tmp, path)
@@ -433,6 +500,9 @@ def main() -> None:
         print("missing phases:", ", ".join(sorted(set(runners) - set(results))))
         return
     text = summarise(results["analytic"], results["cv"], results["speed"])
+    text += "\n## Load (1-minute load average on this 2-core machine, UTC)\n\n" + "\n".join(
+        f"- {phase}: {m['start']}-{m['end']}, load {m['load_start']:.1f} -> {m['load_end']:.1f}"
+        for phase, m in meta.items()) + "\n"
     tmp = OUT / f"results{suffix}.md.tmp"
     tmp.write_text(text)
     os.replace(tmp, OUT / f"results{suffix}.md")

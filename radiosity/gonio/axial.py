@@ -14,10 +14,15 @@ profile ``w = (1 - (d / h_j)^2)^k`` with ``h_j = support * (local spacing at nod
   horizon of a downlight) the value blends continuously into linear interpolation, which is
   exact at a hinge; fully linear once a third of the weight is dark (as in 2-D).
 * The support is chosen per table from its own data. A clean line (noise below
-  ``clean_below``) is interpolated (:data:`CLEAN_SUPPORT`); on a noisy one Stein's unbiased
-  risk estimate picks among :data:`AXIAL_SUPPORTS`, each measurement weighted by the solid
-  angle it stands for (the error that matters is over the sphere, where a node near the pole
-  counts for little).
+  ``clean_below``) is interpolated (:data:`CLEAN_SUPPORT`); on a noisy one the support of
+  :data:`AXIAL_SUPPORTS` with the least mean of two risk estimates, each over the lit
+  measurements weighted by the solid angle they stand for (the error that matters is over the
+  sphere, where a node near the pole counts for little): Stein's unbiased risk estimate at the
+  nodes, and the error predicting every other node from the rest (both halves, the held
+  values' noise variance subtracted) - the line between its nodes. Stein's estimate alone was
+  measured to pick one to two steps too wide on the bench's noisy lines (a quadratic's
+  variance at a node is not its variance between nodes); the hold-out alone, which sees the
+  bias at twice the grid step, too narrow.
 
 Angles in radians inside, candela out.
 """
@@ -75,7 +80,8 @@ class AxialSmoother:
         if support is None and self.clean:
             support = CLEAN_SUPPORT
         elif support is None:
-            self.scores = {s: self._risk(s) for s in AXIAL_SUPPORTS}
+            self.scores = {s: 0.5 * (self._risk(s) + self._holdout_risk(s))
+                           for s in AXIAL_SUPPORTS}
             support = min(self.scores, key=self.scores.get)
         self.support = float(support)
 
@@ -122,6 +128,24 @@ class AxialSmoother:
         h = (1 - b) * h_fit + b
         var = (self.noise * self.values) ** 2
         return float(np.sum(a * (r ** 2 + 2 * var * h - var)))
+
+    def _holdout_risk(self, support: float) -> float:
+        """Solid-angle-weighted mean squared error [cd^2] predicting every other measurement
+        from the others (both halves; the line's ends always kept) with ``support`` steps of
+        the reduced line, minus the held values' noise variance."""
+        n = self.polar.size
+        if n < 7:
+            return self._risk(support)
+        total = 0.0
+        for parity in (0, 1):
+            keep = np.arange(n) % 2 == parity
+            keep[[0, -1]] = True
+            held = ~keep
+            line = AxialSmoother(self.polar[keep], self.values[keep], self.noise, support,
+                                 self.degree)
+            err = line(self.polar[held]) - self.values[held]
+            total += np.sum(self._area[held] * (err ** 2 - (self.noise * self.values[held]) ** 2))
+        return float(total / np.sum(self._area))
 
     # ---------------------------------------------------------------------------- evaluation
     def __call__(self, polar: np.ndarray) -> np.ndarray:

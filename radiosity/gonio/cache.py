@@ -27,12 +27,13 @@ import numpy as np
 
 from . import model_class
 from .table import AngularTable
-from .tabulated import TabulatedModel
+from .tabulated import MAX_VALUES, TOLERANCE, TabulatedModel
 
 __all__ = ["cached_tabulation", "default_cache_dir", "cache_key", "FORMAT"]
 
-#: Layout of an entry; bump when the stored arrays change meaning.
-FORMAT = 1
+#: Layout of an entry; bump when the stored arrays change meaning (2: the grid's angles may be
+#: non-uniform, refined where the model needs it).
+FORMAT = 2
 #: Tabulation steps [deg] of the solver's fast path (polar, plane).
 STEPS = (0.5, 1.0)
 
@@ -71,11 +72,12 @@ def table_digest(table: AngularTable) -> str:
 
 def cache_key(table: AngularTable, name: str, params: dict | None = None) -> str:
     """The entry's key: the table's content, the model's name, version, parameters and code,
-    the tabulation steps and the entry format."""
+    the tabulation's steps, tolerance and size bound, and the entry format."""
     cls = model_class(name)
     spec = {"format": FORMAT, "model": name, "version": int(cls.version),
             "params": sorted((str(k), repr(v)) for k, v in (params or {}).items()),
-            "steps": STEPS, "code": _code_digest(), "table": table_digest(table)}
+            "steps": STEPS, "tolerance": TOLERANCE, "max_values": MAX_VALUES,
+            "code": _code_digest(), "table": table_digest(table)}
     return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()
 
 

@@ -24,10 +24,13 @@ coarse-azimuth grid is smoothed along its fine polar lines more than across its 
 A rotationally symmetric table (one plane) is smoothed along its one axis instead
 (:mod:`radiosity.gonio.axial`): the 2-D fit would spend its support on the redundant azimuth.
 
-Flux: the model's own integral (:meth:`LocalPolynomialModel.flux`). ``preserve_flux=True``
-scales it to the table's flux (:meth:`AngularTable.flux`, the bilinear integral a photometric
-report states), which ``bench/photometry`` measured to be the less accurate of the two on
-coarse grids.
+Flux: the model's own integral (:meth:`LocalPolynomialModel.flux`), its estimate of the true
+distribution's flux; the solver's tabulated fast path keeps it exactly
+(:class:`~radiosity.gonio.tabulated.TabulatedModel`). ``preserve_flux=True`` scales the model
+to the table's flux instead (:meth:`AngularTable.flux`, the integral of the bilinear
+interpolant a photometric report states); ``bench/photometry`` measures both against the true
+flux, and the table's is the less accurate on coarse grids (a cos^20 beam on 5 deg steps: the
+table's flux 1.3 % above the truth's, the model's 0.1 %).
 
 Cut-offs: a polynomial fitted across the edge of a beam or the horizon of a downlight (a hinge
 where the intensity reaches 0) rings. Where dark samples (below 0.1 % of the peak) carry part of
@@ -50,9 +53,15 @@ from .table import AngularTable
 
 __all__ = ["LocalPolynomialModel", "CANDIDATES"]
 
-#: (order, support in grid steps) tried by the cross-validation, cheapest first.
+#: (order, support in grid steps) tried by the cross-validation, cheapest first. The narrowest is
+#: 1.75 steps: half-way between two nodes a support of 1.5 steps reaches only those two along
+#: that direction (the third lies on its edge, weight 0), so the quadratic there is held by the
+#: ridge alone - exact at the nodes, linear and kinked between them. Leave-one-out and Stein's
+#: estimate score only the nodes, where it looks best; between the planes it costs: the corpus's
+#: every-other-plane hold-out was 7.30 with it, 5.85 without (x1e-3 of the peak, median of 46
+#: files; bilinear 7.31).
 CANDIDATES: tuple[tuple[int, float], ...] = (
-    (2, 1.5), (2, 1.75), (2, 2.0), (2, 2.5), (2, 3.0), (2, 3.5), (2, 4.0),
+    (2, 1.75), (2, 2.0), (2, 2.5), (2, 3.0), (2, 3.5), (2, 4.0),
 )
 #: Ridge on the linear and quadratic coefficients, relative to the weight sum, in coordinates
 #: scaled to unit weighted spread: negligible where the neighbourhood determines a coefficient,
@@ -84,12 +93,13 @@ class LocalPolynomialModel(_PairwiseModel):
         number, or a pair: along planes, along the polar angle); ``None`` chooses both from
         the data (see :meth:`_cross_validate`).
     degree : k of the weight profile (1 - q)^k; k >= 2 for a C1 distribution.
-    preserve_flux : scale globally so that the flux equals the table's.
+    preserve_flux : scale globally so that the flux equals the table's (see the module doc).
     """
 
     name = "kernel"
-    #: 2: rotational tables smoothed along their axis (:mod:`.axial`), supports per direction
-    version = 2
+    #: 2: rotational tables smoothed along their axis (:mod:`.axial`), supports per direction;
+    #: 3: supports from 1.75 steps, noisy lines scored between their nodes too, flux kept
+    version = 3
 
     def __init__(self, table: AngularTable, order: int | None = None,
                  support: float | None = None, degree: int = 3, preserve_flux: bool = False):
@@ -100,7 +110,7 @@ class LocalPolynomialModel(_PairwiseModel):
             raise ValueError("give both order and support, or neither (cross-validated)")
         if order is not None and order not in (0, 1, 2):
             raise ValueError("order must be 0, 1 or 2")
-        if support is not None and support < 1.0:
+        if support is not None and np.min(support) < 1.0:
             raise ValueError("support must be >= 1 grid step, else the reconstruction has holes")
         self.degree = int(degree)
         self.noise = estimate_noise(table, mirror_pole=True)
@@ -127,10 +137,11 @@ class LocalPolynomialModel(_PairwiseModel):
             self.order = int(order)
             self.support = support if np.ndim(support) else float(support)
             self._configure(self.order, self.support)
+        self._flux = None
         if preserve_flux:
             unscaled = self.flux()
-            target = table.flux()
-            self.scale = target / unscaled if unscaled > 0 else 1.0
+            if unscaled > 0:
+                self.scale, self._flux = table.flux() / unscaled, table.flux()
 
     # -------------------------------------------------------------------------- set-up
     def _configure(self, order: int, support) -> None:
@@ -294,15 +305,21 @@ class LocalPolynomialModel(_PairwiseModel):
         return out, dark_share, influence
 
     def flux(self) -> float:
-        """Luminous flux [lm]: for a rotational table ``2 pi int I(gamma) sin(gamma) d gamma``
-        (midpoint rule on 0.02 deg steps), else the integral over the sphere."""
-        if self.axial is None:
-            return integrate_sphere(self, self.table)
-        lo, hi = np.radians(self.table.polar_deg[[0, -1]])
-        edges = np.linspace(lo, hi, int(np.ceil(np.degrees(hi - lo) / 0.02)) + 1)
-        band = np.cos(edges[:-1]) - np.cos(edges[1:])
-        return float(2 * np.pi * self.scale * np.sum(self.axial(0.5 * (edges[1:] + edges[:-1]))
-                                                     * band))
+        """Luminous flux [lm]: the table's (:meth:`AngularTable.flux`) with ``preserve_flux``,
+        else for a rotational table ``2 pi int I(gamma) sin(gamma) d gamma``
+        (midpoint rule on 0.02 deg steps), otherwise the integral over the sphere
+        (:func:`~radiosity.gonio.model.integrate_sphere`), the quadrature the scale to the
+        table's flux is computed with."""
+        if self._flux is None:  # computed once: the tabulated path asks for it again
+            if self.axial is None:
+                self._flux = integrate_sphere(self, self.table)
+            else:
+                lo, hi = np.radians(self.table.polar_deg[[0, -1]])
+                edges = np.linspace(lo, hi, int(np.ceil(np.degrees(hi - lo) / 0.02)) + 1)
+                band = np.cos(edges[:-1]) - np.cos(edges[1:])
+                self._flux = float(2 * np.pi * self.scale * np.sum(
+                    self.axial(0.5 * (edges[1:] + edges[:-1])) * band))
+        return self._flux
 
     def _evaluate(self, directions: np.ndarray) -> np.ndarray:
         if self.axial is not None:
