@@ -45,6 +45,8 @@ OUT = Path(__file__).resolve().parent
 MODELS = ("bilinear", "kernel-paper", "kernel-fit", "kernel", "tabulated")
 NOISES = (0.0, 0.02, 0.05, 0.10)
 SEEDS = (1,)  # one fixed seed per noise level (a second doubles a 1-hour run)
+#: Worker processes of the analytic and cross-validation phases (``--workers``).
+WORKERS = 2
 #: The accuracy sweeps compare the default model with the baseline (the published
 #: ``kernel-paper`` and ``kernel-fit`` were measured in the run of 2026-12-15: git history of
 #: results.md). The tabulated path equals ``kernel`` within its own stated error
@@ -136,16 +138,27 @@ def _analytic_case(args) -> list[dict]:
 
 def run_analytic(quick: bool) -> list[dict]:
     """Every truth on every grid its symmetry allows, at every noise level; the tables are
-    spread over two worker processes."""
+    spread over :data:`WORKERS` processes. Each table's rows are appended to
+    ``results_analytic.partial.jsonl`` as it completes and a rerun skips the tables found
+    there (an interrupted sweep resumes); noisy tables first (2 % holds the hardest one)."""
     seeds = SEEDS[:1] if quick else SEEDS
-    cases = [(d, g, n, s, 5000 if quick else 10000) for d in TRUTHS for n in NOISES
-             for s in (seeds if n else (0,)) for g in truth_grids(d)]
-    rows = []
-    with ProcessPoolExecutor(2) as pool:
-        for case, case_rows in zip(cases, pool.map(_analytic_case, cases)):
+    order = {0.02: 0, 0.10: 1, 0.05: 2, 0.0: 3}
+    cases = sorted(((d, g, n, s, 5000 if quick else 10000) for d in TRUTHS for n in NOISES
+                    for s in (seeds if n else (0,)) for g in truth_grids(d)),
+                   key=lambda c: order.get(c[2], 9))
+    partial = OUT / f"results_analytic{'_quick' if quick else ''}.partial.jsonl"
+    rows = [json.loads(line) for line in partial.read_text().splitlines()] \
+        if partial.is_file() else []
+    done = {(r["dist"], r["grid"], r["noise"], r["seed"]) for r in rows}
+    todo = [c for c in cases if c[:4] not in done]
+    with ProcessPoolExecutor(WORKERS) as pool, open(partial, "a") as log:
+        for case_rows in pool.map(_analytic_case, todo):
             rows += case_rows
-            print(f"  analytic {case[0]:9s} {case[1]:20s} noise {case[2]:.2f} seed {case[3]}",
-                  flush=True)
+            log.write("".join(json.dumps(r) + "\n" for r in case_rows))
+            log.flush()
+            r = case_rows[0]
+            print(f"  analytic {r['dist']:9s} {r['grid']:20s} noise {r['noise']:.2f} seed "
+                  f"{r['seed']}", flush=True)
     return rows
 
 
@@ -201,29 +214,37 @@ def leave_out(table: AngularTable, scheme: str, rng) -> tuple[AngularTable, np.n
     return reduced, nodes, table.candela[held]
 
 
-def run_cv(quick: bool) -> list[dict]:
+def _cv_file(args) -> list[dict]:
+    """Rows of every scheme and model on one corpus file (name, table)."""
+    name, table = args
     rows = []
-    schemes = ("every other polar", "every other plane", "random 25% polar")
-    for i, (name, table) in enumerate(corpus_tables()):
-        if quick and i % 6:
+    rng = np.random.default_rng(7)
+    for scheme in ("every other polar", "every other plane", "random 25% polar"):
+        case = leave_out(table, scheme, rng)
+        if case is None:
             continue
-        rng = np.random.default_rng(7)
-        for scheme in schemes:
-            case = leave_out(table, scheme, rng)
-            if case is None:
+        reduced, dirs, held = case
+        peak = table.candela_max
+        for model_name in ANALYTIC_MODELS:
+            try:
+                model = build_model(model_name, reduced)
+                err = model(dirs) - held
+            except Exception as exc:  # noqa: BLE001
+                print(f"  {name} {scheme} {model_name}: {exc}")
                 continue
-            reduced, dirs, held = case
-            peak = table.candela_max
-            for model_name in ANALYTIC_MODELS:
-                try:
-                    model = build_model(model_name, reduced)
-                    err = model(dirs) - held
-                except Exception as exc:  # noqa: BLE001
-                    print(f"  {name} {scheme} {model_name}: {exc}")
-                    continue
-                rows.append({"file": name, "scheme": scheme, "model": model_name,
-                             "nrms": float(np.sqrt(np.mean(err ** 2)) / peak)})
-        print(f"  cv {name}", flush=True)
+            rows.append({"file": name, "scheme": scheme, "model": model_name,
+                         "nrms": float(np.sqrt(np.mean(err ** 2)) / peak)})
+    return rows
+
+
+def run_cv(quick: bool) -> list[dict]:
+    """Every corpus file by leave-out cross-validation, spread over worker processes."""
+    files = [f for i, f in enumerate(corpus_tables()) if not (quick and i % 6)]
+    rows = []
+    with ProcessPoolExecutor(WORKERS) as pool:
+        for (name, _), file_rows in zip(files, pool.map(_cv_file, files)):
+            rows += file_rows
+            print(f"  cv {name}", flush=True)
     return rows
 
 
@@ -471,7 +492,10 @@ def main() -> None:
                              "their saved results_<phase>.json (run phases in parallel)")
     parser.add_argument("--report-only", action="store_true",
                         help="only merge the saved phase results into the report and plot")
+    parser.add_argument("--workers", type=int, default=WORKERS,
+                        help="worker processes of the analytic and cv phases")
     args = parser.parse_args()
+    globals()["WORKERS"] = max(1, args.workers)
     suffix = "_quick" if args.quick else ""
     runners = {"analytic": run_analytic, "cv": run_cv, "speed": run_speed}
     results = {}
