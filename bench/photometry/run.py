@@ -345,12 +345,18 @@ def summarise(analytic, cv, speed) -> str:
         cells = []
         for n in NOISES:
             sel = [(b, k) for b, k in pp if b["symmetry"] == sym and b["noise"] == n]
+            if not sel:  # an interrupted sweep: this level not run yet
+                cells.append("-")
+                continue
             ratio = np.mean([k["nrms"] / b["nrms"] for b, k in sel])
             cells.append(f"{sum(goal_met(b, k) for b, k in sel)}/{len(sel)} (x{ratio:.2f})")
         lines.append(f"| {sym} | " + " | ".join(cells) + " |")
     cells = []
     for n in NOISES:
         sel = [(b, k) for b, k in pp if b["noise"] == n]
+        if not sel:
+            cells.append("-")
+            continue
         ratio = np.mean([k["nrms"] / b["nrms"] for b, k in sel])
         cells.append(f"**{sum(goal_met(b, k) for b, k in sel)}/{len(sel)}** (x{ratio:.2f})")
     lines += ["| all | " + " | ".join(cells) + " |", "",
@@ -367,6 +373,8 @@ def summarise(analytic, cv, speed) -> str:
               "bilinear's | kernel vs the table's flux: worst |", "|---|---|---|---|---|"]
     for n in NOISES:
         sel = [(b, k) for b, k in pp if b["noise"] == n]
+        if not sel:
+            continue
         fb = np.abs([b["flux_err"] for b, _ in sel])
         fk = np.abs([k["flux_err"] for _, k in sel])
         vs_table = max(abs((1 + k["flux_err"]) / (1 + k["table_flux_err"]) - 1) for _, k in sel)
@@ -383,6 +391,8 @@ def summarise(analytic, cv, speed) -> str:
         own = {(k["dist"], k["grid"], k["noise"], k["seed"]): k for _, k in pp}
         for n in NOISES:
             sel = [(b, k) for b, k in scaled if b["noise"] == n]
+            if not sel:
+                continue
             ratios = [k["nrms"] / own[k["dist"], k["grid"], k["noise"], k["seed"]]["nrms"]
                       for _, k in sel]
             lines.append(f"| {n:.0%} | {sum(goal_met(b, k) for b, k in sel)}/{len(sel)} | "
