@@ -20,9 +20,9 @@ profile ``w = (1 - (d / h_j)^2)^k`` with ``h_j = support * (local spacing at nod
   sphere, where a node near the pole counts for little): Stein's unbiased risk estimate at the
   nodes, and the error predicting every other node from the rest (both halves, the held
   values' noise variance subtracted) - the line between its nodes. Stein's estimate alone was
-  measured to pick one to two steps too wide on the bench's noisy lines (a quadratic's
-  variance at a node is not its variance between nodes); the hold-out alone, which sees the
-  bias at twice the grid step, too narrow.
+  measured to pick wider supports than the best on the bench's noisy batwing and Lambertian
+  lines (a quadratic's variance at a node is not its variance between nodes); the hold-out
+  alone, which sees the bias at twice the grid step, narrower ones.
 
 Angles in radians inside, candela out.
 """

@@ -98,7 +98,7 @@ class LocalPolynomialModel(_PairwiseModel):
 
     name = "kernel"
     #: 2: rotational tables smoothed along their axis (:mod:`.axial`), supports per direction;
-    #: 3: supports from 1.75 steps, noisy lines scored between their nodes too, flux kept
+    #: 3: supports from 1.75 steps, noisy lines scored between their nodes too
     version = 3
 
     def __init__(self, table: AngularTable, order: int | None = None,
