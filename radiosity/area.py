@@ -399,7 +399,8 @@ def luminaire_bodies(lights) -> np.ndarray:
 def set_targets(lights, quality) -> None:
     """Give every area luminaire of ``lights`` the target of ``quality`` (a preset or its name:
     :attr:`radiosity.quality.Quality.area_target`) and every dome its quadrature
-    (:attr:`radiosity.quality.Quality.dome_samples`, ``dome_depth``)."""
+    (:attr:`radiosity.quality.Quality.dome_samples`, ``dome_depth``; through portals the
+    area target)."""
     from .dome import DomeLuminaire
     from .quality import preset
 
@@ -409,7 +410,9 @@ def set_targets(lights, quality) -> None:
             light.target = q.area_target
         elif isinstance(light, DomeLuminaire):
             light.samples, light.depth = q.dome_samples, q.dome_depth
-            light.lattice_m, light.resolution = q.dome_lattice_m, q.dome_resolution
+            light.lattice_m, light.target = q.dome_lattice_m, q.area_target
+            # through portals a Gauss rule: nearby receivers differ by at most its target
+            light.resolution = q.area_target if light.portals else q.dome_resolution
 
 
 def is_area(light) -> bool:

@@ -29,6 +29,27 @@ Illuminance at a receiver with unit normal ``n``:
   ``E = pi sum_cells w_c mean(L V at its corners)``. A ray that leaves the scene (hits
   nothing) sees the sky.
 
+**Portals** (UsdLux ``PortalLight``, :class:`Portal`): rectangles through which the dome's light
+enters an interior (a window). A dome with portals lights a receiver on the transmitting side of
+any portal (its local -Z half-space) **only through its portals**, as renderers use them: the
+integral over the hemisphere becomes one over each portal's rectangle,
+
+    E(x) = sum_portals integral over the rectangle of L(w) V(x, w) max(0, n . w) (w . z) / r^2 dA
+
+(``w`` toward the point ``y`` of the portal, ``r = |y - x|``, ``z`` the portal's +Z), computed
+as the rectangle's exact ``E / L`` (Lambert's contour integral, clipped to the receiver's
+half-space: exact for a uniform sky) times the integrand-weighted mean of ``L V`` over a
+Gauss-Legendre tensor rule in the angles under which the receiver sees the rectangle (so the
+``1/r^2`` peak of a close receiver is absorbed), of order along each side from the area
+lights' error bound (:func:`radiosity.area.gauss_order`, the light's ``target``; 2 to
+:data:`radiosity.area.VISIBILITY_ORDER`). A ray toward a node sees the sky if it leaves the
+scene (a portal over a wall, or beyond an overhang, lets nothing through). Rays to the
+rectangle's corners and to the nodes probe the visibility; where they disagree, a midpoint rule
+of :data:`radiosity.area.VISIBILITY_ORDER` strata (in the same angles) along the longer side
+gives the weighted mean of ``L V`` (soft shadows of window frames). Receivers on the other side
+of every portal (outside) keep the hemisphere quadrature. Portals are assumed not to overlap as
+seen from a receiver (each one's light is added).
+
 Lightmaps (:meth:`DomeLuminaire.direct_texels`): the quadrature at a lattice of texels
 ``lattice_m`` apart, interpolated within each chart as the indirect light is.
 """
@@ -41,7 +62,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["DomeLuminaire", "latlong_lookup"]
+__all__ = ["DomeLuminaire", "Portal", "latlong_lookup"]
 
 #: Receivers x directions per block.
 _BLOCK = 1 << 20
@@ -99,6 +120,41 @@ def _surface_codes(occluders) -> np.ndarray:
     return codes
 
 
+def _rect_factor(x: np.ndarray, n: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """(k,) illuminance per unit luminance ``E / L`` [sr] (pi times the form factor) of a uniform
+    Lambertian quadrilateral ``corners (4, 3)`` at
+    receivers ``x, n`` (k, 3): Lambert's contour integral ``1/2 |sum_e angle_e n . unit(a x b)|``
+    over the quadrilateral clipped to each receiver's front half-space (Sutherland-Hodgman,
+    vectorised: up to 8 vertices, a slot without a vertex repeats the last one, a degenerate
+    edge adding nothing)."""
+    h = np.einsum("kvc,kc->kv", corners[None] - x[:, None], n)
+    slots, valid = [], []
+    for i in range(4):
+        j = (i + 1) % 4
+        hi, hj = h[:, i], h[:, j]
+        slots.append(np.broadcast_to(corners[i], x.shape))
+        valid.append(hi >= 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f = np.where(hi != hj, hi / (hi - hj), 0.0)
+        slots.append(corners[i] + f[:, None] * (corners[j] - corners[i]))
+        valid.append(hi * hj < 0)
+    poly = np.stack(slots, 1)
+    ok = np.stack(valid, 1)
+    # slots without a vertex repeat the last one (cyclically: the last valid one first)
+    last = poly[np.arange(len(x)), 7 - np.argmax(ok[:, ::-1], axis=1)]
+    for m in range(8):
+        poly[:, m] = np.where(ok[:, m, None], poly[:, m], last)
+        last = poly[:, m]
+    a = poly - x[:, None]
+    b = np.roll(a, -1, axis=1)
+    c = np.cross(a, b)
+    lc = np.linalg.norm(c, axis=-1)
+    ang = np.arctan2(lc, np.einsum("kvc,kvc->kv", a, b))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        g = np.where(lc > 0, np.einsum("kvc,kc->kv", c, n) / lc, 0.0)
+    return np.where(ok.any(1), 0.5 * np.abs((ang * g).sum(1)), 0.0)
+
+
 def _children(corner: np.ndarray, new: np.ndarray) -> np.ndarray:
     """Corner values (m, 4 kids, 4) of a cell's four children from its corners (m, 4) and the
     values at its new points (m, 5): edge midpoints (a+, b0) (a1, b+) (a+, b1) (a0, b+) and
@@ -107,6 +163,59 @@ def _children(corner: np.ndarray, new: np.ndarray) -> np.ndarray:
     eb0, ea1, eb1, ea0, c = new.T
     return np.stack([np.stack([c00, eb0, c, ea0], -1), np.stack([eb0, c10, ea1, c], -1),
                      np.stack([c, ea1, c11, eb1], -1), np.stack([ea0, c, eb1, c01], -1)], 1)
+
+
+@dataclass(frozen=True, eq=False)
+class Portal:
+    """A dome's portal (UsdLux ``PortalLight``): a rectangle [m, world] of centre ``centre`` and
+    edges ``u`` (its width, local X) and ``v`` (its height, local Y); ``z`` is the unit normal
+    of its sky side (local +Z): light passes through it along ``-z``."""
+
+    name: str
+    centre: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    z: np.ndarray
+
+    @classmethod
+    def from_corners(cls, name: str, centre, u, v, z_hint) -> "Portal":
+        """A portal from its centre and edges [m]; its sky side is the one of ``z_hint``."""
+        u, v = np.asarray(u, float), np.asarray(v, float)
+        z = np.cross(u, v)
+        norm = float(np.linalg.norm(z))
+        if not norm > 0:
+            raise ValueError(f"{name}: a portal needs a width and a height > 0")
+        z = z / norm * (1.0 if float(np.dot(z, z_hint)) >= 0 else -1.0)
+        return cls(name, np.asarray(centre, float), u, v, z)
+
+    @property
+    def area(self) -> float:
+        return float(np.linalg.norm(np.cross(self.u, self.v)))
+
+    @property
+    def extents(self) -> tuple[float, float]:
+        return float(np.linalg.norm(self.u)), float(np.linalg.norm(self.v))
+
+    def transmits_to(self, x: np.ndarray, n: np.ndarray) -> np.ndarray:
+        """(k,) receivers on the transmitting side (-z) of the portal's plane; a receiver in the
+        plane counts when it faces that side (its light through the portal is then 0)."""
+        s = (x - self.centre) @ self.z
+        tol = 1e-9 * max(self.extents)
+        return (s < -tol) | ((s <= tol) & (n @ self.z <= 0))
+
+    def distance(self, x: np.ndarray) -> np.ndarray:
+        """(k,) distance [m] of points to the rectangle."""
+        rel = x - self.centre
+        su, sv = self.extents
+        lu, lv = rel @ (self.u / su), rel @ (self.v / sv)
+        du = np.maximum(np.abs(lu) - 0.5 * su, 0.0)
+        dv = np.maximum(np.abs(lv) - 0.5 * sv, 0.0)
+        return np.sqrt(du * du + dv * dv + (rel @ self.z) ** 2)
+
+    def points(self, s: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Points (..., 3) at the parameters ``s, t`` in [0, 1]."""
+        return (self.centre + (np.asarray(s)[..., None] - 0.5) * self.u
+                + (np.asarray(t)[..., None] - 0.5) * self.v)
 
 
 @dataclass(eq=False)
@@ -119,7 +228,8 @@ class DomeLuminaire:
     depth : levels a cell whose corners disagree is split to; lattice_m : lightmap sample
     spacing [m] (:meth:`direct_texels`); resolution : relative difference between the values of
     nearby receivers that the quadrature cannot resolve (its discrete split decisions), which a
-    refinement oracle must not read as variation. ``light_link``, ``shadow_link``,
+    refinement oracle must not read as variation; portals : :class:`Portal` s (module doc);
+    target : relative error target of the integral over a portal. ``light_link``, ``shadow_link``,
     ``metadata`` as for point luminaires; ``receivers`` and ``rays`` count the work done.
     """
 
@@ -134,6 +244,9 @@ class DomeLuminaire:
     light_link: Callable[[str], bool] | None = None
     shadow_link: Callable[[str], bool] | None = None
     metadata: dict = field(default_factory=dict)
+    portals: tuple = ()
+    target: float = 1e-3  # the solve sets its quality's area_target
+    portal_open: dict = field(default_factory=dict)
     size_m: float = 0.0
     receivers: int = 0
     rays: int = 0
@@ -144,6 +257,7 @@ class DomeLuminaire:
             self.image = np.asarray(self.image, float)
         # a position far overhead: code that asks which side of a surface a light is on
         self.position = self.rotation @ np.array([0.0, 1e9, 0.0])
+        self.portals = tuple(self.portals)
 
     def luminance(self, world_dirs: np.ndarray) -> np.ndarray:
         """Luminance [cd/m^2] arriving from world unit directions ``(..., 3)``."""
@@ -233,6 +347,179 @@ class DomeLuminaire:
         return out, np.where(prim >= 0, _surface_codes(occluders)[np.maximum(prim, 0)], -1)
 
     def _estimate(self, x: np.ndarray, n: np.ndarray, occluders) -> np.ndarray:
+        """Illuminance [lux] per receiver: through the portals on whose transmitting side it
+        lies, else the hemisphere quadrature (module doc)."""
+        if not self.portals or len(x) == 0:
+            return self._hemisphere(x, n, occluders)
+        inside = np.zeros(len(x), bool)
+        for p in self.portals:
+            inside |= p.transmits_to(x, n)
+        out = np.zeros(len(x))
+        i = np.flatnonzero(inside)
+        for p in self.portals:
+            out[i] += self._through(p, x[i], n[i], occluders)
+        o = np.flatnonzero(~inside)
+        if len(o):
+            out[o] = self._hemisphere(x[o], n[o], occluders)
+        return out
+
+    def describe(self) -> str:
+        """One line for the summary: the quadrature, rays per receiver, each portal's open
+        share (:meth:`open_share`)."""
+        per = self.rays / max(1, self.receivers)
+        if not self.portals:
+            na, nb = self.grid()
+            return f"dome ({na} x {nb} cells split {self.depth} levels, {per:.0f} rays per receiver)"
+        shares = ", ".join(f"{p.name} {100 * self.portal_open[p.name]:.0f} % open"
+                           if p.name in self.portal_open else p.name for p in self.portals)
+        return f"dome through {len(self.portals)} portal(s): {shares}; {per:.0f} rays per receiver"
+
+    def open_share(self, p: Portal, occluders) -> float:
+        """Share of a portal's area through which rays from just inside it (its -z side) leave
+        the scene, from 16 strata along its longer side: 1 for a portal that matches its
+        opening, less for one larger than its opening, 0 for one over a wall (which then lets
+        no light through). Kept in ``portal_open`` for the summary."""
+        from .area import VISIBILITY_ORDER, _mid01
+
+        su, sv = p.extents
+        mu = max(1, round(VISIBILITY_ORDER * su / max(su, sv)))
+        mv = max(1, round(VISIBILITY_ORDER * sv / max(su, sv)))
+        s, t = (a.ravel() for a in np.meshgrid(_mid01(mu)[0], _mid01(mv)[0], indexing="ij"))
+        start = p.points(s, t) - 1e-3 * max(su, sv) * p.z
+        hit, _ = occluders.intersect(start, np.broadcast_to(p.z, start.shape))
+        share = float(np.isinf(hit).mean())
+        self.portal_open[p.name] = share
+        return share
+
+    def _through(self, p: Portal, x: np.ndarray, n: np.ndarray, occluders) -> np.ndarray:
+        """Illuminance [lux] through one portal (module doc): the rectangle's exact ``E / L``
+        (Lambert's contour integral, clipped to the receiver's half-space) times the
+        integrand-weighted mean of ``L V`` over a Gauss rule in the angles under which the
+        receiver sees the rectangle's sides (:meth:`_angular_rule`), receivers grouped by its
+        orders."""
+        from .area import VISIBILITY_ORDER, _gauss01, gauss_order
+
+        out = np.zeros(len(x))
+        if occluders is not None and p.name not in self.portal_open:
+            self.open_share(p, occluders)
+        factor = _rect_factor(x, n, p.points(np.array([0, 1, 1, 0.0]), np.array([0, 0, 1, 1.0])))
+        live = np.flatnonzero(factor > 0)
+        if len(live) == 0:
+            return out
+        x, n, factor = x[live], n[live], factor[live]
+        su, sv = p.extents
+        d = np.maximum(p.distance(x), 1e-3 * max(su, sv))
+        nu, nv = (np.clip(gauss_order(e, d, self.target), 2, VISIBILITY_ORDER) for e in (su, sv))
+        key = nu * 1000 + nv
+        big = max(su, sv)
+        strata = (max(1, round(VISIBILITY_ORDER * su / big)),
+                  max(1, round(VISIBILITY_ORDER * sv / big)))
+        # the probe's corners, a hair inside the rectangle (its rim is an opening's edge)
+        eps = 1e-4
+        corners = np.array([[eps, eps], [1 - eps, eps], [1 - eps, 1 - eps], [eps, 1 - eps]])
+        mean = np.zeros(len(x))
+        for k in np.unique(key):
+            g = np.flatnonzero(key == k)
+            (tu, wu), (tv, wv) = _gauss01(k // 1000), _gauss01(k % 1000)
+            ta, tb = (a.ravel() for a in np.meshgrid(tu, tv, indexing="ij"))
+            w0 = np.outer(wu, wv).ravel()
+            step = max(1, _BLOCK // (len(w0) + 4))
+            for b in range(0, len(g), step):
+                r = g[b:b + step]
+                st, jac = self._angular_map(p, x[r], ta[None], tb[None])
+                f, lum = self._portal_kernel(p, x[r], n[r], st)
+                f *= w0 * jac
+                tot = f.sum(1)
+                mean[r] = (f * lum).sum(1) / np.where(tot > 0, tot, 1.0)
+                if occluders is None:
+                    continue
+                probe = np.concatenate([st, np.broadcast_to(corners, (len(r), 4, 2))], 1)
+                vis = self._sky(p, x[r], n[r], probe, occluders)
+                mean[r] *= vis.all(1)
+                mixed = np.flatnonzero(vis.any(1) & ~vis.all(1))
+                if len(mixed):  # a penumbra
+                    rm = r[mixed]
+                    mean[rm] = self._penumbra(p, x[rm], n[rm], *strata, occluders)
+        out[live] = factor * mean
+        return out
+
+    @staticmethod
+    def _angular_map(p: Portal, x, ta, tb) -> tuple[np.ndarray, np.ndarray]:
+        """The portal's parameters ``(k, J, 2)`` (s, t in [0, 1]) and the Jacobian ``(k, J)`` at
+        points ``ta, tb (k, J)`` of the unit square of angles, per receiver: ``a = atan((u -
+        u_x) / h)`` along the width (``u_x`` the receiver's foot on the portal's plane, ``h``
+        its height above it), then ``b = atan((v - v_x) / (h sec a))`` along the height, so
+        ``du dv = h^2 sec^3 a sec^2 b da db`` absorbs the ``1 / r^2`` peak of a receiver close
+        to the portal and a few nodes resolve the directions it sees (up to a common factor)."""
+        rel = x - p.centre
+        h = np.maximum(-(rel @ p.z), 1e-9 * max(p.extents))[:, None]
+        su, sv = p.extents
+        fu, fv = (rel @ (p.u / su))[:, None], (rel @ (p.v / sv))[:, None]
+        a0, a1 = np.arctan((-0.5 * su - fu) / h), np.arctan((0.5 * su - fu) / h)
+        a = a0 + (a1 - a0) * ta
+        hv = h / np.cos(a)
+        b0, b1 = np.arctan((-0.5 * sv - fv) / hv), np.arctan((0.5 * sv - fv) / hv)
+        b = b0 + (b1 - b0) * tb
+        st = np.stack([np.clip((fu + h * np.tan(a)) / su + 0.5, 0.0, 1.0),
+                       np.clip((fv + hv * np.tan(b)) / sv + 0.5, 0.0, 1.0)], -1)
+        return st, (a1 - a0) * h / np.cos(a) ** 2 * (b1 - b0) * hv / np.cos(b) ** 2
+
+    def _penumbra(self, p: Portal, x, n, mu: int, mv: int, occluders) -> np.ndarray:
+        """(k,) integrand-weighted mean of ``L V`` over a midpoint rule of ``mu x mv`` cells in
+        the angles (:meth:`_angular_map`); a cell whose visibility differs from a neighbour's
+        (a shadow edge crosses it) is replaced by 4 x 4 sub-cells."""
+        k = len(x)
+        ta, tb = (np.broadcast_to(a.ravel(), (k, mu * mv)) for a in np.meshgrid(
+            (np.arange(mu) + 0.5) / mu, (np.arange(mv) + 0.5) / mv, indexing="ij"))
+        st, jac = self._angular_map(p, x, ta, tb)
+        f, lum = self._portal_kernel(p, x, n, st)
+        vis = self._sky(p, x, n, st, occluders)
+        den = (f * jac).reshape(k, mu, mv)
+        num = den * (lum * vis).reshape(k, mu, mv)
+        v = vis.reshape(k, mu, mv)
+        edge = np.zeros(v.shape, bool)
+        du, dv = v[:, 1:] != v[:, :-1], v[:, :, 1:] != v[:, :, :-1]
+        edge[:, 1:] |= du
+        edge[:, :-1] |= du
+        edge[:, :, 1:] |= dv
+        edge[:, :, :-1] |= dv
+        r, i, j = np.nonzero(edge)
+        if len(r):
+            q = (np.arange(4) + 0.5) / 4
+            qa, qb = (a.ravel() for a in np.meshgrid(q, q, indexing="ij"))
+            sa = (i[:, None] + qa[None]) / mu
+            sb = (j[:, None] + qb[None]) / mv
+            st, jac = self._angular_map(p, x[r], sa, sb)
+            f, lum = self._portal_kernel(p, x[r], n[r], st)
+            w = f * jac / 16.0
+            den[r, i, j] = w.sum(1)
+            num[r, i, j] = (w * lum * self._sky(p, x[r], n[r], st, occluders)).sum(1)
+        tot = den.sum((1, 2))
+        return num.sum((1, 2)) / np.where(tot > 0, tot, 1.0)
+
+    def _portal_kernel(self, p: Portal, x, n, st) -> tuple[np.ndarray, np.ndarray]:
+        """(k, J) ``max(0, n.w) (w.z) / r^2`` [1/m^2] from receivers toward the portal's points
+        at parameters ``st (k, J, 2)``, and the luminance [cd/m^2] arriving along those
+        directions."""
+        dv = p.points(st[..., 0], st[..., 1]) - x[:, None]
+        r2 = np.maximum(np.einsum("kjc,kjc->kj", dv, dv), 1e-300)
+        w = dv / np.sqrt(r2)[..., None]
+        cos_r = np.maximum(0.0, np.einsum("kjc,kc->kj", w, n))
+        cos_p = np.maximum(0.0, w @ p.z)
+        return cos_r * cos_p / r2, self.luminance(w)
+
+    def _sky(self, p: Portal, x, n, st, occluders) -> np.ndarray:
+        """(k, J) whether the ray from each receiver through the portal's point at parameters
+        ``st (k, J, 2)`` leaves the scene (sees the sky)."""
+        k, j = st.shape[:2]
+        dv = p.points(st[..., 0], st[..., 1]) - x[:, None]
+        dv = dv / np.linalg.norm(dv, axis=2, keepdims=True)
+        tt, _ = occluders.intersect(np.repeat(x, j, 0), dv.reshape(-1, 3),
+                                    origin_normals=np.repeat(n, j, 0))
+        self.rays += k * j
+        return np.isinf(tt).reshape(k, j)
+
+    def _hemisphere(self, x: np.ndarray, n: np.ndarray, occluders) -> np.ndarray:
         """Adaptive quadrature of the cosine-weighted hemisphere (module doc), per receiver."""
         out = np.zeros(len(x))
         if len(x) == 0:

@@ -14,7 +14,8 @@
 * ``linear_near_wall.usda`` — the BEGA linear up/down luminaire 0.2 m from a wall (its near
   field: an area source there).
 * ``daylit_room.usda`` — a room lit only through a window by a ``DomeLight`` with a lat-long
-  overcast sky (``textures/sky_overcast.exr``, written here).
+  overcast sky (``textures/sky_overcast.exr``, written here), the window a ``PortalLight`` of
+  the dome's ``portals``.
 * ``emissive_panel.usda`` — a room lit only by an emissive ceiling panel (``MeshLightAPI``).
 
 Geometry and materials are written with ``pxr``; lights with the project's own
@@ -289,6 +290,14 @@ def daylit_room(path: Path) -> None:
     dome.CreateTextureFileAttr(Sdf.AssetPath("./textures/sky_overcast.exr"))
     dome.CreateTextureFormatAttr(UsdLux.Tokens.latlong)
     UsdGeom.Xformable(dome).AddRotateXOp().Set(90.0)  # the dome's +Y pole to the stage's +Z
+    # a portal matching the window: its local XY plane is the opening (width along x, height
+    # along z), its -Z (the direction it transmits) points into the room (+y)
+    portal = UsdLux.PortalLight.Define(stage, "/Room/Lights/Window")
+    portal.CreateWidthAttr(2.0)
+    portal.CreateHeightAttr(1.4)
+    UsdGeom.Xformable(portal).AddTranslateOp().Set(Gf.Vec3d(2.5, 0.0, 1.6))
+    UsdGeom.Xformable(portal).AddRotateXOp().Set(90.0)
+    dome.CreatePortalsRel().AddTarget(portal.GetPath())
     save(stage, path)
 
 

@@ -168,7 +168,7 @@ def test_unsupported_lights_are_skipped_with_a_warning():
     UsdLux.SphereLight.Define(stage, "/World/S")
     lights, notes = read(stage)
     assert [x.name for x in lights] == ["/World/Dome", "/World/S"]
-    assert any(n.startswith("/World/Portal:") and "not supported" in n for n in notes)
+    assert any(n.startswith("/World/Portal:") and "ignored" in n for n in notes)
 
 
 # ------------------------------------------------------------------------------ IES lights

@@ -113,10 +113,7 @@ def _area_lights(lights, texels: dict) -> dict:
                                "texels": int(texels.get(light.name, 0)),
                                "receivers": int(light.receivers), "switch_m": None}
         elif isinstance(light, DomeLuminaire):
-            na, nb = light.grid()
-            per = light.rays / max(1, light.receivers)
-            out[light.name] = {"shape": f"dome ({na} x {nb} cells split {light.depth} levels, "
-                                        f"{per:.0f} rays per receiver)",
+            out[light.name] = {"shape": light.describe(),
                                "texels": int(texels.get(light.name, 0)),
                                "receivers": int(light.receivers), "switch_m": None}
         elif isinstance(light, AreaLuminaire):

@@ -30,8 +30,13 @@
 * **DomeLight / DomeLight_1** (kind ``"dome"``): a :class:`radiosity.dome.DomeLuminaire`, the
   luminance of the LightAPI rules (no ``normalize``) times an optional lat-long
   ``texture:file`` (any format OpenImageIO reads), pole +Y of the dome's frame (``DomeLight_1``
-  ``poleAxis`` honoured); occluded by the scene. Dome, portal and mesh /
-  geometry lights are skipped with a warning.
+  ``poleAxis`` honoured); occluded by the scene. Its ``portals`` (``PortalLight`` prims:
+  ``inputs:width`` x ``inputs:height`` rectangles in their local XY plane, transmitting along
+  local -Z, under their transform) become :class:`radiosity.dome.Portal` s: the dome then
+  lights the interior only through them. A PortalLight no dome's ``portals`` names is ignored
+  (warned). ``guideRadius`` is a display hint in UsdLux (the radius of the guide sphere a viewer
+  draws): the dome stays infinitely distant, the value is kept in the metadata only.
+  Geometry lights are skipped with a warning.
 * **Linking.** ``light_link`` / ``shadow_link`` are ``None`` (everything) for the default
   collections (``includeRoot``, no includes, excludes or expression), else predicates on prim
   path strings from ``CollectionAPI:lightLink`` / ``:shadowLink`` membership queries;
@@ -283,7 +288,8 @@ def _links(prim, time):
 
 
 # ---------------------------------------------------------------------------------- read
-def _dome(prim, time, rotation, light_link, shadow_link, meta, stage_up):
+def _dome(prim, time, rotation, light_link, shadow_link, meta, stage_up, xform_cache,
+          to_engine):
     """A :class:`radiosity.dome.DomeLuminaire` of a DomeLight (``usdlux.dome_emitter``)."""
     from radiosity.dome import DomeLuminaire
 
@@ -298,9 +304,44 @@ def _dome(prim, time, rotation, light_link, shadow_link, meta, stage_up):
     _check_scale(prim, info["luminance"], None, "luminance [nit]")
     meta.update(info["parts"])
     meta.update(kind="dome", file=info["file"], luminance_nit=info["luminance"])
+    guide = prim.GetAttribute("guideRadius")
+    if guide and guide.HasAuthoredValue():  # a viewer's guide sphere, not lighting (module doc)
+        meta["guide_radius"] = float(guide.Get(time))
+    portals = _portals(prim, time, xform_cache, to_engine)
+    meta["portals"] = [p.name for p in portals]
     return DomeLuminaire(str(prim.GetPath()), info["luminance"], rotation @ info["pole"],
                          info["image"], light_link=light_link, shadow_link=shadow_link,
-                         metadata=meta)
+                         metadata=meta, portals=portals)
+
+
+def _portals(dome, time, xform_cache, to_engine) -> list:
+    """The :class:`radiosity.dome.Portal` s a dome's ``portals`` relationship names (module
+    doc); targets that are not visible PortalLights are ignored with a warning."""
+    from radiosity.dome import Portal
+
+    rel = dome.GetRelationship("portals")
+    out = []
+    for target in (rel.GetForwardedTargets() if rel else []):
+        prim = dome.GetStage().GetPrimAtPath(target)
+        if not prim or prim.GetTypeName() != "PortalLight":
+            _warn(dome.GetPath(), f"portals: <{target}> is not a PortalLight; ignored")
+            continue
+        if _is_skipped(prim, time):
+            _warn(dome.GetPath(), f"portals: <{target}> is invisible or a guide; ignored")
+            continue
+        size = []
+        for name in ("inputs:width", "inputs:height"):
+            attr = prim.GetAttribute(name)
+            value = float(attr.Get(time)) if attr and attr.HasValue() else 1.0
+            if not (math.isfinite(value) and value > 0):
+                raise LightError(f"{target}: {name} must be a finite number > 0, got {value:g}")
+            size.append(value)
+        check_light_values(prim, time)
+        m = _engine_frame(prim, xform_cache, to_engine, time)[0]
+        local = np.array([[0, 0, 0, 1.0], [size[0], 0, 0, 0], [0, size[1], 0, 0], [0, 0, 1.0, 0]])
+        centre, u, v, z = (local @ m)[:, :3]
+        out.append(Portal.from_corners(str(target), centre, u, v, z))
+    return out
 
 
 def _luminaire(path, position, rotation, intensity, scale, size_m, light_link, shadow_link,
@@ -436,6 +477,8 @@ def read_lights(stage, time=None, *, scene_size_m: float | None = None,
     lights: list = []
     sized: list[tuple[str, float]] = []
     predicate = Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)
+    portal_prims: list[str] = []
+    portal_paths: set[str] = set()
     for prim in Usd.PrimRange.Stage(stage, predicate):
         if not prim.HasAPI(UsdLux.LightAPI):
             continue
@@ -447,6 +490,9 @@ def read_lights(stage, time=None, *, scene_size_m: float | None = None,
         ies_attr = prim.GetAttribute("inputs:shaping:ies:file")
         ies_value = ies_attr.Get(time) if ies_attr and ies_attr.HasValue() else None
         has_ies = ies_value is not None and bool(ies_value.path)
+        if type_name == "PortalLight" and not gonio and not has_ies:
+            portal_prims.append(path)  # a dome's, or warned below
+            continue
         if not gonio and not has_ies and (type_name in _SKIPPED_TYPES
                                           or prim.HasAPI(UsdLux.MeshLightAPI)
                                           or type_name == "Mesh"):
@@ -465,7 +511,8 @@ def read_lights(stage, time=None, *, scene_size_m: float | None = None,
         meta = {"prim": path, "type": type_name, "shadow_enable": shadow_enabled}
         if type_name in _DOME_TYPES and not gonio and not has_ies:
             lights.append(_dome(prim, time, rotation, light_link, shadow_link, meta,
-                                UsdGeom.GetStageUpAxis(stage)))
+                                UsdGeom.GetStageUpAxis(stage), xform_cache, to_engine))
+            portal_paths.update(lights[-1].metadata["portals"])
             continue
         area_ies = has_ies and not gonio and is_area_light(prim, time)
         if gonio or (has_ies and not area_ies):
@@ -524,6 +571,12 @@ def read_lights(stage, time=None, *, scene_size_m: float | None = None,
         if emitter["size_m"] > 0:
             sized.append((path, emitter["size_m"]))
 
+    for path in portal_prims:
+        if path not in portal_paths:
+            _warn(path, "a PortalLight that no DomeLight's portals names; ignored")
+            if not_solved is not None:
+                not_solved.append({"prim": path, "kind": "PortalLight",
+                                   "detail": "not among any DomeLight's portals"})
     if sized:
         size = scene_size_m if scene_size_m is not None else stage_size_m(stage, time)
         if size is not None and size > 0:

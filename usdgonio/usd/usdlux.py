@@ -302,8 +302,5 @@ def dome_emitter(prim, time, stage_up: str) -> dict:
         axis = str(_get(prim, "poleAxis", time, "scene"))
         if axis == "Z" or (axis == "scene" and stage_up == "Z"):
             pole = _POLE_TO_Z
-    portals = prim.GetRelationship("portals")
-    if portals and portals.GetTargets():
-        warnings.append("portals are ignored: the sky is sampled over every direction")
     return {"luminance": lum, "image": image, "file": path, "pole": pole,
             "warnings": warnings, "parts": parts}
