@@ -45,8 +45,9 @@ lights' error bound (:func:`radiosity.area.gauss_order`, the light's ``target``;
 :data:`radiosity.area.VISIBILITY_ORDER`). A ray toward a node sees the sky if it leaves the
 scene (a portal over a wall, or beyond an overhang, lets nothing through). Rays to the
 rectangle's corners and to the nodes probe the visibility; where they disagree, a midpoint rule
-of :data:`radiosity.area.VISIBILITY_ORDER` strata (in the same angles) along the longer side
-gives the weighted mean of ``L V`` (soft shadows of window frames). Receivers on the other side
+of :data:`radiosity.area.VISIBILITY_ORDER` cells (in the same angles) along the longer side,
+those a shadow edge crosses split 4 x 4, gives the weighted mean of ``L V`` (soft shadows of
+window frames; the rim of an opening smaller than its portal). Receivers on the other side
 of every portal (outside) keep the hemisphere quadrature. Portals are assumed not to overlap as
 seen from a receiver (each one's light is added).
 
@@ -369,7 +370,8 @@ class DomeLuminaire:
         per = self.rays / max(1, self.receivers)
         if not self.portals:
             na, nb = self.grid()
-            return f"dome ({na} x {nb} cells split {self.depth} levels, {per:.0f} rays per receiver)"
+            return (f"dome ({na} x {nb} cells split {self.depth} levels, {per:.0f} rays per "
+                    f"receiver)")
         shares = ", ".join(f"{p.name} {100 * self.portal_open[p.name]:.0f} % open"
                            if p.name in self.portal_open else p.name for p in self.portals)
         return f"dome through {len(self.portals)} portal(s): {shares}; {per:.0f} rays per receiver"
@@ -395,7 +397,7 @@ class DomeLuminaire:
         """Illuminance [lux] through one portal (module doc): the rectangle's exact ``E / L``
         (Lambert's contour integral, clipped to the receiver's half-space) times the
         integrand-weighted mean of ``L V`` over a Gauss rule in the angles under which the
-        receiver sees the rectangle's sides (:meth:`_angular_rule`), receivers grouped by its
+        receiver sees the rectangle's sides (:meth:`_angular_map`), receivers grouped by its
         orders."""
         from .area import VISIBILITY_ORDER, _gauss01, gauss_order
 

@@ -326,6 +326,25 @@ def emissive_panel(path: Path) -> None:
     save(stage, path)
 
 
+def without_portals(stage_path: Path, out_path: Path) -> Path:
+    """A root layer at ``out_path`` over ``stage_path`` in which every DomeLight's ``portals``
+    is explicitly empty (the hemisphere quadrature; ``bench/dome/daylit_room.py``). The root
+    layer's metrics are copied (``research/usd.md`` §3: composition does not carry them)."""
+    src = Sdf.Layer.FindOrOpen(str(stage_path))
+    layer = Sdf.Layer.CreateNew(str(out_path))
+    for key in ("metersPerUnit", "upAxis", "defaultPrim"):
+        if src.pseudoRoot.HasInfo(key):
+            layer.pseudoRoot.SetInfo(key, src.pseudoRoot.GetInfo(key))
+    layer.subLayerPaths.append(str(stage_path))
+    layer.Save()
+    stage = Usd.Stage.Open(layer)
+    for prim in stage.Traverse():
+        if prim.GetTypeName() in ("DomeLight", "DomeLight_1"):
+            prim.GetRelationship("portals").SetTargets([])
+    layer.Save()
+    return Path(out_path)
+
+
 STAGES = {"room_downlight.usda": room_downlight, "office.usda": office,
           "slater_room.usda": slater_room, "linear_near_wall.usda": linear_near_wall,
           "daylit_room.usda": daylit_room, "emissive_panel.usda": emissive_panel}

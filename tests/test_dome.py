@@ -1,6 +1,7 @@
 """Dome lights (radiosity/dome.py): uniform and lat-long skies, occluded by the scene."""
 
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -131,8 +132,8 @@ def test_daylit_room_work_plane_against_the_window_aperture(tmp_path, portal, qu
     (E = sum L(w) cos(theta_s) cos(theta_w) dA / r^2 over 200 x 140 points of the 2 x 1.4 m
     opening), per sensor and for the mean daylight factor. Through the window's portal at the
     default quality (measured at 20 sensors against a 400 x 280 rule,
-    ``bench/dome/daylit_room.py``: max 0.009 %, mean 0.003 %); with the portal relationship
-    emptied (the hemisphere quadrature) at high quality (max 2.7 %, mean -0.03 %)."""
+    ``bench/dome/daylit_room.py``: max 0.010 %, mean 0.003 %); with the portal relationship
+    emptied (the hemisphere quadrature) at high quality (max 2.4 %, mean +0.07 %)."""
     import csv
 
     from click.testing import CliRunner
@@ -142,7 +143,10 @@ def test_daylit_room_work_plane_against_the_window_aperture(tmp_path, portal, qu
 
     root = __import__("pathlib").Path(__file__).resolve().parents[1]
     stage_path = root / "stages" / "daylit_room.usda"
-    solved = stage_path if portal else _without_portals(stage_path, tmp_path)
+    sys.path.insert(0, str(root / "stages"))
+    from make_stages import without_portals
+
+    solved = stage_path if portal else without_portals(stage_path, tmp_path / "no_portal.usda")
     gx, gy = np.meshgrid(np.linspace(0.5, 4.5, 5), np.linspace(0.5, 3.5, 4), indexing="ij")
     x = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, 0.85)])
     sensors = tmp_path / "s.csv"
@@ -174,19 +178,6 @@ def test_daylit_room_work_plane_against_the_window_aperture(tmp_path, portal, qu
     np.testing.assert_allclose(e, ref, rtol=rtol)
     assert abs(e.mean() / ref.mean() - 1) < mean_tol
 
-
-def _without_portals(stage_path, tmp_path):
-    """A root layer over ``stage_path`` whose dome's ``portals`` is explicitly empty."""
-    from pxr import Sdf, Usd
-
-    path = tmp_path / "no_portal.usda"
-    layer = Sdf.Layer.CreateNew(str(path))
-    layer.subLayerPaths.append(str(stage_path))
-    layer.Save()
-    stage = Usd.Stage.Open(str(path))
-    stage.GetPrimAtPath("/Room/Lights/Sky").GetRelationship("portals").SetTargets([])
-    stage.GetRootLayer().Save()
-    return path
 
 
 def test_lightmap_lattice_against_the_closed_form():

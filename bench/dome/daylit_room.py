@@ -39,16 +39,10 @@ STAGE = ROOT / "stages" / "daylit_room.usda"
 
 def no_portal_stage(tmp: Path) -> Path:
     """A root layer over the stage whose DomeLight's ``portals`` is explicitly empty."""
-    from pxr import Sdf, Usd
+    sys.path.insert(0, str(ROOT / "stages"))
+    from make_stages import without_portals
 
-    path = tmp / "daylit_room_no_portal.usda"
-    layer = Sdf.Layer.CreateNew(str(path))
-    layer.subLayerPaths.append(str(STAGE))
-    layer.Save()
-    stage = Usd.Stage.Open(str(path))
-    stage.GetPrimAtPath("/Room/Lights/Sky").GetRelationship("portals").SetTargets([])
-    stage.GetRootLayer().Save()
-    return path
+    return without_portals(STAGE, tmp / "daylit_room_no_portal.usda")
 
 
 def work_plane() -> np.ndarray:
@@ -116,7 +110,8 @@ def main() -> None:
     ap.add_argument("--lightmaps", action="store_true", help="also time the full solve")
     ap.add_argument("--quality", default="default")
     ap.add_argument("--repeats", type=int, default=1)
-    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "dome" / "results_daylit_room.json")
+    ap.add_argument("--out", type=Path,
+                    default=ROOT / "bench" / "dome" / "results_daylit_room.json")
     opts = ap.parse_args()
     result: dict = {"load_before": uptime()}
     with tempfile.TemporaryDirectory() as d:
