@@ -3,9 +3,11 @@
 One :class:`Occluders` holds one Embree scene, built once from world-space triangles [m].
 A query is cut into chunks of :data:`CHUNK` rays; each chunk is prepared (recentred, offset,
 cast to float32) and traced by the same worker of one persistent pool of :data:`THREADS` threads
-(numpy and Embree's ``run()`` both release the GIL), so preparation runs on every core too and
-its temporaries stay in cache. Results do not depend on the chunking (every ray is computed on
-its own), so they are identical on one thread or many.
+(the compiled preparation of :meth:`Occluders.occluded`, :mod:`.visibility_kernels`, numpy and
+Embree's ``run()`` all release the GIL), so preparation runs on every core too. A segment chunk
+is prepared in one pass per ray into buffers each worker allocates once, compacted to the rays
+that reach Embree. Results do not depend on the chunking (every ray is computed on its own), so
+they are identical on one thread or many.
 
 Precision
 ---------
@@ -37,10 +39,12 @@ import numpy as np
 from embreex import rtcore_scene as rtcs
 from embreex.mesh_construction import TriangleMesh
 
-__all__ = ["Occluders", "Hit", "CHUNK", "THREADS"]
+__all__ = ["Occluders", "Hit", "CHUNK", "MIN_CHUNK", "THREADS"]
 
 #: Rays prepared and traced per task (~5 MB of float64 temporaries: they stay in cache).
 CHUNK = 1 << 16
+#: Smallest chunk a query is cut into to share it between the threads.
+MIN_CHUNK = 1 << 12
 #: Worker threads of the pool (the machine has 2 cores); 1 = everything on the calling thread.
 THREADS = 2
 #: Relative epsilon: 64 float32 ulps (2**-23 each) of the largest coordinate.
@@ -94,6 +98,7 @@ class Hit(NamedTuple):
 _POOL: ThreadPoolExecutor | None = None
 _POOL_LOCK = threading.Lock()
 _IN_WORKER = threading.local()
+_BUFFERS = threading.local()
 
 
 def _mark_worker() -> None:
@@ -101,12 +106,15 @@ def _mark_worker() -> None:
 
 
 def _map_chunks(fn, k: int) -> list:
-    """``[fn(slice) for each CHUNK of range(k)]``, in order, on the shared pool.
+    """``[fn(slice) for each chunk of range(k)]``, in order, on the shared pool: chunks of
+    :data:`CHUNK` rays, or ``k / THREADS`` (at least :data:`MIN_CHUNK`) for a smaller query.
 
     A query issued from a pool worker itself (nested) runs on that thread, so the pool can never
     wait on itself."""
     global _POOL
-    chunks = [slice(s, min(s + CHUNK, k)) for s in range(0, k, CHUNK)]
+    # a query of fewer than THREADS * CHUNK rays is still shared by every thread
+    step = min(CHUNK, max(MIN_CHUNK, -(-k // max(THREADS, 1))))
+    chunks = [slice(s, min(s + step, k)) for s in range(0, k, step)]
     if len(chunks) < 2 or THREADS < 2 or getattr(_IN_WORKER, "active", False):
         return [fn(c) for c in chunks]
     if _POOL is None:
@@ -117,7 +125,19 @@ def _map_chunks(fn, k: int) -> list:
     return list(_POOL.map(fn, chunks))
 
 
-def _as_rays(name: str, a, k: int | None = None) -> np.ndarray:
+def _buffers():
+    """This thread's ray buffers for one chunk: float32 origins and directions (CHUNK, 3),
+    tfar (CHUNK,), segment index (CHUNK,), allocated once per thread (and per CHUNK)."""
+    buf = getattr(_BUFFERS, "rays", None)
+    if buf is None or len(buf[2]) != CHUNK:
+        buf = _BUFFERS.rays = (np.empty((CHUNK, 3), np.float32), np.empty((CHUNK, 3), np.float32),
+                               np.empty(CHUNK, np.float32), np.empty(CHUNK, np.int64))
+    return buf
+
+
+def _as_rays(name: str, a, k: int | None = None, check: bool = True) -> np.ndarray:
+    """``a`` as float64 (k, 3) (a (3,) row broadcast when ``k`` is given); ``check``: its values
+    finite (else the compiled preparation checks them as it reads them)."""
     arr = np.asarray(a, dtype=np.float64)
     if arr.ndim == 1 and arr.shape == (3,) and k is not None:
         arr = np.broadcast_to(arr, (k, 3))
@@ -125,7 +145,7 @@ def _as_rays(name: str, a, k: int | None = None) -> np.ndarray:
         raise ValueError(f"{name} must have shape (k, 3), got {arr.shape}")
     if k is not None and len(arr) != k:
         raise ValueError(f"{name} has {len(arr)} rows, expected {k}")
-    if not np.all(np.isfinite(arr)):
+    if check and not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} contains non-finite values")
     return arr
 
@@ -199,14 +219,6 @@ class Occluders:
         a = np.abs(local_origins)
         return np.maximum(self.epsilon, _REL_EPS * np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2]))
 
-    def _chunk_eps(self, local32: np.ndarray):
-        """:meth:`_ray_eps` of float32 recentred points: the scene's epsilon (a scalar) when no
-        point lies farther out than the scene's own vertices, else per point."""
-        if not len(local32) or max(float(local32.max()), -float(local32.min())) * _REL_EPS \
-                <= self.epsilon:
-            return np.float32(self.epsilon)
-        return self._ray_eps(local32.astype(np.float64)).astype(np.float32)
-
     @staticmethod
     def _offset(points: np.ndarray, normals: np.ndarray, toward: np.ndarray,
                 eps) -> np.ndarray:
@@ -242,65 +254,47 @@ class Occluders:
         short of the (offset) target. Segments shorter than twice the two endpoints' epsilons
         are never occluded.
         """
-        o = _as_rays("origins", origins)
+        o = _as_rays("origins", origins, check=False)
         k = len(o)
-        single = np.shape(targets) == (3,)
-        if single:  # one target for all (a light): keep it (3,), no (k, 3) copy
-            lq_all = _as_rays("targets", np.reshape(targets, (1, 3)))[0] - self.centre
-            eps_q_single = max(self.epsilon, _REL_EPS * float(np.abs(lq_all).max()))
+        if np.shape(targets) == (3,):  # one target for all (a light): no (k, 3) copy
+            q = _as_rays("targets", np.reshape(targets, (1, 3)))
+            eps_q = max(self.epsilon, _REL_EPS * float(np.abs(q[0] - self.centre).max()))
         else:
-            lq_all = _as_rays("targets", targets, k) - self.centre
-        n_o = None if origin_normals is None else _as_rays("origin_normals", origin_normals, k)
-        n_q = None if target_normals is None else _as_rays("target_normals", target_normals, k)
+            q, eps_q = _as_rays("targets", targets, k, check=False), -1.0
+        none = np.zeros((1, 3))
+        n_o = none if origin_normals is None else _as_rays("origin_normals", origin_normals, k,
+                                                           check=False)
+        n_q = none if target_normals is None else _as_rays("target_normals", target_normals, k,
+                                                           check=False)
+        blocked = np.zeros(k, dtype=bool)
+        if not k:
+            return blocked
+        from .visibility_kernels import prepare_segments
         scene = self._scene if self.n_triangles else None
-        f32 = np.float32
-        q32 = lq_all.astype(f32)
 
         def chunk(sl: slice):
-            # recentred in float64, then float32 (what Embree sees) for the offsets and lengths:
-            # every step's rounding is far below the 64-ulp epsilon
-            lo = (o[sl] - self.centre).astype(f32)
-            m = len(lo)
-            lq = q32 if single else q32[sl]
-            eps_o = self._chunk_eps(lo)
-            eps_q = f32(eps_q_single) if single else self._chunk_eps(lq)
-            d = lq - lo
-            if n_o is not None:  # the origin moves toward the target's side of its surface
-                n = n_o[sl].astype(f32)
-                shift = n * np.where(np.einsum("ij,ij->i", n, d) < 0, -eps_o, eps_o)[:, None]
-                lo += shift
-                d -= shift
-            if n_q is not None:  # the target moves toward the origin's side of its surface
-                n = n_q[sl].astype(f32)
-                shift = n * np.where(np.einsum("ij,ij->i", n, d) > 0, -eps_q, eps_q)[:, None]
-                d += shift
-            length = np.sqrt(np.einsum("ij,ij->i", d, d))
-            # emulate tnear = epsilon (embreex fixes tnear = 0): start epsilon along the
-            # segment, so that a surface whose plane contains the origin (a wall top meeting the
-            # ceiling) is not reported as a hit at t = 0 when the segment leaves it. Along the
-            # unscaled direction d the target is then at t = 1 - step; stop epsilon before it.
-            live = length > 2 * (eps_o + eps_q)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                step = np.where(live, eps_o / length, f32(0))
-                tfar = np.where(live, (f32(1) - step) - eps_q / length, f32(0)).astype(f32)
-            live &= tfar > 0
-            n_live = int(np.count_nonzero(live))
-            blocked = np.zeros(m, dtype=bool)
-            if scene is None or n_live == 0:
-                return blocked, n_live
-            org = d * step[:, None]
-            org += lo
-            if n_live < m:
-                org, d, tfar = org[live], d[live], tfar[live]
-            res = scene.run(org, d, dists=tfar, query="OCCLUDED")
-            if n_live == m:
-                return res == 0, n_live  # embreex: 0 = occluded, -1 = free
-            blocked[live] = res == 0
-            return blocked, n_live
+            # each chunk prepared (module doc) into this thread's buffers, then traced
+            org, d, tfar, index = _buffers()
+            n_live, bad = prepare_segments(
+                o, q, n_o, n_q, origin_normals is not None, target_normals is not None,
+                self.centre, self.epsilon, _REL_EPS, eps_q, sl.start, sl.stop, org, d, tfar, index)
+            if bad:
+                return bad, 0
+            if scene is not None and n_live:
+                res = scene.run(org[:n_live], d[:n_live], dists=tfar[:n_live], query="OCCLUDED")
+                blocked[index[:n_live] + sl.start] = res == 0  # embreex: 0 = occluded, -1 = free
+            return 0, n_live
 
         parts = _map_chunks(chunk, k)
+        bad = 0
+        for b, _ in parts:
+            bad |= b
+        for bit, name in ((1, "origins"), (2, "targets"), (4, "origin_normals"),
+                          (8, "target_normals")):
+            if bad & bit:
+                raise ValueError(f"{name} contains non-finite values")
         self.rays_cast += sum(n for _, n in parts)
-        return np.concatenate([b for b, _ in parts]) if parts else np.zeros(0, dtype=bool)
+        return blocked
 
     def intersect(self, origins: np.ndarray, directions: np.ndarray, tmax: float | np.ndarray = np.inf,
                   *, origin_normals: np.ndarray | None = None, full: bool = False):

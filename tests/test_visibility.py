@@ -192,3 +192,129 @@ def test_intersect_threads_agree_and_nested_queries_do_not_wait_on_the_pool(monk
     b = occ.intersect(o, d, full=True)
     for x, y in zip(a, b):
         np.testing.assert_array_equal(x, y)
+
+
+def _numpy_segments(occ, o, q, n_o=None, n_q=None):
+    """The numpy form of ``occluded``'s ray preparation (before it was compiled): the float32
+    rays (org, d, tfar) Embree receives and which segments reach it."""
+    f32 = np.float32
+    single = np.shape(q) == (3,)
+    lq64 = np.asarray(q, float) - occ.centre
+    lq = lq64.astype(f32)
+    lo = (o - occ.centre).astype(f32)
+
+    def eps_of(p32):
+        a = np.abs(p32.astype(np.float64)).max(axis=1)
+        return np.maximum(occ.epsilon, 2.0 ** -17 * a).astype(f32)
+
+    eps_o = eps_of(lo)
+    eps_q = f32(max(occ.epsilon, 2.0 ** -17 * np.abs(lq64).max())) if single else eps_of(lq)
+    d = lq - lo
+    if n_o is not None:
+        n = n_o.astype(f32)
+        shift = n * np.where(np.einsum("ij,ij->i", n, d) < 0, -eps_o, eps_o)[:, None]
+        lo += shift
+        d -= shift
+    if n_q is not None:
+        n = n_q.astype(f32)
+        d += n * np.where(np.einsum("ij,ij->i", n, d) > 0, -eps_q, eps_q)[:, None]
+    length = np.sqrt(np.einsum("ij,ij->i", d, d))
+    live = length > 2 * (eps_o + eps_q)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        step = np.where(live, eps_o / length, f32(0))
+        tfar = np.where(live, (f32(1) - step) - eps_q / length, f32(0)).astype(f32)
+    live &= tfar > 0
+    org = d * step[:, None]
+    org += lo
+    return org[live], d[live], tfar[live], live
+
+
+@pytest.mark.parametrize("offset", [(0.0, 0.0), (3.0e5, 5.0e6)])
+def test_compiled_preparation_is_the_numpy_form_bit_for_bit(offset):
+    """Every float32 ray the compiled preparation hands Embree, and so every flag, equals the
+    numpy form's: one light or a target per segment, with and without endpoint normals, far-out
+    origins (their own epsilon) and segments too short to trace."""
+    from radiosity.visibility_kernels import prepare_segments
+    floor = grid(8, 4.0, 0.0, offset)
+    card = grid(2, 1.0, 1.0, (offset[0] + 1.5, offset[1] + 1.5))
+    occ = Occluders(*merge(floor, card))
+    rng = np.random.default_rng(7)
+    k = 6000
+    o = random_on_grid(rng, k, 4.0, offset)
+    o[:50] += [0, 0, 2e4]                                     # far outside the scene
+    q = o + rng.normal(size=(k, 3)) * [1, 1, 0] + [0, 0, 2.0]
+    q[50:100] = o[50:100] + rng.normal(size=(50, 3)) * 1e-6   # shorter than the epsilons
+    n_o = rng.normal(size=(k, 3))
+    n_o /= np.linalg.norm(n_o, axis=1)[:, None]
+    n_q = np.tile([0, 0, -1.0], (k, 1))
+    light = np.array([offset[0] + 2.0, offset[1] + 2.0, 2.5])
+    none = np.zeros((1, 3))
+    for tgt, no, nq in ((light, n_o, None), (light, None, None), (q, n_o, n_q), (q, None, n_q)):
+        org, d, tfar, live = _numpy_segments(occ, o, tgt, no, nq)
+        single = np.shape(tgt) == (3,)
+        qq = tgt.reshape(1, 3) if single else tgt
+        eps_q = max(occ.epsilon, 2.0 ** -17 * float(np.abs(qq[0] - occ.centre).max())) \
+            if single else -1.0
+        bufs = (np.empty((k, 3), np.float32), np.empty((k, 3), np.float32),
+                np.empty(k, np.float32), np.empty(k, np.int64))
+        m, bad = prepare_segments(o, qq, none if no is None else no, none if nq is None else nq,
+                                  no is not None, nq is not None, occ.centre, occ.epsilon,
+                                  2.0 ** -17, eps_q, 0, k, *bufs)
+        assert bad == 0 and m == live.sum() and 0 < m <= k - (0 if single else 50)
+        np.testing.assert_array_equal(bufs[3][:m], np.flatnonzero(live))
+        for got, want in zip(bufs[:3], (org, d, tfar)):
+            assert got[:m].tobytes() == want.tobytes()
+        expect = np.zeros(k, bool)
+        expect[live] = occ._scene.run(org, d, dists=tfar.copy(), query="OCCLUDED") == 0
+        got = occ.occluded(o, tgt, no, nq)
+        np.testing.assert_array_equal(got, expect)
+        assert 0 < got.sum() < k
+
+
+def test_one_batch_and_any_chunking_give_the_same_flags(monkeypatch):
+    """A query smaller than THREADS x CHUNK is shared by the threads: the flags are those of one
+    batch on one thread, and of tiny chunks."""
+    import radiosity.visibility as vis
+    occ = Occluders(*merge(grid(10, 1.0), grid(1, 0.5, 0.5, (0.25, 0.25))))
+    rng = np.random.default_rng(8)
+    k = 3 * vis.MIN_CHUNK + 5
+    o = random_on_grid(rng, k, 1.0)
+    tgt = o + rng.uniform(-0.5, 0.5, (k, 3)) * [1, 1, 0] + [0, 0, 1.0]
+    n = np.tile([0, 0, 1.0], (k, 1))
+    runs = [occ.occluded(o, tgt, n)]
+    monkeypatch.setattr(vis, "THREADS", 1)
+    runs.append(occ.occluded(o, tgt, n))
+    monkeypatch.setattr(vis, "THREADS", 2)
+    monkeypatch.setattr(vis, "CHUNK", 1000)
+    monkeypatch.setattr(vis, "MIN_CHUNK", 1000)
+    runs.append(occ.occluded(o, tgt, n))
+    for r in runs[1:]:
+        np.testing.assert_array_equal(r, runs[0])
+    assert 0.05 < runs[0].mean() < 0.6
+
+
+def test_segment_endpoints_are_exclusive():
+    """A segment ending on a surface, or starting on one, is not blocked by it; one ending past
+    it is."""
+    occ = Occluders(*grid(4, 1.0))
+    rng = np.random.default_rng(9)
+    on = random_on_grid(rng, 500, 1.0)
+    above = on + rng.uniform(-0.2, 0.2, (500, 3)) * [1, 1, 0] + [0, 0, 1.0]
+    assert not occ.occluded(above, on).any()
+    assert not occ.occluded(on, above).any()
+    below = on - [0, 0, 100 * occ.epsilon]
+    assert occ.occluded(above, below).all()
+    assert occ.occluded(above, below[0]).all()  # one common target
+
+
+@pytest.mark.parametrize("arg", ["targets", "origin_normals", "target_normals"])
+def test_non_finite_input_names_the_argument(arg):
+    occ = Occluders(*grid(1, 1.0))
+    k = 5000
+    args = {"origins": np.zeros((k, 3)), "targets": np.ones((k, 3)),
+            "origin_normals": np.tile([0, 0, 1.0], (k, 1)),
+            "target_normals": np.tile([0, 0, 1.0], (k, 1))}
+    args[arg][4321, 1] = np.inf
+    with pytest.raises(ValueError, match=f"^{arg} contains non-finite values"):
+        occ.occluded(*args.values())
+    assert occ.rays_cast == 0

@@ -1,0 +1,231 @@
+"""Visibility throughput on the rays a solve really casts: the project's path against raw embreex.
+
+    prlimit --as=$((4<<30)) python3 bench/visibility/run.py record [--out /tmp/vis_rays.pkl]
+    prlimit --as=$((4<<30)) python3 bench/visibility/run.py time [--rays /tmp/vis_rays.pkl]
+        [--repeats 5]
+
+``record`` runs ``usdgonio solve`` in this process at ``--quality draft`` (direct light only on
+``stages/slater_room.usda`` and ``stages/room_downlight.usda``; then room_downlight with
+interreflection, stopped once the gather's shadow segments are caught) with the two visibility entry
+points, :meth:`~radiosity.visibility.Occluders.occluded` and ``intersect``, wrapped **here** (the
+package is not patched): every call's arguments, its caller (direct light / link visibility /
+gather segments / other) and its answer are pickled with its :class:`Occluders` (up to
+``--cap`` rays per caller).
+
+``time`` replays them. Per call, (a) the project's path: the recorded call, from its inputs
+(points, normals, light position or segment endpoints) to the boolean answer; (b) raw embreex:
+``EmbreeScene.run`` on the very float32 rays (origin, direction, tfar) that (a) hands to Embree,
+caught once through a proxy scene, stored contiguous, split in two halves over a persistent
+2-thread pool (the project's thread count). Rounds alternate (a) / (b); per caller, rays/s of
+both from the median round and the median per-round ratio (b's time / a's time), with the load
+average. ``time`` also checks that every answer equals the recorded one (bit-identical flags on
+the same rays), so recording on main and timing on a branch compares the two implementations.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pickle
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from radiosity import visibility  # noqa: E402
+from radiosity.visibility import Occluders  # noqa: E402
+
+CATEGORIES = {  # caller module -> category
+    "radiosity.bake": "direct", "radiosity.direct": "direct", "radiosity.area": "direct",
+    "radiosity.emissive": "direct", "radiosity.dome": "direct",
+    "radiosity.hr.links": "links", "radiosity.hr.gather": "gather",
+}
+
+
+class _Stop(Exception):
+    """Every caller's cap is reached: the solve can stop."""
+
+
+def _caller() -> str:
+    f = sys._getframe(2)
+    while f is not None and f.f_globals.get("__name__") == "radiosity.visibility":
+        f = f.f_back
+    name = f.f_globals.get("__name__", "?") if f is not None else "?"
+    return CATEGORIES.get(name, f"other:{name}")
+
+
+class Recorder:
+    """Wraps the class's entry points for the duration of a ``with`` block (bench only)."""
+
+    def __init__(self, cap: int, stop_when: set[str] | None = None):
+        self.cap, self.stop_when = cap, stop_when or set()
+        self.calls: list[tuple] = []
+        self.rays: dict[str, int] = {}
+
+    def __enter__(self):
+        self._orig = {m: getattr(Occluders, m) for m in ("occluded", "intersect")}
+        for m, fn in self._orig.items():
+            setattr(Occluders, m, self._wrap(m, fn))
+        return self
+
+    def __exit__(self, *exc):
+        for m, fn in self._orig.items():
+            setattr(Occluders, m, fn)
+        return exc[0] is _Stop
+
+    def _wrap(self, method, fn):
+        rec = self
+
+        def wrapped(occ, *args, **kw):
+            out = fn(occ, *args, **kw)
+            tag = _caller()
+            k = len(np.asarray(args[0]).reshape(-1, 3))
+            if rec.rays.get(tag, 0) < rec.cap and k:
+                copy = lambda a: np.array(a) if isinstance(a, np.ndarray) else a  # noqa: E731
+                rec.calls.append((tag, method, occ, tuple(copy(a) for a in args),
+                                  {key: copy(v) for key, v in kw.items()}, copy(out)))
+                rec.rays[tag] = rec.rays.get(tag, 0) + k
+            if rec.stop_when and all(rec.rays.get(t, 0) >= rec.cap for t in rec.stop_when):
+                raise _Stop
+            return out
+        return wrapped
+
+
+def _solve(stage: str, out_dir: str, *extra: str) -> None:
+    from usdgonio.cli import cli
+    try:
+        cli.main(["solve", str(ROOT / "stages" / stage), "-o", f"{out_dir}/out.usda",
+                  "--quality", "draft", "-q", *extra], standalone_mode=False)
+    except SystemExit:
+        pass
+
+
+def record(args) -> None:
+    calls = []
+    runs = [("slater_room.usda", ("--bounces", "0"), None),
+            ("room_downlight.usda", ("--bounces", "0"), None),
+            ("room_downlight.usda", (), {"gather"})]
+    for stage, extra, stop in runs:
+        with tempfile.TemporaryDirectory() as tmp, Recorder(args.cap, stop) as rec:
+            t = time.perf_counter()
+            _solve(stage, tmp, *extra)
+        if stop:  # only the solver's and the gather's calls from this run
+            rec.calls = [c for c in rec.calls if c[0] in ("links", "gather")]
+        print(f"{stage} {' '.join(extra)}: {time.perf_counter() - t:.1f} s, "
+              + ", ".join(f"{k} {sum(len(np.asarray(c[3][0]).reshape(-1, 3)) for c in rec.calls if c[0] == k)}"
+                          for k in sorted({c[0] for c in rec.calls})), flush=True)
+        calls += [(stage,) + c for c in rec.calls]
+    with open(args.out, "wb") as f:
+        pickle.dump(calls, f, protocol=pickle.HIGHEST_PROTOCOL)
+    print(f"{len(calls)} calls -> {args.out}")
+
+
+class _Catch:
+    """Stands in for an Embree scene: keeps a copy of the rays it is handed, then traces them."""
+
+    def __init__(self, scene):
+        self.scene, self.rays, self.lock = scene, [], threading.Lock()
+
+    def run(self, org, d, dists=None, query="INTERSECT", output=None):
+        with self.lock:
+            self.rays.append((org.copy(), d.copy(), None if dists is None else
+                              np.array(dists, np.float32).copy(), query, output))
+        if output is None:
+            return self.scene.run(org, d, dists=dists, query=query)
+        return self.scene.run(org, d, dists=dists, query=query, output=output)
+
+
+def _prepared(occ, method, args, kw):
+    """The rays ``occ.<method>(*args, **kw)`` hands to Embree, concatenated: (org, d, tfar,
+    query, output) float32 contiguous, or None when no ray reaches Embree."""
+    real = occ._scene
+    occ._scene = _Catch(real)
+    try:
+        getattr(occ, method)(*args, **kw)
+        rays = occ._scene.rays
+    finally:
+        occ._scene = real
+    if not rays:
+        return None
+    org = np.ascontiguousarray(np.concatenate([r[0] for r in rays if len(r[0])]), np.float32)
+    d = np.ascontiguousarray(np.concatenate([r[1] for r in rays if len(r[0])]), np.float32)
+    tf = np.ascontiguousarray(np.concatenate([r[2] for r in rays if len(r[0])]), np.float32)
+    return org, d, tf, rays[0][3], rays[0][4]
+
+
+def timing(args) -> None:
+    with open(args.rays, "rb") as f:
+        calls = pickle.load(f)
+    threads = visibility.THREADS
+    pool = ThreadPoolExecutor(threads)
+    groups: dict[str, list] = {}
+    mismatched = 0
+    for stage, tag, method, occ, a, kw, answer in calls:
+        got = getattr(occ, method)(*a, **kw)
+        same = (np.array_equal(got, answer) if method == "occluded" else
+                all(np.array_equal(x, y) for x, y in zip(got, answer)))
+        mismatched += not same
+        prep = _prepared(occ, method, a, kw)
+        groups.setdefault(f"{stage.split('.')[0]} {tag}", []).append((occ, method, a, kw, prep))
+
+    def ours(items):
+        for occ, method, a, kw, _ in items:
+            getattr(occ, method)(*a, **kw)
+
+    def raw(items, dists):
+        for (occ, *_, prep), tf in zip(items, dists):
+            if prep is None:
+                continue
+            org, d, _, query, output = prep
+            k = len(org)
+            step = -(-k // threads)
+            parts = [slice(s, min(s + step, k)) for s in range(0, k, step)]
+            kwx = {} if output is None else {"output": output}
+            list(pool.map(lambda s: occ._scene.run(org[s], d[s], dists=tf[s], query=query,
+                                                   **kwx), parts))
+
+    print(f"load before: {os.getloadavg()}, {threads} threads, {args.repeats} rounds")
+    print("| calls | caller | rays | ours Mrays/s | raw Mrays/s | ours/raw |")
+    print("|---|---|---:|---:|---:|---:|")
+    for name, items in groups.items():
+        n_rays = sum(len(np.asarray(a[0]).reshape(-1, 3)) for _, _, a, _, _ in items)
+        t_ours, t_raw = [], []
+        ours(items)  # warm
+        for _ in range(args.repeats):
+            dists = [None if p is None else p[2].copy() for *_, p in items]
+            t = time.perf_counter()
+            ours(items)
+            t_ours.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            raw(items, dists)
+            t_raw.append(time.perf_counter() - t)
+        ratio = statistics.median(r / o for r, o in zip(t_raw, t_ours))
+        print(f"| {len(items)} | {name} | {n_rays} | {n_rays / statistics.median(t_ours) / 1e6:.2f} "
+              f"| {n_rays / statistics.median(t_raw) / 1e6:.2f} | {ratio:.2f} |", flush=True)
+    print(f"answers identical to the recorded ones: {len(calls) - mismatched} / {len(calls)} calls")
+    print(f"load after: {os.getloadavg()}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("record")
+    r.add_argument("--out", default="/tmp/vis_rays.pkl")
+    r.add_argument("--cap", type=int, default=4_000_000, help="rays recorded per caller")
+    t = sub.add_parser("time")
+    t.add_argument("--rays", default="/tmp/vis_rays.pkl")
+    t.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    record(args) if args.cmd == "record" else timing(args)
+
+
+if __name__ == "__main__":
+    main()
