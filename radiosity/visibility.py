@@ -282,7 +282,10 @@ class Occluders:
                 return bad, 0
             if scene is not None and n_live:
                 res = scene.run(org[:n_live], d[:n_live], dists=tfar[:n_live], query="OCCLUDED")
-                blocked[index[:n_live] + sl.start] = res == 0  # embreex: 0 = occluded, -1 = free
+                if n_live == sl.stop - sl.start:  # embreex: 0 = occluded, -1 = free
+                    np.equal(res, 0, out=blocked[sl])
+                else:
+                    blocked[index[:n_live] + sl.start] = res == 0
             return 0, n_live
 
         parts = _map_chunks(chunk, k)

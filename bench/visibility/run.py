@@ -2,7 +2,7 @@
 
     prlimit --as=$((4<<30)) python3 bench/visibility/run.py record [--out /tmp/vis_rays.pkl]
     prlimit --as=$((4<<30)) python3 bench/visibility/run.py time [--rays /tmp/vis_rays.pkl]
-        [--repeats 5]
+        [--repeats 5] [--baseline /work/main]
 
 ``record`` runs ``usdgonio solve`` in this process at ``--quality draft`` (direct light only on
 ``stages/slater_room.usda`` and ``stages/room_downlight.usda``; then room_downlight with
@@ -20,6 +20,9 @@ caught once through a proxy scene, stored contiguous, split in two halves over a
 both from the median round and the median per-round ratio (b's time / a's time), with the load
 average. ``time`` also checks that every answer equals the recorded one (bit-identical flags on
 the same rays), so recording on main and timing on a branch compares the two implementations.
+``--baseline CHECKOUT`` also times that checkout's ``radiosity/visibility.py`` (loaded from its
+file, the same Embree scenes rebuilt from each :class:`Occluders`' state) in the same rounds, so
+before and after are measured in one run.
 """
 
 from __future__ import annotations
@@ -161,24 +164,47 @@ def _prepared(occ, method, args, kw):
     return org, d, tf, rays[0][3], rays[0][4]
 
 
+def _baseline(checkout: str):
+    """``Occluders`` of ``checkout``'s ``radiosity/visibility.py``, loaded from its file."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(
+        "baseline_visibility", Path(checkout) / "radiosity" / "visibility.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    cache = {}
+
+    def convert(occ):
+        if id(occ) not in cache:
+            b = mod.Occluders.__new__(mod.Occluders)
+            b.__setstate__(occ.__getstate__())
+            cache[id(occ)] = (occ, b)
+        return cache[id(occ)][1]
+    return convert
+
+
 def timing(args) -> None:
     with open(args.rays, "rb") as f:
         calls = pickle.load(f)
+    base = _baseline(args.baseline) if args.baseline else None
     threads = visibility.THREADS
     pool = ThreadPoolExecutor(threads)
     groups: dict[str, list] = {}
-    mismatched = 0
+    mismatched = mismatched_base = 0
     for stage, tag, method, occ, a, kw, answer in calls:
         got = getattr(occ, method)(*a, **kw)
         same = (np.array_equal(got, answer) if method == "occluded" else
                 all(np.array_equal(x, y) for x, y in zip(got, answer)))
         mismatched += not same
+        if base is not None:
+            got = getattr(base(occ), method)(*a, **kw)
+            mismatched_base += not (np.array_equal(got, answer) if method == "occluded" else
+                                    all(np.array_equal(x, y) for x, y in zip(got, answer)))
         prep = _prepared(occ, method, a, kw)
         groups.setdefault(f"{stage.split('.')[0]} {tag}", []).append((occ, method, a, kw, prep))
 
-    def ours(items):
+    def ours(items, convert=lambda occ: occ):
         for occ, method, a, kw, _ in items:
-            getattr(occ, method)(*a, **kw)
+            getattr(convert(occ), method)(*a, **kw)
 
     def raw(items, dists):
         for (occ, *_, prep), tf in zip(items, dists):
@@ -193,13 +219,20 @@ def timing(args) -> None:
                                                    **kwx), parts))
 
     print(f"load before: {os.getloadavg()}, {threads} threads, {args.repeats} rounds")
-    print("| calls | caller | rays | ours Mrays/s | raw Mrays/s | ours/raw |")
-    print("|---|---|---:|---:|---:|---:|")
+    extra = " baseline Mrays/s | baseline/raw |" if base else ""
+    print("| calls | caller | rays | ours Mrays/s | raw Mrays/s | ours/raw |" + extra)
+    print("|---|---|---:|---:|---:|---:|" + ("---:|---:|" if base else ""))
     for name, items in groups.items():
         n_rays = sum(len(np.asarray(a[0]).reshape(-1, 3)) for _, _, a, _, _ in items)
-        t_ours, t_raw = [], []
+        t_ours, t_raw, t_base = [], [], []
         ours(items)  # warm
+        if base:
+            ours(items, base)
         for _ in range(args.repeats):
+            if base:
+                t = time.perf_counter()
+                ours(items, base)
+                t_base.append(time.perf_counter() - t)
             dists = [None if p is None else p[2].copy() for *_, p in items]
             t = time.perf_counter()
             ours(items)
@@ -208,9 +241,14 @@ def timing(args) -> None:
             raw(items, dists)
             t_raw.append(time.perf_counter() - t)
         ratio = statistics.median(r / o for r, o in zip(t_raw, t_ours))
-        print(f"| {len(items)} | {name} | {n_rays} | {n_rays / statistics.median(t_ours) / 1e6:.2f} "
-              f"| {n_rays / statistics.median(t_raw) / 1e6:.2f} | {ratio:.2f} |", flush=True)
-    print(f"answers identical to the recorded ones: {len(calls) - mismatched} / {len(calls)} calls")
+        row = (f"| {len(items)} | {name} | {n_rays} | {n_rays / statistics.median(t_ours) / 1e6:.2f} "
+               f"| {n_rays / statistics.median(t_raw) / 1e6:.2f} | {ratio:.2f} |")
+        if base:
+            row += (f" {n_rays / statistics.median(t_base) / 1e6:.2f} | "
+                    f"{statistics.median(r / b for r, b in zip(t_raw, t_base)):.2f} |")
+        print(row, flush=True)
+    print(f"answers identical to the recorded ones: {len(calls) - mismatched} / {len(calls)} calls"
+          + (f"; baseline {len(calls) - mismatched_base} / {len(calls)}" if base else ""))
     print(f"load after: {os.getloadavg()}")
 
 
@@ -223,6 +261,7 @@ def main() -> None:
     t = sub.add_parser("time")
     t.add_argument("--rays", default="/tmp/vis_rays.pkl")
     t.add_argument("--repeats", type=int, default=5)
+    t.add_argument("--baseline", help="checkout whose radiosity/visibility.py is timed too")
     args = ap.parse_args()
     record(args) if args.cmd == "record" else timing(args)
 
