@@ -31,6 +31,7 @@ own occluder.
 
 from __future__ import annotations
 
+import sys
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
@@ -43,6 +44,8 @@ __all__ = ["Occluders", "Hit", "CHUNK", "MIN_CHUNK", "THREADS"]
 
 #: Rays prepared and traced per task (~5 MB of float64 temporaries: they stay in cache).
 CHUNK = 1 << 16
+#: Queries of this many rays use the compiled preparation even before numba is loaded.
+COMPILED_RAYS = 1 << 24
 #: Smallest chunk a query is cut into to share it between the threads.
 MIN_CHUNK = 1 << 12
 #: Worker threads of the pool (the machine has 2 cores); 1 = everything on the calling thread.
@@ -133,6 +136,71 @@ def _buffers():
         buf = _BUFFERS.rays = (np.empty((CHUNK, 3), np.float32), np.empty((CHUNK, 3), np.float32),
                                np.empty(CHUNK, np.float32), np.empty(CHUNK, np.int64))
     return buf
+
+
+def _preparation(k: int):
+    """The segment preparation for a query of ``k`` rays: the compiled one
+    (:mod:`.visibility_kernels`) once numba is loaded in this process (a lightmap solve loads it
+    for the texel gather) or for :data:`COMPILED_RAYS` rays or more, else :func:`_prepare_numpy`
+    (same rays, bit for bit), so that a small job (a sensor grid) never pays for numba's import
+    and first call (~1.5 s of CPU)."""
+    if k >= COMPILED_RAYS or "numba" in sys.modules:
+        from .visibility_kernels import prepare_segments
+        return prepare_segments
+    return _prepare_numpy
+
+
+def _prepare_numpy(o, q, n_o, n_q, has_no, has_nq, centre, eps, rel, eps_q_single, start, stop,
+                   org, d, tfar, index):
+    """:func:`radiosity.visibility_kernels.prepare_segments` in numpy (same arguments, same
+    float32 operations in the same order, so the same rays bit for bit)."""
+    f32 = np.float32
+    sl = slice(start, stop)
+    arrays = (o[sl], q if len(q) == 1 else q[sl]) + ((n_o[sl],) if has_no else ()) \
+        + ((n_q[sl],) if has_nq else ())
+    bad = 0
+    for bit, a in zip((1, 2, 4, 8) if has_no else (1, 2, 8), arrays):
+        bad |= 0 if np.isfinite(a).all() else bit
+    if bad:
+        return 0, bad
+
+    def eps_of(p32):  # the scene's epsilon unless a point lies farther out than its vertices
+        if not len(p32) or max(float(p32.max()), -float(p32.min())) * rel <= eps:
+            return f32(eps)
+        a = np.abs(p32.astype(np.float64)).max(axis=1)
+        return np.maximum(eps, rel * a).astype(f32)
+
+    lo = (o[sl] - centre).astype(f32)
+    lq = ((q if len(q) == 1 else q[sl]) - centre).astype(f32)
+    eps_o = eps_of(lo)
+    eps_q = f32(eps_q_single) if eps_q_single >= 0 else eps_of(lq)
+    dd = lq - lo
+    if has_no:  # the origin moves toward the target's side of its surface
+        n = n_o[sl].astype(f32)
+        shift = n * np.where(np.einsum("ij,ij->i", n, dd) < 0, -eps_o, eps_o)[:, None]
+        lo += shift
+        dd -= shift
+    if has_nq:  # the target moves toward the origin's side of its surface
+        n = n_q[sl].astype(f32)
+        dd += n * np.where(np.einsum("ij,ij->i", n, dd) > 0, -eps_q, eps_q)[:, None]
+    length = np.sqrt(np.einsum("ij,ij->i", dd, dd))
+    live = length > 2 * (eps_o + eps_q)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        step = np.where(live, eps_o / length, f32(0))
+        tfar_all = np.where(live, (f32(1) - step) - eps_q / length, f32(0)).astype(f32)
+    live &= tfar_all > 0
+    m = int(np.count_nonzero(live))
+    if m < len(live):
+        idx = np.flatnonzero(live)
+        dd, step, lo, tfar_all = dd[idx], step[idx], lo[idx], tfar_all[idx]
+        index[:m] = idx
+    else:
+        index[:m] = np.arange(m)
+    np.multiply(dd, step[:, None], out=org[:m])
+    org[:m] += lo
+    d[:m] = dd
+    tfar[:m] = tfar_all
+    return m, bad
 
 
 def _as_rays(name: str, a, k: int | None = None, check: bool = True) -> np.ndarray:
@@ -269,7 +337,7 @@ class Occluders:
         blocked = np.zeros(k, dtype=bool)
         if not k:
             return blocked
-        from .visibility_kernels import prepare_segments
+        prepare_segments = _preparation(k)
         scene = self._scene if self.n_triangles else None
 
         def chunk(sl: slice):

@@ -194,46 +194,12 @@ def test_intersect_threads_agree_and_nested_queries_do_not_wait_on_the_pool(monk
         np.testing.assert_array_equal(x, y)
 
 
-def _numpy_segments(occ, o, q, n_o=None, n_q=None):
-    """The numpy form of ``occluded``'s ray preparation (before it was compiled): the float32
-    rays (org, d, tfar) Embree receives and which segments reach it."""
-    f32 = np.float32
-    single = np.shape(q) == (3,)
-    lq64 = np.asarray(q, float) - occ.centre
-    lq = lq64.astype(f32)
-    lo = (o - occ.centre).astype(f32)
-
-    def eps_of(p32):
-        a = np.abs(p32.astype(np.float64)).max(axis=1)
-        return np.maximum(occ.epsilon, 2.0 ** -17 * a).astype(f32)
-
-    eps_o = eps_of(lo)
-    eps_q = f32(max(occ.epsilon, 2.0 ** -17 * np.abs(lq64).max())) if single else eps_of(lq)
-    d = lq - lo
-    if n_o is not None:
-        n = n_o.astype(f32)
-        shift = n * np.where(np.einsum("ij,ij->i", n, d) < 0, -eps_o, eps_o)[:, None]
-        lo += shift
-        d -= shift
-    if n_q is not None:
-        n = n_q.astype(f32)
-        d += n * np.where(np.einsum("ij,ij->i", n, d) > 0, -eps_q, eps_q)[:, None]
-    length = np.sqrt(np.einsum("ij,ij->i", d, d))
-    live = length > 2 * (eps_o + eps_q)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        step = np.where(live, eps_o / length, f32(0))
-        tfar = np.where(live, (f32(1) - step) - eps_q / length, f32(0)).astype(f32)
-    live &= tfar > 0
-    org = d * step[:, None]
-    org += lo
-    return org[live], d[live], tfar[live], live
-
-
 @pytest.mark.parametrize("offset", [(0.0, 0.0), (3.0e5, 5.0e6)])
 def test_compiled_preparation_is_the_numpy_form_bit_for_bit(offset):
-    """Every float32 ray the compiled preparation hands Embree, and so every flag, equals the
-    numpy form's: one light or a target per segment, with and without endpoint normals, far-out
+    """Every float32 ray the compiled preparation hands Embree equals the numpy form's, and the
+    flags are Embree's on them: one light or a target per segment, with and without endpoint normals, far-out
     origins (their own epsilon) and segments too short to trace."""
+    import radiosity.visibility as vis
     from radiosity.visibility_kernels import prepare_segments
     floor = grid(8, 4.0, 0.0, offset)
     card = grid(2, 1.0, 1.0, (offset[0] + 1.5, offset[1] + 1.5))
@@ -250,22 +216,23 @@ def test_compiled_preparation_is_the_numpy_form_bit_for_bit(offset):
     light = np.array([offset[0] + 2.0, offset[1] + 2.0, 2.5])
     none = np.zeros((1, 3))
     for tgt, no, nq in ((light, n_o, None), (light, None, None), (q, n_o, n_q), (q, None, n_q)):
-        org, d, tfar, live = _numpy_segments(occ, o, tgt, no, nq)
         single = np.shape(tgt) == (3,)
         qq = tgt.reshape(1, 3) if single else tgt
         eps_q = max(occ.epsilon, 2.0 ** -17 * float(np.abs(qq[0] - occ.centre).max())) \
             if single else -1.0
-        bufs = (np.empty((k, 3), np.float32), np.empty((k, 3), np.float32),
-                np.empty(k, np.float32), np.empty(k, np.int64))
-        m, bad = prepare_segments(o, qq, none if no is None else no, none if nq is None else nq,
-                                  no is not None, nq is not None, occ.centre, occ.epsilon,
-                                  2.0 ** -17, eps_q, 0, k, *bufs)
-        assert bad == 0 and m == live.sum() and 0 < m <= k - (0 if single else 50)
-        np.testing.assert_array_equal(bufs[3][:m], np.flatnonzero(live))
-        for got, want in zip(bufs[:3], (org, d, tfar)):
-            assert got[:m].tobytes() == want.tobytes()
+        out = []
+        for prepare in (prepare_segments, vis._prepare_numpy):
+            bufs = (np.empty((k, 3), np.float32), np.empty((k, 3), np.float32),
+                    np.empty(k, np.float32), np.empty(k, np.int64))
+            m, bad = prepare(o, qq, none if no is None else no, none if nq is None else nq,
+                             no is not None, nq is not None, occ.centre, occ.epsilon,
+                             2.0 ** -17, eps_q, 0, k, *bufs)
+            assert bad == 0 and 0 < m <= k - (0 if single else 50)
+            out.append([b[:m].tobytes() for b in bufs])
+        assert out[0] == out[1]
+        org, d, tfar, index = (b[:m] for b in bufs)
         expect = np.zeros(k, bool)
-        expect[live] = occ._scene.run(org, d, dists=tfar.copy(), query="OCCLUDED") == 0
+        expect[index] = occ._scene.run(org, d, dists=tfar.copy(), query="OCCLUDED") == 0
         got = occ.occluded(o, tgt, no, nq)
         np.testing.assert_array_equal(got, expect)
         assert 0 < got.sum() < k

@@ -2,7 +2,7 @@
 
     prlimit --as=$((4<<30)) python3 bench/visibility/run.py record [--out /tmp/vis_rays.pkl]
     prlimit --as=$((4<<30)) python3 bench/visibility/run.py time [--rays /tmp/vis_rays.pkl]
-        [--repeats 5] [--baseline /work/main]
+        [--repeats 5] [--baseline /work/main] [--numba]
 
 ``record`` runs ``usdgonio solve`` in this process at ``--quality draft`` (direct light only on
 ``stages/slater_room.usda`` and ``stages/room_downlight.usda``; then room_downlight with
@@ -186,6 +186,8 @@ def timing(args) -> None:
     with open(args.rays, "rb") as f:
         calls = pickle.load(f)
     base = _baseline(args.baseline) if args.baseline else None
+    if args.numba:  # as in a process that loaded numba (radiosity.visibility._preparation)
+        import numba  # noqa: F401
     threads = visibility.THREADS
     pool = ThreadPoolExecutor(threads)
     groups: dict[str, list] = {}
@@ -261,6 +263,8 @@ def main() -> None:
     t = sub.add_parser("time")
     t.add_argument("--rays", default="/tmp/vis_rays.pkl")
     t.add_argument("--repeats", type=int, default=5)
+    t.add_argument("--numba", action="store_true",
+                   help="load numba first: the compiled preparation (else the numpy form)")
     t.add_argument("--baseline", help="checkout whose radiosity/visibility.py is timed too")
     args = ap.parse_args()
     record(args) if args.cmd == "record" else timing(args)
