@@ -445,8 +445,9 @@ def read_lights(stage, time=None, *, scene_size_m: float | None = None,
     stage's start time code, :func:`usdgonio.usd.stage.read_time`).
 
     ``not_solved``, if given, receives ``{"prim", "kind", "detail"}`` for each light skipped
-    because its type is not solved yet (DomeLight, PortalLight, GeometryLight, mesh lights), so
-    a solve can name them in its summary.
+    here (GeometryLight, a PortalLight no dome names, mesh lights - which
+    :mod:`usdgonio.solve` then turns into emitting surfaces), so a solve can name them in its
+    summary. Domes are read with their portals (:mod:`radiosity.dome`).
 
     ``scene_size_m`` [m] sets the far-field check (default: the stage's bounds). ``model``, if
     given, replaces every light's reconstruction (e.g. ``"bilinear"`` for a quick look);
