@@ -49,7 +49,8 @@ of :data:`radiosity.area.VISIBILITY_ORDER` cells (in the same angles) along the 
 those a shadow edge crosses split 4 x 4, gives the weighted mean of ``L V`` (soft shadows of
 window frames; the rim of an opening smaller than its portal). Receivers on the other side
 of every portal (outside) keep the hemisphere quadrature. Portals are assumed not to overlap as
-seen from a receiver (each one's light is added).
+seen from a receiver (each one's light is added); :func:`overlapping_portals` finds the pairs
+that do (a duplicated portal, or one on each face of a thick wall), which the summary names.
 
 Lightmaps (:meth:`DomeLuminaire.direct_texels`): the quadrature at a lattice of texels
 ``lattice_m`` apart, interpolated within each chart as the indirect light is.
@@ -63,7 +64,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["DomeLuminaire", "Portal", "latlong_lookup"]
+__all__ = ["DomeLuminaire", "Portal", "latlong_lookup", "overlapping_portals"]
 
 #: Receivers x directions per block.
 _BLOCK = 1 << 20
@@ -219,6 +220,50 @@ class Portal:
                 + (np.asarray(t)[..., None] - 0.5) * self.v)
 
 
+def _shared_share(a: Portal, b: Portal, occluders=None, n: int = 5) -> float:
+    """Largest share of the rays from a probe receiver through ``b``'s nodes that also cross
+    ``a`` toward the sky (and, given ``occluders``, leave the scene): light that each portal's
+    integral counts. The probes sit inside ``b`` (3 x 3 points offset along ``-z`` by 1e-3,
+    1/4 and 1 of its larger extent), on the transmitting side of both; ``n x n`` nodes."""
+    s = (np.arange(n) + 0.5) / n
+    nodes = b.points(*np.meshgrid(s, s, indexing="ij")).reshape(-1, 3)
+    t9 = np.array([0.1, 0.5, 0.9])
+    face = b.points(*np.meshgrid(t9, t9, indexing="ij")).reshape(-1, 3)
+    probes = np.concatenate([face - f * max(b.extents) * b.z for f in (1e-3, 0.25, 1.0)])
+    inward = np.broadcast_to(-b.z, probes.shape)
+    probes = probes[a.transmits_to(probes, inward) & b.transmits_to(probes, inward)]
+    if len(probes) == 0:
+        return 0.0
+    d = nodes[None] - probes[:, None]                    # (probes, nodes, 3) toward b
+    dz = d @ a.z
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = ((a.centre - probes) @ a.z)[:, None] / dz    # ray parameter at a's plane
+    t = np.where((dz > 0) & np.isfinite(t) & (t > 0), t, np.nan)
+    rel = probes[:, None] + t[..., None] * d - a.centre
+    su, sv = a.extents
+    both = (np.abs(rel @ (a.u / su)) <= 0.5 * su) & (np.abs(rel @ (a.v / sv)) <= 0.5 * sv)
+    if occluders is not None and both.any():
+        i, j = np.nonzero(both)
+        hit, _ = occluders.intersect(probes[i], d[i, j] / np.linalg.norm(d[i, j], axis=1)[:, None])
+        both[i[np.isfinite(hit)], j[np.isfinite(hit)]] = False
+    return float(both.mean(axis=1).max())
+
+
+def overlapping_portals(portals, occluders=None) -> dict[tuple[str, str], float]:
+    """Pairs of portals whose light a receiver would count twice, ``{(name, name): share}``:
+    the largest share (0..1] of one portal's rays, from probes just inside it, that also cross
+    the other (:func:`_shared_share`, both ways; with ``occluders``, only rays that leave the
+    scene). A duplicated portal, or one on each face of a thick wall, overlaps."""
+    out = {}
+    portals = list(portals)
+    for i, a in enumerate(portals):
+        for b in portals[i + 1:]:
+            share = max(_shared_share(a, b, occluders), _shared_share(b, a, occluders))
+            if share > 0:
+                out[(a.name, b.name)] = share
+    return out
+
+
 @dataclass(eq=False)
 class DomeLuminaire:
     """A dome light (module doc).
@@ -248,6 +293,7 @@ class DomeLuminaire:
     portals: tuple = ()
     target: float = 1e-3  # the solve sets its quality's area_target
     portal_open: dict = field(default_factory=dict)
+    portal_overlap: dict | None = None
     size_m: float = 0.0
     receivers: int = 0
     rays: int = 0
@@ -355,6 +401,8 @@ class DomeLuminaire:
         inside = np.zeros(len(x), bool)
         for p in self.portals:
             inside |= p.transmits_to(x, n)
+        if self.portal_overlap is None and occluders is not None:
+            self.portal_overlap = overlapping_portals(self.portals, occluders)
         out = np.zeros(len(x))
         i = np.flatnonzero(inside)
         for p in self.portals:
@@ -366,7 +414,8 @@ class DomeLuminaire:
 
     def describe(self) -> str:
         """One line for the summary: the quadrature, rays per receiver, each portal's open
-        share (:meth:`open_share`)."""
+        share (:meth:`open_share`), portals whose light is counted twice
+        (:func:`overlapping_portals`)."""
         per = self.rays / max(1, self.receivers)
         if not self.portals:
             na, nb = self.grid()
@@ -374,7 +423,10 @@ class DomeLuminaire:
                     f"receiver)")
         shares = ", ".join(f"{p.name} {100 * self.portal_open[p.name]:.0f} % open"
                            if p.name in self.portal_open else p.name for p in self.portals)
-        return f"dome through {len(self.portals)} portal(s): {shares}; {per:.0f} rays per receiver"
+        twice = "".join(f"; {a} and {b} overlap, up to {100 * f:.0f} % of the light through one "
+                        "counted twice" for (a, b), f in (self.portal_overlap or {}).items())
+        return (f"dome through {len(self.portals)} portal(s): {shares}; {per:.0f} rays per "
+                f"receiver{twice}")
 
     def open_share(self, p: Portal, occluders) -> float:
         """Share of a portal's area through which rays from just inside it (its -z side) leave

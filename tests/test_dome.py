@@ -322,3 +322,33 @@ def test_usd_portals_are_read_with_their_transform(tmp_path):
     portal.GetWidthAttr().Set(0.0)
     with pytest.raises(LightError, match="/Window: inputs:width must be"):
         read_lights(stage)
+
+
+def test_overlapping_portals_are_found_and_named():
+    """A duplicated portal and one on each face of a 20 cm thick wall overlap (a receiver
+    counts their light twice); two windows side by side on one wall, or on two walls meeting
+    at a corner, do not - once the wall between them stops the rays that would pass from one
+    window's inner face out through its neighbour. The summary names the overlap."""
+    from radiosity.dome import overlapping_portals
+
+    def window(name, x, y, along_x=True, z=(0, -1.0, 0)):
+        u = (1.0, 0, 0) if along_x else (0, 1.0, 0)
+        return Portal.from_corners(name, (x, y, 1.5), u, (0, 0, 1.0), z)
+
+    outer, twin, inner, beside = (window("outer", 1.0, 0.0), window("twin", 1.0, 0.0),
+                                  window("inner", 1.0, 0.2), window("beside", 2.5, 0.0))
+    corner = window("corner", 4.0, 1.5, along_x=False, z=(1.0, 0, 0))
+    # the wall's reveal between the two windows: a face at x = 1.5 across its thickness
+    reveal = Occluders(np.array([[1.5, 0, 1.0], [1.5, 0.2, 1.0], [1.5, 0.2, 2.0], [1.5, 0, 2.0]]),
+                       np.array([[0, 1, 2], [0, 2, 3]]))
+
+    assert overlapping_portals([outer, beside, corner]) == {}
+    assert ("inner", "beside") in overlapping_portals([inner, beside])  # the wall unseen
+    found = overlapping_portals([outer, twin, inner, beside], reveal)
+    assert set(found) == {("outer", "twin"), ("outer", "inner"), ("twin", "inner")}
+    assert found[("outer", "twin")] == pytest.approx(1.0)
+    assert 0.5 < found[("outer", "inner")] <= 1.0
+
+    dome = DomeLuminaire("sky", 1000.0, portals=(outer, inner))
+    dome.direct(np.array([[1.0, 2.0, 1.0]]), np.array([[0, -1.0, 0]]), reveal)
+    assert "outer and inner overlap" in dome.describe()
