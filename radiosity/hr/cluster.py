@@ -30,6 +30,8 @@ nodes of 2-3x that ratio and, on a 8 x 6 x 3 m room with objects, 212 initial li
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 
 from .sender import node_code
@@ -190,6 +192,40 @@ class ClusterTree:
         self.perm[pos] = self.perm[pos[order]]
 
     # ------------------------------------------------------------------ light
+    @cached_property
+    def bin_geometry(self):
+        """Per-(node, bin) geometry of the occupied normal bins, computed once per tree.
+
+        ``(V (m, K, 3) [m^2], centroid (m, K, 3) [m], bin (m, K) int, count (m,))``: for each
+        node its occupied bins first (``count`` of them, K the most any node has): the bin's
+        ``sum A_k n_k`` and area-weighted centroid. A bin seen at grazing incidence (a wall
+        from a point above the room) sends light in proportion to ``V . w`` measured *from its
+        own centroid*: measured from the node's centroid it read 50-90 % low on a box's walls.
+        """
+        nn = self.n_nodes
+        leaf = self.left < 0
+        lp = self.patch[leaf]
+        li = np.flatnonzero(leaf)
+        b_of = normal_bins(self._normal[lp])
+        area = np.zeros((nn, N_BINS))
+        moment = np.zeros((nn, N_BINS, 3))
+        area[li, b_of] = self.area[li]
+        moment[li, b_of] = self._tri[lp].mean(axis=1) * self.area[li, None]
+        for ids in reversed(self.levels):
+            inn = ids[self.left[ids] >= 0]
+            if len(inn):
+                l, r = self.left[inn], self.right[inn]
+                area[inn] = area[l] + area[r]
+                moment[inn] = moment[l] + moment[r]
+        occupied = area > 0
+        count = occupied.sum(1)
+        K = int(count.max()) if nn else 0
+        order = np.argsort(~occupied, axis=1, kind="stable")[:, :K]
+        take = (lambda a: np.take_along_axis(a, order[:, :, None], 1))
+        a_k = np.take_along_axis(area, order, 1)
+        cen = take(moment) / np.where(a_k > 0, a_k, 1.0)[:, :, None]
+        return take(self.bins), cen, order.astype(np.int64), count.astype(np.int64)
+
     def pull(self, value_of_patch: np.ndarray, area_of_patch: np.ndarray):
         """Area-weighted mean, min and max of a per-patch quantity for every node.
 

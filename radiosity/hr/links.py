@@ -29,7 +29,6 @@ from .cluster import N_BINS, ClusterTree
 from .elements import Elements
 from .formfactor import point_triangle
 from .sender import code_node
-from .transport import bin_geometry
 
 __all__ = ["LinkSet", "evaluate_links", "STRATA"]
 
@@ -213,7 +212,7 @@ def geometric_form_factors(elem: Elements, tree: ClusterTree, recv: np.ndarray,
         xs = X[ic]
         ns_ = n[ic]
         cs = c[ic]
-        V, bcen, bid, bcount = bin_geometry(tree)
+        V, bcen, bid, bcount = tree.bin_geometry
         for j in range(desc.shape[1]):
             dj = desc[:, j]
             ok = np.flatnonzero(dj >= 0)

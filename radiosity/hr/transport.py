@@ -83,45 +83,6 @@ def bin_minmax(Cb: sp.csr_matrix, value_of_patch: np.ndarray):
     return lo, hi
 
 
-def bin_geometry(clusters):
-    """Per-(node, bin) geometry of the occupied normal bins, cached on the tree.
-
-    Returns ``(V (m, K, 3) [m^2], centroid (m, K, 3) [m], bin (m, K) int, count (m,))``: for each
-    node its occupied bins first (``count`` of them, K the most any node has): the bin's
-    ``sum A_k n_k`` and area-weighted centroid. A bin seen at grazing incidence (a wall from a
-    point above the room) sends light in proportion to ``V . w`` measured *from its own
-    centroid*: measured from the node's centroid it read 50-90 % low on a box's walls.
-    """
-    cache = getattr(clusters, "_bin_geometry", None)
-    if cache is not None:
-        return cache
-    nn = clusters.n_nodes
-    leaf = clusters.left < 0
-    lp = clusters.patch[leaf]
-    li = np.flatnonzero(leaf)
-    b_of = normal_bins(clusters._normal[lp])
-    area = np.zeros((nn, N_BINS))
-    moment = np.zeros((nn, N_BINS, 3))
-    area[li, b_of] = clusters.area[li]
-    moment[li, b_of] = clusters._tri[lp].mean(axis=1) * clusters.area[li, None]
-    for ids in reversed(clusters.levels):
-        inn = ids[clusters.left[ids] >= 0]
-        if len(inn):
-            l, r = clusters.left[inn], clusters.right[inn]
-            area[inn] = area[l] + area[r]
-            moment[inn] = moment[l] + moment[r]
-    occupied = area > 0
-    count = occupied.sum(1)
-    K = int(count.max()) if nn else 0
-    order = np.argsort(~occupied, axis=1, kind="stable")[:, :K]
-    take = (lambda a: np.take_along_axis(a, order[:, :, None], 1))
-    a_k = np.take_along_axis(area, order, 1)
-    cen = take(moment) / np.where(a_k > 0, a_k, 1.0)[:, :, None]
-    out = (take(clusters.bins), cen, order.astype(np.int64), count.astype(np.int64))
-    clusters._bin_geometry = out
-    return out
-
-
 class LeafTree:
     """Level lists of the element forest, for push (top-down) and pull (bottom-up) sweeps.
 
