@@ -139,6 +139,8 @@ class GapErrors:
         self.d_f = facing_distance(elem, np.arange(elem.n), occluders)
         k = elem.n_roots
         w0 = facing_weight(elem.radius[:k], self.d_f[:k])
+        #: bool per root patch: seen from nearer than its size (facing weight > 0)
+        self.close_roots = w0 > 0
         #: area [m^2] of the close-facing root patches: the gap estimate's denominator
         self.area = float((elem.area[:k] * w0).sum())
 

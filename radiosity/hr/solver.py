@@ -337,12 +337,15 @@ class HierarchicalSolver:
                                    deviation=self.deviation, apertures=self.apertures)
         #: (nodes * N_BINS x root patches) the directional cluster pull (:mod:`.transport`)
         self.bin_pull = bin_pull_matrix(clusters, elem.normal[:nr])
-        #: bool per root patch (:func:`~.enclosure.enclosed_patches`)
-        self.enclosed = enclosed_patches(elem, self.occluders, self.rng)
-        stats.enclosed_fraction = float(np.average(self.enclosed, weights=elem.area[:nr]))
-        stats.rays += nr * ENCLOSURE_RAYS if self.occluders is not None else 0
         #: the surfaces seen from nearer than their size (:mod:`.gaps`)
         self.gaps = GapErrors(elem, self.occluders)
+        #: bool per root patch (:func:`~.enclosure.enclosed_patches`), close-facing ones left
+        #: out: a gap's light reaches the room through cluster links whose members share one
+        #: visibility, so their transport's column sums are no quadrature noise to normalise
+        #: away (kept in, a 5 cm gap read +85 % deep inside; left out, +12 %)
+        self.enclosed = enclosed_patches(elem, self.occluders, self.rng) & ~self.gaps.close_roots
+        stats.enclosed_fraction = float(np.average(self.enclosed, weights=elem.area[:nr]))
+        stats.rays += nr * ENCLOSURE_RAYS if self.occluders is not None else 0
 
         self.links = LinkSet(clusters.n_nodes * N_BINS)
         t0 = time.perf_counter()
