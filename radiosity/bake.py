@@ -173,12 +173,16 @@ def _congruent_texels(ref: MeshData, ref_lengths: np.ndarray, ref_texels: TexelS
 
 
 def _finish(mesh: MeshData, atlas: Atlas, texels: TexelSet, values: np.ndarray):
-    """Image (gutters filled), per-corner and per-vertex values from per-texel values."""
+    """Image (gutters filled), per-corner and per-vertex values from per-texel values; a texel
+    whose value is NaN (no value: buried inside an object, :mod:`radiosity.hr.texel_gather`) is
+    filled like a gutter."""
     if atlas.width == 0 or atlas.height == 0:
         return (np.zeros((0, 0), np.float32), np.zeros(mesh.n_corners), np.zeros(len(mesh.points)))
-    raw = texels.to_image(values)
+    values = np.asarray(values, float)
+    known = ~np.isnan(values)
+    raw = texels.to_image(np.where(known, values, 0.0))
     valid = np.zeros(raw.shape, bool)
-    valid[texels.rows, texels.cols] = True
+    valid[texels.rows[known], texels.cols[known]] = True
     image = fill_gutters(raw, valid)
     corner_uv = atlas.uv[atlas.uv_index_per_corner]
     corner_val = sample_lightmap(image, corner_uv)

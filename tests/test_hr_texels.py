@@ -286,3 +286,61 @@ def test_automatic_texel_size_follows_the_light():
     # measured median 0.004 %, p95 0.054 %, p99.5 1.13 %, max 4.9 % (0.1 m from the light)
     assert np.percentile(rel, 99.5) < 0.25 * preset("draft").error_target
     assert np.median(rel) < 1e-3
+
+
+def test_buried_texels_are_those_inside_a_closed_object_on_the_surface():
+    """A floor with a closed 5 cm leg (outward faces, bottom cap on the floor) and an open
+    sheet (a table top alone) above it: floor points inside the leg's footprint are buried,
+    points beside it, under the sheet or in the open are not."""
+    from radiosity.hr.texel_lattice import buried_texels
+
+    floor = rect_grid([-1, -1, 0], [2, 0, 0], [0, 2, 0], 2, 2)
+    leg = box_outward([0.0, 0.0, 0.0], [0.05, 0.05, 0.7])
+    sheet = rect_grid([0.5, 0.5, 0.3], [0.3, 0, 0], [0, 0.3, 0], 1, 1)[:, ::-1]  # faces down
+    tri = np.concatenate([floor, leg, sheet])
+    pts = tri.reshape(-1, 3)
+    occ = Occluders(pts, np.arange(len(pts)).reshape(-1, 3))
+    x = np.array([[0.025, 0.025, 0], [0.01, 0.04, 0], [0.049, 0.001, 0],     # inside the leg
+                  [0.06, 0.025, 0], [-0.002, 0.02, 0], [0.65, 0.65, 0], [-0.5, 0.3, 0]])
+    n = np.broadcast_to([0.0, 0.0, 1.0], x.shape).copy()
+    got = buried_texels(occ, x, n, np.arange(len(x)))
+    assert got.tolist() == [0, 1, 2]
+    assert buried_texels(None, x, n, np.arange(len(x))).tolist() == []
+
+
+def box_outward(lo, hi):
+    """Closed box with outward-facing triangles (a solid object)."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    X, Y, Z = np.eye(3) * (hi - lo)
+    faces = [rect_grid(lo, Y, X, 1, 1), rect_grid(lo + Z, X, Y, 1, 1),
+             rect_grid(lo, X, Z, 1, 1), rect_grid(lo + Y, Z, X, 1, 1),
+             rect_grid(lo, Z, Y, 1, 1), rect_grid(lo + X, Y, Z, 1, 1)]
+    return np.concatenate(faces)
+
+
+def test_texels_without_a_value_are_filled_like_gutters():
+    """``MeshBake.image_from`` fills NaN texels (buried: no value) from their neighbours and
+    keeps every other texel's value: a lookup between a buried texel and its lit neighbour reads
+    the neighbours' light, not a blend with the dark inside of an object."""
+    from radiosity.bake import bake_direct
+    from radiosity.geometry import grid_mesh
+    from radiosity.lightmap import sample_lightmap
+    from radiosity.lights import PointLuminaire
+
+    floor = grid_mesh("floor", [0, 0, 0], [1, 0, 0], [0, 1, 0])
+    light = PointLuminaire("L", [0.5, 0.5, 1.0], np.eye(3),
+                           lambda d: np.full(np.shape(d)[:-1], 100.0))
+    mb = bake_direct([floor], [light], texel_size=0.05, quality="draft").meshes[0]
+    values = mb.direct.copy()
+    hole = np.argmin(np.linalg.norm(mb.texels.position[:, :2] - [0.5, 0.5], axis=1))
+    values[hole] = np.nan
+    image, corner, vertex = mb.image_from(values, floor)
+    assert np.all(np.isfinite(image)) and np.all(np.isfinite(corner))
+    keep = np.ones(len(values), bool)
+    keep[hole] = False
+    got = image[mb.texels.rows, mb.texels.cols]
+    np.testing.assert_array_equal(got[keep], values[keep].astype(np.float32))
+    r, c = mb.texels.rows[hole], mb.texels.cols[hole]
+    ring = image[r - 1:r + 2, c - 1:c + 2].ravel()
+    ring = np.delete(ring, 4)
+    assert ring.min() * 0.99 <= got[hole] <= ring.max() * 1.01   # from its neighbours

@@ -813,11 +813,13 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
             k = texel_spacing(solution, mb.atlas.texel_size, preset(options.quality))
             chart = np.asarray(mb.atlas.chart_of_triangle)[tx.triangle]
             args = (tx.rows, tx.cols, chart)
+            # holes: NaN at texels buried inside an object, filled like gutters (image_from)
             texels[i] = gather_texels(solution, tx.position, tx.normal, *args, spacing=k,
-                                      exact=exact, direct=mb.direct)
+                                      exact=exact, direct=mb.direct, holes=True)
             if records[i].double_sided:  # both faces: a flipped normal gathers the back side
                 texels[i] = texels[i] + gather_texels(solution, tx.position, -tx.normal, *args,
-                                                      spacing=k, exact=exact, direct=mb.direct)
+                                                      spacing=k, exact=exact, direct=mb.direct,
+                                                      holes=True)
             done += 1
     for j, s in enumerate(sensor_sets):
         if len(s):
@@ -1141,14 +1143,18 @@ def _solve(stage_path, out_path, options: SolveOptions, progress: Progress, plan
 
     where["phase"] = "compose"
     finals = []  # per mesh: (illuminance image, luminance image, vertex illuminance)
-    texel_ind = [np.maximum(ind, 0.0) for ind in texel_ind]
+    texel_ind = [np.maximum(ind, 0.0) for ind in texel_ind]  # NaN (buried texels) stays
+    totals = []  # per mesh: total lux per texel, buried texels as filled
     for mb, rec, ind in zip(bake.meshes, records, texel_ind):
         mesh = rec.to_mesh_data()
         values = mb.direct + ind
         if ind.any():
             image, _, vertex = mb.image_from(values, mesh)
+            if np.isnan(values).any():
+                values = image[mb.texels.rows, mb.texels.cols].astype(float)
         else:
             image, vertex = mb.image, mb.vertex_illuminance
+        totals.append(values)
         rho = mesh.reflectance[mb.texels.triangle] if len(mb.texels) else np.zeros(0)
         lum_image = mb.image_from(rho * values / math.pi, mesh)[0] if image.size else image
         # last guard: lightmaps are never negative
@@ -1171,8 +1177,7 @@ def _solve(stage_path, out_path, options: SolveOptions, progress: Progress, plan
                           seconds=seconds, extra_rays=extra_rays, options=options, output=out,
                           messages=messages, indirect=indirect_stats,
                           not_solved=geometry.not_solved, materials=geometry.materials,
-                          texel_totals=[mb.direct + ind for mb, ind in zip(bake.meshes,
-                                                                           texel_ind)])
+                          texel_totals=totals)
     report["memory"] = plan.as_report()
     return SolveResult(source, out, files, lightmaps, geometry, lights, bake, sensors, grids,
                        report, messages)

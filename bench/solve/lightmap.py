@@ -101,7 +101,8 @@ CACHE_SWEEP = [
 ]
 MC_LW_SWEEP = [["-ab", "8", "-ad", str(n), "-aa", "0", "-lw", f"{0.5 / n:.3g}", *DS]
                for n in (16, 32, 64, 256)]
-FAMILIES = {"radiance ambient cache": CACHE_SWEEP, "radiance pure MC -lw 0.5/ad": MC_LW_SWEEP}
+#: pure MC first: cheap (a few hundred texels, scaled), so a long cache run cut short loses least
+FAMILIES = {"radiance pure MC -lw 0.5/ad": MC_LW_SWEEP, "radiance ambient cache": CACHE_SWEEP}
 #: Families run on every texel centre (the rest: on the N points, time scaled per point).
 WHOLE_SET = ("radiance ambient cache",)
 #: reference values below this fraction of the median are excluded from relative errors

@@ -39,6 +39,12 @@ at the foot of a box on a floor it falls by a third within a few centimetres.
    per pair, both ends lifted off the surface): a partition standing on a floor chart cuts the
    floor's interpolation. A texel left with no usable neighbour tries 4x the neighbours, then
    gets its own exact gather.
+5. **Buried texels.** A texel whose point lies inside a closed object standing on its surface
+   (the floor under a desk leg: :func:`~radiosity.hr.texel_lattice.buried_texels`, probe rays
+   that hit the backs of surfaces) has no visible light; it is not a sample of the surface a
+   viewer sees, and a bilinear lookup just outside the object would blend its darkness (or
+   whatever a gather from inside reads) in. With ``holes=True`` such texels come back as NaN,
+   for the caller to fill from their neighbours like gutters (:func:`radiosity.bake.MeshBake.image_from`).
 
 The lattice and its refinement (steps 1, 2) are :mod:`radiosity.hr.texel_lattice`, the
 interpolation and its visibility (steps 3, 4) :mod:`radiosity.hr.texel_interp`; the exact gather
@@ -54,8 +60,8 @@ from . import gather as point
 from .texel_interp import (WORKERS, PairVisibility, blend, knn, sample_gradients,
                            shepard_weights)
 from .texel_lattice import (FOOT_RADIUS, MAX_PASSES, MIN_PAIR, NEAR_GEOMETRY_RAYS, RIM_RADIUS,
-                            RING8, TexelIndex, cover, foot_texels, group_coords, pick_samples,
-                            rim_texels, unresolved_midpoints)
+                            RING8, TexelIndex, buried_texels, cover, foot_texels, group_coords,
+                            pick_samples, rim_texels, unresolved_midpoints)
 
 __all__ = ["gather_texels", "texel_spacing"]
 
@@ -76,7 +82,8 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
                   cols: np.ndarray, group: np.ndarray, spacing: int = 8, neighbours: int = 4,
                   max_normal_angle: float = 30.0, info: dict | None = None,
                   interpolant: str = "linear", refine: bool = True, tolerance: float = 0.01,
-                  budget: float = 2.0, exact=None, direct=None, **gather_kw) -> np.ndarray:
+                  budget: float = 2.0, exact=None, direct=None, holes: bool = False,
+                  **gather_kw) -> np.ndarray:
     """Indirect illuminance [lux] at lightmap texels by sparse gather + interpolation (module doc).
 
     Parameters
@@ -90,7 +97,8 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
     max_normal_angle : [deg] neighbours whose normal differs more are not used.
     info : optional dict receiving ``samples`` (exact gathers at samples, refinement included),
         ``refined`` (of them, added by the refinement: ``rim`` + ``foot`` + ``bisected``),
-        ``orphans`` (texels gathered exactly because no neighbour was usable) and ``rays``
+        ``orphans`` (texels gathered exactly because no neighbour was usable), ``buried``
+        (texels inside a closed object standing on the surface, module doc step 5) and ``rays``
         (interpolation visibility rays).
     interpolant : ``"linear"`` (default): each sample's value extended by its fitted gradient,
         so linear variation is reproduced; ``"shepard"``: the samples' values alone (modified
@@ -108,6 +116,8 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
         to the total illuminance ``direct + indirect`` the texel receives, not to its indirect part
         alone (where indirect light is a tenth of the total, a 5 % indirect miss is 0.5 % of the
         answer).
+    holes : return NaN at buried texels (module doc, step 5): no value, to be filled from the
+        neighbours; False: every texel gets a value.
     gather_kw : passed to the exact gather for the samples (default ``n_rays=4``).
     """
     from scipy.spatial import cKDTree
@@ -136,7 +146,7 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
     gather_kw.setdefault("n_rays", 4)
     exact = point.gather if exact is None else exact
     stats = {"samples": T, "refined": 0, "rim": 0, "foot": 0, "bisected": 0, "orphans": 0,
-             "rays": 0}
+             "buried": 0, "rays": 0}
     if T == 0 or spacing == 1:
         out = exact(sol, x, n, **gather_kw) if T else np.zeros(0)
         if info is not None:
@@ -175,6 +185,11 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
         dd, _ = cKDTree(xyz[flagged]).query(xyz, k=1, distance_upper_bound=spacing + 1e-9,
                                             workers=WORKERS)
         near_geometry = np.isfinite(dd)
+    # inside a closed object standing on the surface: only near such geometry (every pair of a
+    # buried texel, or of its neighbours with a buried sample, is blocked)
+    buried = np.zeros(T, bool)
+    if holes:
+        buried[buried_texels(sol.occluders, x, n, np.flatnonzero(near_geometry))] = True
     fine_kw = dict(gather_kw, n_rays=min(16, NEAR_GEOMETRY_RAYS * int(gather_kw["n_rays"])))
     refined = 0
 
@@ -274,9 +289,14 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
             s, d, R = knn(tree, sid, xyz, orphan, min(4 * neighbours, len(sid) - 1), 4.0 * cap)
             w, _ = shepard_weights(vis, n, group, orphan, s, d, R, cos_max)
             orphan = blend(out, xyz, sid, g, orphan, s, w)
+        if holes:
+            orphan = orphan[~buried[orphan]]        # filled by the caller: no gather
         if len(orphan):
             out[orphan] = exact(sol, x[orphan], n[orphan], **gather_kw)
         stats["orphans"] = int(len(orphan))
+    if holes:
+        out[buried] = np.nan
+    stats["buried"] = int(buried.sum())
     stats.update(samples=int(sample.sum()), refined=int(refined), rays=int(vis.rays))
     if info is not None:
         info.update(stats)
