@@ -196,6 +196,7 @@ def test_numpy_and_compiled_inner_loops_agree(block_room, monkeypatch):
     out = {}
     for name, at in (("numpy", 10 ** 9), ("compiled", 0)):
         monkeypatch.setattr(G, "COMPILED_POINTS", at)
+        monkeypatch.setattr(G, "COMPILED_ONCE_LOADED", not at)
         assert G.kernels_for(len(x)).__name__.endswith("gather_" + ("numpy" if at else "kernels"))
         h, e = gather(sol, x, n, return_error=True)
         s, c, w = sensor_weights(sol.elements, sol.clusters, sol.occluders, x, n)

@@ -118,3 +118,50 @@ def test_input_within_the_patch_budget_is_kept_without_remeshing():
     other = Scene([MeshData("floor", sliver.reshape(-1, 3),
                             np.arange(3 * len(tri)).reshape(-1, 3), reflectance=0.4)])
     assert not np.array_equal(build_solver_mesh(other, target_patches=48).tri, sliver)
+
+
+def test_coarse_input_is_cut_exactly_without_remeshing():
+    """A room of a few big quads (12 triangles) is cut into similar triangles on each one's own
+    grid, within the patch budget: the same surface exactly (every piece in its parent's plane
+    and winding, the areas per reflectance summing to the input's), no edge over the allowed
+    slack, a sliver still goes to the remesher."""
+    from radiosity.geometry import MeshData, Scene
+    from radiosity.hr import build_solver_mesh
+    from radiosity.hr.mesh import SPLIT_SLACK
+
+    from helpers import rect_grid
+
+    faces = [((0, 0, 0), (0, 4, 0), (6, 0, 0), 0.2), ((0, 0, 3), (6, 0, 0), (0, 4, 0), 0.7),
+             ((0, 0, 0), (6, 0, 0), (0, 0, 3), 0.5), ((0, 4, 0), (0, 0, 3), (6, 0, 0), 0.5),
+             ((0, 0, 0), (0, 0, 3), (0, 4, 0), 0.5), ((6, 0, 0), (0, 4, 0), (0, 0, 3), 0.5)]
+    meshes = [MeshData(f"f{i}", t.reshape(-1, 3), np.arange(6).reshape(-1, 3), reflectance=r)
+              for i, (o, u, v, r) in enumerate(faces) for t in [rect_grid(o, u, v, 1, 1)]]
+    parents = np.concatenate([rect_grid(o, u, v, 1, 1) for o, u, v, _ in faces])
+    rho_in = np.repeat([f[3] for f in faces], 2)
+    for budget in (250, 1000):
+        mesh = build_solver_mesh(Scene(meshes), target_patches=budget)
+        assert 0.5 * budget < len(mesh) <= budget
+        v = mesh.tri
+        area = 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
+        edge = np.linalg.norm(v - np.roll(v, 1, axis=1), axis=-1).max()
+        assert edge <= SPLIT_SLACK * 4 / 3 * mesh.target_length * (1 + 1e-9)
+        # each piece lies in one parent's plane, with the parent's winding
+        pn = np.cross(parents[:, 1] - parents[:, 0], parents[:, 2] - parents[:, 0])
+        pn /= np.linalg.norm(pn, axis=1, keepdims=True)
+        n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        d = np.abs(np.einsum("tpjk,pk->tpj", v[:, None] - parents[None, :, :1], pn)).max(-1)
+        home = np.argmin(d, axis=1)
+        assert d[np.arange(len(v)), home].max() < 1e-12
+        assert (np.einsum("tk,tk->t", n, pn[home]) > 1 - 1e-12).all()
+        np.testing.assert_allclose(mesh.rho, rho_in[home])
+        for r in (0.2, 0.7, 0.5):
+            np.testing.assert_allclose(area[mesh.rho == r].sum(),
+                                       {0.2: 24.0, 0.7: 24.0, 0.5: 60.0}[r], rtol=1e-12)
+    from radiosity.hr.mesh import _subdivision
+
+    pts = parents.reshape(-1, 3)
+    tri = np.arange(len(pts)).reshape(-1, 3)
+    assert _subdivision(pts, tri, 250, 1.0) is not None
+    pts[2] = [0.01, 2.0, 0.0]                                     # a sliver: remeshed
+    assert _subdivision(pts, tri, 250, 1.0) is None

@@ -15,8 +15,9 @@ process's CPU time (user + system, from ``wait4``) and wall time, the phase time
 count of its ``--report``, and ``uptime``'s load before and after. ``cpu_after_startup``
 subtracts the CPU of a process that only imports what a solve imports (numpy, usd-core, numba's
 kernels, embreex), measured the same way. One warm-up solve per tree and stage first (numba's
-kernel cache, the luminaire model cache) is not counted; the exported trees are kept in
-``--out``/trees and reused.
+kernel cache, the luminaire model cache, the modules' bytecode -- cached under
+``--out``/trees/pycache even where ``PYTHONDONTWRITEBYTECODE`` is set, as an installed package
+has it) is not counted; the exported trees are kept in ``--out``/trees and reused.
 
     python3 bench/solve/small_scenes.py [--baseline main] [--repeats 3] [--scenes room12,open]
 
@@ -122,7 +123,9 @@ IMPORTS = ("import numpy, pxr.Usd, embreex, scipy.spatial; import usdgonio.solve
 
 def run(tree: Path, args: list[str], cache: Path) -> dict:
     """One process with ``tree`` first on the path: CPU [s] (user + system), wall [s]."""
-    env = dict(os.environ, PYTHONPATH=str(tree), USDGONIO_CACHE_DIR=str(cache))
+    env = dict(os.environ, PYTHONPATH=str(tree), USDGONIO_CACHE_DIR=str(cache),
+               PYTHONPYCACHEPREFIX=str(cache.parent / "pycache"))
+    env.pop("PYTHONDONTWRITEBYTECODE", None)    # bytecode cached, as an installed package has
     w0 = time.perf_counter()
     proc = subprocess.Popen(args, env=env, cwd=str(tree), stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)

@@ -44,13 +44,21 @@ __all__ = ["gather", "traverse", "open_senders", "form_factors", "irradiance", "
 #: Gathers of fewer points than this run the numpy inner loops (:mod:`.gather_numpy`), larger
 #: ones the compiled ones (:mod:`.gather_kernels`): numba's import and first cached call cost
 #: ~1.2 s of CPU, what the numpy loops spend on ~1000 points (~1.3 ms more per point at the
-#: Slater room's default), so a sensor grid's gather does not pay for the compiler.
+#: Slater room's default), so a sensor grid's gather does not pay for the compiler. Once numba
+#: is loaded in the process (a lightmap solve's), every gather runs compiled: the texel gather's
+#: many small calls (refinement samples, orphans) cost the numpy loops ~5x more.
 COMPILED_POINTS = 1024
+#: Whether a gather of fewer than :data:`COMPILED_POINTS` points runs compiled once numba is
+#: loaded anyway.
+COMPILED_ONCE_LOADED = True
 
 
 def kernels_for(points: int):
-    """The inner-loop module for a gather of ``points`` points (:data:`COMPILED_POINTS`)."""
-    if points >= COMPILED_POINTS:
+    """The inner-loop module for a gather of ``points`` points (:data:`COMPILED_POINTS`), or
+    the compiled one whatever the size once numba is loaded."""
+    import sys
+
+    if points >= COMPILED_POINTS or (COMPILED_ONCE_LOADED and "numba" in sys.modules):
         from . import gather_kernels
 
         return gather_kernels

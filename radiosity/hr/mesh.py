@@ -20,6 +20,12 @@ Steps (research/libs.md §3):
    an absolute target edge length with creases (``featuredeg``) and open borders kept, passing
    **every** filter parameter explicitly (pymeshlab remembers omitted ones across calls).
 
+A well-shaped input the budget can hold cut into similar triangles (a room of a few big
+quads, an already fine patch set) skips all of this: each triangle is cut exactly on its own
+barycentric grid, as finely as the budget allows (:func:`_subdivision`; neighbours cut
+differently meet at T-junctions, which the solver's triangle soup does not mind), and pymeshlab
+is not imported.
+
 No step is a global repair whose cost can explode: welding is a grid, duplicate faces and
 non-manifold edges are sorts (pymeshlab's "Split Vertices" raised std::bad_alloc on an
 800 k-triangle asset). The budget is approximate: curved input keeps edges shorter than the
@@ -305,18 +311,62 @@ MAX_HALVINGS = 20
 KEEP_SHAPE = 0.5
 
 
-def _within_budget(pts, tri, target_patches: int, target_length: float) -> bool:
-    """Whether the input already is a patch set the remesher would barely change: within the
-    patch budget, no edge it would split (4/3 of the target), every triangle well shaped, no two
-    faces on the same vertices (merging those needs the weld)."""
-    if len(tri) > target_patches or _halvings(pts, tri, 4.0 / 3.0 * target_length):
-        return False
+#: An input is cut (:func:`_subdivision`) when the budget holds this many times its triangles;
+#: a finer one is kept whole when no edge would be split, else remeshed.
+COARSE = 4
+#: Longest edge a subdivided input may keep, in units of the remesher's split length (4/3 of
+#: the target): room for a coarser split when the finest would exceed the patch budget.
+SPLIT_SLACK = 1.5
+
+
+def _subdivision(pts, tri, target_patches: int, target_length: float):
+    """Pieces per edge ``n`` (m,) that cut the input into ``sum n**2`` similar triangles within
+    the patch budget, their edges below :data:`SPLIT_SLACK` times the remesher's split length
+    (4/3 of the target, as short as the budget allows) -- or None when the input needs the
+    remesher: a triangle not well shaped, two faces on the same vertices (merging those needs
+    the weld), or no split within the budget. A planar, well-shaped input (a room of a few big
+    quads) is then cut exactly, and pymeshlab is not even imported."""
     v = pts[tri]
-    e2 = ((v - np.roll(v, 1, axis=1)) ** 2).sum(-1).sum(1)
+    edge = np.sqrt(((v - np.roll(v, 1, axis=1)) ** 2).sum(-1))
     area = 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
     ids = np.unique(pts, axis=0, return_inverse=True)[1].reshape(-1)[tri]
-    return bool((4 * np.sqrt(3) * area >= KEEP_SHAPE * e2).all()
-                and len(np.unique(np.sort(ids, axis=1), axis=0)) == len(tri))
+    if not ((4 * np.sqrt(3) * area >= KEEP_SHAPE * (edge ** 2).sum(1)).all()
+            and len(np.unique(np.sort(ids, axis=1), axis=0)) == len(tri)):
+        return None
+    longest = edge.max(1)
+    split = 4.0 / 3.0 * target_length
+    if COARSE * len(tri) > target_patches:   # a patch set already: kept whole, or remeshed
+        return (np.ones(len(tri), np.int64)
+                if len(tri) <= target_patches and longest.max() <= split else None)
+    for s in split * np.geomspace(1.0, SPLIT_SLACK, 9):
+        n = np.maximum(1, np.ceil(longest / s - 1e-9)).astype(np.int64)
+        if int((n ** 2).sum()) <= target_patches:
+            return n
+    return None
+
+
+def _subdivide(pts, tri, n):
+    """Triangle soup ``(points, triangles, parent (k,))`` cutting triangle ``t`` of ``pts[tri]``
+    into ``n[t]**2`` similar triangles of the same winding (the barycentric grid of step
+    ``1 / n[t]``)."""
+    v = pts[tri]
+    out, parent = [], []
+    for k in np.unique(n):
+        i, j = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
+        i, j = i.ravel(), j.ravel()
+        up, dn = i + j <= k - 1, i + j <= k - 2
+        # grid corners (i, j) along (b - a, c - a): upward (i,j) (i+1,j) (i,j+1), downward
+        # (i+1,j) (i+1,j+1) (i,j+1)
+        cij = np.concatenate([np.stack([np.stack([i, j], 1), np.stack([i + 1, j], 1),
+                                        np.stack([i, j + 1], 1)], 1)[up],
+                              np.stack([np.stack([i + 1, j], 1), np.stack([i + 1, j + 1], 1),
+                                        np.stack([i, j + 1], 1)], 1)[dn]]) / k
+        w = np.concatenate([1 - cij.sum(-1, keepdims=True), cij], -1)      # (k*k, 3, 3)
+        sel = np.flatnonzero(n == k)
+        out.append(np.einsum("scw,twx->tscx", w, v[sel]).reshape(-1, 3, 3))
+        parent.append(np.repeat(sel, len(w)))
+    soup = np.concatenate(out)
+    return soup.reshape(-1, 3), np.arange(3 * len(soup)).reshape(-1, 3), np.concatenate(parent)
 
 
 def build_solver_mesh(scene, target_patches: int = 3000, target_length: float | None = None,
@@ -345,8 +395,12 @@ def build_solver_mesh(scene, target_patches: int = 3000, target_length: float | 
     if target_length is None:
         target_length = float(np.sqrt(4 * total_area / (np.sqrt(3) * max(1, target_patches))))
     simple = simplify_scene(scene, target_length) if remesh else None
-    if remesh and simple is None and _within_budget(pts, tri, target_patches, target_length):
-        remesh = False  # already a patch set: pymeshlab is not even imported
+    cut = (_subdivision(pts, tri, target_patches, target_length)
+           if remesh and simple is None else None)
+    if cut is not None:  # a well-shaped input cut exactly (:func:`_subdivision`)
+        pts, tri, parent = _subdivide(pts, tri, cut)
+        mat_of_tri = mat_of_tri[parent]
+        remesh = False
     if simple is not None:
         pts, tri, rows = simple
         mats, mat_of_tri = np.unique(rows, axis=0, return_inverse=True)
