@@ -40,7 +40,7 @@ import numpy as np
 from embreex import rtcore_scene as rtcs
 from embreex.mesh_construction import TriangleMesh
 
-__all__ = ["Occluders", "Hit", "CHUNK", "MIN_CHUNK", "THREADS"]
+__all__ = ["Occluders", "Hit", "CHUNK", "MIN_CHUNK", "THREADS", "load_compiled"]
 
 #: Rays prepared and traced per task (~5 MB of float64 temporaries: they stay in cache).
 CHUNK = 1 << 16
@@ -138,12 +138,19 @@ def _buffers():
     return buf
 
 
+def load_compiled() -> None:
+    """Load the compiled segment preparation now (numba and its cached code), so that every
+    later query uses it: for a process that will load numba anyway (a lightmap solve's texel
+    gather), before its first rays (the bake's direct light)."""
+    from . import visibility_kernels  # noqa: F401
+
+
 def _preparation(k: int):
     """The segment preparation for a query of ``k`` rays: the compiled one
-    (:mod:`.visibility_kernels`) once numba is loaded in this process (a lightmap solve loads it
-    for the texel gather) or for :data:`COMPILED_RAYS` rays or more, else :func:`_prepare_numpy`
-    (same rays, bit for bit), so that a small job (a sensor grid) never pays for numba's import
-    and first call (~1.5 s of CPU)."""
+    (:mod:`.visibility_kernels`) once numba is loaded in this process (:func:`load_compiled`)
+    or for :data:`COMPILED_RAYS` rays or more, else :func:`_prepare_numpy` (same rays, bit for
+    bit), so that a small job (a sensor grid) never pays for numba's import and first call
+    (~1.5 s of CPU)."""
     if k >= COMPILED_RAYS or "numba" in sys.modules:
         from .visibility_kernels import prepare_segments
         return prepare_segments

@@ -33,6 +33,20 @@ def _eps_of(x, y, z, eps, rel):
 
 
 @njit(cache=True, nogil=True)
+def _toward(nrm, i, tx, ty, tz, e):
+    """``(finite, offset)``: float32 normal ``nrm[i]`` times ``e``, signed to the side
+    ``(tx, ty, tz)`` points to (``+e`` on the plane itself); ``finite`` False (and no offset)
+    when the normal holds a non-finite value. Negating ``t`` negates its dot product exactly, so
+    ``t = -d`` is the numpy form's ``n . d > 0`` test bit for bit."""
+    a, b, c = nrm[i, 0], nrm[i, 1], nrm[i, 2]
+    if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+        return False, _F0, _F0, _F0
+    nx, ny, nz = np.float32(a), np.float32(b), np.float32(c)
+    s = -e if nx * tx + ny * ty + nz * tz < _F0 else e
+    return True, nx * s, ny * s, nz * s
+
+
+@njit(cache=True, nogil=True)
 def prepare_segments(o, q, n_o, n_q, has_no, has_nq, centre, eps, rel, eps_q_single,
                      start, stop, org, d, tfar, index):
     """Prepare segments ``start..stop`` of ``o`` (k, 3) -> ``q`` (k, 3), or (1, 3) for one
@@ -60,23 +74,18 @@ def prepare_segments(o, q, n_o, n_q, has_no, has_nq, centre, eps, rel, eps_q_sin
         eq = np.float32(eps_q_single) if eps_q_single >= 0 else _eps_of(tx, ty, tz, eps, rel)
         dx, dy, dz = tx - lx, ty - ly, tz - lz
         if has_no:  # the origin moves toward the target's side of its surface
-            a, b, c = n_o[i, 0], n_o[i, 1], n_o[i, 2]
-            if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+            ok, sx, sy, sz = _toward(n_o, i, dx, dy, dz, eo)
+            if not ok:
                 bad |= 4
                 continue
-            nx, ny, nz = np.float32(a), np.float32(b), np.float32(c)
-            s = -eo if nx * dx + ny * dy + nz * dz < _F0 else eo
-            sx, sy, sz = nx * s, ny * s, nz * s
             lx, ly, lz = lx + sx, ly + sy, lz + sz
             dx, dy, dz = dx - sx, dy - sy, dz - sz
-        if has_nq:  # the target moves toward the origin's side of its surface
-            a, b, c = n_q[i, 0], n_q[i, 1], n_q[i, 2]
-            if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+        if has_nq:  # the target moves toward the origin's side of its surface (along -d)
+            ok, sx, sy, sz = _toward(n_q, i, -dx, -dy, -dz, eq)
+            if not ok:
                 bad |= 8
                 continue
-            nx, ny, nz = np.float32(a), np.float32(b), np.float32(c)
-            s = -eq if nx * dx + ny * dy + nz * dz > _F0 else eq
-            dx, dy, dz = dx + nx * s, dy + ny * s, dz + nz * s
+            dx, dy, dz = dx + sx, dy + sy, dz + sz
         length = np.float32(math.sqrt(dx * dx + dy * dy + dz * dz))
         if not length > _F2 * (eo + eq):
             continue

@@ -285,3 +285,35 @@ def test_non_finite_input_names_the_argument(arg):
     with pytest.raises(ValueError, match=f"^{arg} contains non-finite values"):
         occ.occluded(*args.values())
     assert occ.rays_cast == 0
+
+
+def test_load_compiled_switches_the_preparation():
+    """Before numba is loaded a query takes the numpy form; :func:`load_compiled` (what a solve
+    that will load numba calls before its bake) makes every later one take the compiled form."""
+    import subprocess
+    import sys
+
+    code = ("import sys; import radiosity.visibility as v; assert 'numba' not in sys.modules; "
+            "assert v._preparation(1000) is v._prepare_numpy; v.load_compiled(); "
+            "from radiosity.visibility_kernels import prepare_segments; "
+            "assert v._preparation(1000) is prepare_segments; print('ok')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+def test_gather_compiled_follows_the_gather_kernels():
+    """The solve loads numba before its bake exactly when its indirect phase would load the
+    compiled gather kernels (radiosity.hr.gather.kernels_for): lightmaps with interreflection, or
+    a sensor grid of at least COMPILED_POINTS points; not for direct light only or a small grid."""
+    from radiosity.hr.gather import COMPILED_POINTS
+    from usdgonio.solve import SensorSet, SolveOptions, gather_compiled
+
+    def grid(n):
+        return SensorSet("s.csv", np.zeros((n, 3)), np.tile([0, 0, 1.0], (n, 1)))
+
+    assert gather_compiled(SolveOptions(), [])
+    assert gather_compiled(SolveOptions(), [grid(10)])
+    assert not gather_compiled(SolveOptions(bounces=0), [])
+    assert not gather_compiled(SolveOptions(lightmaps=False), [grid(169)])
+    assert gather_compiled(SolveOptions(lightmaps=False), [grid(COMPILED_POINTS)])
+    assert not gather_compiled(SolveOptions(lightmaps=False, bounces=0), [grid(COMPILED_POINTS)])

@@ -670,6 +670,18 @@ def indirect_code_bytes(compiled: bool = True) -> tuple[float, str]:
     return need, " and ".join(what)
 
 
+def gather_compiled(options: SolveOptions, sensor_sets: list[SensorSet]) -> bool:
+    """Whether the indirect phase loads the compiled gather kernels (numba): a solve with
+    interreflection, unless its only gather is a sensor grid of fewer than
+    :data:`radiosity.hr.gather.COMPILED_POINTS` points (:func:`radiosity.hr.gather.kernels_for`)."""
+    if options.bounces <= 0:
+        return False
+    from radiosity.hr.gather import COMPILED_POINTS
+
+    n = sum(len(s) for s in sensor_sets)
+    return options.lightmaps or n == 0 or n >= COMPILED_POINTS
+
+
 def plan_indirect(geometry, bake, compiled: bool = True) -> tuple[int, int]:
     """``(target root patches, link cap)`` of the indirect solve under the memory plan in force.
 
@@ -773,10 +785,7 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
     done = 0
     if progress:
         progress("indirect", 0, steps)
-    from radiosity.hr.gather import COMPILED_POINTS
-
-    # a sensor grid's gather runs without the compiled kernels (radiosity.hr.gather.kernels_for)
-    compiled = importance is None or len(importance[0]) >= COMPILED_POINTS
+    compiled = gather_compiled(options, sensor_sets)
     patches, max_links = plan_indirect(geometry, bake, compiled)
     if importance is not None:
         patches = min(patches, SENSOR_PATCHES)
@@ -1115,6 +1124,10 @@ def _solve(stage_path, out_path, options: SolveOptions, progress: Progress, plan
     t = lap("sensors", t)
 
     where["phase"] = "bake"
+    if gather_compiled(options, sensor_sets):
+        from radiosity.visibility import load_compiled
+
+        load_compiled()  # numba comes anyway: the bake's rays take the compiled preparation
     if options.lightmaps:
         bake, records, occluders = bake_lightmaps(geometry, lights, options, progress)
     else:

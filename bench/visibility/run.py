@@ -2,7 +2,7 @@
 
     prlimit --as=$((4<<30)) python3 bench/visibility/run.py record [--out /tmp/vis_rays.pkl]
     prlimit --as=$((4<<30)) python3 bench/visibility/run.py time [--rays /tmp/vis_rays.pkl]
-        [--repeats 5] [--baseline /work/main] [--numba]
+        [--repeats 5] [--baseline /work/main] [--numba | --both]
 
 ``record`` runs ``usdgonio solve`` in this process at ``--quality draft`` (direct light only on
 ``stages/slater_room.usda`` and ``stages/room_downlight.usda``; then room_downlight with
@@ -12,7 +12,14 @@ package is not patched): every call's arguments, its caller (direct light / link
 gather segments / other) and its answer are pickled with its :class:`Occluders` (up to
 ``--cap`` rays per caller).
 
-``time`` replays them. Per call, (a) the project's path: the recorded call, from its inputs
+``record`` also stores, per call, which preparation it took in its solve (the numpy form, or the
+compiled one once numba is loaded: ``radiosity.visibility._preparation``); the lightmap solve with
+interreflection loads numba before its bake (``usdgonio.solve.gather_compiled``), so its direct
+light is a caller of its own (``room_downlight+indirect direct``).
+
+``time`` replays them, each caller in the form its solve used (the numpy form's callers first,
+then numba is loaded and the compiled ones are timed and their answers checked again); ``--both``
+times every caller in both forms, ``--numba`` all in the compiled one. Per call, (a) the project's path: the recorded call, from its inputs
 (points, normals, light position or segment endpoints) to the boolean answer; (b) raw embreex:
 ``EmbreeScene.run`` on the very float32 rays (origin, direction, tfar) that (a) hands to Embree,
 caught once through a proxy scene, stored contiguous, split in two halves over a persistent
@@ -94,7 +101,8 @@ class Recorder:
             if rec.rays.get(tag, 0) < rec.cap and k:
                 copy = lambda a: np.array(a) if isinstance(a, np.ndarray) else a  # noqa: E731
                 rec.calls.append((tag, method, occ, tuple(copy(a) for a in args),
-                                  {key: copy(v) for key, v in kw.items()}, copy(out)))
+                                  {key: copy(v) for key, v in kw.items()}, copy(out),
+                                  visibility._preparation(k) is not visibility._prepare_numpy))
                 rec.rays[tag] = rec.rays.get(tag, 0) + k
             if rec.stop_when and all(rec.rays.get(t, 0) >= rec.cap for t in rec.stop_when):
                 raise _Stop
@@ -113,19 +121,19 @@ def _solve(stage: str, out_dir: str, *extra: str) -> None:
 
 def record(args) -> None:
     calls = []
-    runs = [("slater_room.usda", ("--bounces", "0"), None),
-            ("room_downlight.usda", ("--bounces", "0"), None),
-            ("room_downlight.usda", (), {"gather"})]
-    for stage, extra, stop in runs:
+    # (label, stage, options, stop once these callers are caught); the lightmap solve with
+    # interreflection loads numba before its bake, so its direct light is recorded apart
+    runs = [("slater_room", "slater_room.usda", ("--bounces", "0"), None),
+            ("room_downlight", "room_downlight.usda", ("--bounces", "0"), None),
+            ("room_downlight+indirect", "room_downlight.usda", (), {"gather"})]
+    for label, stage, extra, stop in runs:
         with tempfile.TemporaryDirectory() as tmp, Recorder(args.cap, stop) as rec:
             t = time.perf_counter()
             _solve(stage, tmp, *extra)
-        if stop:  # only the solver's and the gather's calls from this run
-            rec.calls = [c for c in rec.calls if c[0] in ("links", "gather")]
         print(f"{stage} {' '.join(extra)}: {time.perf_counter() - t:.1f} s, "
               + ", ".join(f"{k} {sum(len(np.asarray(c[3][0]).reshape(-1, 3)) for c in rec.calls if c[0] == k)}"
                           for k in sorted({c[0] for c in rec.calls})), flush=True)
-        calls += [(stage,) + c for c in rec.calls]
+        calls += [(label,) + c for c in rec.calls]
     with open(args.out, "wb") as f:
         pickle.dump(calls, f, protocol=pickle.HIGHEST_PROTOCOL)
     print(f"{len(calls)} calls -> {args.out}")
@@ -188,11 +196,14 @@ def timing(args) -> None:
     base = _baseline(args.baseline) if args.baseline else None
     if args.numba:  # as in a process that loaded numba (radiosity.visibility._preparation)
         import numba  # noqa: F401
+    # recorded before the preparation was: the numpy form unless numba was loaded
+    calls = [c if len(c) == 8 else (*c, "numba" in sys.modules) for c in calls]
     threads = visibility.THREADS
     pool = ThreadPoolExecutor(threads)
     groups: dict[str, list] = {}
     mismatched = mismatched_base = 0
-    for stage, tag, method, occ, a, kw, answer in calls:
+    checked = len(calls)
+    for stage, tag, method, occ, a, kw, answer, compiled in calls:
         got = getattr(occ, method)(*a, **kw)
         same = (np.array_equal(got, answer) if method == "occluded" else
                 all(np.array_equal(x, y) for x, y in zip(got, answer)))
@@ -202,14 +213,18 @@ def timing(args) -> None:
             mismatched_base += not (np.array_equal(got, answer) if method == "occluded" else
                                     all(np.array_equal(x, y) for x, y in zip(got, answer)))
         prep = _prepared(occ, method, a, kw)
-        groups.setdefault(f"{stage.split('.')[0]} {tag}", []).append((occ, method, a, kw, prep))
+        forms = ("numpy", "compiled") if args.both else (
+            ("compiled",) if compiled or args.numba else ("numpy",))
+        for form in forms:
+            groups.setdefault((form, f"{stage.split('.')[0]} {tag}"), []).append(
+                (occ, method, a, kw, prep, answer))
 
     def ours(items, convert=lambda occ: occ):
-        for occ, method, a, kw, _ in items:
+        for occ, method, a, kw, *_ in items:
             getattr(convert(occ), method)(*a, **kw)
 
     def raw(items, dists):
-        for (occ, *_, prep), tf in zip(items, dists):
+        for (occ, *_, prep, _), tf in zip(items, dists):
             if prep is None:
                 continue
             org, d, _, query, output = prep
@@ -222,10 +237,19 @@ def timing(args) -> None:
 
     print(f"load before: {os.getloadavg()}, {threads} threads, {args.repeats} rounds")
     extra = " baseline Mrays/s | baseline/raw |" if base else ""
-    print("| calls | caller | rays | ours Mrays/s | raw Mrays/s | ours/raw |" + extra)
-    print("|---|---|---:|---:|---:|---:|" + ("---:|---:|" if base else ""))
-    for name, items in groups.items():
-        n_rays = sum(len(np.asarray(a[0]).reshape(-1, 3)) for _, _, a, _, _ in items)
+    print("| calls | caller | preparation | rays | ours Mrays/s | raw Mrays/s | ours/raw |" + extra)
+    print("|---|---|---|---:|---:|---:|---:|" + ("---:|---:|" if base else ""))
+    # as each call ran in its solve: the numpy form's groups first, then numba is loaded
+    for (form, name), items in sorted(groups.items(), key=lambda g: g[0][0] == "compiled"):
+        if form == "compiled" and "numba" not in sys.modules:
+            visibility.load_compiled()
+            for occ, method, a, kw, _, answer in (i for (f, _), g in groups.items()
+                                                  if f == "compiled" for i in g):
+                got = getattr(occ, method)(*a, **kw)
+                mismatched += not (np.array_equal(got, answer) if method == "occluded" else
+                                   all(np.array_equal(x, y) for x, y in zip(got, answer)))
+                checked += 1
+        n_rays = sum(len(np.asarray(a[0]).reshape(-1, 3)) for _, _, a, *_ in items)
         t_ours, t_raw, t_base = [], [], []
         ours(items)  # warm
         if base:
@@ -235,7 +259,7 @@ def timing(args) -> None:
                 t = time.perf_counter()
                 ours(items, base)
                 t_base.append(time.perf_counter() - t)
-            dists = [None if p is None else p[2].copy() for *_, p in items]
+            dists = [None if p is None else p[2].copy() for *_, p, _ in items]
             t = time.perf_counter()
             ours(items)
             t_ours.append(time.perf_counter() - t)
@@ -243,13 +267,13 @@ def timing(args) -> None:
             raw(items, dists)
             t_raw.append(time.perf_counter() - t)
         ratio = statistics.median(r / o for r, o in zip(t_raw, t_ours))
-        row = (f"| {len(items)} | {name} | {n_rays} | {n_rays / statistics.median(t_ours) / 1e6:.2f} "
+        row = (f"| {len(items)} | {name} | {form} | {n_rays} | {n_rays / statistics.median(t_ours) / 1e6:.2f} "
                f"| {n_rays / statistics.median(t_raw) / 1e6:.2f} | {ratio:.2f} |")
         if base:
             row += (f" {n_rays / statistics.median(t_base) / 1e6:.2f} | "
                     f"{statistics.median(r / b for r, b in zip(t_raw, t_base)):.2f} |")
         print(row, flush=True)
-    print(f"answers identical to the recorded ones: {len(calls) - mismatched} / {len(calls)} calls"
+    print(f"answers identical to the recorded ones: {checked - mismatched} / {checked} calls"
           + (f"; baseline {len(calls) - mismatched_base} / {len(calls)}" if base else ""))
     print(f"load after: {os.getloadavg()}")
 
@@ -265,6 +289,8 @@ def main() -> None:
     t.add_argument("--repeats", type=int, default=5)
     t.add_argument("--numba", action="store_true",
                    help="load numba first: the compiled preparation (else the numpy form)")
+    t.add_argument("--both", action="store_true",
+                   help="time every caller in both forms: the numpy form, then numba is loaded")
     t.add_argument("--baseline", help="checkout whose radiosity/visibility.py is timed too")
     args = ap.parse_args()
     record(args) if args.cmd == "record" else timing(args)
