@@ -211,6 +211,21 @@ def test_numpy_and_compiled_inner_loops_agree(block_room, monkeypatch):
     np.testing.assert_allclose(w0, w1, rtol=1e-12)
 
 
+def test_shadow_segments_in_batches_give_the_same_gather(block_room, monkeypatch):
+    """The gather's shadow segments are cast in batches of at most ``ray_batch`` (memory): the
+    same values and error estimates, bit for bit, whatever the batch."""
+    from radiosity.hr import gather as G
+
+    sol, x, n, _ = block_room
+    whole = gather(sol, x, n, return_error=True)
+    calls = []
+    monkeypatch.setattr(G, "ray_batch", lambda: calls.append(1) or 64)
+    cut = gather(sol, x, n, return_error=True)
+    assert calls
+    for a, b in zip(whole, cut):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_empty_room_gathers_without_shadow_rays(slater_small, block_room, monkeypatch):
     """In a convex enclosure (an empty room) every segment between points inside is clear: the
     gather casts no shadow ray there and gives what tracing them gives. A furnished room is not

@@ -34,6 +34,7 @@ def main(argv=None) -> int:
     ap.add_argument("--bounces", type=int, default=1)
     ap.add_argument("--quality", default="default")
     ap.add_argument("--sensors", type=Path, default=None, help="a sensors CSV (BRIEF section 5)")
+    ap.add_argument("--sensors-out", type=Path, default=None, help="keep the results CSV here")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     from radiosity.memory import peak_resident_bytes, resident_bytes
@@ -77,7 +78,8 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         opts = SolveOptions(quality=args.quality, bounces=args.bounces)
         if args.sensors:
-            opts.sensors, opts.sensors_out = args.sensors, Path(tmp) / "sensors_out.csv"
+            opts.sensors = args.sensors
+            opts.sensors_out = args.sensors_out or Path(tmp) / "sensors_out.csv"
         res = solve(args.stage, Path(tmp) / "baked.usda", opts, progress)
     state["stop"] = True
     sampler.join()

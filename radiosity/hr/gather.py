@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..memory import ray_batch
 from .cluster import normal_bins
 from .links import STRATA
 from .sender import code_node, root_code, tree_code
@@ -304,7 +305,19 @@ def visibility(sol, x, n, pi, code, n_rays, weighted=False, kernels=None):
 
 
 def _traced(sol, x, n, pi, code, n_rays, weighted, kernels):
-    """:func:`visibility` by shadow rays."""
+    """:func:`visibility` by shadow rays, in batches of at most
+    :func:`radiosity.memory.ray_batch` segments (pairs times rays: the texels of a chunk near
+    geometry, at 16-64 rays each, held ~1.7 GB of segments at once on the Teapot stage). A
+    pair's answer does not depend on its batch (its sender's pattern is the sender's own)."""
+    per = max(1, ray_batch() // n_rays)
+    if len(pi) <= per:
+        return _traced_batch(sol, x, n, pi, code, n_rays, weighted, kernels)
+    return np.concatenate([_traced_batch(sol, x, n, pi[s:s + per], code[s:s + per], n_rays,
+                                         weighted, kernels) for s in range(0, len(pi), per)])
+
+
+def _traced_batch(sol, x, n, pi, code, n_rays, weighted, kernels):
+    """:func:`_traced` of one batch of pairs."""
     tree, elem = sol.clusters, sol.elements
     k = len(pi)
     base = STRATA[n_rays]
