@@ -1,4 +1,5 @@
-"""Lightmap images: gutter fill, EXR write/read (OpenImageIO) and bilinear lookup.
+"""Lightmap images: gutter fill, EXR write/read (OpenImageIO, imported on first use: a sensors-only
+solve does not load it) and bilinear lookup.
 
 Convention (usd.md §5.2, §6): an image ``(H, W)`` is indexed ``[row, col]`` with row 0 at the
 top; UV ``(0, 0)`` is the image's lower-left corner, so texel column ``floor(u W)`` and row
@@ -18,9 +19,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import OpenImageIO as oiio
-from OpenImageIO import ImageBuf
-from OpenImageIO import ImageBufAlgo as IBA
 
 from .atomic import atomic_path
 
@@ -36,6 +34,10 @@ def fill_gutters(image: np.ndarray, valid: np.ndarray) -> np.ndarray:
     ``image`` (H, W) float, ``valid`` (H, W) bool. Returns float32 (H, W). An image with no
     valid texel is returned as zeros.
     """
+    import OpenImageIO as oiio
+    from OpenImageIO import ImageBuf
+    from OpenImageIO import ImageBufAlgo as IBA
+
     img = np.asarray(image, dtype=np.float32)
     mask = np.asarray(valid, dtype=bool)
     if img.ndim != 2 or mask.shape != img.shape:
@@ -65,6 +67,7 @@ def write_lightmap(path: str | os.PathLike, image: np.ndarray, valid: np.ndarray
     filled by :func:`fill_gutters` first. ``metadata`` adds attributes (keys without a ``:``
     get the ``gonio:`` prefix).
     """
+    import OpenImageIO as oiio
     path = Path(path)
     img = np.asarray(image, dtype=np.float32)
     if img.ndim != 2 or img.shape[0] < 1 or img.shape[1] < 1:
@@ -117,6 +120,7 @@ class Lightmap:
 
 def read_lightmap(path: str | os.PathLike) -> Lightmap:
     """Read an EXR written by :func:`write_lightmap` (or any image: channel 0 is the value)."""
+    import OpenImageIO as oiio
     path = Path(path)
     inp = oiio.ImageInput.open(str(path))
     if inp is None:

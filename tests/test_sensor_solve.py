@@ -6,7 +6,7 @@ illuminance, and it pays only for what a few hundred points need.
   of an off-centre source is exact. The E_total target is met, and the solve is coarser than one
   asked for the same target on the indirect light alone.
 * Start-up: ``usdgonio --help`` loads no numerical library; a sensor grid's solve never loads
-  the compiler (numba) its gather does not need.
+  what it does not use (numba, OpenImageIO).
 """
 
 from __future__ import annotations
@@ -91,9 +91,10 @@ def test_sensor_grid_solve_loads_no_compiler(tmp_path):
     got = _imported(["solve", str(stage), "-o", str(tmp_path / "out.usda"), "--no-lightmaps",
                      "--error-target", "0.01", "-q", "--report", str(tmp_path / "r.json")],
                     ["numba", "radiosity.hr.gather_kernels", "radiosity.hr.gather_numpy",
-                     "scipy.spatial"])
+                     "scipy.spatial", "OpenImageIO"])
     assert got == {"numba": False, "radiosity.hr.gather_kernels": False,
-                   "radiosity.hr.gather_numpy": True, "scipy.spatial": False}
+                   "radiosity.hr.gather_numpy": True, "scipy.spatial": False,
+                   "OpenImageIO": False}
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["indirect"]["converged"] and report["indirect"]["error_estimate"] <= 0.01
 

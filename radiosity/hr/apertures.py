@@ -88,15 +88,15 @@ def _weld(points, triangles, tol):
 def _boundary_loops(tri):
     """Directed boundary edges (e, 2) (edges of exactly one face, in that face's winding) and
     a loop label per edge (-1: its component is not a simple closed loop)."""
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components
-
     d = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
     u = np.sort(d, axis=1)
     _, inv, cnt = np.unique(u, axis=0, return_inverse=True, return_counts=True)
     e = d[cnt[inv.reshape(-1)] == 1]
-    if not len(e):
+    if not len(e):      # closed: no graph (scipy.sparse.csgraph loads scipy's linear algebra)
         return e, np.zeros(0, np.int64)
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
     verts, ev = np.unique(e, return_inverse=True)
     ev = ev.reshape(-1, 2)
     nv = len(verts)
