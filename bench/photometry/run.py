@@ -36,8 +36,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
+from radiosity.atomic import atomic_open, atomic_path  # noqa: E402
 from radiosity.gonio import AngularTable, build_model  # noqa: E402
 from radiosity.gonio.analytic import DISTRIBUTIONS, lobe, sample_table  # noqa: E402
+from radiosity.gonio.cache import code_digest  # noqa: E402
 from radiosity.gonio.tabulated import fibonacci_sphere  # noqa: E402
 from usdgonio.photometry.symmetry import expand_planes  # noqa: E402
 
@@ -45,6 +47,9 @@ OUT = Path(__file__).resolve().parent
 MODELS = ("bilinear", "kernel-paper", "kernel-fit", "kernel", "tabulated")
 NOISES = (0.0, 0.02, 0.05, 0.10)
 SEEDS = (1,)  # one fixed seed per noise level (a second doubles a 1-hour run)
+#: The models' code (SHA-256 of radiosity/gonio, first 12 digits): each analytic row carries it
+#: and a resumed sweep keeps only the rows of the current code.
+CODE = code_digest()[:12]
 #: Worker processes of the analytic and cross-validation phases (``--workers``).
 WORKERS = 2
 #: The accuracy sweeps compare the default model with the baseline (the published
@@ -132,6 +137,7 @@ def _analytic_case(args) -> list[dict]:
             r = evaluate(m, dist, table, dirs, truth)
             rows.append({"dist": dist_name, "grid": grid, "symmetry": GRIDS[grid][0],
                          "noise": noise, "seed": seed, "model": label, "build_s": build,
+                         "code": CODE,
                          "table_flux_err": table.flux() / dist.flux - 1.0, **r})
     return rows
 
@@ -140,7 +146,8 @@ def run_analytic(quick: bool) -> list[dict]:
     """Every truth on every grid its symmetry allows, at every noise level; the tables are
     spread over :data:`WORKERS` processes. Each table's rows are appended to
     ``results_analytic.partial.jsonl`` as it completes and a rerun skips the tables found
-    there (an interrupted sweep resumes); noisy tables first (2 % holds the hardest one)."""
+    there with the current :data:`CODE` (an interrupted sweep resumes; rows of older code are
+    dropped and their tables rerun); noisy tables first (2 % holds the hardest one)."""
     seeds = SEEDS[:1] if quick else SEEDS
     order = {0.02: 0, 0.10: 1, 0.05: 2, 0.0: 3}
     cases = sorted(((d, g, n, s, 5000 if quick else 10000) for d in TRUTHS for n in NOISES
@@ -149,6 +156,12 @@ def run_analytic(quick: bool) -> list[dict]:
     partial = OUT / f"results_analytic{'_quick' if quick else ''}.partial.jsonl"
     rows = [json.loads(line) for line in partial.read_text().splitlines()] \
         if partial.is_file() else []
+    stale = sum(r.get("code") != CODE for r in rows)
+    rows = [r for r in rows if r.get("code") == CODE]
+    if stale:  # rewrite the log without them, so it holds one code's rows only
+        print(f"  dropping {stale} rows of older model code", flush=True)
+        with atomic_open(partial) as log:
+            log.write("".join(json.dumps(r) + "\n" for r in rows))
     done = {(r["dist"], r["grid"], r["noise"], r["seed"]) for r in rows}
     todo = [c for c in cases if c[:4] not in done]
     with ProcessPoolExecutor(WORKERS) as pool, open(partial, "a") as log:
@@ -489,9 +502,8 @@ def plot(analytic, cv, path: Path) -> None:
     ax.set_title("Real corpus, leave-out cross-validation")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
 
 
 def main() -> None:
@@ -522,12 +534,10 @@ def main() -> None:
             meta[phase] = {"start": time.strftime("%H:%M", time.gmtime(start)),
                            "end": time.strftime("%H:%M", time.gmtime()),
                            "load_start": load, "load_end": os.getloadavg()[0]}
-            tmp = meta_path.with_suffix(".json.tmp")
-            tmp.write_text(json.dumps(meta, indent=1))
-            os.replace(tmp, meta_path)
-            tmp = path.with_suffix(".json.tmp")
-            tmp.write_text(json.dumps(results[phase], indent=1))
-            os.replace(tmp, path)
+            with atomic_open(meta_path) as f:
+                f.write(json.dumps(meta, indent=1))
+            with atomic_open(path) as f:
+                f.write(json.dumps(results[phase], indent=1))
         elif path.is_file():
             results[phase] = json.loads(path.read_text())
     if len(results) < len(runners):
@@ -537,9 +547,8 @@ def main() -> None:
     text += "\n## Load (1-minute load average on this 2-core machine, UTC)\n\n" + "\n".join(
         f"- {phase}: {m['start']}-{m['end']}, load {m['load_start']:.1f} -> {m['load_end']:.1f}"
         for phase, m in meta.items()) + "\n"
-    tmp = OUT / f"results{suffix}.md.tmp"
-    tmp.write_text(text)
-    os.replace(tmp, OUT / f"results{suffix}.md")
+    with atomic_open(OUT / f"results{suffix}.md") as f:
+        f.write(text)
     plot(results["analytic"], results["cv"], OUT / f"accuracy{suffix}.png")
     print(text)
 

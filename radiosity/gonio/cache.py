@@ -29,7 +29,7 @@ from . import model_class
 from .table import AngularTable
 from .tabulated import MAX_VALUES, TOLERANCE, TabulatedModel
 
-__all__ = ["cached_tabulation", "default_cache_dir", "cache_key", "FORMAT"]
+__all__ = ["cached_tabulation", "default_cache_dir", "cache_key", "code_digest", "FORMAT"]
 
 #: Layout of an entry; bump when the stored arrays change meaning (2: the grid's angles may be
 #: non-uniform, refined where the model needs it).
@@ -49,7 +49,7 @@ def default_cache_dir() -> Path:
 
 
 @lru_cache(maxsize=1)
-def _code_digest() -> str:
+def code_digest() -> str:
     """SHA-256 of the intensity models' source code: an edited model never reads old entries."""
     h = hashlib.sha256()
     for path in sorted(Path(__file__).resolve().parent.glob("*.py")):
@@ -77,7 +77,7 @@ def cache_key(table: AngularTable, name: str, params: dict | None = None) -> str
     spec = {"format": FORMAT, "model": name, "version": int(cls.version),
             "params": sorted((str(k), repr(v)) for k, v in (params or {}).items()),
             "steps": STEPS, "tolerance": TOLERANCE, "max_values": MAX_VALUES,
-            "code": _code_digest(), "table": table_digest(table)}
+            "code": code_digest(), "table": table_digest(table)}
     return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()
 
 
