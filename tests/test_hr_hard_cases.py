@@ -395,6 +395,9 @@ LIGHT_T = np.array([1.0, 1.5, 2.0])
 BLOCK_LO = np.array([2.3, 1.0, 0.0])         # no vertex shared with the floor's 2 x 2 grid
 BLOCK_HI = np.array([3.2, 2.1, 0.7])
 LINE_Y = 0.6                                 # the line across the floor, in front of the block
+#: lines across the floor, in front of and behind the block, for the element-border test (a
+#: floor cut on a regular grid crosses ~10 element borders per line)
+LINE_YS = (0.35, LINE_Y, 2.5)
 
 
 @pytest.fixture(scope="module")
@@ -463,16 +466,19 @@ def _containing_leaf(sol, leaves, xy):
 
 def test_no_jump_at_receiver_element_borders(tjunction):
     sol = tjunction
-    xb, leaves = _floor_element_borders(sol, LINE_Y)
-    assert len(xb) >= 20
-    delta = 1e-4
-    minus = sol.gather(*_floor(np.column_stack([xb - delta, np.full(len(xb), LINE_Y)])))
-    plus = sol.gather(*_floor(np.column_stack([xb + delta, np.full(len(xb), LINE_Y)])))
+    found = [_floor_element_borders(sol, y) for y in LINE_YS]
+    leaves = found[0][1]
+    xy = np.concatenate([np.column_stack([xb, np.full(len(xb), y)])
+                         for (xb, _), y in zip(found, LINE_YS)])
+    assert len(xy) >= 20
+    step = np.array([1e-4, 0.0])
+    minus = sol.gather(*_floor(xy - step))
+    plus = sol.gather(*_floor(xy + step))
     jump = np.abs(plus - minus) / (0.5 * (plus + minus))
-    assert jump.max() < 1e-3, (xb[jump.argmax()], jump.max())
+    assert jump.max() < 1e-3, (xy[jump.argmax()], jump.max())
     # the bound can fail: the receiver elements' own values jump by much more
-    lm = _containing_leaf(sol, leaves, np.column_stack([xb - delta, np.full(len(xb), LINE_Y)]))
-    lp = _containing_leaf(sol, leaves, np.column_stack([xb + delta, np.full(len(xb), LINE_Y)]))
+    lm = _containing_leaf(sol, leaves, xy - step)
+    lp = _containing_leaf(sol, leaves, xy + step)
     H = np.zeros(sol.elements.n)
     H[sol.leaves] = sol.H_leaf
     hm, hp = H[leaves[lm]], H[leaves[lp]]

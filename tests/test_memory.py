@@ -108,12 +108,13 @@ def stage(tmp_path_factory) -> Path:
 
 
 def test_small_memory_limit_degrades_and_finishes(stage, tmp_path):
-    """Under ``--memory-limit`` just above the interpreter's own footprint (~0.26 GB resident
-    when the indirect phase is planned, ~0.1 GB more once pymeshlab and the compiled gather
-    kernels are loaded) the solve finishes: the solver mesh is made coarser, the summary says so
+    """Under ``--memory-limit`` just above the interpreter's own footprint (~0.35 GB resident
+    when the indirect phase is planned -- numba and the compiled ray preparation are loaded
+    before the bake -- ~0.1 GB more once pymeshlab and the compiled gather kernels are loaded)
+    the solve finishes: the solver mesh is made coarser, the summary says so
     and why, the process stays within the limit (peak RSS), and the values stay finite and
     non-negative."""
-    limit_gb = 0.45
+    limit_gb = 0.5
     proc, rep = solve_capped(tmp_path, stage, 6 << 30, "--memory-limit", str(limit_gb))
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr
