@@ -5,6 +5,7 @@ it, and not each other.)"""
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -21,6 +22,16 @@ OUT = HERE / "out"
 #: the converged pure Monte Carlo reference, and the check of its convergence
 REFERENCE = ["-ab", "8", "-ad", "4096", "-aa", "0", "-lw", "1e-5", "-dt", "0"]
 REFERENCE_CHECK = ["-ab", "8", "-ad", "2048", "-aa", "0", "-lw", "1e-5", "-dt", "0"]
+
+
+def installed_env(**extra: str) -> dict:
+    """Environment of a timed ``usdgonio`` process: Python bytecode cached (under
+    ``out/pycache``), as an installed package has it (pip compiles at install). With
+    ``PYTHONDONTWRITEBYTECODE`` inherited every run would recompile the package's ~80 modules:
+    measured 0.8 s of the 2.5 s CPU of a 169-sensor solve."""
+    env = dict(os.environ, PYTHONPYCACHEPREFIX=str(OUT / "pycache"), **extra)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    return env
 
 
 def sensors_of(stage_path: Path) -> tuple[np.ndarray, np.ndarray]:

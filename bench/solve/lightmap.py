@@ -63,7 +63,7 @@ if str(HERE) not in sys.path:
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from common import OUT as SOLVE_OUT, bilinear_variant  # noqa: E402
+from common import OUT as SOLVE_OUT, bilinear_variant, installed_env  # noqa: E402
 from radiosity.atomic import atomic_path  # noqa: E402
 from radiance_scene import export_stage, rtrace_irradiance, to_lux  # noqa: E402
 
@@ -218,7 +218,7 @@ def run_ours(stage: Path, prefix: str, quality: str) -> float:
            str(OUT / f"{prefix}_{quality}"), quality, repr(TEXEL_SIZE)]
     print("  " + " ".join(cmd), flush=True)
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True)
+    subprocess.run(cmd, check=True, env=installed_env())
     wall = time.perf_counter() - t0
     rep = OUT / f"{prefix}_{quality}.json"
     report = json.loads(rep.read_text())

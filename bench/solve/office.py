@@ -78,7 +78,7 @@ for _p in (str(HERE), str(ROOT)):
 
 from radiance_scene import (RadianceScene, export_stage, radiance_env,  # noqa: E402
                             to_lux)
-from common import bilinear_variant, errors, override_layer  # noqa: E402
+from common import bilinear_variant, errors, installed_env, override_layer  # noqa: E402
 from radiosity.atomic import atomic_path  # noqa: E402
 
 STAGE = ROOT / "stages" / "office.usda"
@@ -342,7 +342,7 @@ def run_ours(stage: Path, tag: str, sensors_csv: Path, extra: list[str], rerun: 
                "--report", str(out["json"]), "-q", *extra]
         load = os.getloadavg()[0]
         source = solver_source_hash()
-        _, timing = _run_timed(cmd)
+        _, timing = _run_timed(cmd, env=installed_env())
         meta = meta or {"command": cmd, "timings": []}
         meta["timings"].append({**timing, "load_before": load, "source_sha1": source,
                                 "csv_sha1": hashlib.sha1(out["csv"].read_bytes()).hexdigest()})

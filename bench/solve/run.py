@@ -47,7 +47,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
 from common import (OUT, REFERENCE, REFERENCE_CHECK, bilinear_variant, errors,  # noqa: E402
-                    sensors_of, write_sensors_csv)
+                    installed_env, sensors_of, write_sensors_csv)
 from radiosity.atomic import atomic_path  # noqa: E402
 from radiance_scene import RadianceScene, export_stage, rtrace_irradiance, to_lux  # noqa: E402
 
@@ -96,7 +96,7 @@ def run_ours(stage: Path, prefix: str, quality: str, sensors_csv: Path) -> None:
            "--sensors-out", str(OUT / f"{prefix}_{quality}.csv"),
            "--report", str(OUT / f"{prefix}_{quality}.json"), "-q"]
     print("  " + " ".join(cmd), flush=True)
-    subprocess.run(cmd, check=True)
+    subprocess.run(cmd, check=True, env=installed_env())
 
 
 def read_ours(prefix: str, quality: str):

@@ -10,9 +10,12 @@ error of the sensors' total illuminance), on the stage as authored
 ``ies2rad`` / ``source.cal``). Radiance: ``rtrace -I`` pure Monte Carlo with ``-lw 0.5/ad`` at
 a sweep of ``-ad`` (the fastest family in ``results.md``), the same points, ``-n 1``. Both are
 timed here, alternately, so they share the machine's load; medians over ``--repeats`` of the wall
-time and of the CPU time (user + system of the child process: less sensitive to the load). Errors:
+time and of the CPU time (user + system of the child process: less sensitive to the load), after
+one untimed warm-up solve of each variant; ours run from cached bytecode, as an installed package
+(:func:`common.installed_env`), and with the luminaire tabulation cache warm. Errors:
 mean and max relative |E_total - ref| / ref per sensor against the converged reference of
-``run.py`` (``-ab 8 -ad 4096 -aa 0 -lw 1e-5 -dt 0``, cached in ``out/radiance_runs.json``).
+``run.py`` (``-ab 8 -ad 4096 -aa 0 -lw 1e-5 -dt 0``, cached in ``out/radiance_runs.json``; run
+here when that cache lacks it).
 
 Writes ``results_sensors.{md,json}`` and ``pareto_sensors.png`` next to this file.
 """
@@ -37,7 +40,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
 from radiance_scene import export_stage, rtrace_irradiance, to_lux  # noqa: E402
-from common import OUT, REFERENCE, bilinear_variant, sensors_of  # noqa: E402
+from common import OUT, REFERENCE, bilinear_variant, installed_env, sensors_of  # noqa: E402
 from radiosity.atomic import atomic_path  # noqa: E402
 
 STAGE = ROOT / "stages" / "slater_room.usda"
@@ -61,7 +64,7 @@ def ours(stage: Path, target: float, tag: str) -> tuple[np.ndarray, float, dict]
     cmd = ["usdgonio", "solve", str(stage), "-o", str(out), "--no-lightmaps",
            "--error-target", f"{target:g}", "--report", str(rep), "-q"]
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, env=installed_env())
     wall = time.perf_counter() - t0
     stage_out = Usd.Stage.Open(str(out))
     prim = stage_out.GetPrimAtPath("/Room/Grid")
@@ -79,12 +82,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
-    runs = json.loads((OUT / "radiance_runs.json").read_text())
-    ref = np.array(runs[" ".join(REFERENCE)]["E"])
     pts, nrm = sensors_of(STAGE)
     scene = export_stage(STAGE, OUT / "radiance")
+    # the converged reference of run.py, run here when its cache lacks it (~150 s)
+    from run import RunCache
+
+    ref = RunCache(OUT / "radiance_runs.json", fresh=False).rtrace(scene, pts, nrm, REFERENCE)[0]
     variants = {"kernel": STAGE, "bilinear": bilinear_variant(STAGE)}
     rows = []
+    for name, stage in variants.items():   # warm-up, not timed: bytecode, luminaire cache
+        ours(stage, TARGETS[0], f"{name}_warmup")
     load0 = os.getloadavg()[0]
     for rep in range(args.repeats):
         for opts in RADIANCE:
