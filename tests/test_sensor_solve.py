@@ -99,6 +99,27 @@ def test_sensor_grid_solve_loads_no_compiler(tmp_path):
     assert report["indirect"]["converged"] and report["indirect"]["error_estimate"] <= 0.01
 
 
+def test_second_solve_reads_the_solver_mesh_from_the_cache(tmp_path, monkeypatch):
+    """The Slater room's 1152 input triangles are remeshed to ~250 root patches (pymeshlab):
+    a second solve of the stage reads them from the on-disk cache, with the same results."""
+    monkeypatch.setenv("USDGONIO_CACHE_DIR", str(tmp_path / "cache"))
+    stage = ROOT / "stages" / "slater_room.usda"
+    from pxr import Usd
+
+    loaded, lux = [], []
+    for i in range(3):
+        out = tmp_path / f"out{i}.usda"
+        args = ["solve", str(stage), "-o", str(out), "--no-lightmaps", "--error-target", "0.02",
+                "-q"]
+        loaded.append(_imported(args + (["--no-cache"] if i == 2 else []), ["pymeshlab"]))
+        opened = Usd.Stage.Open(str(out))
+        lux.append(list(opened.GetPrimAtPath("/Room/Grid")
+                        .GetAttribute("gonio:sensor:illuminance").Get()))
+    assert [d["pymeshlab"] for d in loaded] == [True, False, True]
+    assert lux[0] == lux[1] == lux[2] and len(lux[0]) == 169
+    assert len(list((tmp_path / "cache").glob("mesh-*.npz"))) == 1
+
+
 def test_input_within_the_patch_budget_is_kept_without_remeshing():
     """A well-shaped input no larger than the patch budget becomes the root patches as it is
     (no pymeshlab); over the budget, or with a sliver, it is remeshed."""

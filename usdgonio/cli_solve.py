@@ -211,8 +211,9 @@ def _check_address_space() -> None:
               help="Memory the solve may use, in GB (default: half of the available memory); "
                    "phases that would exceed it degrade, as the summary says.")
 @click.option("--no-cache", "no_cache", is_flag=True,
-              help="Rebuild the luminaires' tabulated models instead of reading them from the "
-                   "on-disk cache ($USDGONIO_CACHE_DIR, else $XDG_CACHE_HOME/usdgonio/models).")
+              help="Rebuild the luminaires' tabulated models and the solver mesh instead of "
+                   "reading them from the on-disk cache ($USDGONIO_CACHE_DIR, else "
+                   "$XDG_CACHE_HOME/usdgonio/models).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress and no warnings.")
 def solve_command(stage: Path, output: Path, texel_size, quality, sensors, sensors_out,
                   report_path, seed, bounces, error_target, lightmaps, max_texels, time_code,

@@ -106,9 +106,10 @@ class SolveOptions:
         the summary) or end in a one-line :class:`SolveError`.
     memory_source : where ``memory_limit`` comes from, for messages (default ``--memory-limit``;
         a batch job: its Dask worker's limit).
-    model_cache : keep the luminaires' tabulated models on disk (:mod:`radiosity.gonio.cache`,
-        ``$USDGONIO_CACHE_DIR`` or ``$XDG_CACHE_HOME/usdgonio/models``), so a second solve does
-        not rebuild them; False (``--no-cache``) builds them every time.
+    model_cache : keep the luminaires' tabulated models and the solver mesh on disk
+        (:mod:`radiosity.gonio.cache`, :mod:`radiosity.hr.mesh_cache`; ``$USDGONIO_CACHE_DIR``
+        or ``$XDG_CACHE_HOME/usdgonio/models``), so a second solve does not rebuild them;
+        False (``--no-cache``) builds them every time.
     """
 
     texel_size: float | None = None
@@ -736,6 +737,15 @@ def _with_luminaire_bodies(occluders, geometry, lights: list):
     return build_occluders([*geometry.to_scene(), body])
 
 
+def _mesh_cache(options: SolveOptions):
+    """The solver-mesh cache's directory (the luminaire models' one), None with ``--no-cache``."""
+    if not options.model_cache:
+        return None
+    from radiosity.gonio.cache import default_cache_dir
+
+    return default_cache_dir()
+
+
 def compute_indirect(bake, records, lights: list, geometry, occluders,
                      sensor_sets: list[SensorSet], options: SolveOptions,
                      progress: Progress | None = None
@@ -795,7 +805,7 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
     solution = solve_indirect(geometry.to_scene(), direct, transport, error_target=error_target,
                               seed=options.seed, importance_points=importance, progress=say,
                               target_patches=patches, max_links=max_links,
-                              direct_resolution=resolution)
+                              direct_resolution=resolution, mesh_cache=_mesh_cache(options))
     st = solution.stats
     if st.stop_reason.startswith("link budget") and max_links < MAX_LINKS:
         from radiosity import memory

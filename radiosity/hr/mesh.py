@@ -371,8 +371,9 @@ def _subdivide(pts, tri, n):
 
 def build_solver_mesh(scene, target_patches: int = 3000, target_length: float | None = None,
                       remesh: bool = True, iterations: int = 3,
-                      featuredeg: float = 30.0) -> SolverMesh:
-    """Remesh ``scene`` into root patches (module doc).
+                      featuredeg: float = 30.0, cache_dir=None) -> SolverMesh:
+    """Remesh ``scene`` into root patches (module doc); with ``cache_dir`` (a directory) the
+    result is read from / stored in its on-disk cache (:mod:`.mesh_cache`).
 
     Parameters
     ----------
@@ -382,6 +383,13 @@ def build_solver_mesh(scene, target_patches: int = 3000, target_length: float | 
     remesh : False keeps the input triangles (degenerate ones dropped) -- for tests and for
         meshes that are already well shaped.
     """
+    if cache_dir is not None:
+        from .mesh_cache import cached_solver_mesh
+
+        params = {"target_patches": int(target_patches), "remesh": bool(remesh),
+                  "target_length": None if target_length is None else float(target_length),
+                  "iterations": int(iterations), "featuredeg": float(featuredeg)}
+        return cached_solver_mesh(scene, build_solver_mesh, cache_dir, params)
     pts, tri, refl, ds = scene_arrays(scene)
     good = _clean_triangles(pts, tri)
     tri, refl, ds = tri[good], refl[good], ds[good]

@@ -481,7 +481,8 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
                    target_patches: int = 1000, theta: float = 0.5, n_rays: int = 4,
                    max_level: int = 8, min_radius: float | None = None, max_rounds: int = 40,
                    max_links: int = 30_000_000, direct_resolution: float = 0.0,
-                   visibility=link_visibility, refine_gaps: bool = False) -> RadiositySolution:
+                   visibility=link_visibility, refine_gaps: bool = False,
+                   mesh_cache=None) -> RadiositySolution:
     """Solve the interreflected (indirect) light of a scene to a relative error target.
 
     Parameters
@@ -511,6 +512,7 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
         exact, so where indirect is a small share of it the solve may be that much coarser).
     progress : optional callable receiving one-line progress messages.
     remesh, target_patches : solver-mesh options (:func:`build_solver_mesh`).
+    mesh_cache : directory of the on-disk solver-mesh cache (:mod:`.mesh_cache`), or None.
     theta : Barnes-Hut opening ratio for cluster links; n_rays : shadow rays per link.
     max_level, min_radius : element subdivision limits (levels below a root patch; smallest
         element radius [m], default 1e-4 of the scene diagonal).
@@ -530,7 +532,7 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
     say = progress or (lambda msg: None)
     t0 = time.perf_counter()
     mesh = scene if isinstance(scene, SolverMesh) else build_solver_mesh(
-        scene, target_patches=target_patches, remesh=remesh)
+        scene, target_patches=target_patches, remesh=remesh, cache_dir=mesh_cache)
     t_mesh = time.perf_counter() - t0
     gather_occ, deviation = occluders, None
     if occluders is not None and solver_occluders is None and remesh \
