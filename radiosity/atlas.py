@@ -9,6 +9,19 @@ recentred and divided by ``texel_size`` with ``texels_per_unit = 1``, so its abs
 degeneracy threshold (FLT_EPSILON, libs.md §2) applies in texel^2 and a centimetre-sized mesh is
 not dropped. Charts are separated by ``padding`` texels (>= 2) of gutter.
 
+**Dense meshes** (many more triangles than texels: a subdivided hero, a scan) are charted on a
+proxy. xatlas' chart growing costs about faces x boundary edges^2 per chart, so its work grows
+with the triangles per texel: a 31 k-triangle bumpy sphere at 35 triangles per texel took 8.8 s
+CPU, at 4 per texel 1.8 s, and a 312 k-triangle hero ran for more than 5 CPU minutes. A mesh
+with more than :data:`PROXY_OVER` triangles per texel of its area is decimated (quadric edge
+collapse, :func:`radiosity.hr.mesh.decimate`) to :data:`PROXY_TRIANGLES_PER_TEXEL`, xatlas charts
+and packs the proxy, and the mesh's own polygons take the proxy's charts: each polygon the chart
+of the nearest proxy triangle facing its way, each of its vertices the UV of its closest point on
+that chart (clamped barycentrics of the proxy triangle's UVs). A polygon keeps one chart and
+every corner one UV; the mesh's topology is untouched. The transferred UVs stay inside their
+chart's packed region, whose gutter is one texel wider than asked (a polygon reaching across a
+concave chart border spans less than a texel).
+
 UV convention (usd.md §5.2): ``(0, 0)`` is the lower-left corner of the image; texel column
 ``floor(u W)``, row ``H - 1 - floor(v H)``.
 """
@@ -23,13 +36,27 @@ import xatlas
 
 from .geometry import MeshData
 
-__all__ = ["Atlas", "build_atlas", "TexelBudgetError", "MIN_PADDING"]
+__all__ = ["Atlas", "build_atlas", "TexelBudgetError", "MIN_PADDING", "PROXY_OVER"]
 
 MIN_PADDING = 2
 #: Longest chart boundary xatlas may grow [texels] (see :func:`_run_xatlas`).
 MAX_CHART_BOUNDARY = 100.0
 #: Working memory of a bake per atlas texel [bytes] (positions, normals, ids, samples, image).
 BYTES_PER_TEXEL = 200
+#: A mesh with more triangles than this many per texel of its area is charted on a proxy.
+PROXY_OVER = 4.0
+#: Triangles per texel of that proxy (its edges ~1.5 texels: chart borders stay texel-exact).
+PROXY_TRIANGLES_PER_TEXEL = 1.0
+#: ... and never a proxy for fewer triangles than this (xatlas is fast there whatever the density).
+PROXY_MIN_TRIANGLES = 20_000
+#: Proxy charts smaller than this [texels^2] take no polygon (islands that the weld detached at
+#: non-manifold edges, coincident with the surface; fins, specks): what stands there is mapped
+#: onto the nearest larger chart, sub-texel pieces reading the lightmap of what they stand on.
+PROXY_MIN_CHART = 4.0
+#: Nearest proxy triangles examined per query point.
+PROXY_CANDIDATES = 8
+#: Query points per batch of the transfer (bounds its (batch, candidates, 3, 3) temporaries).
+PROXY_BATCH = 1 << 15
 
 
 class TexelBudgetError(ValueError):
@@ -54,6 +81,7 @@ class Atlas:
         (strongly non-planar polygons); each was flattened onto its mean plane and given its own
         chart below xatlas' charts, so that every corner keeps a single UV.
     messages : human-readable notes (e.g. the texel size was raised to fit the cap).
+    proxy_triangles : triangles of the proxy the charts were made on (0: the mesh itself).
     """
 
     uv: np.ndarray
@@ -67,6 +95,7 @@ class Atlas:
     utilization: float
     repaired_faces: int = 0
     messages: list[str] = field(default_factory=list)
+    proxy_triangles: int = 0
 
     @property
     def n_texels(self) -> int:
@@ -96,6 +125,137 @@ def _run_xatlas(points: np.ndarray, triangles: np.ndarray, texel_size: float, pa
     _, chart_idx = atlas.get_mesh_vertex_assignment(0)
     return atlas, np.asarray(vmapping, np.int64), np.asarray(indices, np.int64), \
         np.asarray(uvs, np.float64), np.asarray(chart_idx, np.int64)
+
+
+def _direct_charts(mesh: MeshData, keep: np.ndarray, ts: float, padding: int,
+                   brute_force: bool):
+    """xatlas on the mesh's own triangles ``keep``: ``(w, h, tri_tex (m, 3, 2) [texels], chart
+    (m,), n_charts, utilization)``; ``tri_tex``/``chart`` None for an empty atlas."""
+    atlas, vmap, idx, uvs, chart_v = _run_xatlas(mesh.points, mesh.triangles[keep], ts, padding,
+                                                 brute_force)
+    w, h = int(atlas.width), int(atlas.height)
+    if w == 0 or h == 0:
+        return w, h, None, None, 0, 0.0
+    if not np.array_equal(vmap[idx], mesh.triangles[keep]):
+        raise ValueError(f"mesh {mesh.name!r}: xatlas changed the triangle order (unexpected)")
+    m = len(mesh.triangles)
+    tri_tex = np.zeros((m, 3, 2))  # texel units (x = u W, y = v H)
+    tri_tex[keep] = uvs[idx] * [w, h]
+    chart = np.full(m, -1, np.int64)
+    cv = chart_v[idx]  # (kept, 3)
+    chart_ok = (cv != 0xFFFFFFFF).all(axis=1)
+    chart[keep[chart_ok]] = cv[chart_ok, 0]
+    tri_tex[chart < 0] = 0.0
+    return w, h, tri_tex, chart, int(atlas.chart_count), float(np.mean(atlas.utilization))
+
+
+def _nearest_on(points: np.ndarray, tree, keys: np.ndarray, tri_pts: np.ndarray,
+                normals: np.ndarray | None = None, penalty: float = 0.0,
+                group: np.ndarray | None = None, query_group: np.ndarray | None = None):
+    """For each query point, the closest of its :data:`PROXY_CANDIDATES` nearest proxy
+    triangles (``tree`` over their centroids, query ``keys`` in the tree's coordinates):
+    ``(triangle (n,), barycentrics (n, 3))``. With ``normals`` (n, 3) and the proxy's unit
+    normals (``tri_pts`` then (p, 4, 3), normal last) a triangle facing away costs ``penalty``
+    [m] x (1 - cos) more. With ``group`` (p,) and ``query_group`` (n,) only triangles of the
+    query's group are taken (the tree must rank them first). In batches of
+    :data:`PROXY_BATCH` points."""
+    from .texels import closest_point_barycentric  # 3-D safe: only its raw barycentrics are 2-D
+
+    n = len(points)
+    k = min(PROXY_CANDIDATES, tree.n)
+    best = np.empty(n, np.int64)
+    bary = np.empty((n, 3))
+    for lo in range(0, n, PROXY_BATCH):
+        hi = min(n, lo + PROXY_BATCH)
+        _, cand = tree.query(keys[lo:hi], k=k)
+        cand = np.asarray(cand, np.int64).reshape(hi - lo, k)
+        T = tri_pts[cand.reshape(-1)]
+        p = np.repeat(points[lo:hi], k, axis=0)
+        with np.errstate(all="ignore"):
+            b, d, _ = closest_point_barycentric(p, T[:, 0], T[:, 1], T[:, 2])
+        cost = d.reshape(hi - lo, k)
+        if normals is not None:
+            cos = np.einsum("ij,ij->i", T[:, 3], np.repeat(normals[lo:hi], k, axis=0))
+            cost = cost + penalty * (1.0 - cos.reshape(hi - lo, k))
+        if group is not None:
+            cost = np.where(group[cand] == query_group[lo:hi, None], cost, np.inf)
+        j = np.argmin(cost, axis=1)
+        r = np.arange(hi - lo)
+        best[lo:hi] = cand[r, j]
+        bary[lo:hi] = b.reshape(hi - lo, k, 3)[r, j]
+    return best, bary
+
+
+def _proxy_charts(mesh: MeshData, keep: np.ndarray, ts: float, padding: int,
+                  brute_force: bool, target: int):
+    """Charts of ``mesh`` made on a ``target``-triangle proxy (module doc); same return as
+    :func:`_direct_charts` plus the proxy's triangle count."""
+    from scipy.spatial import cKDTree
+
+    from .hr.mesh import decimate
+
+    pv, pt = decimate(mesh.points, mesh.triangles[keep], target)
+    atlas, vmap, idx, uvs, chart_v = _run_xatlas(pv, pt, ts, padding + 1, brute_force)
+    w, h = int(atlas.width), int(atlas.height)
+    if w == 0 or h == 0:
+        return w, h, None, None, 0, 0.0, len(pt)
+    if not np.array_equal(vmap[idx], pt):
+        raise ValueError(f"mesh {mesh.name!r}: xatlas changed the triangle order (unexpected)")
+    cv = chart_v[idx]
+    good = np.flatnonzero((cv != 0xFFFFFFFF).all(axis=1))
+    pchart = cv[good, 0].astype(np.int64)
+    ptex = uvs[idx[good]] * [w, h]                                   # (g, 3, 2) texels
+    e1, e2 = ptex[:, 1] - ptex[:, 0], ptex[:, 2] - ptex[:, 0]
+    chart_area = np.bincount(pchart, weights=0.5 * np.abs(e1[:, 0] * e2[:, 1]
+                                                           - e1[:, 1] * e2[:, 0]))
+    big = chart_area[pchart] >= PROXY_MIN_CHART
+    if big.any():
+        good, pchart, ptex = good[big], pchart[big], ptex[big]
+    P = pv[pt[good]]                                                 # (g, 3, 3) m
+    pn = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    pn /= np.maximum(np.linalg.norm(pn, axis=1, keepdims=True), 1e-300)
+    cen = P.mean(axis=1)
+
+    # each polygon: the chart of the nearest proxy triangle facing its way
+    T = mesh.triangles[keep]
+    V = mesh.points[T]
+    cr = np.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0])              # 2 x area x normal
+    wa = np.linalg.norm(cr, axis=1)
+    face = mesh.face_of_triangle[keep]
+    faces, fidx = np.unique(face, return_inverse=True)
+    fidx = fidx.reshape(-1)
+    nf = len(faces)
+    fa = np.maximum(np.bincount(fidx, weights=wa, minlength=nf), 1e-300)
+    fc = np.stack([np.bincount(fidx, weights=wa * V[:, :, i].mean(axis=1), minlength=nf)
+                   for i in range(3)], -1) / fa[:, None]
+    fn = np.stack([np.bincount(fidx, weights=cr[:, i], minlength=nf) for i in range(3)], -1)
+    fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
+    tree3 = cKDTree(cen)
+    near, _ = _nearest_on(fc, tree3, fc, np.concatenate([P, pn[:, None]], axis=1), fn, ts)
+    chart_of_face = pchart[near]
+    tchart = chart_of_face[fidx]                                     # (kept,)
+
+    # each (vertex, chart): the UV of its closest point on that chart; a 4th coordinate keeps
+    # the tree's nearest centroids inside the chart
+    big = 10.0 * (float(np.ptp(pv, axis=0).max()) + float(np.ptp(mesh.points[T.reshape(-1)],
+                                                                   axis=0).max()) + 1.0)
+    n_v = len(mesh.points)
+    key = T.astype(np.int64) + n_v * tchart[:, None]                 # (kept, 3)
+    pairs, pinv = np.unique(key.reshape(-1), return_inverse=True)
+    pv_id, pc = pairs % n_v, pairs // n_v
+    tree4 = cKDTree(np.column_stack([cen, pchart * big]))
+    q = mesh.points[pv_id]
+    # a chart with fewer triangles than the candidates lends a neighbour's: masked
+    tri_of, b = _nearest_on(q, tree4, np.column_stack([q, pc * big]), P, group=pchart,
+                            query_group=pc)
+    uv_pair = np.einsum("ij,ijk->ik", b, ptex[tri_of])
+    m = len(mesh.triangles)
+    tri_tex = np.zeros((m, 3, 2))
+    tri_tex[keep] = uv_pair[pinv.reshape(-1)].reshape(-1, 3, 2)
+    chart = np.full(m, -1, np.int64)
+    chart[keep] = tchart
+    return (w, h, tri_tex, chart, int(atlas.chart_count), float(np.mean(atlas.utilization)),
+            len(pt))
 
 
 def _split_faces(mesh: MeshData, tri_tex: np.ndarray, corner_tex: np.ndarray) -> np.ndarray:
@@ -165,7 +325,7 @@ def _pack_split_faces(mesh: MeshData, faces: np.ndarray, texel_size: float, padd
 
 def build_atlas(mesh: MeshData, texel_size: float, *, padding: int = MIN_PADDING,
                 max_texels: int = 1 << 24, on_budget: str = "reduce",
-                brute_force: bool = False) -> Atlas:
+                brute_force: bool = False, proxy: bool = True) -> Atlas:
     """Chart and pack ``mesh`` into one lightmap image.
 
     Parameters
@@ -177,6 +337,8 @@ def build_atlas(mesh: MeshData, texel_size: float, *, padding: int = MIN_PADDING
     on_budget : ``"reduce"`` raises the texel size until the atlas fits the cap (noted in
         ``messages``); ``"raise"`` raises :class:`TexelBudgetError` saying how much it would need.
     brute_force : xatlas' slower, tighter packing.
+    proxy : chart a mesh denser than :data:`PROXY_OVER` triangles per texel on a decimated
+        proxy (module doc); False: always on its own triangles.
     """
     if not (texel_size > 0 and math.isfinite(texel_size)):
         raise ValueError(f"mesh {mesh.name!r}: texel size must be a positive number of metres,"
@@ -208,10 +370,16 @@ def build_atlas(mesh: MeshData, texel_size: float, *, padding: int = MIN_PADDING
 
     # xatlas gets the non-degenerate triangles only (it would ignore the others anyway)
     keep = np.flatnonzero(ok)
+    proxy_tris = 0
     for _attempt in range(6):
-        atlas, vmap, idx, uvs, chart_v = _run_xatlas(mesh.points, mesh.triangles[keep], ts, padding,
-                                                     brute_force)
-        w, h = int(atlas.width), int(atlas.height)
+        target = int(math.ceil(PROXY_TRIANGLES_PER_TEXEL * area / ts ** 2))
+        if proxy and len(keep) > max(PROXY_OVER * area / ts ** 2, PROXY_MIN_TRIANGLES):
+            w, h, tri_tex, chart, n_charts, util, proxy_tris = _proxy_charts(
+                mesh, keep, ts, padding, brute_force, target)
+        else:
+            w, h, tri_tex, chart, n_charts, util = _direct_charts(mesh, keep, ts, padding,
+                                                                  brute_force)
+            proxy_tris = 0
         if w * h <= max_texels:
             break
         if on_budget == "raise":
@@ -226,16 +394,9 @@ def build_atlas(mesh: MeshData, texel_size: float, *, padding: int = MIN_PADDING
     if w == 0 or h == 0:
         empty.texel_size = ts
         return empty
-    if not np.array_equal(vmap[idx], mesh.triangles[keep]):
-        raise ValueError(f"mesh {mesh.name!r}: xatlas changed the triangle order (unexpected)")
-    tri_tex = np.zeros((m, 3, 2))  # texel units (x = u W, y = v H)
-    tri_tex[keep] = uvs[idx] * [w, h]
-    chart = np.full(m, -1, np.int64)
-    cv = chart_v[idx]  # (kept, 3)
-    chart_ok = (cv != 0xFFFFFFFF).all(axis=1)
-    chart[keep[chart_ok]] = cv[chart_ok, 0]
-    tri_tex[chart < 0] = 0.0
-    n_charts = int(atlas.chart_count)
+    if proxy_tris:
+        messages.append(f"{len(keep)} triangles ({len(keep) * ts ** 2 / area:.3g} per texel) "
+                        f"charted on a {proxy_tris}-triangle proxy")
 
     corners = mesh.corners
     good = chart >= 0
@@ -265,8 +426,8 @@ def build_atlas(mesh: MeshData, texel_size: float, *, padding: int = MIN_PADDING
     uv, inverse = np.unique(corner_uv, axis=0, return_inverse=True)
     return Atlas(uv=uv, uv_index_per_corner=inverse.reshape(-1).astype(np.int64), width=w, height=h,
                  texel_size=ts, triangle_uv=tri_uv, chart_of_triangle=chart,
-                 n_charts=n_charts, utilization=float(np.mean(atlas.utilization)),
-                 repaired_faces=int(len(split)), messages=messages)
+                 n_charts=n_charts, utilization=util,
+                 repaired_faces=int(len(split)), messages=messages, proxy_triangles=proxy_tris)
 
 
 def _budget_message(name: str, ts: float, texels: float, cap: int) -> str:

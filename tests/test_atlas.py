@@ -144,3 +144,102 @@ def test_folded_quads_split_by_xatlas_get_their_own_charts():
     ch = a.chart_of_triangle[ts.touch_triangles]
     pairs = np.unique(np.column_stack([owner, ch]), axis=0)
     assert len(np.unique(pairs[:, 0])) == len(pairs)  # no texel shared by two charts
+
+
+def bumpy_sphere(nu: int, nv: int, radius: float = 1.0, bumps: float = 0.1, seed: int = 3):
+    """A closed sphere of ``nu x (nv - 2)`` quads (source polygons of 4 corners) and two triangle
+    fans at the poles, its radius modulated by smooth bumps (a dense, curved hero)."""
+    rng = np.random.default_rng(seed)
+    th = np.linspace(0, 2 * np.pi, nu, endpoint=False)
+    ph = np.linspace(0, np.pi, nv + 1)[1:-1]
+    t, p = np.meshgrid(th, ph, indexing="ij")
+    d = np.stack([np.sin(p) * np.cos(t), np.sin(p) * np.sin(t), np.cos(p)], -1).reshape(-1, 3)
+    d = np.vstack([d, [[0, 0, 1], [0, 0, -1]]])
+    k = rng.normal(size=(6, 3)) * 3
+    r = radius * (1 + bumps * np.sin(d @ k.T + rng.uniform(0, 6, 6)).mean(axis=1))
+    idx = np.arange(nu * (nv - 1)).reshape(nu, nv - 1)
+    nxt = np.roll(idx, -1, axis=0)
+    quads = np.stack([idx[:, :-1], idx[:, 1:], nxt[:, 1:], nxt[:, :-1]], -1).reshape(-1, 4)
+    top, bot = idx.size, idx.size + 1
+    fans = np.concatenate([np.stack([np.full(nu, top), idx[:, 0], nxt[:, 0]], -1),
+                           np.stack([np.full(nu, bot), nxt[:, -1], idx[:, -1]], -1)])
+    nq = len(quads)
+    cq, ct = 4 * np.arange(nq)[:, None], 4 * nq + 3 * np.arange(2 * nu)[:, None]
+    return MeshData("dense", d * r[:, None],
+                    np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]], fans]),
+                    face_of_triangle=np.concatenate([np.arange(nq), np.arange(nq),
+                                                     nq + np.arange(2 * nu)]),
+                    corner_of_triangle=np.concatenate([cq + [0, 1, 2], cq + [0, 2, 3],
+                                                       ct + [0, 1, 2]]),
+                    n_corners=4 * nq + 6 * nu)
+
+
+def assert_valid_atlas(mesh, a, padding=2, folded=0.0):
+    """Every triangle charted, one UV per corner inside [0, 1], no texel shared by two charts
+    and the charts ``padding`` texels apart; triangles folded against their chart's orientation
+    cover at most ``folded`` of the UV area."""
+    assert (a.chart_of_triangle[~mesh.degenerate] >= 0).all()
+    np.testing.assert_array_equal(a.triangle_uv, a.uv[a.uv_index_per_corner[mesh.corners]])
+    assert a.uv.min() >= 0 and a.uv.max() <= 1
+    t = a.triangle_uv * [a.width, a.height]
+    e1, e2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+    signed = (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])[~mesh.degenerate]
+    chart = a.chart_of_triangle[~mesh.degenerate]
+    neg = np.bincount(chart, weights=np.where(signed < 0, -signed, 0.0), minlength=a.n_charts)
+    tot = np.bincount(chart, weights=np.abs(signed), minlength=a.n_charts)
+    # xatlas may mirror a chart; a fold is a triangle against its chart's orientation
+    assert np.minimum(neg, tot - neg).sum() <= folded * tot.sum()
+    ts = rasterize(mesh, a)
+    owner = np.repeat(np.arange(len(ts)), np.diff(ts.touch_offsets))
+    ch = a.chart_of_triangle[ts.touch_triangles]
+    pairs = np.unique(np.stack([owner, ch], 1), axis=0)
+    assert np.bincount(pairs[:, 0]).max() == 1         # no texel touched by two charts
+    img = np.full((a.height + 2 * padding, a.width + 2 * padding), -1)
+    img[ts.rows[owner] + padding, ts.cols[owner] + padding] = ch
+    core = img[padding:-padding, padding:-padding]
+    for dr in range(-padding + 1, padding):
+        for dc in range(-padding + 1, padding):
+            sh = img[padding + dr:img.shape[0] - padding + dr, padding + dc:img.shape[1] - padding + dc]
+            assert not ((core >= 0) & (sh >= 0) & (core != sh)).any()
+    return signed
+
+
+def test_dense_mesh_is_charted_on_a_proxy_into_a_valid_atlas():
+    """40 k triangles at 30 per texel (a subdivided hero): charted on a decimated proxy, the
+    atlas is valid on the mesh as given and keeps the texel density."""
+    mesh = bumpy_sphere(200, 100)
+    a = build_atlas(mesh, 0.1)
+    assert 0 < a.proxy_triangles < len(mesh.triangles) / 10
+    assert any("proxy" in m for m in a.messages)
+    assert a.repaired_faces == 0                       # polygons are never split by the transfer
+    signed = assert_valid_atlas(mesh, a)
+    assert (signed != 0).all()
+    uv_area = np.abs(signed).sum() / 2 * 0.1 ** 2
+    assert uv_area == pytest.approx(mesh.area, rel=0.1)
+    b = build_atlas(mesh, 0.1)
+    np.testing.assert_array_equal(a.uv, b.uv)
+    # the same mesh coarse enough for its texels is charted on itself
+    assert build_atlas(mesh, 0.02).proxy_triangles == 0
+
+
+def test_dirty_dense_mesh_on_a_proxy_is_charted_whole():
+    """The dense sphere with production dirt: duplicated faces, non-manifold fins standing on
+    its edges and zero-area triangles. Every non-degenerate triangle is charted, without a texel
+    shared by two charts; the sub-texel fins, mapped onto the surface they stand on, fold less
+    than 0.1 % of the UV area."""
+    base = bumpy_sphere(200, 100)
+    rng = np.random.default_rng(5)
+    tri = base.triangles
+    dup = rng.choice(len(tri), 300, replace=False)
+    fin_edges = tri[rng.choice(len(tri), 200, replace=False)][:, :2]
+    n = len(base.points)
+    tips = base.points[fin_edges].mean(axis=1) * 1.03
+    fins = np.column_stack([fin_edges, n + np.arange(len(fin_edges))])
+    zero = np.column_stack([tri[:100, 0], tri[:100, 0], tri[:100, 1]])
+    tris = np.concatenate([tri, tri[dup], fins, zero])
+    pts = np.concatenate([base.points, tips])
+    mesh = MeshData("dirty", pts, tris)
+    a = build_atlas(mesh, 0.1)
+    assert a.proxy_triangles > 0
+    assert mesh.degenerate.sum() >= 100
+    assert_valid_atlas(mesh, a, folded=1e-3)

@@ -56,21 +56,19 @@ def main(argv=None) -> int:
     progress.note = lambda note: progress(state["phase"], 0, 0, note)
 
     def sample():
-        top = 0.0
+        mark = 0.0  # the last recorded rise: a slow climb in steps below --step is recorded too
         while not state["stop"]:
             rss = resident_bytes() * mb
             key = where()
             state["peak"][key] = max(state["peak"].get(key, 0.0), rss)
-            if rss > top + args.step:
-                top = rss
+            if rss > mark + args.step:
+                mark = rss
                 frame = sys._current_frames().get(main_id)
                 stack = traceback.extract_stack(frame)[-8:] if frame else []
                 state["rises"].append({"t": round(time.perf_counter() - t0, 2),
                                        "rss_mb": round(rss, 1), "where": key,
                                        "stack": [f"{Path(f.filename).name}:{f.lineno} {f.name}"
                                                  for f in stack]})
-            elif rss > top:
-                top = rss
             time.sleep(args.every)
 
     sampler = threading.Thread(target=sample, daemon=True)

@@ -60,7 +60,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SolverMesh", "build_solver_mesh", "scene_arrays"]
+__all__ = ["SolverMesh", "build_solver_mesh", "scene_arrays", "decimate"]
 
 
 @dataclass(eq=False)
@@ -239,6 +239,17 @@ def _simplify(pts, tri, face_mat, mats, target_faces: int):
     m.compact()
     q = np.clip(np.rint(m.face_scalar_array()).astype(np.int64), 0, len(mats) - 1)
     return m.vertex_matrix(), m.face_matrix().astype(np.int64), mats, q
+
+
+def decimate(pts, tri, target_faces: int):
+    """``(points, triangles)`` of one mesh collapsed to about ``target_faces`` by quadric edge
+    collapse after the linear weld of :func:`_weld` (one material): the proxy a dense mesh's
+    lightmap atlas is charted on (:mod:`radiosity.atlas`)."""
+    tri = np.asarray(tri, np.int64).reshape(-1, 3)
+    v, t, _, _ = _simplify(np.asarray(pts, float).reshape(-1, 3), tri,
+                           np.zeros(len(tri), np.int64), np.array([[0.5, 0.5, 0.0]]),
+                           int(target_faces))
+    return v, t
 
 
 def simplify_scene(scene, target_length: float):
