@@ -376,3 +376,39 @@ def test_gather_bisection_ratio_without_warning():
         t, r = unresolved_midpoints(xyz, np.zeros(3, int), np.array([0, 4, 8]), np.zeros(3, int),
                                      _Index(), sid, E, g, b, ok, None, 0.01, 0.0, np.zeros(3))
     assert len(t) == 0
+
+
+def test_shepard_weights_trace_in_ray_batches_with_the_same_result():
+    """The texel gather's Shepard weights trace every texel's sample pairs: under a plan they go
+    in blocks of at most one ray batch (all of the Teapot's 800 k texels at once held the
+    solve's peak), and the weights and cuts are the same to the bit as in one block."""
+    from radiosity.hr.texel_interp import shepard_weights
+
+    class Vis:
+        largest = calls = 0
+
+        def trace(self, a, b):
+            Vis.largest, Vis.calls = max(Vis.largest, len(a)), Vis.calls + 1
+            return (a * 31 + b) % 7 == 0                    # some pairs blocked, deterministic
+
+    rng = np.random.default_rng(2)
+    T, k = 30_000, 4
+    n = rng.normal(size=(T, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    n[: 9 * T // 10] = [0.0, 0.0, 1.0]                      # a tenth tilted away: weight 0
+    group = (rng.uniform(size=T) < 0.05).astype(np.int64)   # a twentieth on another chart
+    q = np.arange(T)
+    s = rng.integers(0, T, (T, k))
+    d = rng.uniform(0.1, 3.0, (T, k))
+    R = rng.uniform(1.0, 4.0, T)
+    whole = shepard_weights(Vis(), n, group, q, s, d, R, 0.5)
+    assert Vis.calls == 1 and Vis.largest > 4 * memory.MIN_RAY_BATCH
+    Vis.largest = Vis.calls = 0
+    plan = memory.MemoryPlan(memory.resident_bytes() + 2 * memory.MIN_RAY_BATCH
+                             * memory.BYTES_PER_RAY / memory.RAY_SHARE, "test")
+    with memory.using(plan):
+        batch = memory.ray_batch()
+        cut = shepard_weights(Vis(), n, group, q, s, d, R, 0.5)
+    assert batch < memory.RAY_BATCH and Vis.calls > 1 and Vis.largest <= batch
+    assert np.array_equal(cut[0], whole[0]) and np.array_equal(cut[1], whole[1])
+    assert whole[1].any() and (whole[0] > 0).any()

@@ -89,7 +89,27 @@ def shepard_weights(vis, n, group, q, s, d, R, cos_max):
     ``((R - d) / (R d))^2``: zero for a sample of another group, one whose normal differs by
     more than the limit, or one the texel does not see along the surface (``vis``, a
     :class:`PairVisibility`); and ``cut`` (m,): an otherwise usable sample was hidden --
-    geometry stands on the surface within reach."""
+    geometry stands on the surface within reach.
+
+    In blocks of texels whose pairs fit one ray batch of the memory plan in force
+    (:func:`radiosity.memory.ray_batch`): every texel of a lightmap at once held ~4 x 24 B of
+    segment ends and normals per pair (the Teapot's 800 k texels: +160 MB at the solve's peak).
+    Each row is computed on its own, so the result does not depend on the blocks."""
+    from ..memory import ray_batch
+
+    m, k = np.shape(s)
+    rows = max(1, ray_batch() // max(k, 1))
+    if m > rows:
+        w = np.empty((m, k))
+        cut = np.empty(m, bool)
+        for lo in range(0, m, rows):
+            sl = slice(lo, min(m, lo + rows))
+            w[sl], cut[sl] = _shepard_block(vis, n, group, q[sl], s[sl], d[sl], R[sl], cos_max)
+        return w, cut
+    return _shepard_block(vis, n, group, q, s, d, R, cos_max)
+
+
+def _shepard_block(vis, n, group, q, s, d, R, cos_max):
     d = np.maximum(d, 1e-12)
     w = (np.maximum(R[:, None] - d, 0.0) / (R[:, None] * d)) ** 2
     w[np.einsum("mc,mkc->mk", n[q], n[s]) < cos_max] = 0.0
