@@ -258,12 +258,17 @@ def _proxy_charts(mesh: MeshData, keep: np.ndarray, ts: float, padding: int,
             len(pt))
 
 
-def _split_faces(mesh: MeshData, tri_tex: np.ndarray, corner_tex: np.ndarray) -> np.ndarray:
-    """Source polygons whose triangles xatlas put in different charts (a shared corner got two
-    different UVs). Returns their face ids."""
-    ref = corner_tex[mesh.corners.reshape(-1)]
-    bad_rows = np.flatnonzero(np.abs(tri_tex.reshape(-1, 2) - ref).max(axis=1) > 1e-4)
-    return np.unique(mesh.face_of_triangle[bad_rows // 3])
+def _split_faces(mesh: MeshData, tri_tex: np.ndarray, corner_tex: np.ndarray,
+                 good: np.ndarray) -> np.ndarray:
+    """Source polygons whose charted (``good``) triangles xatlas put in different charts (a
+    shared corner got two different UVs). Returns their face ids. A degenerate triangle has no
+    UV of its own yet (it takes its corners' later), so it never makes its polygon split: it
+    did, and every polygon of a dirty mesh holding a zero-area triangle got a chart of its own
+    (~36 texels each: 1117 of them on the 10^6 stage's hero)."""
+    rows = np.flatnonzero(good)
+    ref = corner_tex[mesh.corners[rows].reshape(-1)]
+    bad = np.flatnonzero(np.abs(tri_tex[rows].reshape(-1, 2) - ref).max(axis=1) > 1e-4)
+    return np.unique(mesh.face_of_triangle[rows[bad // 3]])
 
 
 def _pack_split_faces(mesh: MeshData, faces: np.ndarray, texel_size: float, padding: int,
@@ -407,7 +412,7 @@ def build_atlas(mesh: MeshData, texel_size: float, *, padding: int = MIN_PADDING
         return c
 
     corner_tex = corner_values()
-    split = _split_faces(mesh, tri_tex, corner_tex)
+    split = _split_faces(mesh, tri_tex, corner_tex, good)
     if len(split):
         w2, extra = _pack_split_faces(mesh, split, ts, padding, w, h, tri_tex, chart, n_charts,
                                       areas)

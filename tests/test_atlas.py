@@ -243,3 +243,26 @@ def test_dirty_dense_mesh_on_a_proxy_is_charted_whole():
     assert a.proxy_triangles > 0
     assert mesh.degenerate.sum() >= 100
     assert_valid_atlas(mesh, a, folded=1e-3)
+
+
+def test_polygons_with_a_degenerate_triangle_are_not_repacked():
+    """Quads whose fourth index repeats the first (a zero-area triangle in each, as dirty
+    exports have) stay in xatlas' charts: they used to be taken for split polygons, each then
+    given a chart of its own (the atlas grew with the dirt)."""
+    n = 20
+    g = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    quads = np.stack([g[:-1, :-1], g[1:, :-1], g[1:, 1:], g[:-1, 1:]], -1).reshape(-1, 4)
+    quads[::7, 3] = quads[::7, 0]                              # 58 quads with a null triangle
+    u, v = np.meshgrid(np.linspace(0, 2, n + 1), np.linspace(0, 2, n + 1), indexing="ij")
+    pts = np.column_stack([u.ravel(), v.ravel(), np.zeros(u.size)])
+    nq = len(quads)
+    cq = 4 * np.arange(nq)[:, None]
+    mesh = MeshData("nulls", pts, np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]),
+                    face_of_triangle=np.tile(np.arange(nq), 2),
+                    corner_of_triangle=np.concatenate([cq + [0, 1, 2], cq + [0, 2, 3]]),
+                    n_corners=4 * nq)
+    assert mesh.degenerate.sum() == len(quads[::7])
+    a = build_atlas(mesh, 0.02)
+    assert a.repaired_faces == 0 and a.messages == []
+    assert a.n_texels < 2.0 * 4.0 / 0.02 ** 2                 # not ~36 more texels per null
+    assert_valid_atlas(mesh, a)

@@ -49,6 +49,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench" / "solve"))
+sys.path.insert(0, str(ROOT / "bench" / "hard_cases"))
 
 AD_LOW = 2048
 AD_HIGH = 8192
