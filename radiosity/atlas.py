@@ -14,7 +14,7 @@ proxy. xatlas' chart growing costs about faces x boundary edges^2 per chart, so 
 with the triangles per texel: a 31 k-triangle bumpy sphere at 35 triangles per texel took 8.8 s
 CPU, at 4 per texel 1.8 s, and a 312 k-triangle hero ran for more than 5 CPU minutes. A mesh
 with more than :data:`PROXY_OVER` triangles per texel of its area is decimated (quadric edge
-collapse, :func:`radiosity.hr.mesh.decimate`) to :data:`PROXY_TRIANGLES_PER_TEXEL`, xatlas charts
+collapse after a vertex clustering at a third of a texel, :func:`radiosity.hr.mesh.decimate`) to :data:`PROXY_TRIANGLES_PER_TEXEL`, xatlas charts
 and packs the proxy, and the mesh's own polygons take the proxy's charts: each polygon the chart
 of the nearest proxy triangle facing its way, each of its vertices the UV of its closest point on
 that chart (clamped barycentrics of the proxy triangle's UVs). A polygon keeps one chart and
@@ -53,6 +53,8 @@ PROXY_MIN_TRIANGLES = 20_000
 #: non-manifold edges, coincident with the surface; fins, specks): what stands there is mapped
 #: onto the nearest larger chart, sub-texel pieces reading the lightmap of what they stand on.
 PROXY_MIN_CHART = 4.0
+#: Fewest faces a proxy is collapsed to.
+PROXY_MIN_FACES = 256
 #: Nearest proxy triangles examined per query point.
 PROXY_CANDIDATES = 8
 #: Query points per batch of the transfer (bounds its (batch, candidates, 3, 3) temporaries).
@@ -189,12 +191,16 @@ def _nearest_on(points: np.ndarray, tree, keys: np.ndarray, tri_pts: np.ndarray,
 def _proxy_charts(mesh: MeshData, keep: np.ndarray, ts: float, padding: int,
                   brute_force: bool, target: int):
     """Charts of ``mesh`` made on a ``target``-triangle proxy (module doc); same return as
-    :func:`_direct_charts` plus the proxy's triangle count."""
+    :func:`_direct_charts` plus the proxy's triangle count; None when the proxy is next to
+    empty (the caller charts the mesh itself)."""
     from scipy.spatial import cKDTree
 
     from .hr.mesh import decimate
 
-    pv, pt = decimate(mesh.points, mesh.triangles[keep], target)
+    # a grid of a third of a texel first: the proxy's edges are ~1.5 texels
+    pv, pt = decimate(mesh.points, mesh.triangles[keep], target, cell=ts / 3.0)
+    if len(pt) < PROXY_MIN_FACES // 4:  # a speck of a mesh: the grid kept next to nothing
+        return None
     atlas, vmap, idx, uvs, chart_v = _run_xatlas(pv, pt, ts, padding + 1, brute_force)
     w, h = int(atlas.width), int(atlas.height)
     if w == 0 or h == 0:
@@ -378,9 +384,12 @@ def build_atlas(mesh: MeshData, texel_size: float, *, padding: int = MIN_PADDING
     proxy_tris = 0
     for _attempt in range(6):
         target = int(math.ceil(PROXY_TRIANGLES_PER_TEXEL * area / ts ** 2))
+        charted = None
         if proxy and len(keep) > max(PROXY_OVER * area / ts ** 2, PROXY_MIN_TRIANGLES):
-            w, h, tri_tex, chart, n_charts, util, proxy_tris = _proxy_charts(
-                mesh, keep, ts, padding, brute_force, target)
+            charted = _proxy_charts(mesh, keep, ts, padding, brute_force,
+                                    max(target, PROXY_MIN_FACES))
+        if charted is not None:
+            w, h, tri_tex, chart, n_charts, util, proxy_tris = charted
         else:
             w, h, tri_tex, chart, n_charts, util = _direct_charts(mesh, keep, ts, padding,
                                                                   brute_force)

@@ -241,15 +241,47 @@ def _simplify(pts, tri, face_mat, mats, target_faces: int):
     return m.vertex_matrix(), m.face_matrix().astype(np.int64), mats, q
 
 
-def decimate(pts, tri, target_faces: int):
+def decimate(pts, tri, target_faces: int, cell: float | None = None):
     """``(points, triangles)`` of one mesh collapsed to about ``target_faces`` by quadric edge
-    collapse after the linear weld of :func:`_weld` (one material): the proxy a dense mesh's
-    lightmap atlas is charted on (:mod:`radiosity.atlas`)."""
+    collapse (one material): the proxy a dense mesh's lightmap atlas is charted on
+    (:mod:`radiosity.atlas`). Without ``cell`` the mesh is welded first (:func:`_weld`); with
+    ``cell`` [m] it is first clustered on a grid of that spacing instead (pymeshlab's vertex
+    clustering, linear: a 312 k-triangle hero to 755 faces in 0.5 s instead of 6.7 s), which
+    also welds; the collapse then starts from what the grid resolves."""
+    import pymeshlab
+
     tri = np.asarray(tri, np.int64).reshape(-1, 3)
-    v, t, _, _ = _simplify(np.asarray(pts, float).reshape(-1, 3), tri,
-                           np.zeros(len(tri), np.int64), np.array([[0.5, 0.5, 0.0]]),
-                           int(target_faces))
-    return v, t
+    pts = np.asarray(pts, float).reshape(-1, 3)
+    if cell is None:
+        v, t, _, _ = _simplify(pts, tri, np.zeros(len(tri), np.int64),
+                               np.array([[0.5, 0.5, 0.0]]), int(target_faces))
+        return v, t
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=pts, face_matrix=tri.astype(np.int32)))
+    ms.meshing_decimation_clustering(threshold=pymeshlab.PureValue(float(cell)))
+    c = ms.current_mesh()
+    c.compact()
+    # the clustering emits its faces in hash order (differs run to run): sorted, each rotated
+    # to its smallest index (winding kept), so the collapse and the atlas are deterministic
+    v = np.array(c.vertex_matrix(), float).reshape(-1, 3)
+    t = np.asarray(c.face_matrix(), np.int64).reshape(-1, 3)
+    if len(t) == 0:  # the whole mesh inside a few cells
+        return v, t
+    r = np.argmin(t, axis=1)
+    i = np.arange(len(t))
+    t = np.stack([t[i, r], t[i, (r + 1) % 3], t[i, (r + 2) % 3]], 1)
+    t = t[np.lexsort(t.T[::-1])]
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v, face_matrix=t.astype(np.int32)))
+    if len(t) > target_faces:
+        ms.meshing_decimation_quadric_edge_collapse(
+            targetfacenum=int(target_faces), targetperc=0.0, qualitythr=0.3,
+            preserveboundary=False, boundaryweight=1.0, preservenormal=True,
+            preservetopology=False, optimalplacement=True, planarquadric=True,
+            planarweight=0.001, qualityweight=False, autoclean=True, selected=False)
+    m = ms.current_mesh()
+    m.compact()
+    return m.vertex_matrix(), m.face_matrix().astype(np.int64)
 
 
 def simplify_scene(scene, target_length: float):
