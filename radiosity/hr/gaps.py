@@ -43,8 +43,8 @@ import numpy as np
 from .formfactor import QUAD_BARY, point_triangle
 from .oracle import CONFIRM_RAYS
 
-__all__ = ["facing_distance", "facing_weight", "receiver_spread", "GapErrors", "GapEstimate",
-           "FLOOR"]
+__all__ = ["facing_distance", "facing_weight", "receiver_spread", "geometric_spread",
+           "GapErrors", "GapEstimate", "FLOOR"]
 
 #: Illuminance floor of the relative errors, as a fraction of the largest root patch's mean
 #: illuminance (issue 10 counts points whose reference is at least 1e-3 of the maximum).
@@ -87,11 +87,20 @@ def _cluster_point(tree, node, x, n):
     return cr * tree.projected_area(node, -w) / (np.pi * r2)
 
 
-def receiver_spread(elem, tree, recv, send, F0, vis) -> np.ndarray:
+def receiver_spread(elem, tree, recv, send, F0, vis, geo=None) -> np.ndarray:
     """(L,) spread over the receiver of the irradiance per unit sender exitance a link delivers
     (module doc): ``vis * mean_q |f_q - mean f| + F0 sqrt(v (1 - v))`` over the receiver's
     degree-2 points ``q`` (a cluster sender's ``f_q`` from its centroid and projected area,
-    scaled to the link's ``F0``)."""
+    scaled to the link's ``F0``). ``geo``: the links' geometric part ``mean_q |f_q - mean f|``
+    if known (:func:`geometric_spread`)."""
+    if geo is None:
+        geo = geometric_spread(elem, tree, recv, send, F0)
+    return vis * geo + F0 * np.sqrt(np.clip(vis * (1 - vis), 0.0, None))
+
+
+def geometric_spread(elem, tree, recv, send, F0) -> np.ndarray:
+    """(L,) ``mean_q |f_q - mean f|`` of :func:`receiver_spread`: the unoccluded point form
+    factor's spread over each link's receiver (it depends on the link's geometry only)."""
     L = len(recv)
     out = np.zeros(L)
     if L == 0:
@@ -109,8 +118,7 @@ def receiver_spread(elem, tree, recv, send, F0, vis) -> np.ndarray:
         fc = np.stack([_cluster_point(tree, node, X[ic, q], n[ic]) for q in range(3)], 1)
         mc = fc.mean(1, keepdims=True)
         f[ic] = np.where(mc > 0, fc / np.where(mc > 0, mc, 1.0), 1.0) * F0[ic, None]
-    geo = np.abs(f - f.mean(1, keepdims=True)).mean(1)
-    return vis * geo + F0 * np.sqrt(np.clip(vis * (1 - vis), 0.0, None))
+    return np.abs(f - f.mean(1, keepdims=True)).mean(1)
 
 
 @dataclass
@@ -143,6 +151,11 @@ class GapErrors:
         self.close_roots = w0 > 0
         #: area [m^2] of the close-facing root patches: the gap estimate's denominator
         self.area = float((elem.area[:k] * w0).sum())
+        # geometric spreads of the links into close-facing receivers, by link key (sorted):
+        # a link's geometry never changes, and recomputing them every round was half the time
+        # of a gap-refining solve
+        self._keys = np.zeros(0, np.int64)
+        self._geo = np.zeros(0)
 
     @property
     def active(self) -> bool:
@@ -181,7 +194,9 @@ class GapErrors:
         recv_part = np.zeros(L)
         if len(on):
             r = links.recv[on]
-            spread = receiver_spread(elem, tree, r, links.send[on], links.F0[on], links.vis[on])
+            geo = self._geometric(elem, tree, r, links.send[on], links.F0[on])
+            spread = receiver_spread(elem, tree, r, links.send[on], links.F0[on], links.vis[on],
+                                     geo=geo)
             recv_part[on] = elem.rho[r] * elem.area[r] * Bs[on] * spread
         # light from beyond the facing surface reaches a close-facing receiver only through the
         # gap's opening: a link whose few rays all passed may have found only the opening
@@ -213,6 +228,21 @@ class GapErrors:
         est = float(link_share.sum() + leaf_share.sum()) + floor_part
         split_r = (recv_part * wl > mean_part) & (wl > 0)
         return GapEstimate(est, link_share, leaf_share, split_r & ~clear, clear, floor_part)
+
+    def _geometric(self, elem, tree, recv, send, F0) -> np.ndarray:
+        """:func:`geometric_spread` of links ``(recv, send)``, computed for new links only; the
+        cache keeps the links of this call."""
+        key = (recv.astype(np.int64) << 32) + (send.astype(np.int64) + (1 << 31))
+        pos = np.searchsorted(self._keys, key)
+        pos_c = np.minimum(pos, max(len(self._keys) - 1, 0))
+        hit = (self._keys[pos_c] == key) if len(self._keys) else np.zeros(len(key), bool)
+        geo = np.empty(len(key))
+        geo[hit] = self._geo[pos_c[hit]]
+        miss = np.flatnonzero(~hit)
+        geo[miss] = geometric_spread(elem, tree, recv[miss], send[miss], F0[miss])
+        order = np.argsort(key, kind="stable")
+        self._keys, self._geo = key[order], geo[order]
+        return geo
 
     def _beyond(self, elem, tree, recv, send) -> np.ndarray:
         """Whether each sender reaches farther along its receiver's normal than 1.5 times the

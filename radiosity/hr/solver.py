@@ -50,6 +50,7 @@ from .direct_light import DirectLight, with_occluders
 from .elements import Elements
 from .enclosure import ENCLOSURE_RAYS, enclosed_patches
 from .error_estimate import ErrorEstimate, Sensors, estimate_errors
+from .gaps import FLOOR as GAP_FLOOR
 from .gaps import GapErrors
 from .gather import SenderTables
 from .links import LinkSet, evaluate_links, link_visibility
@@ -371,12 +372,13 @@ class HierarchicalSolver:
         # I - rho G, clustered around 1; W (I - rho G) alone spreads it over the leaves' area
         # range, and GMRES took hundreds of iterations a round on the Teapot)
         w_res = np.sqrt(area_l)
+        x0 = b.copy() if self.x_start is None else self.x_start
+        w_res = w_res * self._gap_scale(leaves, area_l, x0)
 
         def system(x):
             return x - rho_l * op.matvec(x)
 
         lin = LinearOperator(op.shape, matvec=lambda y: w_res * system(y / w_res), dtype=float)
-        x0 = b.copy() if self.x_start is None else self.x_start
         count = [0]
         y, _ = gmres(lin, w_res * b, x0=w_res * x0, rtol=self.gmres_rtol, atol=0.0,
                      restart=60, maxiter=50,
@@ -390,6 +392,31 @@ class HierarchicalSolver:
         Bmin, Bmax = op.tree.minmax(x)
         return RoundSolution(x=x, H_leaf=H_leaf, resid=resid, B_elem=B_elem, B_node=B_node,
                              Bmin_elem=Bmin, Bmax_elem=Bmax)
+
+    def _gap_scale(self, leaves: np.ndarray, area_l: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """(L,) extra weight of each leaf's residual in the linear solve: 1, and on the
+        surfaces of thin gaps (:mod:`.gaps`) the room's mean exitance over the leaf's own
+        (floored at :data:`~.gaps.FLOOR` of the largest), times ``sqrt(room area / gap area)``.
+
+        A gap's light is a tiny part of the room's: a residual small for the room is all of a
+        gap's (a 1 cm gap 10 cm deep read 2x its light, unchanged by any refinement of its
+        links, because GMRES met its tolerance before it moved the gap's exitances). Weighted
+        so, each gap leaf's residual counts relative to its own exitance -- a diagonal
+        similarity, so the solution is the same, only what "converged" means changes."""
+        out = np.ones(len(leaves))
+        g = self.gaps
+        if g is None or not g.active or len(leaves) == 0:
+            return out
+        on = g.close_roots[self.elements.root[leaves]]
+        if not on.any() or on.all():
+            return out
+        x_ref = float(np.average(np.abs(x0[~on]), weights=area_l[~on]))
+        if not x_ref > 0:
+            return out
+        floor = GAP_FLOOR * float(np.abs(x0).max())
+        rel = x_ref / np.maximum(np.abs(x0[on]), max(floor, 1e-300))
+        out[on] = np.maximum(1.0, rel * np.sqrt(area_l[~on].sum() / area_l[on].sum()))
+        return out
 
     def estimate_errors(self, op: TransportOperator, sol: RoundSolution) -> ErrorEstimate:
         """The error parts of the round (:func:`~.error_estimate.estimate_errors`)."""
