@@ -18,7 +18,7 @@ both, only where an element is seen from nearer than its size:
   facing points blur it over more than its size, as everywhere in a room);
 * the **receiver spread** of a link: how much the irradiance it delivers varies over the
   receiver -- the spread of the unoccluded point form factor over the receiver's three points
-  plus ``F0 sqrt(v (1 - v))`` for a partly visible one (the rays from the receiver's lit part
+  plus ``2 F0 v (1 - v)`` for a partly visible one (the rays from the receiver's lit part
   pass, those from its shadowed part do not: the light through a gap's slit). Splitting the
   *receiver* reduces it; it vanishes where the irradiance is smooth;
 * the **gap estimate**: over the close-facing elements, each link's error (the oracle's parts
@@ -89,13 +89,17 @@ def _cluster_point(tree, node, x, n):
 
 def receiver_spread(elem, tree, recv, send, F0, vis, geo=None) -> np.ndarray:
     """(L,) spread over the receiver of the irradiance per unit sender exitance a link delivers
-    (module doc): ``vis * mean_q |f_q - mean f| + F0 sqrt(v (1 - v))`` over the receiver's
+    (module doc): ``vis * mean_q |f_q - mean f| + 2 F0 v (1 - v)`` over the receiver's
     degree-2 points ``q`` (a cluster sender's ``f_q`` from its centroid and projected area,
     scaled to the link's ``F0``). ``geo``: the links' geometric part ``mean_q |f_q - mean f|``
     if known (:func:`geometric_spread`)."""
     if geo is None:
         geo = geometric_spread(elem, tree, recv, send, F0)
-    return vis * geo + F0 * np.sqrt(np.clip(vis * (1 - vis), 0.0, None))
+    # the mean absolute deviation of a visibility that is 1 on a share v of the receiver and 0
+    # elsewhere (as the geometric part: a mean absolute deviation, never more than twice the
+    # mean); its standard deviation sqrt(v (1 - v)) is 1/(2 sqrt v) times that, and split the
+    # dim inside of a 2 mm gap, seen through its slit at v ~ 1/64, down to the element floor
+    return vis * geo + 2.0 * F0 * np.clip(vis * (1 - vis), 0.0, None)
 
 
 def geometric_spread(elem, tree, recv, send, F0) -> np.ndarray:

@@ -25,7 +25,15 @@ from .elements import Elements
 from .oracle import CONFIRM_RAYS, select_largest
 from .sender import code_node, tree_code
 
-__all__ = ["Refiner", "Refinement", "warm_start", "PARTIAL_RAYS"]
+__all__ = ["Refiner", "Refinement", "warm_start", "PARTIAL_RAYS", "GAP_GROWTH", "GAP_GAIN"]
+
+#: Gap refinement (:mod:`.gaps`) stops splitting once a round's splits grew the elements by more
+#: than :data:`GAP_GROWTH` (relative) and bought a fall of the gap estimate's refinable part
+#: smaller than :data:`GAP_GAIN` times that growth; re-tests go on. A 2 mm gap's estimate fell
+#: 16 % -> 1.6 % per round while the elements grew ~50 % a round, and the next rounds took
+#: 47 k -> 246 k elements for 15 % -> 13 %.
+GAP_GROWTH = 0.2
+GAP_GAIN = 0.25
 
 #: Rays a partly visible link whose error is mostly visibility uncertainty is re-tested up to
 #: (x4 each time it is picked) before it is split.
@@ -67,6 +75,10 @@ class Refiner:
         self.max_level = int(max_level)
         self.min_radius = float(min_radius)
         self.max_links = int(max_links)
+        #: whether the gap estimate still splits (False once splitting stopped paying,
+        #: :data:`GAP_GROWTH`); its re-tests go on
+        self.gap_splits = True
+        self._gap_last: tuple[int, float] | None = None
         # corner floor: near-field element pairs (a shared edge's 1/r singularity) below this
         # area are not refined further. A strip of width h along the creases holds a share
         # ~ h P / A of the area (P crease length ~ 2 A / sqrt(A / 6) for a box); its light is
@@ -130,10 +142,13 @@ class Refiner:
         # (the Teapot: half the estimate, falling ~links^-0.2 by splitting)
         pv = parts["visibility"]
         gap = errors.gap if self.refine_gaps else None
+        if gap is not None:
+            self._gap_progress(gap)
         # a link whose light varies over a close-facing receiver more than it is uncertain
         # splits the receiver; an all-clear one from beyond the facing surface is re-tested
         # (module gaps)
-        by_r = r_ok & gap.split_receiver if gap is not None else np.zeros(len(links), bool)
+        by_r = (r_ok & gap.split_receiver if gap is not None and self.gap_splits
+                else np.zeros(len(links), bool))
         partial = ((links.vis > 0) & (links.vis < 1) & (links.nray < PARTIAL_RAYS)
                    & (pv > parts["sender"] + parts["form_factor"]) & ~by_r)
         retest = ((links.vis <= 0) & (links.nray < CONFIRM_RAYS)) | partial
@@ -151,7 +166,9 @@ class Refiner:
         # each selection's share of its own estimate ranks it against the other's
         key = cand_err / max(errors.total, 1e-300)
         if gap is not None and gap.estimate - gap.floor > 0.5 * self.error_target:
-            g_err = np.concatenate([np.where(can, gap.link, 0.0), np.where(d_ok, gap.leaf, 0.0)])
+            g_can = can if self.gap_splits else can & retest
+            g_err = np.concatenate([np.where(g_can, gap.link, 0.0),
+                                    np.where(d_ok & self.gap_splits, gap.leaf, 0.0)])
             sel = np.union1d(sel, select_largest(
                 g_err, gap.estimate - gap.floor - 0.5 * self.error_target))
             key = np.maximum(key, g_err / gap.estimate)
@@ -165,8 +182,9 @@ class Refiner:
             sel = sel[np.argsort(-key[sel], kind="stable")[:room]]
         if len(sel) == 0:
             if errors.gap is not None and errors.gap.estimate > self.error_target:
-                return (f"thin gaps unresolved: their relative error {errors.gap.estimate:.3g}"
-                        + ("" if self.refine_gaps else " (refine_gaps off)"))
+                why = (" (refine_gaps off)" if not self.refine_gaps else "" if self.gap_splits
+                       else " (splitting them stopped paying)")
+                return f"thin gaps unresolved: their relative error {errors.gap.estimate:.3g}" + why
             return "nothing left to refine (element size floors)"
         sel_l = sel[sel < len(links)]
         sel_d = leaves[sel[sel >= len(links)] - len(links)]
@@ -185,6 +203,17 @@ class Refiner:
                           split_receiver=np.concatenate([by_recv, ell[split_r]]),
                           split_sender=ell[~split_r],
                           split_leaves=sel_d)
+
+    def _gap_progress(self, gap) -> None:
+        """Stop the gap's splits once they stopped paying (:data:`GAP_GROWTH`)."""
+        n, g = self.elements.n, gap.estimate - gap.floor
+        if self._gap_last is not None and self.gap_splits:
+            n0, g0 = self._gap_last
+            growth = n / n0 - 1.0
+            gain = (g0 - g) / g0 if g0 > 0 else 1.0
+            if growth > GAP_GROWTH and gain < GAP_GAIN * growth:
+                self.gap_splits = False
+        self._gap_last = (n, g)
 
     def split(self, links, clusters, plan: Refinement):
         """Subdivide what ``plan`` says; returns the new links' ``(receivers, senders)``
