@@ -36,6 +36,9 @@ class Quality:
         measured (``bench/dome/resolution.py``: 95th percentile of the three-point-vs-centroid
         difference on 1 cm triangles, worst of a window box and ``daylit_room``), below which
         the radiosity solver does not read differences as variation of the direct light.
+    root_patches : root patches the solver mesh of a lightmap solve aims at, but never fewer
+        than the input's own triangles (a coarser mesh would drop geometry, not just cost):
+        the hierarchy refines where the error target asks, so a bare room needs few.
     """
 
     name: str
@@ -49,6 +52,7 @@ class Quality:
     dome_depth: int = 4
     dome_lattice_m: float = 0.1
     dome_resolution: float = 0.03
+    root_patches: int = 1000
 
     def describe(self) -> str:
         """One phrase for the command line's help."""
@@ -63,7 +67,7 @@ PRESETS: dict[str, Quality] = {q.name: q for q in (
     Quality("draft", target_texels=250_000, max_texels=1 << 22, edge_samples_per_side=0,
             error_target=0.05, texel_spacing_fraction=1 / 3, area_target=5e-3, dome_samples=128,
             dome_depth=3, dome_lattice_m=0.2,
-            dome_resolution=0.04),
+            dome_resolution=0.04, root_patches=250),
     Quality("default", target_texels=1_000_000, max_texels=1 << 24, edge_samples_per_side=3,
             error_target=0.02, texel_spacing_fraction=1 / 4, area_target=1e-3, dome_samples=128,
             dome_depth=4, dome_lattice_m=0.1,

@@ -106,3 +106,23 @@ def test_horizon_clipping_halves_a_straddling_square():
     f_up = sum(point_triangle(x, n, t[None])[0] for t in upper)
     assert f_up > 0
     assert f_full == pytest.approx(f_up, rel=1e-12)
+
+
+def test_compiled_rows_agree_with_the_numpy_form():
+    """Once numba is loaded, point_triangle runs the compiled rows: the same values to rounding
+    (random triangles all around the receiver, half crossing its horizon, some behind it)."""
+    from radiosity.hr import formfactor
+    from radiosity.hr.gather_kernels import point_triangle_rows
+
+    rng = np.random.default_rng(3)
+    k = 20000
+    x = rng.random((k, 3))
+    n = rng.normal(size=(k, 3))
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    tri = rng.random((k, 3, 3)) * 2 - 0.5
+    ref = formfactor._point_triangle(x, n, tri)
+    got = point_triangle_rows(x, n, tri)
+    assert (ref > 0).mean() > 0.3 and (ref == 0).mean() > 0.3
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-15)
+    assert "numba" in __import__("sys").modules
+    np.testing.assert_allclose(formfactor.point_triangle(x, n, tri), ref, rtol=1e-12, atol=1e-15)

@@ -799,6 +799,9 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
     patches, max_links = plan_indirect(geometry, bake, compiled)
     if importance is not None:
         patches = min(patches, SENSOR_PATCHES)
+    else:  # the preset's budget, never coarser than the input (Quality.root_patches)
+        patches = min(patches, max(preset(options.quality).root_patches,
+                                   int(geometry.n_triangles)))
     say = (lambda msg: progress("indirect", 0, steps, msg)) if progress else None
     # a dome's quadrature steps between nearby points are not light to refine (radiosity.dome)
     resolution = max((float(getattr(L, "resolution", 0.0)) for L in engine), default=0.0)

@@ -5,6 +5,7 @@ it, and not each other.)"""
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 from pathlib import Path
@@ -105,3 +106,26 @@ def bilinear_variant(stage: Path) -> Path:
     with atomic_path(path) as tmp:
         layer.Export(str(tmp))
     return path
+
+
+class RunCache:
+    """Radiance runs at the sensors cached by option string in a JSON file (written
+    atomically): ``rtrace(scene, pts, nrm, opts) -> (E [lux], wall [s])``."""
+
+    def __init__(self, path: Path, fresh: bool):
+        self.path = path
+        self.data = {} if fresh or not path.exists() else json.loads(path.read_text())
+
+    def rtrace(self, scene, pts, nrm, opts):
+        key = " ".join(opts)
+        if key not in self.data:
+            load = os.getloadavg()[0]
+            from radiance_scene import rtrace_irradiance, to_lux
+
+            rgb, wall = rtrace_irradiance(scene, pts, nrm, opts)
+            self.data[key] = {"E": to_lux(rgb).tolist(), "seconds": wall, "load_before": load}
+            with atomic_path(self.path) as tmp:
+                tmp.write_text(json.dumps(self.data))
+            print(f"  rtrace {key}: {wall:.1f} s", flush=True)
+        rec = self.data[key]
+        return np.array(rec["E"]), rec["seconds"]

@@ -47,9 +47,8 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
 from common import (OUT, REFERENCE, REFERENCE_CHECK, bilinear_variant, errors,  # noqa: E402
-                    installed_env, sensors_of, write_sensors_csv)
-from radiosity.atomic import atomic_path  # noqa: E402
-from radiance_scene import RadianceScene, export_stage, rtrace_irradiance, to_lux  # noqa: E402
+                    RunCache, installed_env, sensors_of, write_sensors_csv)
+from radiance_scene import RadianceScene, export_stage  # noqa: E402
 
 CACHE_SWEEP = [
     ["-ab", "2", "-ad", "512", "-as", "256", "-aa", "0.2", "-ar", "256"],
@@ -65,24 +64,6 @@ MC_LW_SWEEP = [["-ab", "8", "-ad", str(n), "-aa", "0", "-lw", f"{0.5 / n:.3g}"]
                for n in (64, 256, 1024, 4096)]
 QUALITIES = ("draft", "default", "high")
 FAMILIES = ("radiance ambient cache", "radiance pure MC", "radiance pure MC -lw 0.5/ad")
-
-
-class RunCache:
-    def __init__(self, path: Path, fresh: bool):
-        self.path = path
-        self.data = {} if fresh or not path.exists() else json.loads(path.read_text())
-
-    def rtrace(self, scene, pts, nrm, opts):
-        key = " ".join(opts)
-        if key not in self.data:
-            load = os.getloadavg()[0]
-            rgb, wall = rtrace_irradiance(scene, pts, nrm, opts)
-            self.data[key] = {"E": to_lux(rgb).tolist(), "seconds": wall, "load_before": load}
-            with atomic_path(self.path) as tmp:
-                tmp.write_text(json.dumps(self.data))
-            print(f"  rtrace {key}: {wall:.1f} s", flush=True)
-        rec = self.data[key]
-        return np.array(rec["E"]), rec["seconds"]
 
 
 #: name prefix of the output files -> (label, stage chooser)

@@ -40,7 +40,8 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
 from radiance_scene import export_stage, rtrace_irradiance, to_lux  # noqa: E402
-from common import OUT, REFERENCE, bilinear_variant, installed_env, sensors_of  # noqa: E402
+from common import (OUT, REFERENCE, RunCache, bilinear_variant, installed_env,  # noqa: E402
+                    sensors_of)
 from radiosity.atomic import atomic_path  # noqa: E402
 
 STAGE = ROOT / "stages" / "slater_room.usda"
@@ -85,8 +86,6 @@ def main() -> None:
     pts, nrm = sensors_of(STAGE)
     scene = export_stage(STAGE, OUT / "radiance")
     # the converged reference of run.py, run here when its cache lacks it (~150 s)
-    from run import RunCache
-
     ref = RunCache(OUT / "radiance_runs.json", fresh=False).rtrace(scene, pts, nrm, REFERENCE)[0]
     variants = {"kernel": STAGE, "bilinear": bilinear_variant(STAGE)}
     rows = []

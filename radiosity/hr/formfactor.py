@@ -19,6 +19,8 @@ point-to-polygon form factor with horizon clipping).
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 __all__ = ["point_triangle", "point_disc_approx", "triangle_triangle", "QUAD_BARY",
@@ -27,6 +29,12 @@ __all__ = ["point_triangle", "point_disc_approx", "triangle_triangle", "QUAD_BAR
 #: Degree-2 exact rule on a triangle: three points at barycentrics (2/3, 1/6, 1/6) and
 #: permutations, equal weights 1/3. Used for receiver-side quadrature everywhere.
 QUAD_BARY = np.array([[2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6], [1 / 6, 1 / 6, 2 / 3]])
+
+
+#: Calls of at least this many rows run compiled (:func:`.gather_kernels.point_triangle_rows`,
+#: the same maths, ~10x faster) once numba is loaded in the process; a sensor solve, which does
+#: not load it, keeps the numpy form.
+COMPILED_ROWS = 64
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -67,6 +75,11 @@ def point_triangle(x: np.ndarray, n: np.ndarray, tri: np.ndarray, chunk: int = 8
     n = np.asarray(n, dtype=float)
     tri = np.asarray(tri, dtype=float)
     k = len(x)
+    if k >= COMPILED_ROWS and "numba" in sys.modules:  # loaded anyway (a lightmap solve's)
+        from .gather_kernels import point_triangle_rows
+
+        return point_triangle_rows(np.ascontiguousarray(x), np.ascontiguousarray(n),
+                                   np.ascontiguousarray(tri))
     if k > chunk:  # cache-sized pieces: ~1.6x faster than one large batch
         return np.concatenate([_point_triangle(x[s:s + chunk], n[s:s + chunk], tri[s:s + chunk])
                                for s in range(0, k, chunk)])

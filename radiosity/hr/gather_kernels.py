@@ -28,7 +28,8 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 os.environ.setdefault("NUMBA_THREADING_LAYER_PRIORITY", "omp workqueue tbb")
 from numba import njit, prange  # noqa: E402
 
-__all__ = ["sender_sums", "visibility_segments", "traverse_pairs", "three_point_rows", "clear_rows"]
+__all__ = ["sender_sums", "visibility_segments", "traverse_pairs", "three_point_rows", "clear_rows",
+           "point_triangle_rows"]
 
 _INV_2PI = 1.0 / (2.0 * math.pi)
 
@@ -60,6 +61,13 @@ def _clipped(g, x, n, w):
     nsz = e1x * e2y - e1y * e2x
     if not (-(nsx * rel[0, 0] + nsy * rel[0, 1] + nsz * rel[0, 2]) > 0):
         return 0.0
+    return _horizon(rel, n, w)
+
+
+@njit(cache=True, inline="always")
+def _horizon(rel, n, w):
+    """The contour integral of a sender facing the receiver, vertices ``rel`` (3, 3) relative to
+    it, clipped to its upper half-space; ``w[3:6]`` scratch."""
     scale = 0.0
     for v in range(3):
         for c in range(3):
@@ -111,6 +119,33 @@ def _clipped(g, x, n, w):
     if crossing:
         total += _arc(n[0], n[1], n[2], exx, exy, exz, enx, eny, enz)
     return min(abs(total) * _INV_2PI, 1.0)
+
+
+@njit(cache=True, parallel=True)
+def point_triangle_rows(x, n, tri):
+    """:func:`radiosity.hr.formfactor.point_triangle` compiled: row ``i`` of ``x`` (k, 3),
+    ``n`` (k, 3) against triangle ``tri[i]`` (k, 3, 3), the same maths and the same front test
+    (``(v1 - v0) x (v2 - v0) . (x - v0) > 0``) term by term: results agree to rounding (~1e-14),
+    except for a point in the sender's own plane, whose front test rounding decides."""
+    k = len(x)
+    out = np.zeros(k)
+    for s in prange((k + BLOCK - 1) // BLOCK):
+        w = np.empty((6, 3))
+        for i in range(s * BLOCK, min(k, (s + 1) * BLOCK)):
+            t = tri[i]
+            e1x, e1y, e1z = t[1, 0] - t[0, 0], t[1, 1] - t[0, 1], t[1, 2] - t[0, 2]
+            e2x, e2y, e2z = t[2, 0] - t[0, 0], t[2, 1] - t[0, 1], t[2, 2] - t[0, 2]
+            front = ((e1y * e2z - e1z * e2y) * (x[i, 0] - t[0, 0])
+                     + (e1z * e2x - e1x * e2z) * (x[i, 1] - t[0, 1])
+                     + (e1x * e2y - e1y * e2x) * (x[i, 2] - t[0, 2]))
+            if not front > 0:
+                continue
+            rel = w[0:3]
+            for v in range(3):
+                for c in range(3):
+                    rel[v, c] = t[v, c] - x[i, c]
+            out[i] = _horizon(rel, n[i], w)
+    return out
 
 
 @njit(cache=True)
