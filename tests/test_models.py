@@ -257,6 +257,8 @@ def _quadrant_table(dist, noise, seed) -> AngularTable:
     ("batwing", "axial irregular", 0.10, 1),
     ("batwing", "quadrant", 0.10, 2),
     ("lobe12", "full irregular", 0.10, 1),  # supports chosen per angular direction
+    ("lobe12", "full irregular", 0.0, 0),  # clean: scored between its nodes (leave-one-out
+                                           # chose 3 polar steps, 1.004x bilinear's error)
     ("batwing", "axial irregular", 0.02, 1),  # a noisy line scored between its nodes too
 ])
 def test_default_model_meets_the_bench_goal_on_a_subset(dist, grid, noise, seed):

@@ -16,10 +16,12 @@ Weights are the kernel of :mod:`radiosity.gonio.kernels` on an elliptical suppor
 grid spacing, ``w = (1 - q)^k`` with ``q = (u/h_plane)^2 + (v/h_polar)^2`` and
 ``h = support * spacing``; degree k >= 2 makes the weights C1, hence F C1 wherever it is
 positive (it is clamped at 0). The support is chosen per table from the measurements
-themselves (:meth:`LocalPolynomialModel._risk`: leave-one-out on clean tables, Stein's unbiased
-risk estimate on noisy ones), first the same along both grid directions, then along each
-direction on its own: clean tables get small supports, noisy ones more smoothing, and a
-coarse-azimuth grid is smoothed along its fine polar lines more than across its planes.
+themselves, along each grid direction: on a clean table by predicting every other node along
+each direction from the rest, i.e. between the nodes
+(:meth:`LocalPolynomialModel._cross_validate_between`), on a noisy one by Stein's unbiased
+risk estimate (:meth:`LocalPolynomialModel._risk`): clean tables get small supports, noisy
+ones more smoothing, and a coarse-azimuth grid is smoothed along its fine polar lines more
+than across its planes.
 
 A rotationally symmetric table (one plane) is smoothed along its one axis instead
 (:mod:`radiosity.gonio.axial`): the 2-D fit would spend its support on the redundant azimuth.
@@ -72,6 +74,8 @@ _RIDGE_QUADRATIC = 1e-2
 _DARK = 1e-3  # samples below this fraction of the peak are "dark" (beyond a cut-off)
 _MAX_SCORED = 4000  # nodes scored by the cross-validation at most
 _CLEAN_NOISE = 0.005  # relative noise below which a table is treated as clean
+_CLEAN_TIE = 0.02  # a clean table's wider support must score this much better to be chosen
+_HOLDOUT_MIN_NODES = 5  # distinct nodes an axis needs for a clean table's every-other hold-out
 _BLEND_GAIN = 3.0  # dark weight share at which the bilinear interpolant takes over entirely
 
 
@@ -99,7 +103,8 @@ class LocalPolynomialModel(_PairwiseModel):
     name = "kernel"
     #: 2: rotational tables smoothed along their axis (:mod:`.axial`), supports per direction;
     #: 3: supports from 1.75 steps, noisy lines scored between their nodes too
-    version = 3
+    #: 4: clean tables' supports from every-other-node hold-outs (between the nodes)
+    version = 4
 
     def __init__(self, table: AngularTable, order: int | None = None,
                  support: float | None = None, degree: int = 3, preserve_flux: bool = False):
@@ -170,12 +175,20 @@ class LocalPolynomialModel(_PairwiseModel):
     def _cross_validate(self) -> tuple[int, float]:
         """The (order, support) of :data:`CANDIDATES` with the least estimated error.
 
-        Every candidate is scored on the same nodes (poles excepted: a pole left out is
+        A clean table (noise below :data:`_CLEAN_NOISE`) whose two axes have at least
+        :data:`_HOLDOUT_MIN_NODES` nodes each is scored between its nodes
+        (:meth:`_cross_validate_between`); otherwise every candidate is scored by :meth:`_risk`.
+
+        Those scores are all taken on the same nodes (poles excepted: a pole left out is
         extrapolated from one side of the chart; dark nodes excepted; at most :data:`_MAX_SCORED`, seeded), as the
         model evaluates there: where dark samples share the weight, the fit blended into the
         bilinear interpolant, which at a node is the node's own value. Each node counts for
         the solid angle it stands for, since the error that matters is over the sphere.
         """
+        if self.noise < _CLEAN_NOISE:
+            folds = [_EveryOther(self, axis) for axis in (0, 1)]
+            if all(f.usable for f in folds):
+                return self._cross_validate_between(folds)
         rng = np.random.default_rng(0)
         # dark nodes excepted: there every candidate is the bilinear interpolant, and leaving
         # out a node at a hinge (the horizon of a downlight) tests nothing but the hinge
@@ -202,6 +215,45 @@ class LocalPolynomialModel(_PairwiseModel):
                     best = trial
         return order, best if best[0] != best[1] else support
 
+    def _cross_validate_between(self, folds: list["_EveryOther"]) -> tuple[int, float]:
+        """A clean table's supports, each direction's from predicting every other node along it.
+
+        ``folds[axis]`` (0: along the planes, 1: along the polar angle) holds every other node
+        of that axis out and scores a candidate by the error of the model of the rest at them:
+        half-way between its nodes, where a clean table's error is. Leave-one-out (at a node,
+        across the two-step gap its removal leaves) was measured to prefer wider polar supports
+        than the best: on the bench's clean lobe on the irregular grid it chose 3 polar steps,
+        nRMS 7.60e-3, above bilinear's 7.57e-3; 1.75 steps gives 6.82e-3. The hold-out sees
+        the bias at twice the grid step; a support's error there ranks as it does on the full
+        grid (the error of a quadratic fit scales with the step, the support is in steps).
+        A candidate is scored by both folds (the sum of their mean squared errors): a support
+        along one direction also changes the fit across the other, and a fold whose reduced
+        axis no longer resolves the distribution (4 planes of 90 deg) scores every support of
+        that axis alike - judged alone it was measured to pick 4 plane steps on a floodlight's
+        8 planes, 10x bilinear's error between its polar nodes. Each axis in turn, the other
+        held, twice (each best depends a little on the other); along each, the narrowest
+        support scoring within :data:`_CLEAN_TIE` of the least (the clean prior is
+        interpolation; scores within a few per cent are the estimate's noise: on the corpus's
+        flattest ones they picked 4 polar steps at twice the narrowest's error). ``cv_scores`` holds
+        ``(order, support): RMS [cd]`` of the two folds.
+        """
+        steps = sorted({c[1] for c in CANDIDATES})
+        best = [steps[0], steps[0]]
+        self.cv_scores = {}
+
+        def score(trial: tuple) -> float:
+            key = (2, trial if trial[0] != trial[1] else trial[0])
+            if key not in self.cv_scores:
+                self.cv_scores[key] = float(np.sqrt(sum(f.score(trial) ** 2 for f in folds)))
+            return self.cv_scores[key]
+
+        for _ in range(2):
+            for axis in (1, 0):
+                scores = {st: score(tuple(best[:axis] + [st] + best[axis + 1:])) for st in steps}
+                least = min(scores.values())
+                best[axis] = min(st for st in steps if scores[st] <= (1 + _CLEAN_TIE) * least)
+        return 2, (best[0], best[1]) if best[0] != best[1] else best[0]
+
     def _pole_samples(self) -> np.ndarray:
         c = self.centres @ self.table.rotation
         return np.abs(c[:, 2]) > 1.0 - 1e-12
@@ -211,8 +263,8 @@ class LocalPolynomialModel(_PairwiseModel):
 
         From the model's residuals r and self-influences H (the hat-matrix diagonal) there:
 
-        * no measurable noise (below :data:`_CLEAN_NOISE`): the error is bias, which
-          leave-one-out sees: ``r / (1 - H)`` (exact for local least squares), and for the
+        * no measurable noise (below :data:`_CLEAN_NOISE`; only for an axis too short for
+          :meth:`_cross_validate_between`): the error is bias, which leave-one-out sees: ``r / (1 - H)`` (exact for local least squares), and for the
           blended part linear interpolation across the gap the left-out node leaves;
         * noisy data: Stein's unbiased risk estimate ``r^2 + 2 s^2 H - s^2`` with
           ``s = noise x value`` (:func:`~radiosity.gonio.kernels.estimate_noise`): bias plus the
@@ -336,6 +388,52 @@ class LocalPolynomialModel(_PairwiseModel):
         f *= self.scale
         f[~self.table.in_domain(directions)] = 0.0
         return f
+
+
+class _EveryOther:
+    """Every other node along one axis of a table held out (the axis's ends kept, and for a
+    periodic table its first plane), the order-2 model of the rest to predict them with.
+
+    ``usable``: the axis has at least :data:`_HOLDOUT_MIN_NODES` distinct nodes. Scored: the
+    held nodes that are lit (above :data:`_DARK` of the peak) and not a pole (a pole is on
+    every plane), at most :data:`_MAX_SCORED` (seeded), each with the solid angle it stands
+    for (:meth:`AngularTable.node_weights`).
+    """
+
+    def __init__(self, model: "LocalPolynomialModel", axis: int):
+        t = model.table
+        n = t.polar_deg.size if axis == 1 else t.plane_deg.size - int(t.periodic)
+        self.usable = n >= _HOLDOUT_MIN_NODES
+        if not self.usable:
+            return
+        keep_polar = np.ones(t.polar_deg.size, bool)
+        keep_plane = np.ones(t.plane_deg.size, bool)
+        keep = keep_polar if axis == 1 else keep_plane
+        keep[:] = np.arange(keep.size) % 2 == 0
+        keep[-1] = True
+        reduced = AngularTable(t.polar_deg[keep_polar], t.plane_deg[keep_plane],
+                               t.candela[np.ix_(keep_plane, keep_polar)], t.rotation, t.periodic)
+        held = ~np.outer(keep_plane, keep_polar)
+        if t.periodic:
+            held[-1] = False  # the repeated first plane
+        pole = np.isclose(t.polar_deg, 0.0) | np.isclose(t.polar_deg, 180.0)
+        held &= ~pole[None, :] & (t.candela > _DARK * t.candela.max())
+        idx = np.flatnonzero(held)
+        if idx.size > _MAX_SCORED:
+            idx = np.sort(np.random.default_rng(0).choice(idx, _MAX_SCORED, replace=False))
+        self.directions = t.node_directions().reshape(-1, 3)[idx]
+        self.values = t.candela.reshape(-1)[idx]
+        self.weights = t.node_weights().reshape(-1)[idx]
+        self.usable = idx.size > 0
+        self.model = LocalPolynomialModel(reduced, order=2, support=CANDIDATES[0][1],
+                                          degree=model.degree)
+
+    def score(self, support) -> float:
+        """Solid-angle-weighted RMS error [cd] at the held nodes of the model of the rest with
+        ``support`` (steps of the reduced grid: one number or (along planes, along polar))."""
+        self.model._configure(2, support)
+        err = self.model._evaluate(self.directions) - self.values
+        return float(np.sqrt(np.sum(self.weights * err ** 2) / np.sum(self.weights)))
 
 
 def _linear_loo(table: AngularTable, nodes: np.ndarray) -> np.ndarray:
