@@ -193,7 +193,8 @@ def test_memory_limit_below_need_is_one_line(stage, tmp_path):
     assert len(lines) == 1, proc.stderr
     assert lines[0].startswith("usdgonio: error: ")
     assert "needs about" in lines[0] and "over the memory limit of 0.15 GB" in lines[0]
-    assert lines[0].split("usdgonio: error: ")[1].split(":")[0] in ("occluders", "bake", "indirect")
+    assert lines[0].split("usdgonio: error: ")[1].split(":")[0] in ("lights", "occluders", "bake",
+                                                                    "indirect")
     assert rep is None
 
 
@@ -243,6 +244,42 @@ def test_occluders_are_planned_before_they_are_built():
     from usdgonio.solve import BAKE_SHARE
 
     assert (free - promised) * BYTES_PER_TEXEL == pytest.approx(BAKE_SHARE * need, rel=0.05)
+
+
+def _lobe_table():
+    from radiosity.gonio.analytic import DISTRIBUTIONS, sample_table
+
+    lobe = DISTRIBUTIONS["lobe12"]
+    return lobe, sample_table(lobe, np.arange(0.0, 180.1, 5.0), np.arange(0.0, 360.0, 15.0))
+
+
+def test_tabulated_grid_is_planned_before_it_is_allocated():
+    """A luminaire's tabulated grid (up to 2^21 values) is required of the plan before it is
+    sampled, and its refinement is bounded by what the plan's headroom holds (a degradation
+    the summary lists); without a plan it refines as far as its tolerance asks."""
+    from radiosity.gonio.tabulated import BYTES_PER_GRID_VALUE, TabulatedModel
+
+    lobe, table = _lobe_table()
+
+    def tabulate():
+        return TabulatedModel(table, source=lobe, tolerance=1e-6, keep_flux=False,
+                              error_samples=0)
+
+    free = tabulate()
+    first = 361 * 361 * BYTES_PER_GRID_VALUE  # the 0.5 x 1 deg grid it starts from
+    assert free.grid.candela.size > 2 * 361 * 361
+    with memory.using(memory.MemoryPlan(memory.resident_bytes() + 0.5 * first, "test")):
+        with pytest.raises(memory.MemoryBudgetError) as err:
+            tabulate()
+    text = str(err.value)
+    assert text.startswith("lights: needs about ") and "tabulating" in text and "\n" not in text
+    room = first + 6e6
+    with memory.using(memory.MemoryPlan(memory.resident_bytes() + room, "test")) as plan:
+        cut = tabulate()
+    assert 361 * 361 <= cut.grid.candela.size <= room / BYTES_PER_GRID_VALUE
+    assert cut.grid.candela.size < free.grid.candela.size
+    assert any(d.startswith("lights: tabulating") and "memory limit" in d
+               for d in plan.degraded), plan.degraded
 
 
 class _CountingOccluders:

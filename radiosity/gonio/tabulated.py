@@ -14,6 +14,13 @@ narrow supports would cost everywhere what the features need in a few intervals.
 non-uniform axes goes through a uniform bin table (bins no wider than the narrowest interval,
 so at most one node per bin: one comparison corrects the bin's interval).
 
+Memory is planned before it is allocated (:mod:`radiosity.memory`, the plan in force): the
+first grid is required of the plan (one-line :class:`~radiosity.memory.MemoryBudgetError` when it
+does not fit), and the refinement's bound on the grid's size is the smaller of
+:data:`MAX_VALUES` and what the plan's headroom holds at :data:`BYTES_PER_GRID_VALUE` each; a
+refinement cut by it is recorded as the plan's degradation. The finished grid (8 bytes a value)
+stays resident, where the later phases' plans see it.
+
 Its error against the model it tabulates is measured at build time on a deterministic
 spherical Fibonacci set and kept in :attr:`TabulatedModel.error`. Its flux is the exact
 integral of its grid, scaled once to the source's flux (:meth:`IntensityModel.flux`) so the
@@ -27,12 +34,18 @@ import numpy as np
 from .model import IntensityModel
 from .table import AngularTable, canonical_directions
 
-__all__ = ["TabulatedModel", "fibonacci_sphere", "TOLERANCE", "MAX_VALUES"]
+__all__ = ["TabulatedModel", "fibonacci_sphere", "TOLERANCE", "MAX_VALUES",
+           "BYTES_PER_GRID_VALUE"]
 
 #: Estimated bilinear error per interval, relative to the peak, that the grid refines below.
 TOLERANCE = 1e-4
 #: Most grid values (float64) the refinement may reach: 2^21 values, 16 MB per luminaire.
 MAX_VALUES = 1 << 21
+#: Peak working memory of a tabulation pass per grid value [bytes]: the refined grid and the one
+#: it replaces (8 + 8), the new nodes' directions, canonical and in the light frame (24 + 24), the
+#: source's values there (8); rounded up. The source's own evaluation blocks come on top (bounded
+#: by its block size: ~0.1 GB measured for the default model on the bench's 5 x 15 deg lobe).
+BYTES_PER_GRID_VALUE = 80
 _MAX_SPLIT = 16  # an interval is split into at most this many per refinement pass
 _PASSES = 2
 
@@ -91,12 +104,31 @@ class TabulatedModel(IntensityModel):
         n_plane = 2 if rotational else max(2, int(np.ceil((a1 - a0) / plane_step_deg)) + 1)
         polar = np.linspace(p0, p1, n_polar)
         plane = np.linspace(a0, a1, n_plane)
+        from .. import memory  # the plan in force, if any
+
+        plan = memory.active()
+        what = f"tabulating the {self.source_name or 'intensity'} model of a luminaire"
+        if plan is not None:
+            plan.require("lights", polar.size * plane.size * BYTES_PER_GRID_VALUE,
+                         f"{what} on {polar.size} x {plane.size} values")
         values = self._sample(polar, plane)
         for _ in range(_PASSES if tolerance > 0 else 0):
             tol = tolerance * max(float(values.max()), 1e-300)
-            new_polar = _refined(polar, values, tol, MAX_VALUES // plane.size)
+            cap = MAX_VALUES if plan is None else max(
+                polar.size * plane.size, plan.fit(MAX_VALUES, BYTES_PER_GRID_VALUE))
+            new_polar = _refined(polar, values, tol, cap // plane.size)
             new_plane = plane if rotational else _refined(plane, values.T, tol,
-                                                          MAX_VALUES // new_polar.size)
+                                                          cap // new_polar.size)
+            if cap < MAX_VALUES:
+                want = _refined(polar, values, tol, MAX_VALUES // plane.size)
+                want_plane = plane if rotational else _refined(plane, values.T, tol,
+                                                               MAX_VALUES // want.size)
+                if want.size * want_plane.size > new_polar.size * new_plane.size:
+                    plan.degrade("lights", f"{what}: grid refined to {new_polar.size} x "
+                                           f"{new_plane.size} values instead of {want.size} x "
+                                           f"{want_plane.size} (memory limit "
+                                           f"{memory.gb(plan.limit)}, {plan.source})",
+                                 key=f"tabulation {id(self)}")
             if new_polar.size == polar.size and new_plane.size == plane.size:
                 break
             values = self._resample(polar, plane, values, new_polar, new_plane)
