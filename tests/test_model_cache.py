@@ -51,6 +51,23 @@ def test_hit_returns_the_same_model_without_building(tmp_path, monkeypatch):
     assert second.flux() == pytest.approx(ref.flux(), rel=1e-15)
 
 
+def test_a_hit_is_planned_before_it_is_read(tmp_path):
+    # the entry's grid (up to 16 MB) is required of the memory plan in force before it is read
+    from radiosity import memory
+
+    table = small_table()
+    cached_tabulation(table, "kernel", directory=tmp_path)
+    size = next(tmp_path.glob("*.npz")).stat().st_size
+    with memory.using(memory.MemoryPlan(memory.resident_bytes() + size / 2, "test")):
+        with pytest.raises(memory.MemoryBudgetError) as err:
+            cached_tabulation(table, "kernel", directory=tmp_path)
+    assert str(err.value).startswith("lights: needs about ") and ".npz" in str(err.value)
+    with memory.using(memory.MemoryPlan(memory.resident_bytes() + 50e6, "test")):
+        stats: dict = {}
+        cached_tabulation(table, "kernel", directory=tmp_path, stats=stats)
+    assert stats == {"hits": 1}
+
+
 def test_changed_content_model_or_parameters_miss(tmp_path):
     table = small_table()
     stats: dict = {}

@@ -126,6 +126,13 @@ def cached_tabulation(table: AngularTable, name: str, params: dict | None = None
     path = Path(directory if directory is not None else default_cache_dir()) / f"{key}.npz"
     counts = stats if stats is not None else {}
     if path.exists():
+        from .. import memory
+
+        plan = memory.active()
+        if plan is not None:
+            # the entry's arrays (uncompressed: its size on disk), and the checksum's copy
+            plan.require("lights", 2 * path.stat().st_size,
+                         f"reading the tabulated {name} model of a luminaire from {path.name}")
         data = _load(path, key)
         if data is not None:
             counts["hits"] = counts.get("hits", 0) + 1
