@@ -151,8 +151,6 @@ def lighting_texel_size(scene, lights, occluders, budget_size: float, error_targ
     mean, r = float(E.mean()), float(np.clip(rho.mean(), 0.0, 0.99))
     indirect = 0.5 * r * f * mean / (1.0 - r * float(f.mean()))
     need = needed_sizes(x, n, E, 0.25 * error_target, np.maximum(indirect, 0.01 * mean))
-    h = float(np.quantile(need, UNRESOLVED))
-    if not math.isfinite(h):
-        h = MAX_FACTOR * budget_size
-    h = min(h, MAX_FACTOR * budget_size)
+    # flat light needs no resolution (inf): capped first, as the quantile of infs warns
+    h = float(np.quantile(np.minimum(need, MAX_FACTOR * budget_size), UNRESOLVED))
     return max(budget_size, _nice_floor(h))
