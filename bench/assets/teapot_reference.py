@@ -1,11 +1,14 @@
 """Is the Teapot's gap estimate true? Our E_total against converged Radiance where it fires.
 
-    prlimit --as=$((8<<30)) nice -n 10 python3 bench/assets/teapot_reference.py \
-        [--stage /tmp/tp/scenes/teapot.usda] [--work /tmp/teapot_ref] [--steps points,ours,radiance,compare]
+    nice -n 10 python3 bench/assets/teapot_reference.py [--stage STAGE] [--work /tmp/teapot_ref]
+        [--steps points,ours,radiance,classify,compare]
 
-The stage is ``bench/assets/make_scenes.py``'s ``teapot.usda`` (the CC0 Teapot, ``Fancy``, on
-a 2 x 2 m floor under one downlight 1.2 m above). Steps (each writes into ``--work``; the
-results go to ``teapot_reference.json`` next to this file):
+The stage is ``bench/memory/teapot.py``'s (the CC0 Teapot, ``Fancy``, on a 2 x 2 m floor under
+the BEGA 50804K3 downlight 1.2 m above), written into ``--work`` unless ``--stage`` is given.
+(``bench/assets/make_scenes.py``'s ``teapot.usda`` has the same geometry under
+``rp_soft_arrow.ies``, whose luminous opening -- length -0.0975 m, width and height 0 --
+``ies2rad`` refuses: "illegal source dimensions"; it has no Radiance reference.) Steps (each
+writes into ``--work``; the results go to ``teapot_reference.json`` next to this file):
 
 ``points``
     The solver mesh the solve builds (:func:`radiosity.hr.mesh.build_solver_mesh` of the
@@ -18,9 +21,10 @@ results go to ``teapot_reference.json`` next to this file):
     it, plus points placed by rays (:data:`PROBES`): the floor under the spout and the handle and
     beside the body, and open surfaces (far floor, the body's side, the lid's top).
 ``ours``
-    ``usdgonio solve STAGE --sensors`` at default quality (the lightmap solve with the sensors
-    gathered from its solution), under ``prlimit --as`` 8 GB; the solve's own gap estimate and
-    stop reason are kept.
+    The default-quality solve of the stage with the sensors (the lightmap solve, the sensors
+    gathered from its solution) run by ``bench/memory/phases.py`` under ``prlimit --as`` 8 GB:
+    the solve's own gap estimate and stop reason, its wall/CPU time and peak memory per phase
+    are kept.
 ``radiance``
     The stage exported by ``bench/solve/radiance_scene.py`` (the triangles and per-triangle
     reflectances :func:`usdgonio.stage.read_scene` gives the solve -- a texture's mean for the
@@ -28,6 +32,9 @@ results go to ``teapot_reference.json`` next to this file):
     sensors: ``-ab 0`` (direct), and pure Monte Carlo ``-aa 0 -ab 12 -lw 1e-6`` at ``-ad``
     :data:`AD_LOW` once and :data:`AD_HIGH` x :data:`REPEATS` (the reference: their mean, with
     its standard error; the low level shows convergence).
+``classify``
+    Each sensor's hemisphere: open, a closed cavity (``cavity``: the pot's inside under its
+    lid, the recess under its base), or inside a solid (left out of the summary).
 ``compare``
     Per sensor: E_total, E_direct and the indirect part (total - direct) of both; the error of
     our total and of our indirect (our indirect against Radiance's, so the two luminaire models'
@@ -60,6 +67,7 @@ DIRECT = ["-ab", "0", "-dj", "0", "-ds", "0", "-dt", "0", "-dc", "1", "-dr", "0"
 OFFSET = 1e-4            # sensors this far off the surface [m]
 SPACING = 0.04           # closest two gap sensors [m]
 OUT = HERE / "teapot_reference.json"
+VIEW_RAYS = 64           # hemisphere rays classifying each sensor (open / cavity / inside)
 #: Sensors placed by a ray (origin, direction) onto the input surfaces [m, engine frame: Z up;
 #: the Teapot's spout points to +y, its handle to -y, its foot ring touches the floor at
 #: 79-113 mm from the axis]: the floor under the spout and the handle and beside the body
@@ -207,27 +215,38 @@ def write_sensors_csv(data: dict, path: Path) -> None:
 
 
 def ours(data: dict, stage: Path, work: Path, limit_gb: float) -> dict:
+    """The default-quality solve with the sensors, run by ``bench/memory/phases.py`` (the same
+    :func:`usdgonio.solve.solve`, in one process, its peak memory per phase sampled) under
+    ``prlimit --as``; wall and CPU of that process and the machine's load around it."""
+    import resource
+
     csv = work / "sensors.csv"
     write_sensors_csv(data, csv)
     res = work / "sensors_out.csv"
-    report = work / "report.json"
-    cmd = ["prlimit", f"--as={int(limit_gb * (1 << 30))}", sys.executable, "-m", "usdgonio",
-           "solve", str(stage), "-o", str(work / "out" / "baked.usda"), "--sensors", str(csv),
-           "--sensors-out", str(res), "--report", str(report)]
+    phases = work / "phases.json"
+    cmd = ["prlimit", f"--as={int(limit_gb * (1 << 30))}", sys.executable,
+           str(ROOT / "bench" / "memory" / "phases.py"), str(stage), "--sensors", str(csv),
+           "--sensors-out", str(res), "--json", str(phases)]
+    load0 = Path("/proc/loadavg").read_text().split()[0]
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode:
         raise SystemExit(f"solve failed ({proc.returncode}): {proc.stderr[-2000:]}")
+    (work / "phases.txt").write_text(proc.stdout)
     vals = np.loadtxt(res, delimiter=",", skiprows=1)
-    rep = json.loads(report.read_text())
+    rep = json.loads(phases.read_text())
     ind = rep.get("indirect", {})
     return {"E_direct": vals[:, 6].tolist(), "E_indirect": vals[:, 7].tolist(),
             "E_total": vals[:, 8].tolist(), "wall_s": round(wall, 1),
-            "peak_memory_mb": rep.get("peak_memory_mb"),
+            "cpu_s": round(r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime, 1),
+            "load": f"{load0}-{Path('/proc/loadavg').read_text().split()[0]}",
+            "peak_memory_mb": rep.get("vmhwm_mb"), "seconds": rep.get("seconds"),
+            "phases": rep.get("phases"), "last_rises": rep.get("rises", [])[-3:],
             "error_estimate": ind.get("error_estimate"), "stop_reason": ind.get("stop_reason"),
-            "elements": ind.get("elements"), "links": ind.get("links"),
-            "materials": rep.get("materials")}
+            "elements": ind.get("elements"), "links": ind.get("links")}
 
 
 def radiance(data: dict, stage: Path, work: Path, ad_low: int, ad: int, repeats: int) -> dict:
@@ -250,28 +269,63 @@ def radiance(data: dict, stage: Path, work: Path, ad_low: int, ad: int, repeats:
             "wall_s": round(w0 + w1 + w2, 1)}
 
 
+def classify(data: dict, stage: Path) -> None:
+    """Each sensor's view of the scene: the share of :data:`VIEW_RAYS` hemisphere rays that
+    escape (``open``: 0 in a closed cavity -- the pot's inside under its lid, the recess under
+    its base) and that first meet a surface from behind (``inside``: > 0.5, the sensor sits
+    within a solid where input surfaces interpenetrate, nothing there is seen: left out)."""
+    from radiosity.visibility import Occluders
+    from usdgonio.solve import read_stage_scene
+
+    _, geometry = read_stage_scene(stage)
+    pts, tri, base = [], [], 0
+    for m in geometry.to_scene():
+        pts.append(m.points)
+        tri.append(m.triangles + base)
+        base += len(m.points)
+    occ = Occluders(np.concatenate(pts), np.concatenate(tri))
+    rng = np.random.default_rng(0)
+    D = rng.normal(size=(VIEW_RAYS, 3))
+    D /= np.linalg.norm(D, axis=1, keepdims=True)
+    for s in data["sensors"]:
+        p, n = np.array(s["point"]), np.array(s["normal"])
+        d = D * np.where(D @ n < 0, -1.0, 1.0)[:, None]
+        h = occ.intersect(np.repeat(p[None], VIEW_RAYS, 0), d, np.full(VIEW_RAYS, np.inf),
+                          full=True)
+        hit = np.isfinite(h.t)
+        s["open"] = float(1.0 - hit.mean())
+        s["inside"] = float((hit & (np.einsum("ij,ij->i", h.normal, d) > 0)).mean())
+
+
 def compare(data: dict) -> dict:
     o, r = data["ours"], data["radiance"]
     Et, Rt = np.array(o["E_total"]), np.array(r["E_total"])
     Od, Rd = np.array(o["E_direct"]), np.array(r["E_direct"])
     Oi, Ri = Et - Od, Rt - Rd
     se = np.array(r["stderr"])
-    kinds = np.array([s["kind"] for s in data["sensors"]])
-    keep = Rt >= 1e-3 * Rt.max()
+    kinds = np.array([("cavity" if s["kind"] == "gap" and s.get("open", 1.0) == 0.0
+                       else s["kind"]) for s in data["sensors"]])
+    inside = np.array([s.get("inside", 0.0) > 0.5 for s in data["sensors"]])
+    keep = (Rt >= 1e-3 * Rt.max()) & ~inside
     rel_t = (Et - Rt) / np.maximum(Rt, 1e-30)
     rel_i = (Oi - Ri) / np.maximum(Ri, 1e-30)
     rows = []
     for j, s in enumerate(data["sensors"]):
-        rows.append({"kind": s["kind"], "mesh": s["mesh"], "point": np.round(s["point"], 4).tolist(),
+        rows.append({"kind": str(kinds[j]), "open": s.get("open"), "inside": bool(inside[j]),
+                     "mesh": s["mesh"], "point": np.round(s["point"], 4).tolist(),
                      "d_f_m": s["facing_distance_m"], "weight": s["weight"],
                      "ours_total": Et[j], "rad_total": Rt[j], "rad_stderr": se[j],
                      "ours_direct": Od[j], "rad_direct": Rd[j], "ours_indirect": Oi[j],
                      "rad_indirect": Ri[j], "err_total": rel_t[j], "err_indirect": rel_i[j]})
     summary = {}
-    for kind in ("gap", "near", "open"):
-        sel = (kinds == kind) & keep
+    for kind in ("gap", "cavity", "near", "open"):
+        sel = (kinds == kind) & ~inside
+        if kind != "cavity":
+            sel &= keep
         if sel.any():
             summary[kind] = {"n": int(sel.sum()),
+                             "mean_abs_diff_indirect_lux": float(np.abs(Oi - Ri)[sel].mean()),
+                             "max_abs_diff_indirect_lux": float(np.abs(Oi - Ri)[sel].max()),
                              "mean_abs_err_total": float(np.abs(rel_t[sel]).mean()),
                              "max_abs_err_total": float(np.abs(rel_t[sel]).max()),
                              "mean_abs_err_indirect": float(np.abs(rel_i[sel]).mean()),
@@ -282,9 +336,9 @@ def compare(data: dict) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--stage", type=Path, default=Path("/tmp/tp/scenes/teapot.usda"))
+    ap.add_argument("--stage", type=Path, default=None)
     ap.add_argument("--work", type=Path, default=Path("/tmp/teapot_ref"))
-    ap.add_argument("--steps", default="points,ours,radiance,compare")
+    ap.add_argument("--steps", default="points,ours,radiance,classify,compare")
     ap.add_argument("--gap-sensors", type=int, default=24)
     ap.add_argument("--limit-gb", type=float, default=8.0)
     ap.add_argument("--ad", type=int, default=AD_HIGH)
@@ -293,6 +347,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     args.work.mkdir(parents=True, exist_ok=True)
     data = _load(args.work)
+    if args.stage is None:
+        sys.path.insert(0, str(ROOT / "bench" / "memory"))
+        from teapot import write_stage
+
+        lit = args.work / "stage" / "teapot_lit.usda"
+        args.stage = lit if lit.exists() else write_stage(args.work / "stage")
     stage = args.stage.resolve()
     for step in args.steps.split(","):
         t0 = time.perf_counter()
@@ -308,10 +368,12 @@ def main(argv=None) -> int:
             data["radiance"] = radiance(data, stage, args.work, args.ad_low, args.ad,
                                         args.repeats)
             print(f"radiance {data['radiance']['wall_s']} s")
+        elif step == "classify":
+            classify(data, stage)
         elif step == "compare":
             data["compare"] = compare(data)
             for r in data["compare"]["rows"]:
-                print(f"{r['kind']:4s} {str(r['mesh'])[-12:]:>12s} d_f {r['d_f_m']:.4f} "
+                print(f"{r['kind']:6s}{'*' if r['inside'] else ' '} {str(r['mesh'])[-12:]:>12s} d_f {r['d_f_m']:.4f} "
                       f"w {r['weight']:.2f}  total ours {r['ours_total']:9.3f} rad "
                       f"{r['rad_total']:9.3f} +- {r['rad_stderr']:.3f} ({100 * r['err_total']:+6.2f} %)"
                       f"  indirect ours {r['ours_indirect']:8.3f} rad {r['rad_indirect']:8.3f} "
