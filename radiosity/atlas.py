@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import xatlas
 
-from .geometry import MeshData
+from .geometry import MeshData, tangent_frame
 
 __all__ = ["Atlas", "build_atlas", "TexelBudgetError", "MIN_PADDING", "PROXY_OVER"]
 
@@ -298,10 +298,7 @@ def _pack_split_faces(mesh: MeshData, faces: np.ndarray, texel_size: float, padd
     cr = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
     n = np.stack([np.bincount(group, weights=cr[:, i], minlength=nf) for i in range(3)], -1)
     n /= np.linalg.norm(n, axis=1, keepdims=True)
-    ref = np.where((np.abs(n[:, 0]) < 0.9)[:, None], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
-    e1 = np.cross(n, ref)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    e2 = np.cross(n, e1)
+    e1, e2 = tangent_frame(n)
     xy = np.stack([np.einsum("ijk,ik->ij", P, e1[group]),
                    np.einsum("ijk,ik->ij", P, e2[group])], -1) / texel_size   # (k, 3, 2)
     e1x, e2x = xy[:, 1] - xy[:, 0], xy[:, 2] - xy[:, 0]

@@ -28,7 +28,7 @@ import numpy as np
 
 __all__ = ["MeshData", "Scene", "ConcatenatedScene", "triangle_normals", "triangle_areas",
            "grid_mesh", "box_mesh", "merge_meshes",
-           "degenerate_triangles"]
+           "degenerate_triangles", "tangent_frame"]
 
 #: A triangle is degenerate when twice its area is below this fraction of its longest edge
 #: squared (a sliver thinner than 1e-10 x its length, or a zero-length triangle).
@@ -52,6 +52,15 @@ def triangle_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     ok = length > 0
     out[ok] = cr[ok] / length[ok, None]
     return out
+
+
+def tangent_frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(t1, t2)`` (k, 3): unit tangents completing each unit normal ``n`` (k, 3) to a
+    right-handed orthonormal frame ``(t1, t2, n)``; ``t1`` is ``n`` crossed with x (or y where
+    ``n`` is within ~26 degrees of x), so the frame is a fixed function of ``n``."""
+    t1 = np.cross(n, np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
+    t1 /= np.linalg.norm(t1, axis=1)[:, None]
+    return t1, np.cross(n, t1)
 
 
 def triangle_areas(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:

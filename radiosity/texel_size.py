@@ -33,6 +33,8 @@ import math
 
 import numpy as np
 
+from .geometry import tangent_frame
+
 __all__ = ["lighting_texel_size", "PROBES", "UNRESOLVED", "MAX_FACTOR"]
 
 #: Probe points over the scene (their mean spacing is the scale at which curvature is seen).
@@ -87,9 +89,7 @@ def enclosure(x, n, occluders, rng):
     if occluders is None:
         return np.ones(len(x))
     m = ENCLOSURE_RAYS
-    t1 = np.cross(n, np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
-    t1 /= np.linalg.norm(t1, axis=1)[:, None]
-    t2 = np.cross(n, t1)
+    t1, t2 = tangent_frame(n)
     u = rng.random((len(x), m, 2))
     r, phi = np.sqrt(u[..., 0]), 2 * np.pi * u[..., 1]
     d = (r[..., None] * np.cos(phi)[..., None] * t1[:, None]

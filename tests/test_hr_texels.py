@@ -31,13 +31,18 @@ def box(lo, hi, n):
                            rect_grid(lo, Y, Z, n, n), rect_grid(lo + X, Z, Y, n, n)])
 
 
-@pytest.fixture(scope="module")
-def two_rooms():
-    """2 x 1 x 1 m box, rho 0.6; a 2 mm wall at x = 1 splits it; light in the left room."""
+def two_rooms_triangles():
+    """(k, 3, 3): a 2 x 1 x 1 m box, a 2 mm wall at x = 1 splitting it."""
     room = box([0, 0, 0], [2, 1, 1], 2)
     left = rect_grid([0.999, 1, 0], [0, -1, 0], [0, 0, 1], 2, 2)   # faces -x
     right = rect_grid([1.001, 0, 0], [0, 1, 0], [0, 0, 1], 2, 2)   # faces +x
-    tri = np.concatenate([room, left, right])
+    return np.concatenate([room, left, right])
+
+
+@pytest.fixture(scope="module")
+def two_rooms():
+    """2 x 1 x 1 m box, rho 0.6; a 2 mm wall at x = 1 splits it; light in the left room."""
+    tri = two_rooms_triangles()
     pts = tri.reshape(-1, 3)
     occ = Occluders(pts, np.arange(len(pts)).reshape(-1, 3))
     pos = np.array([0.4, 0.5, 0.8])
@@ -88,6 +93,33 @@ def test_interpolated_texels_match_exact_gather_and_do_not_leak(two_rooms):
     finally:
         sol.occluders = occ
     assert leaky[dark].max() > 0.05 * ref
+
+
+def test_buried_texels_come_back_as_nan_whatever_the_spacing(two_rooms):
+    """``holes=True``: the texels inside a closed leg standing on the floor get NaN (no value,
+    filled like gutters by the caller), on the lattice path and on the exact path (spacing 1)
+    alike; every other texel gets a finite value; ``holes=False`` gives every texel a value."""
+    sol, _, p, n, rows, cols = two_rooms
+    lo, hi = np.array([0.30, 0.40]), np.array([0.36, 0.46])       # a 6 cm leg, 0.5 m tall
+    leg = box_outward([lo[0], lo[1], 0.0], [hi[0], hi[1], 0.5])
+    occ = sol.occluders
+    both = np.concatenate([two_rooms_triangles(), leg])
+    near = np.flatnonzero(np.all(np.abs(p[:, :2] - 0.5 * (lo + hi)) < 0.2, axis=1))
+    inside = np.all((p[near, :2] > lo) & (p[near, :2] < hi), axis=1)
+    assert inside.sum() >= 4
+    try:
+        sol.occluders = Occluders(both.reshape(-1, 3), np.arange(3 * len(both)).reshape(-1, 3))
+        group = np.zeros(len(near), int)
+        for spacing in (1, 4):
+            info = {}
+            got = gather_texels(sol, p[near], n[near], rows[near], cols[near], group,
+                                spacing=spacing, holes=True, info=info)
+            np.testing.assert_array_equal(np.isnan(got), inside)
+            assert info["buried"] == inside.sum() and np.all(got[~inside] >= 0)
+        assert np.isfinite(gather_texels(sol, p[near], n[near], rows[near], cols[near], group,
+                                         spacing=1)).all()
+    finally:
+        sol.occluders = occ
 
 
 def test_groups_are_never_mixed_and_narrow_groups_get_samples():
@@ -288,20 +320,29 @@ def test_automatic_texel_size_follows_the_light():
     assert np.median(rel) < 1e-3
 
 
-def test_buried_texels_are_those_inside_a_closed_object_on_the_surface():
-    """A floor with a closed 5 cm leg (outward faces, bottom cap on the floor) and an open
-    sheet (a table top alone) above it: floor points inside the leg's footprint are buried,
-    points beside it, under the sheet or in the open are not."""
+@pytest.mark.parametrize("sheet_lo, sheet_size, faces_up",
+                         [([0.5, 0.5, 0.3], 0.3, False),     # small, aside, facing the floor
+                          ([-0.9, -0.7, 0.3], 1.6, True)])   # a table top over the leg
+def test_buried_texels_are_those_inside_a_closed_object_on_the_surface(sheet_lo, sheet_size,
+                                                                        faces_up):
+    """A floor with a closed 5 cm leg 0.29 m tall (outward faces, bottom cap on the floor) and an
+    open single-sided sheet 0.3 m above the floor -- small, aside and facing down, or a 1.6 m
+    table top over the leg facing up, as one is authored (seen from below: its back). Floor
+    points inside the leg's footprint are buried; points beside it, under the sheet or in the
+    open are not (under a wide top most directions of a hemisphere hit its back: those texels
+    are in the open all the same, and the contact shadow at the leg's foot is theirs)."""
     from radiosity.hr.texel_lattice import buried_texels
 
     floor = rect_grid([-1, -1, 0], [2, 0, 0], [0, 2, 0], 2, 2)
-    leg = box_outward([0.0, 0.0, 0.0], [0.05, 0.05, 0.7])
-    sheet = rect_grid([0.5, 0.5, 0.3], [0.3, 0, 0], [0, 0.3, 0], 1, 1)[:, ::-1]  # faces down
+    leg = box_outward([0.0, 0.0, 0.0], [0.05, 0.05, 0.29])             # just under the sheet
+    sheet = rect_grid(sheet_lo, [sheet_size, 0, 0], [0, sheet_size, 0], 1, 1)
+    sheet = sheet if faces_up else sheet[:, ::-1]
     tri = np.concatenate([floor, leg, sheet])
     pts = tri.reshape(-1, 3)
     occ = Occluders(pts, np.arange(len(pts)).reshape(-1, 3))
     x = np.array([[0.025, 0.025, 0], [0.01, 0.04, 0], [0.049, 0.001, 0],     # inside the leg
-                  [0.06, 0.025, 0], [-0.002, 0.02, 0], [0.65, 0.65, 0], [-0.5, 0.3, 0]])
+                  [0.06, 0.025, 0], [-0.002, 0.02, 0], [0.35, 0.1, 0],      # beside it
+                  [0.65, 0.65, 0], [-0.5, 0.3, 0]])
     n = np.broadcast_to([0.0, 0.0, 1.0], x.shape).copy()
     got = buried_texels(occ, x, n, np.arange(len(x)))
     assert got.tolist() == [0, 1, 2]
@@ -324,7 +365,6 @@ def test_texels_without_a_value_are_filled_like_gutters():
     the neighbours' light, not a blend with the dark inside of an object."""
     from radiosity.bake import bake_direct
     from radiosity.geometry import grid_mesh
-    from radiosity.lightmap import sample_lightmap
     from radiosity.lights import PointLuminaire
 
     floor = grid_mesh("floor", [0, 0, 0], [1, 0, 0], [0, 1, 0])

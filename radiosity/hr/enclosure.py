@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry import tangent_frame
 from .elements import Elements
 from .links import STRATA
 
@@ -34,9 +35,7 @@ def enclosed_patches(elem: Elements, occluders, rng: np.random.Generator) -> np.
     u = (STRATA[n][None, :, ::-1] + rng.random((k, 1, 2))) % 1.0
     r, phi = np.sqrt(u[..., 0]), 2 * np.pi * u[..., 1]
     nrm = elem.normal[:k]
-    t1 = np.cross(nrm, np.where(np.abs(nrm[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
-    t1 /= np.linalg.norm(t1, axis=1)[:, None]
-    t2 = np.cross(nrm, t1)
+    t1, t2 = tangent_frame(nrm)
     d = (r[..., None] * np.cos(phi)[..., None] * t1[:, None]
          + r[..., None] * np.sin(phi)[..., None] * t2[:, None]
          + np.sqrt(np.maximum(0.0, 1 - r * r))[..., None] * nrm[:, None]).reshape(-1, 3)

@@ -147,15 +147,21 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
     exact = point.gather if exact is None else exact
     stats = {"samples": T, "refined": 0, "rim": 0, "foot": 0, "bisected": 0, "orphans": 0,
              "buried": 0, "rays": 0}
-    if T == 0 or spacing == 1:
-        out = exact(sol, x, n, **gather_kw) if T else np.zeros(0)
+    ln = np.linalg.norm(n, axis=1)
+    if T and (ln.min() <= 0 or not np.all(np.isfinite(ln))):
+        raise ValueError("gather_texels: zero or non-finite normal")
+    n = n / ln[:, None]
+    if T == 0 or spacing == 1:      # every texel gathered exactly (but the buried ones)
+        out = np.full(T, np.nan)
+        keep = np.ones(T, bool)
+        if holes and T:
+            keep[buried_texels(sol.occluders, x, n, np.arange(T))] = False
+        if keep.any():
+            out[keep] = exact(sol, x[keep], n[keep], **gather_kw)
+        stats["buried"] = int(T - keep.sum())
         if info is not None:
             info.update(stats)
         return out
-    ln = np.linalg.norm(n, axis=1)
-    if ln.min() <= 0 or not np.all(np.isfinite(ln)):
-        raise ValueError("gather_texels: zero or non-finite normal")
-    n = n / ln[:, None]
     cos_max = np.cos(np.radians(max_normal_angle))
     if direct is not None:
         direct = np.asarray(direct, float).reshape(-1)

@@ -10,7 +10,7 @@ import numpy as np
 
 __all__ = ["pick_samples", "group_coords", "TexelIndex", "RING8", "rim_texels", "foot_texels",
            "cover", "unresolved_midpoints", "buried_texels", "RIM_RADIUS", "FOOT_RADIUS",
-           "MAX_PASSES", "MIN_PAIR", "NEAR_GEOMETRY_RAYS", "BURIED_RAYS"]
+           "MAX_PASSES", "MIN_PAIR", "NEAR_GEOMETRY_RAYS", "BURIED_RAYS", "BURIED_RING_DEG"]
 
 #: Refinement (:mod:`radiosity.hr.texel_gather`, step 2). Chart rims get a sample within ``RIM_RADIUS * spacing``
 #: texels of every rim texel, the foot of geometry standing on a chart one within
@@ -28,9 +28,12 @@ MIN_PAIR = 1 / 3
 NEAR_GEOMETRY_RAYS = 2
 
 #: A texel is *buried* (its point lies inside a closed object standing on the surface: the floor
-#: under a desk leg) when more than half of these many probe rays over its hemisphere -- the
-#: normal and a ring at 60 degrees from it -- hit the back of a surface (:func:`buried_texels`).
+#: under a desk leg) when all of these many probe rays over its hemisphere -- the normal and a
+#: ring at :data:`BURIED_RING_DEG` from it -- hit the back of a surface (:func:`buried_texels`).
 BURIED_RAYS = 9
+#: The probe ring's angle from the normal [deg]: grazing, so that from under a wide open sheet
+#: (a table top, a bed) the ring's rays pass beside its edge, where a steeper ring hits its back.
+BURIED_RING_DEG = 85.0
 
 #: The 8 neighbours of a texel (row, column offsets): 4 edge neighbours first.
 RING8 = np.array([(0, 1), (1, 0), (0, -1), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1)])
@@ -213,31 +216,36 @@ def cover(vis, xyz, cand, sid, r):
     return np.concatenate(chosen) if chosen else cand
 
 
-
-
 def buried_texels(occ, x, n, cand):
     """The texels among ``cand`` whose point ``x`` (T, 3) [m] lies inside a closed object that
     stands on their surface (the floor under a desk leg, a wall behind a cupboard pushed against
-    it): more than half of :data:`BURIED_RAYS` probe rays from it (the normal ``n`` and a ring at
-    60 degrees around it) hit the back of a surface. Such a texel has no light a viewer could
-    see; its value is not a sample of the visible surface, so the caller fills it from its
-    neighbours like a gutter instead of letting a bilinear lookup outside the object blend it in.
-    A probe that leaves the scene or hits a front face counts against."""
+    it): every one of :data:`BURIED_RAYS` probe rays from it (the normal ``n`` and a grazing ring
+    at :data:`BURIED_RING_DEG` around it) hits the back of a surface. Such a texel has no light
+    a viewer could see; its value is not a sample of the visible surface, so the caller fills it
+    from its neighbours like a gutter instead of letting a bilinear lookup outside the object
+    blend it in. A probe that leaves the scene or hits a front face says the texel is in the
+    open (beside the object, under a table top): a texel wrongly called buried would lose the
+    contact shadow the lattice refines there. Probes are cast in batches of
+    :func:`radiosity.memory.ray_batch` rays."""
+    from ..geometry import tangent_frame
+    from ..memory import ray_batch
+
     cand = np.asarray(cand, np.int64)
     if occ is None or not len(cand):
         return cand[:0]
-    nn = n[cand]
-    # an orthonormal tangent frame per texel
-    a = np.where(np.abs(nn[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
-    u = np.cross(nn, a)
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    v = np.cross(nn, u)
-    phi = 2 * np.pi * np.arange(BURIED_RAYS - 1) / (BURIED_RAYS - 1)
-    ring = (np.cos(phi)[None, :, None] * u[:, None] + np.sin(phi)[None, :, None] * v[:, None])
-    dirs = np.concatenate([nn[:, None], 0.5 * nn[:, None] + np.sqrt(0.75) * ring], 1)
-    k = dirs.shape[1]
-    o = np.repeat(x[cand], k, axis=0)
-    d = dirs.reshape(-1, 3)
-    hit = occ.intersect(o, d, origin_normals=np.repeat(nn, k, axis=0), full=True)
-    back = np.isfinite(hit.t) & (np.einsum("kc,kc->k", hit.normal, d) > 0)
-    return cand[back.reshape(-1, k).sum(1) * 2 > k]
+    k = BURIED_RAYS
+    phi = 2 * np.pi * np.arange(k - 1) / (k - 1)
+    c, s = np.cos(np.radians(BURIED_RING_DEG)), np.sin(np.radians(BURIED_RING_DEG))
+    per = max(1, ray_batch() // k)
+    buried = np.zeros(len(cand), bool)
+    for lo in range(0, len(cand), per):
+        sel = cand[lo:lo + per]
+        nn = n[sel]
+        u, v = tangent_frame(nn)
+        ring = np.cos(phi)[None, :, None] * u[:, None] + np.sin(phi)[None, :, None] * v[:, None]
+        d = np.concatenate([nn[:, None], c * nn[:, None] + s * ring], 1).reshape(-1, 3)
+        hit = occ.intersect(np.repeat(x[sel], k, axis=0), d,
+                            origin_normals=np.repeat(nn, k, axis=0), full=True)
+        back = np.isfinite(hit.t) & (np.einsum("kc,kc->k", hit.normal, d) > 0)
+        buried[lo:lo + per] = back.reshape(-1, k).all(1)
+    return cand[buried]
