@@ -741,7 +741,7 @@ def _mesh_cache(options: SolveOptions):
     """The solver-mesh cache's directory (the luminaire models' one), None with ``--no-cache``."""
     if not options.model_cache:
         return None
-    from radiosity.gonio.cache import default_cache_dir
+    from radiosity.npz_cache import default_cache_dir
 
     return default_cache_dir()
 

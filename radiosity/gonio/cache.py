@@ -6,13 +6,9 @@ content, in absolute candela and its light frame), the model's name, parameters 
 the tabulation steps. :func:`cached_tabulation` keys an entry by a SHA-256 of all of these, so a
 changed file, model, parameter or model code never reuses a stale entry.
 
-Entries are ``<key>.npz`` files holding the grid and its own key and checksum. A file that does not
-load, names another key, or whose values do not match their checksum is rebuilt and overwritten,
-never trusted. Writes are atomic (:mod:`radiosity.atomic`), so concurrent solves at worst both
-build the same entry.
-
-Location: ``$USDGONIO_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/usdgonio/models``, else
-``~/.cache/usdgonio/models`` (:func:`default_cache_dir`). ``usdgonio solve --no-cache`` bypasses it.
+Entries are ``<key>.npz`` files (:mod:`radiosity.npz_cache`: checksummed, rebuilt when damaged,
+written atomically, a hit planned in memory first) in :func:`default_cache_dir`.
+``usdgonio solve --no-cache`` bypasses it.
 """
 
 from __future__ import annotations
@@ -25,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..npz_cache import default_cache_dir, fetch
 from . import model_class
 from .table import AngularTable
 from .tabulated import MAX_VALUES, TOLERANCE, TabulatedModel
@@ -32,20 +29,10 @@ from .tabulated import MAX_VALUES, TOLERANCE, TabulatedModel
 __all__ = ["cached_tabulation", "default_cache_dir", "cache_key", "code_digest", "FORMAT"]
 
 #: Layout of an entry; bump when the stored arrays change meaning (2: the grid's angles may be
-#: non-uniform, refined where the model needs it).
-FORMAT = 2
+#: non-uniform, refined where the model needs it; 3: the checksum covers every array).
+FORMAT = 3
 #: Tabulation steps [deg] of the solver's fast path (polar, plane).
 STEPS = (0.5, 1.0)
-
-
-def default_cache_dir() -> Path:
-    """``$USDGONIO_CACHE_DIR``, else ``$XDG_CACHE_HOME/usdgonio/models``, else
-    ``~/.cache/usdgonio/models``."""
-    env = os.environ.get("USDGONIO_CACHE_DIR")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "usdgonio" / "models"
 
 
 @lru_cache(maxsize=1)
@@ -81,36 +68,6 @@ def cache_key(table: AngularTable, name: str, params: dict | None = None) -> str
     return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()
 
 
-def _values_digest(values: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(values, dtype=np.float64).tobytes()).hexdigest()
-
-
-def _load(path: Path, key: str) -> dict | None:
-    """The entry's arrays if ``path`` is a sound entry of ``key``, else ``None``."""
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            data = {k: f[k] for k in ("key", "checksum", "polar", "plane", "values")}
-    except Exception:  # noqa: BLE001 - a damaged file fails in many ways: all mean "rebuild"
-        return None
-    values = data["values"]
-    ok = (str(data["key"]) == key and values.ndim == 2
-          and values.shape == (len(data["plane"]), len(data["polar"]))
-          and values.dtype == np.float64 and np.all(np.isfinite(values))
-          and str(data["checksum"]) == _values_digest(values))
-    return data if ok else None
-
-
-def _store(path: Path, key: str, model: TabulatedModel) -> None:
-    from ..atomic import atomic_path
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    values = model.grid.candela
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as out:
-            np.savez(out, key=np.array(key), checksum=np.array(_values_digest(values)),
-                     polar=model.grid.polar_deg, plane=model.grid.plane_deg, values=values)
-
-
 def cached_tabulation(table: AngularTable, name: str, params: dict | None = None, *,
                       source=None, directory: str | os.PathLike | None = None,
                       stats: dict | None = None) -> TabulatedModel:
@@ -124,28 +81,18 @@ def cached_tabulation(table: AngularTable, name: str, params: dict | None = None
     params = dict(params or {})
     key = cache_key(table, name, params)
     path = Path(directory if directory is not None else default_cache_dir()) / f"{key}.npz"
-    counts = stats if stats is not None else {}
-    if path.exists():
-        from .. import memory
+    built = {}
 
-        plan = memory.active()
-        if plan is not None:
-            # the entry's arrays (uncompressed: its size on disk), and the checksum's copy
-            plan.require("lights", 2 * path.stat().st_size,
-                         f"reading the tabulated {name} model of a luminaire from {path.name}")
-        data = _load(path, key)
-        if data is not None:
-            counts["hits"] = counts.get("hits", 0) + 1
-            return TabulatedModel.from_grid(table, data["polar"], data["plane"], data["values"],
-                                            source_name=name)
-        counts["rebuilt"] = counts.get("rebuilt", 0) + 1
-    counts["misses"] = counts.get("misses", 0) + 1
-    if source is None:
-        source = model_class(name)(table, **params)
-    model = TabulatedModel(table, source=source, polar_step_deg=STEPS[0],
-                           plane_step_deg=STEPS[1], error_samples=0)
-    try:
-        _store(path, key, model)
-    except OSError:
-        pass  # a read-only or full cache directory only costs the next solve the rebuild
-    return model
+    def build():
+        model = built["model"] = TabulatedModel(
+            table, source=source if source is not None else model_class(name)(table, **params),
+            polar_step_deg=STEPS[0], plane_step_deg=STEPS[1], error_samples=0)
+        return {"polar": model.grid.polar_deg, "plane": model.grid.plane_deg,
+                "values": np.asarray(model.grid.candela, np.float64)}
+
+    data = fetch(path, key, build, phase="lights", stats=stats,
+                 what=f"reading the tabulated {name} model of a luminaire from {path.name}")
+    if "model" in built:
+        return built["model"]
+    return TabulatedModel.from_grid(table, data["polar"], data["plane"], data["values"],
+                                    source_name=name)

@@ -9,10 +9,9 @@ every input mesh's points, triangles, reflectances and sidedness (in order: the 
 works mesh by mesh), the build's parameters, the source of the mesh modules, pymeshlab's
 version and :data:`FORMAT`; a changed scene, option or code never reads a stale entry.
 
-Entries are ``mesh-<key>.npz`` in the luminaire models' cache directory
-(:func:`radiosity.gonio.cache.default_cache_dir`; ``usdgonio solve --no-cache`` bypasses both)
-holding the arrays, their key and a checksum. A file that does not load, names another key or
-fails its checksum is rebuilt and overwritten, never trusted; writes are atomic.
+Entries are ``mesh-<key>.npz`` beside the luminaire models' (:mod:`radiosity.npz_cache`:
+checksummed, rebuilt when damaged, written atomically, a hit planned in memory first;
+``usdgonio solve --no-cache`` bypasses both).
 """
 
 from __future__ import annotations
@@ -25,10 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ..npz_cache import fetch
+
 __all__ = ["cached_solver_mesh", "mesh_key", "FORMAT"]
 
-#: Layout of an entry; bump when the stored arrays change meaning.
-FORMAT = 1
+#: Layout of an entry; bump when the stored arrays change meaning (2: the checksum covers
+#: every array).
+FORMAT = 2
 _ARRAYS = ("tri", "rho", "material", "flipped")
 
 
@@ -78,65 +80,26 @@ def mesh_key(scene, params: dict) -> str:
     return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()
 
 
-def _checksum(arrays: dict) -> str:
-    h = hashlib.sha256()
-    for name in _ARRAYS:
-        a = np.ascontiguousarray(arrays[name])
-        h.update(f"{name}{a.dtype}{a.shape}".encode())
-        h.update(a.tobytes())
-    h.update(repr(float(arrays["target_length"])).encode())
-    return h.hexdigest()
-
-
-def _load(path: Path, key: str):
-    from .mesh import SolverMesh
-
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            data = {k: f[k] for k in ("key", "checksum", "target_length", *_ARRAYS)}
-    except Exception:  # noqa: BLE001 - a damaged file fails in many ways: all mean "rebuild"
-        return None
-    k = len(data["tri"])
-    ok = (str(data["key"]) == key and data["tri"].shape == (k, 3, 3)
-          and all(data[n].shape == (k,) for n in ("rho", "material", "flipped"))
-          and bool(np.isfinite(data["tri"]).all())
-          and str(data["checksum"]) == _checksum(data))
-    if not ok:
-        return None
-    return SolverMesh(tri=data["tri"], rho=data["rho"], material=data["material"],
-                      flipped=data["flipped"], target_length=float(data["target_length"]))
-
-
-def _store(path: Path, key: str, mesh) -> None:
-    from ..atomic import atomic_path
-
-    arrays = {n: getattr(mesh, n) for n in _ARRAYS}
-    arrays["target_length"] = float(mesh.target_length)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as out:
-            np.savez(out, key=np.array(key), checksum=np.array(_checksum(arrays)), **arrays)
-
-
 def cached_solver_mesh(scene, build, directory: str | os.PathLike, params: dict,
                        stats: dict | None = None):
     """``build(scene, **params)`` (a :class:`~radiosity.hr.mesh.SolverMesh`), read from the
     cache in ``directory`` when a sound entry exists, else built and stored (a directory that
     cannot be written only costs the next solve the rebuild). ``stats`` (optional dict) counts
     ``hits``, ``misses`` and ``rebuilt`` (damaged entries)."""
+    from .mesh import SolverMesh
+
     key = mesh_key(scene, params)
     path = Path(directory) / f"mesh-{key}.npz"
-    counts = stats if stats is not None else {}
-    if path.exists():
-        mesh = _load(path, key)
-        if mesh is not None:
-            counts["hits"] = counts.get("hits", 0) + 1
-            return mesh
-        counts["rebuilt"] = counts.get("rebuilt", 0) + 1
-    counts["misses"] = counts.get("misses", 0) + 1
-    mesh = build(scene, **params)
-    try:
-        _store(path, key, mesh)
-    except OSError:
-        pass
-    return mesh
+    built = {}
+
+    def arrays():
+        mesh = built["mesh"] = build(scene, **params)
+        return {**{n: getattr(mesh, n) for n in _ARRAYS},
+                "target_length": np.array(float(mesh.target_length))}
+
+    data = fetch(path, key, arrays, phase="indirect", stats=stats,
+                 what=f"reading the solver mesh from {path.name}")
+    if "mesh" in built:
+        return built["mesh"]
+    return SolverMesh(**{n: data[n] for n in _ARRAYS},
+                      target_length=float(data["target_length"]))
