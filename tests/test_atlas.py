@@ -204,6 +204,28 @@ def assert_valid_atlas(mesh, a, padding=2, folded=0.0):
     return signed
 
 
+def _atlas_digest(atlas) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for a in (atlas.uv, atlas.uv_index_per_corner):
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def _atlas_digest_in_a_new_process(nu: int, nv: int, texel_size: float) -> str:
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); "
+            "from test_atlas import bumpy_sphere, build_atlas, _atlas_digest; "
+            f"print(_atlas_digest(build_atlas(bumpy_sphere({nu}, {nv}), {texel_size})))")
+    out = subprocess.run([sys.executable, "-c", code, str(Path(__file__).parent)],
+                         capture_output=True, text=True, check=True)
+    return out.stdout.strip().splitlines()[-1]
+
+
 def test_dense_mesh_is_charted_on_a_proxy_into_a_valid_atlas():
     """40 k triangles at 30 per texel (a subdivided hero): charted on a decimated proxy, the
     atlas is valid on the mesh as given and keeps the texel density."""
@@ -216,8 +238,9 @@ def test_dense_mesh_is_charted_on_a_proxy_into_a_valid_atlas():
     signed = assert_valid_atlas(mesh, a, folded=1e-5)
     uv_area = np.abs(signed).sum() / 2 * 0.1 ** 2
     assert uv_area == pytest.approx(mesh.area, rel=0.1)
-    b = build_atlas(mesh, 0.1)
-    np.testing.assert_array_equal(a.uv, b.uv)
+    # deterministic across processes (pymeshlab's clustering emits faces in a per-process hash
+    # order, which the proxy puts in a canonical one): a fresh interpreter gives the same atlas
+    assert _atlas_digest_in_a_new_process(200, 100, 0.1) == _atlas_digest(a)
     # the same mesh coarse enough for its texels is charted on itself
     assert build_atlas(mesh, 0.02).proxy_triangles == 0
 
