@@ -36,9 +36,11 @@ class Quality:
         measured (``bench/dome/resolution.py``: 95th percentile of the three-point-vs-centroid
         difference on 1 cm triangles, worst of a window box and ``daylit_room``), below which
         the radiosity solver does not read differences as variation of the direct light.
-    root_patches : root patches the solver mesh of a lightmap solve aims at, but never fewer
-        than the input's own triangles (a coarser mesh would drop geometry, not just cost):
-        the hierarchy refines where the error target asks, so a bare room needs few.
+    root_patches : root patches the solver mesh of a lightmap solve aims at; the preset never
+        lowers the budget below the input's own triangle count (a coarser mesh would drop
+        geometry, not just cost), though the memory plan and the solver's default budget
+        (``usdgonio.solve.TARGET_PATCHES``) still cap it: the hierarchy refines where the error
+        target asks, so a bare room needs few.
     """
 
     name: str

@@ -799,7 +799,7 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
     patches, max_links = plan_indirect(geometry, bake, compiled)
     if importance is not None:
         patches = min(patches, SENSOR_PATCHES)
-    else:  # the preset's budget, never coarser than the input (Quality.root_patches)
+    else:  # the preset's budget, not below the input's triangles (Quality.root_patches)
         patches = min(patches, max(preset(options.quality).root_patches,
                                    int(geometry.n_triangles)))
     say = (lambda msg: progress("indirect", 0, steps, msg)) if progress else None
