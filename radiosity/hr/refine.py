@@ -25,14 +25,13 @@ from .elements import Elements
 from .oracle import CONFIRM_RAYS, select_largest
 from .sender import code_node, tree_code
 
-__all__ = ["Refiner", "Refinement", "warm_start", "PARTIAL_RAYS", "GAP_GROWTH", "GAP_GAIN"]
+__all__ = ["Refiner", "Refinement", "warm_start", "PARTIAL_RAYS", "GAP_GAIN"]
 
-#: Gap refinement (:mod:`.gaps`) stops splitting once a round's splits grew the elements by more
-#: than :data:`GAP_GROWTH` (relative) and bought a fall of the gap estimate's refinable part
-#: smaller than :data:`GAP_GAIN` times that growth; re-tests go on. A 2 mm gap's estimate fell
-#: 16 % -> 1.6 % per round while the elements grew ~50 % a round, and the next rounds took
-#: 47 k -> 246 k elements for 15 % -> 13 %.
-GAP_GROWTH = 0.2
+#: Gap refinement (:mod:`.gaps`) stops splitting once the elements doubled without the gap
+#: estimate's refinable part falling by :data:`GAP_GAIN` (judged per doubling, so that its
+#: ups and downs in the first rounds do not stop it); re-tests go on. A 2 mm gap's estimate
+#: fell 0.159 -> 0.153 while the elements grew 40 k -> 133 k, and the next round took them
+#: to 246 k for 0.129.
 GAP_GAIN = 0.25
 
 #: Rays a partly visible link whose error is mostly visibility uncertainty is re-tested up to
@@ -169,8 +168,9 @@ class Refiner:
             g_can = can if self.gap_splits else can & retest
             g_err = np.concatenate([np.where(g_can, gap.link, 0.0),
                                     np.where(d_ok & self.gap_splits, gap.leaf, 0.0)])
-            sel = np.union1d(sel, select_largest(
-                g_err, gap.estimate - gap.floor - 0.5 * self.error_target))
+            g_sel = select_largest(g_err, gap.estimate - gap.floor - 0.5 * self.error_target)
+            # (all of them when the excess cannot be reached: only those with an error)
+            sel = np.union1d(sel, g_sel[g_err[g_sel] > 0])
             key = np.maximum(key, g_err / gap.estimate)
         sel = sel[key[sel] > 0]
         # the link cap holds within the round too: a refined link becomes up to 4, so refine
@@ -205,15 +205,16 @@ class Refiner:
                           split_leaves=sel_d)
 
     def _gap_progress(self, gap) -> None:
-        """Stop the gap's splits once they stopped paying (:data:`GAP_GROWTH`)."""
+        """Stop the gap's splits once they stopped paying (:data:`GAP_GAIN`)."""
         n, g = self.elements.n, gap.estimate - gap.floor
-        if self._gap_last is not None and self.gap_splits:
-            n0, g0 = self._gap_last
-            growth = n / n0 - 1.0
-            gain = (g0 - g) / g0 if g0 > 0 else 1.0
-            if growth > GAP_GROWTH and gain < GAP_GAIN * growth:
+        if self._gap_last is None:
+            self._gap_last = (n, g)
+            return
+        n0, g0 = self._gap_last
+        if self.gap_splits and n >= 2 * n0:
+            if g > (1.0 - GAP_GAIN) * g0:
                 self.gap_splits = False
-        self._gap_last = (n, g)
+            self._gap_last = (n, g)
 
     def split(self, links, clusters, plan: Refinement):
         """Subdivide what ``plan`` says; returns the new links' ``(receivers, senders)``
