@@ -125,3 +125,27 @@ def test_receiver_spread_sees_light_falling_off_over_a_receiver():
     # partly visible: the rays from the lit part pass, from the rest not
     s = receiver_spread(elem, None, np.array([1]), np.array([3]), np.ones(1), np.array([0.5]))
     assert s[0] == pytest.approx(0.5, rel=1e-3)
+
+
+def test_gap_splits_stop_once_they_stop_paying():
+    """The gap's splits are judged per doubling of the elements from the estimate's last high
+    (radiosity.hr.refine.GAP_GAIN): rising estimates never stop them, a doubling that bought
+    less than a 25 % fall does; re-tests are not affected (the flag only gates splits)."""
+    from types import SimpleNamespace
+
+    from radiosity.hr.refine import GAP_GAIN, Refiner
+
+    elem = SimpleNamespace(n=1000, n_roots=10, area=np.ones(10))
+    r = Refiner(elem, 0.02, 8, 1e-4, 10**6, refine_gaps=True)
+
+    def round_(n, est):
+        elem.n = n
+        r._gap_progress(SimpleNamespace(estimate=est, floor=0.0))
+        return r.gap_splits
+
+    assert round_(1000, 0.5) and round_(1500, 0.7) and round_(2500, 0.9)   # rising: new highs
+    assert round_(4000, 0.6)                     # not yet doubled since the high (2500)
+    assert round_(5000, 0.6)                     # doubled, fell 33 % >= GAP_GAIN: go on
+    assert GAP_GAIN == 0.25
+    assert round_(9000, 0.5) and not round_(10000, 0.5)   # doubled from 5000, fell 17 %: stop
+    assert not round_(20000, 0.1)                # and it stays stopped

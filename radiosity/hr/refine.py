@@ -173,6 +173,14 @@ class Refiner:
             sel = np.union1d(sel, g_sel[g_err[g_sel] > 0])
             key = np.maximum(key, g_err / gap.estimate)
         sel = sel[key[sel] > 0]
+        if gap is not None and self.gap_splits:
+            # a gap's splits at most double the elements a round, so that the doubling test
+            # (GAP_GAIN) stops them before one round multiplies them (2 mm: 47 k -> 246 k)
+            cap = max(256, self.elements.n // 4)
+            split = sel[(sel >= len(links)) | ~retest[np.minimum(sel, len(links) - 1)]]
+            if len(split) > cap:
+                drop = split[np.argsort(-key[split], kind="stable")[cap:]]
+                sel = np.setdiff1d(sel, drop)
         # the link cap holds within the round too: a refined link becomes up to 4, so refine
         # the largest errors the room left allows
         room = (self.max_links - len(links)) // 4
@@ -211,7 +219,11 @@ class Refiner:
             self._gap_last = (n, g)
             return
         n0, g0 = self._gap_last
-        if self.gap_splits and n >= 2 * n0:
+        if g >= g0:
+            # judged from the estimate's last high: while coarse receivers split, their spread
+            # first shows (a 2 cm gap's estimate rose for four rounds)
+            self._gap_last = (n, g)
+        elif self.gap_splits and n >= 2 * n0:
             if g > (1.0 - GAP_GAIN) * g0:
                 self.gap_splits = False
             self._gap_last = (n, g)
