@@ -13,8 +13,11 @@ not dropped. Charts are separated by ``padding`` texels (>= 2) of gutter.
 proxy. xatlas' chart growing costs about faces x boundary edges^2 per chart, so its work grows
 with the triangles per texel: a 31 k-triangle bumpy sphere at 35 triangles per texel took 8.8 s
 CPU, at 4 per texel 1.8 s, and a 312 k-triangle hero ran for more than 5 CPU minutes. A mesh
-with more than :data:`PROXY_OVER` triangles per texel of its area is decimated (quadric edge
-collapse after a vertex clustering at a third of a texel, :func:`radiosity.hr.mesh.decimate`) to :data:`PROXY_TRIANGLES_PER_TEXEL`, xatlas charts
+with more than :data:`PROXY_OVER` triangles per texel of its area (and more than
+:data:`PROXY_MIN_TRIANGLES`) is decimated (quadric edge collapse after a vertex clustering at a
+third of a texel, :func:`radiosity.hr.mesh.decimate`; a speck of a few texels, which the grid
+would empty, is welded and collapsed instead) to :data:`PROXY_TRIANGLES_PER_TEXEL` (at least
+:data:`PROXY_MIN_FACES` faces), xatlas charts
 and packs the proxy, and the mesh's own polygons take the proxy's charts: each polygon the chart
 of the nearest proxy triangle facing its way, each of its vertices the UV of its closest point on
 that chart (clamped barycentrics of the proxy triangle's UVs). A polygon keeps one chart and
@@ -47,8 +50,9 @@ BYTES_PER_TEXEL = 200
 PROXY_OVER = 4.0
 #: Triangles per texel of that proxy (its edges ~1.5 texels: chart borders stay texel-exact).
 PROXY_TRIANGLES_PER_TEXEL = 1.0
-#: ... and never a proxy for fewer triangles than this (xatlas is fast there whatever the density).
-PROXY_MIN_TRIANGLES = 20_000
+#: ... and never a proxy for fewer triangles than this (xatlas is fast there whatever the density:
+#: 0.2 s CPU for 3.5 k triangles; 4.3 s for 19 k on a 5 cm bumpy ball, where the proxy takes 1 s).
+PROXY_MIN_TRIANGLES = 5_000
 #: Proxy charts smaller than this [texels^2] take no polygon (islands that the weld detached at
 #: non-manifold edges, coincident with the surface; fins, specks): what stands there is mapped
 #: onto the nearest larger chart, sub-texel pieces reading the lightmap of what they stand on.
@@ -199,7 +203,12 @@ def _proxy_charts(mesh: MeshData, keep: np.ndarray, ts: float, padding: int,
 
     # a grid of a third of a texel first: the proxy's edges are ~1.5 texels
     pv, pt = decimate(mesh.points, mesh.triangles[keep], target, cell=ts / 3.0)
-    if len(pt) < PROXY_MIN_FACES // 4:  # a speck of a mesh: the grid kept next to nothing
+    if len(pt) < PROXY_MIN_FACES // 4:
+        # a speck of a mesh (a bolt: a few texels of area): the grid kept next to nothing, so
+        # it is welded and collapsed instead (xatlas on its own dense triangles took 22 s CPU
+        # for a 40 k-triangle 5 cm ball, and its atlas was 9 x 460 texels for 3 of area)
+        pv, pt = decimate(mesh.points, mesh.triangles[keep], target)
+    if len(pt) == 0:
         return None
     atlas, vmap, idx, uvs, chart_v = _run_xatlas(pv, pt, ts, padding + 1, brute_force)
     w, h = int(atlas.width), int(atlas.height)

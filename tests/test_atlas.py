@@ -245,6 +245,19 @@ def test_dense_mesh_is_charted_on_a_proxy_into_a_valid_atlas():
     assert build_atlas(mesh, 0.02).proxy_triangles == 0
 
 
+@pytest.mark.parametrize("nu, nv", [(200, 100), (140, 68)])
+def test_a_dense_speck_is_charted_on_a_proxy_too(nu, nv):
+    """A 5 cm ball of 40 k (19 k) triangles at 0.1 m texels -- a bolt, 3 texels of area: the
+    third-of-a-texel grid keeps next to nothing, so the proxy is welded and collapsed instead
+    of xatlas charting the dense triangles themselves (22 s / 4 s CPU and a 9 x 460 / 14 x 154
+    atlas before); the atlas is valid on the mesh as given and small."""
+    mesh = bumpy_sphere(nu, nv, radius=0.05)
+    a = build_atlas(mesh, 0.1)
+    assert a.proxy_triangles > 0
+    assert_valid_atlas(mesh, a, folded=1e-4)        # measured 5e-5: slivers at chart borders
+    assert a.width * a.height < 400
+
+
 def test_dirty_dense_mesh_on_a_proxy_is_charted_whole():
     """The dense sphere with production dirt: duplicated faces, non-manifold fins standing on
     its edges and zero-area triangles. Every non-degenerate triangle is charted, without a texel
