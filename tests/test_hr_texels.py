@@ -96,9 +96,9 @@ def test_interpolated_texels_match_exact_gather_and_do_not_leak(two_rooms):
 
 
 def test_buried_texels_come_back_as_nan_whatever_the_spacing(two_rooms):
-    """``holes=True``: the texels inside a closed leg standing on the floor get NaN (no value,
+    """``buried_nan=True``: the texels inside a closed leg standing on the floor get NaN (no value,
     filled like gutters by the caller), on the lattice path and on the exact path (spacing 1)
-    alike; every other texel gets a finite value; ``holes=False`` gives every texel a value."""
+    alike; every other texel gets a finite value; ``buried_nan=False`` gives every texel a value."""
     sol, _, p, n, rows, cols = two_rooms
     lo, hi = np.array([0.30, 0.40]), np.array([0.36, 0.46])       # a 6 cm leg, 0.5 m tall
     leg = box_outward([lo[0], lo[1], 0.0], [hi[0], hi[1], 0.5])
@@ -113,7 +113,7 @@ def test_buried_texels_come_back_as_nan_whatever_the_spacing(two_rooms):
         for spacing in (1, 4):
             info = {}
             got = gather_texels(sol, p[near], n[near], rows[near], cols[near], group,
-                                spacing=spacing, holes=True, info=info)
+                                spacing=spacing, buried_nan=True, info=info)
             np.testing.assert_array_equal(np.isnan(got), inside)
             assert info["buried"] == inside.sum() and np.all(got[~inside] >= 0)
         assert np.isfinite(gather_texels(sol, p[near], n[near], rows[near], cols[near], group,

@@ -835,13 +835,13 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
             k = texel_spacing(solution, mb.atlas.texel_size, preset(options.quality))
             chart = np.asarray(mb.atlas.chart_of_triangle)[tx.triangle]
             args = (tx.rows, tx.cols, chart)
-            # holes: NaN at texels buried inside an object, filled like gutters (image_from)
+            # buried_nan: NaN at texels buried inside an object, filled like gutters (image_from)
             texels[i] = gather_texels(solution, tx.position, tx.normal, *args, spacing=k,
-                                      exact=exact, direct=mb.direct, holes=True)
+                                      exact=exact, direct=mb.direct, buried_nan=True)
             if records[i].double_sided:  # both faces: a flipped normal gathers the back side
                 texels[i] = texels[i] + gather_texels(solution, tx.position, -tx.normal, *args,
                                                       spacing=k, exact=exact, direct=mb.direct,
-                                                      holes=True)
+                                                      buried_nan=True)
             done += 1
     for j, s in enumerate(sensor_sets):
         if len(s):

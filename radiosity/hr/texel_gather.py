@@ -43,7 +43,7 @@ at the foot of a box on a floor it falls by a third within a few centimetres.
    (the floor under a desk leg: :func:`~radiosity.hr.texel_lattice.buried_texels`, probe rays
    that hit the backs of surfaces) has no visible light; it is not a sample of the surface a
    viewer sees, and a bilinear lookup just outside the object would blend its darkness (or
-   whatever a gather from inside reads) in. With ``holes=True`` such texels come back as NaN,
+   whatever a gather from inside reads) in. With ``buried_nan=True`` such texels come back as NaN,
    for the caller to fill from their neighbours like gutters (:func:`radiosity.bake.MeshBake.image_from`).
 
 The lattice and its refinement (steps 1, 2) are :mod:`radiosity.hr.texel_lattice`, the
@@ -82,7 +82,7 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
                   cols: np.ndarray, group: np.ndarray, spacing: int = 8, neighbours: int = 4,
                   max_normal_angle: float = 30.0, info: dict | None = None,
                   interpolant: str = "linear", refine: bool = True, tolerance: float = 0.01,
-                  budget: float = 2.0, exact=None, direct=None, holes: bool = False,
+                  budget: float = 2.0, exact=None, direct=None, buried_nan: bool = False,
                   **gather_kw) -> np.ndarray:
     """Indirect illuminance [lux] at lightmap texels by sparse gather + interpolation (module doc).
 
@@ -116,7 +116,7 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
         to the total illuminance ``direct + indirect`` the texel receives, not to its indirect part
         alone (where indirect light is a tenth of the total, a 5 % indirect miss is 0.5 % of the
         answer).
-    holes : return NaN at buried texels (module doc, step 5): no value, to be filled from the
+    buried_nan : return NaN at buried texels (module doc, step 5): no value, to be filled from the
         neighbours; False: every texel gets a value.
     gather_kw : passed to the exact gather for the samples (default ``n_rays=4``).
     """
@@ -154,7 +154,7 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
     if T == 0 or spacing == 1:      # every texel gathered exactly (but the buried ones)
         out = np.full(T, np.nan)
         keep = np.ones(T, bool)
-        if holes and T:
+        if buried_nan and T:
             keep[buried_texels(sol.occluders, x, n, np.arange(T))] = False
         if keep.any():
             out[keep] = exact(sol, x[keep], n[keep], **gather_kw)
@@ -194,7 +194,7 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
     # inside a closed object standing on the surface: only near such geometry (every pair of a
     # buried texel, or of its neighbours with a buried sample, is blocked)
     buried = np.zeros(T, bool)
-    if holes:
+    if buried_nan:
         buried[buried_texels(sol.occluders, x, n, np.flatnonzero(near_geometry))] = True
     fine_kw = dict(gather_kw, n_rays=min(16, NEAR_GEOMETRY_RAYS * int(gather_kw["n_rays"])))
     refined = 0
@@ -295,12 +295,12 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
             s, d, R = knn(tree, sid, xyz, orphan, min(4 * neighbours, len(sid) - 1), 4.0 * cap)
             w, _ = shepard_weights(vis, n, group, orphan, s, d, R, cos_max)
             orphan = blend(out, xyz, sid, g, orphan, s, w)
-        if holes:
+        if buried_nan:
             orphan = orphan[~buried[orphan]]        # filled by the caller: no gather
         if len(orphan):
             out[orphan] = exact(sol, x[orphan], n[orphan], **gather_kw)
         stats["orphans"] = int(len(orphan))
-    if holes:
+    if buried_nan:
         out[buried] = np.nan
     stats["buried"] = int(buried.sum())
     stats.update(samples=int(sample.sum()), refined=int(refined), rays=int(vis.rays))
