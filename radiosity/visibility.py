@@ -31,7 +31,6 @@ own occluder.
 
 from __future__ import annotations
 
-import sys
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
@@ -139,19 +138,23 @@ def _buffers():
 
 
 def load_compiled() -> None:
-    """Load the compiled segment preparation now (numba and its cached code), so that every
-    later query uses it: for a process that will load numba anyway (a lightmap solve's texel
-    gather), before its first rays (the bake's direct light)."""
-    from . import visibility_kernels  # noqa: F401
+    """Load the compiled inner loops now (numba and its cached code) and use them for every
+    later query (:func:`radiosity.compiled.enable`): for a process that will load numba anyway
+    (a lightmap solve's texel gather), before its first rays (the bake's direct light)."""
+    from .compiled import enable
+
+    enable()
 
 
 def _preparation(k: int):
     """The segment preparation for a query of ``k`` rays: the compiled one
-    (:mod:`.visibility_kernels`) once numba is loaded in this process (:func:`load_compiled`)
-    or for :data:`COMPILED_RAYS` rays or more, else :func:`_prepare_numpy` (same rays, bit for
+    (:mod:`.visibility_kernels`) once the compiled loops are on in this process
+    (:func:`load_compiled`) or for :data:`COMPILED_RAYS` rays or more, else :func:`_prepare_numpy` (same rays, bit for
     bit), so that a small job (a sensor grid) never pays for numba's import and first call
     (~1.5 s of CPU)."""
-    if k >= COMPILED_RAYS or "numba" in sys.modules:
+    from .compiled import enabled
+
+    if k >= COMPILED_RAYS or enabled():
         from .visibility_kernels import prepare_segments
         return prepare_segments
     return _prepare_numpy

@@ -109,8 +109,8 @@ def test_horizon_clipping_halves_a_straddling_square():
 
 
 def test_compiled_rows_agree_with_the_numpy_form():
-    """Once numba is loaded, point_triangle runs the compiled rows: the same values to rounding
-    (random triangles all around the receiver, half crossing its horizon, some behind it)."""
+    """The compiled rows give point_triangle's values to rounding (random triangles all around
+    the receiver, half crossing its horizon, some behind it)."""
     from radiosity.hr import formfactor
     from radiosity.hr.gather_kernels import point_triangle_rows
 
@@ -124,5 +124,25 @@ def test_compiled_rows_agree_with_the_numpy_form():
     got = point_triangle_rows(x, n, tri)
     assert (ref > 0).mean() > 0.3 and (ref == 0).mean() > 0.3
     np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-15)
-    assert "numba" in __import__("sys").modules
     np.testing.assert_allclose(formfactor.point_triangle(x, n, tri), ref, rtol=1e-12, atol=1e-15)
+
+
+def test_form_factors_do_not_depend_on_what_imported_numba():
+    """The compiled rows run once the process turns them on (:func:`radiosity.compiled.enable`,
+    as a lightmap solve does), not because something else imported numba: they differ from
+    the numpy form in the last bits, and results must not depend on a process's history."""
+    import subprocess
+    import sys
+
+    code = ("import hashlib, sys, numpy as np\n"
+            "if sys.argv[1] == 'numba': import numba\n"
+            "if sys.argv[1] == 'enable': from radiosity.compiled import enable; enable()\n"
+            "from radiosity.hr.formfactor import point_triangle\n"
+            "rng = np.random.default_rng(3); k = 20000\n"
+            "x = rng.random((k, 3)); n = rng.normal(size=(k, 3))\n"
+            "n /= np.linalg.norm(n, axis=1)[:, None]; tri = rng.random((k, 3, 3)) * 2 - 0.5\n"
+            "print(hashlib.sha256(point_triangle(x, n, tri).tobytes()).hexdigest())\n")
+    digest = {m: subprocess.run([sys.executable, "-c", code, m], capture_output=True, text=True,
+                                check=True).stdout.split()[-1] for m in ("plain", "numba", "enable")}
+    assert digest["numba"] == digest["plain"]
+    assert digest["enable"] != digest["plain"]        # the compiled form is really taken then

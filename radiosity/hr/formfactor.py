@@ -19,9 +19,9 @@ point-to-polygon form factor with horizon clipping).
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
+
+from ..compiled import enabled
 
 __all__ = ["point_triangle", "point_disc_approx", "triangle_triangle", "QUAD_BARY",
            "subdivide_triangles"]
@@ -32,8 +32,8 @@ QUAD_BARY = np.array([[2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6], [1 / 6, 1 / 
 
 
 #: Calls of at least this many rows run compiled (:func:`.gather_kernels.point_triangle_rows`,
-#: the same maths, ~10x faster) once numba is loaded in the process; a sensor solve, which does
-#: not load it, keeps the numpy form.
+#: the same maths, ~10x faster) once the compiled loops are on (:func:`radiosity.compiled.enable`);
+#: a sensor solve, which does not load numba, keeps the numpy form.
 COMPILED_ROWS = 64
 
 
@@ -75,7 +75,7 @@ def point_triangle(x: np.ndarray, n: np.ndarray, tri: np.ndarray, chunk: int = 8
     n = np.asarray(n, dtype=float)
     tri = np.asarray(tri, dtype=float)
     k = len(x)
-    if k >= COMPILED_ROWS and "numba" in sys.modules:  # loaded anyway (a lightmap solve's)
+    if k >= COMPILED_ROWS and enabled():  # numba loaded anyway (a lightmap solve's)
         from .gather_kernels import point_triangle_rows
 
         return point_triangle_rows(np.ascontiguousarray(x), np.ascontiguousarray(n),

@@ -49,17 +49,18 @@ __all__ = ["gather", "traverse", "open_senders", "form_factors", "irradiance", "
 #: is loaded in the process (a lightmap solve's), every gather runs compiled: the texel gather's
 #: many small calls (refinement samples, orphans) cost the numpy loops ~5x more.
 COMPILED_POINTS = 1024
-#: Whether a gather of fewer than :data:`COMPILED_POINTS` points runs compiled once numba is
-#: loaded anyway.
+#: Whether a gather of fewer than :data:`COMPILED_POINTS` points runs compiled once the compiled
+#: loops are on (:func:`radiosity.compiled.enable`).
 COMPILED_ONCE_LOADED = True
 
 
 def kernels_for(points: int):
     """The inner-loop module for a gather of ``points`` points (:data:`COMPILED_POINTS`), or
-    the compiled one whatever the size once numba is loaded."""
-    import sys
+    the compiled one whatever the size once the compiled loops are on
+    (:func:`radiosity.compiled.enable`)."""
+    from ..compiled import enabled
 
-    if points >= COMPILED_POINTS or (COMPILED_ONCE_LOADED and "numba" in sys.modules):
+    if points >= COMPILED_POINTS or (COMPILED_ONCE_LOADED and enabled()):
         from . import gather_kernels
 
         return gather_kernels

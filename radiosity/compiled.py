@@ -1,0 +1,33 @@
+"""Whether this process runs the numba-compiled inner loops on small jobs too.
+
+The inner loops with a compiled form (:mod:`radiosity.visibility_kernels`' segment preparation,
+:mod:`radiosity.hr.gather_kernels`' gather loops and point-to-triangle form factors) run
+compiled on large jobs, and on small ones in numpy, so that a small job (a sensor grid) never
+pays for numba's import and first call (~1.5 s of CPU). A process that loads numba anyway (a
+lightmap solve's texel gather) turns the compiled forms on for every job with :func:`enable`,
+before its first rays.
+
+The switch is stated, not inferred from ``"numba" in sys.modules``: the numpy and compiled
+forms of the form factors and gather loops agree to rounding (~1e-15), not bit for bit, so a
+result must not depend on whatever else happened to import numba in the process (a Dask
+worker, an interactive session, the order of a test run).
+"""
+
+from __future__ import annotations
+
+__all__ = ["enable", "enabled"]
+
+_ENABLED = False
+
+
+def enable() -> None:
+    """Run every job's inner loops compiled from now on in this process (numba is loaded)."""
+    global _ENABLED
+    from . import visibility_kernels  # noqa: F401  (numba and the cached preparation, now)
+
+    _ENABLED = True
+
+
+def enabled() -> bool:
+    """Whether :func:`enable` was called in this process."""
+    return _ENABLED
