@@ -40,7 +40,13 @@ from .geometry import MeshData
 
 __all__ = ["TexelSet", "TexelSamples", "rasterize", "texel_samples", "closest_point_barycentric"]
 
-_CHUNK_PAIRS = 1 << 21
+#: Candidate (texel, triangle) pairs a rasterisation chunk enumerates at most.
+_CHUNK_PAIRS = 1 << 19
+#: Peak working memory per candidate pair of a chunk [bytes] (~30 float64 / int64 temporaries:
+#: at 2 M pairs a chunk added ~550 MB, the Teapot bake's peak); rounded up.
+BYTES_PER_PAIR = 300
+#: Fewest pairs a chunk is ever cut to under a small memory plan.
+_MIN_CHUNK_PAIRS = 1 << 14
 _TOUCH = np.sqrt(0.5) + 1e-9  # a triangle farther than this from the centre cannot touch the texel
 _SUB = 4                      # coverage sub-samples per side
 
@@ -179,6 +185,21 @@ def _border_triangles(mesh: MeshData, atlas: Atlas, usable: np.ndarray,
     return border
 
 
+def _chunk_pairs() -> int:
+    """Pairs per rasterisation chunk: :data:`_CHUNK_PAIRS`, fewer when half the headroom of the
+    memory plan in force holds less (recorded as a degradation)."""
+    from .memory import active, gb
+
+    plan = active()
+    if plan is None:
+        return _CHUNK_PAIRS
+    n = max(plan.fit(_CHUNK_PAIRS, BYTES_PER_PAIR, share=0.5), _MIN_CHUNK_PAIRS)
+    if n < _CHUNK_PAIRS:
+        plan.degrade("texels", f"rasterisation chunks cut to {n} texel-triangle pairs from "
+                               f"{_CHUNK_PAIRS} (memory limit {gb(plan.limit)})", key="texels")
+    return n
+
+
 def rasterize(mesh: MeshData, atlas: Atlas, *, reach: float = np.sqrt(2.0), inset: float = 0.0,
               coverage: bool = True, progress=None) -> TexelSet:
     """Texels of ``atlas`` (for ``mesh``) with world positions and normals (module doc).
@@ -221,12 +242,14 @@ def rasterize(mesh: MeshData, atlas: Atlas, *, reach: float = np.sqrt(2.0), inse
     nx = np.maximum(c1 - c0 + 1, 0)
     ny = np.maximum(r1 - r0 + 1, 0)
     counts = nx * ny
-    # chunk triangles so that each chunk enumerates at most ~_CHUNK_PAIRS candidate pairs
+    # chunk triangles so that each chunk enumerates at most ~chunk candidate pairs (the result
+    # does not depend on the chunks: each texel keeps the nearest triangle over all of them)
+    chunk = _chunk_pairs()
     csum = np.cumsum(counts)
     bounds = [0]
     while bounds[-1] < len(tris):
         start = csum[bounds[-1] - 1] if bounds[-1] > 0 else 0
-        nxt = int(np.searchsorted(csum, start + _CHUNK_PAIRS, side="right"))
+        nxt = int(np.searchsorted(csum, start + chunk, side="right"))
         bounds.append(max(nxt, bounds[-1] + 1))
     best_parts, touch_parts = [], []
     # sub-sample lattice, shifted by an irrational fraction so that no sample falls exactly on

@@ -449,3 +449,28 @@ def test_shepard_weights_trace_in_ray_batches_with_the_same_result():
     assert batch < memory.RAY_BATCH and Vis.calls > 1 and Vis.largest <= batch
     assert np.array_equal(cut[0], whole[0]) and np.array_equal(cut[1], whole[1])
     assert whole[1].any() and (whole[0] > 0).any()
+
+
+def test_rasterize_chunks_follow_the_plan_with_the_same_texels():
+    """A lightmap's rasterisation enumerates (texel, triangle) pairs in chunks: under a small
+    plan the chunks are cut (2 M pairs at once were +550 MB, the Teapot bake's peak) and every
+    texel is the same to the bit."""
+    from radiosity import texels as tx
+    from radiosity.atlas import build_atlas
+    from radiosity.geometry import box_mesh
+
+    box = box_mesh("box", [0, 0, 0], [1, 1, 1], 4)
+    atlas = build_atlas(box, 0.004)
+    calls = []
+    whole = tx.rasterize(box, atlas, progress=lambda d, t: calls.append(d))
+    n_whole = len(calls)
+    plan = memory.MemoryPlan(memory.resident_bytes() + 4 * tx._MIN_CHUNK_PAIRS
+                             * tx.BYTES_PER_PAIR, "test")
+    calls.clear()
+    with memory.using(plan):
+        cut = tx.rasterize(box, atlas, progress=lambda d, t: calls.append(d))
+    assert len(calls) > 4 * n_whole
+    assert [d for d in plan.degraded if d.startswith("texels: rasterisation chunks cut")]
+    for f in ("rows", "cols", "triangle", "position", "normal", "coverage", "distance",
+              "touch_offsets", "touch_triangles"):
+        assert np.array_equal(getattr(cut, f), getattr(whole, f)), f
