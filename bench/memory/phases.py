@@ -10,12 +10,15 @@ previous maximum by more than ``--step`` MB it records the phase and note of the
 message and the main thread's innermost frames. Printed: per phase (and note) its peak and the
 resident memory on entry; the stacks at the last rises, so the allocation that set the peak is
 named. ``VmHWM`` is printed too (the kernel's exact mark; sampling can miss a short spike).
+Stopped by SIGTERM (``timeout 600 python3 ...``) or by the solve's error, it prints what it
+sampled until then.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import tempfile
 import threading
@@ -24,6 +27,10 @@ import traceback
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 def main(argv=None) -> int:
@@ -78,16 +85,24 @@ def main(argv=None) -> int:
         if args.sensors:
             opts.sensors = args.sensors
             opts.sensors_out = args.sensors_out or Path(tmp) / "sensors_out.csv"
-        res = solve(args.stage, Path(tmp) / "baked.usda", opts, progress)
+        # a SIGTERM (``timeout``) stops the solve where it is; what was sampled is still printed
+        signal.signal(signal.SIGTERM, _interrupt)
+        try:
+            res = solve(args.stage, Path(tmp) / "baked.usda", opts, progress)
+        except (KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - the bench reports it
+            res = None
+            print(f"stopped after {time.perf_counter() - t0:.1f} s in {where()}: "
+                  f"{type(exc).__name__} {exc}")
     state["stop"] = True
     sampler.join()
-    out = {"seconds": {k: round(v, 1) for k, v in res.report["seconds"].items()},
+    report = res.report if res is not None else {"seconds": {}}
+    out = {"seconds": {k: round(v, 1) for k, v in report["seconds"].items()},
            "vmhwm_mb": round(peak_resident_bytes() * mb, 1),
            "phases": [{"where": k, "entry_mb": round(state["entry"].get(k, 0.0), 1),
                        "peak_mb": round(v, 1)} for k, v in state["peak"].items()],
            "rises": state["rises"],
-           "memory": res.report.get("memory_plan") or res.report.get("memory"),
-           "indirect": {k: res.report.get("indirect", {}).get(k)
+           "memory": report.get("memory_plan") or report.get("memory"),
+           "indirect": {k: report.get("indirect", {}).get(k)
                         for k in ("elements", "links", "error_estimate", "stop_reason")}}
     for p in out["phases"]:
         print(f"{p['entry_mb']:8.0f} -> {p['peak_mb']:8.0f} MB  {p['where']}")
