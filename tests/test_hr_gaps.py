@@ -3,13 +3,16 @@ sensors in the gap from its rim (2 mm) to its centre (30 cm), against converged 
 (``bench/hard_cases/gap_reference.json``, made by ``bench/hard_cases/gap_reference.py`` with the
 settings it records; its standard error on the counted sensors is at most 5.4 %).
 
-The open surfaces agree (which checks the reference's export: light, units, reflectance); the
-gap does **not** meet issue 10's goal (mean <= 8 %, max <= 25 %): the solver's coarse patches
-on the gap's faces average the light falling from the rim inward (deep sensors read 3-35x the
-reference). The error estimate now sees it (``radiosity.hr.gaps``: the relative error on
-surfaces seen from nearer than their size): the solve does not report its target met. The goal
-test is marked as an expected failure (strict), so it says when that is fixed. Below: unit
-tests of the facing distance and the receiver spread.
+The open surfaces agree (which checks the reference's export: light, units, reflectance); by
+default the gap does **not** meet issue 10's goal (mean <= 8 %, max <= 25 %): the solver's
+coarse patches on the gap's faces average the light falling from the rim inward (deep sensors
+read several times the reference). The error estimate sees it (``radiosity.hr.gaps``: the
+relative error on surfaces seen from nearer than their size): the solve does not report its
+target met. The opt-in ``refine_gaps`` meets the goal from 5 mm to 5 cm (1 cm: 2.8 % / 6.8 %
+at the default target, ~100 s: ``bench/hard_cases/run.py --cases gap_1cm_refine``, too slow
+for this suite); the goal test runs the default and is marked as an expected failure (strict),
+so it says when the default meets it. Below: unit tests of the facing distance, the receiver
+spread and the gap refinement's stop rule.
 """
 
 from __future__ import annotations
@@ -46,8 +49,9 @@ def test_open_surfaces_agree_with_radiance(gap_1cm):
     assert np.allclose(E[-2:], R[-2:], rtol=0.01)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 10: gap sensors read 3-35x the reference deep in "
-                                       "the gap (coarse receivers average the fall-off)")
+@pytest.mark.xfail(strict=True, reason="issue 10: by default (refine_gaps off) deep gap sensors "
+                                       "read several times the reference (coarse receivers "
+                                       "average the fall-off)")
 def test_gap_point_by_point_goal(gap_1cm):
     R, E, _ = gap_1cm
     ok = R >= 1e-3 * R.max()

@@ -1,6 +1,6 @@
 """Issue 10 hard cases, point by point, through the same calls ``usdgonio solve`` makes.
 
-``python3 bench/hard_cases/run.py [--cases sphere_w_0.8,port_5cm,gap_1cm,gap_1cm_sensors,...]
+``python3 bench/hard_cases/run.py [--cases sphere_w_0.8,port_5cm,gap_1cm,gap_1cm_sensors,gap_1cm_refine,...]
 [--quality default]``
 
 Each case: input occluders of the exact scene (``radiosity.bake.build_occluders``), exact direct
@@ -88,16 +88,18 @@ def port_case_row(name, port, error_target):
     return row
 
 
-def gap_case_row(name, gap, error_target, sensors_only=False):
+def gap_case_row(name, gap, error_target, sensors_only=False, refine_gaps=False):
     """Two slabs with an air gap of ``gap`` [m] in a room (``hard_scenes.plate_gap``); sensors
     in the gap at depths; reference: converged Radiance (``gap_reference.json``, made by
     ``gap_reference.py``). ``sensors_only``: refinement driven by the sensors' importance, as
-    ``usdgonio solve --no-lightmaps`` does."""
+    ``usdgonio solve --no-lightmaps`` does. ``refine_gaps``: ``solve_indirect``'s opt-in gap
+    refinement (case names ending ``_refine``)."""
     ref = json.loads((HERE / "gap_reference.json").read_text())[f"{gap:g}"]
     case = plate_gap(gap)
     if not np.allclose(case.points, ref["points"]):
         raise SystemExit(f"{name}: gap_reference.json is stale (sensors moved): rerun it")
     kw = {"importance_points": (case.points, case.normals)} if sensors_only else {}
+    kw["refine_gaps"] = refine_gaps
     t = time.perf_counter()
     sol, ed, ei = solve_case(case, error_target, **kw)
     wall = time.perf_counter() - t
@@ -141,9 +143,10 @@ def main():
     for name in args.cases.split(","):
         if name in PORTS:
             row = port_case_row(name, PORTS[name], preset(args.quality).error_target)
-        elif name.removesuffix("_sensors") in GAPS:
-            row = gap_case_row(name, GAPS[name.removesuffix("_sensors")],
-                               preset(args.quality).error_target, name.endswith("_sensors"))
+        elif name.removesuffix("_sensors").removesuffix("_refine") in GAPS:
+            base = name.removesuffix("_sensors").removesuffix("_refine")
+            row = gap_case_row(name, GAPS[base], preset(args.quality).error_target,
+                               name.endswith("_sensors"), name.endswith("_refine"))
         else:
             case, uniform = CASES[name]()
             row = closed_case_row(name, case, preset(args.quality).error_target, uniform)
