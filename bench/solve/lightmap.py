@@ -18,7 +18,9 @@ computes the same lightmap; errors where a user reads it).
    read-back exactly). The **ambient cache** runs on the whole texel set (its cache shares work
    between points); **pure Monte Carlo** (``-lw 0.5/ad``) costs the same per point, so it runs on
    the texels the error points' lookups read and its time is scaled by (all texels / texels run),
-   which the tables mark *scaled*. A family stops after a run longer than ``--budget`` s;
+   which the tables mark *scaled*; in the goal table its cost at a target error between its
+   measured rows follows error^-2 from the cheapest row (:func:`mc_between_rows`).
+   A family stops after a run longer than ``--budget`` s;
    ``--timeout`` kills a run (recorded as not finished). Every run uses ``-ds 0.02`` (the
    office's 0.6 m luminous opening needs it; point sources are unaffected).
 3. **Errors** at ``M`` **independent** points (:func:`surface_points`: uniform by area on every
@@ -632,8 +634,27 @@ def timing_pass(args, ours: dict, variant_stage: dict, scene, sets: dict, result
     return out
 
 
+#: the family whose cost between measured rows follows error^-2 (issue 11 section 4)
+MC_FAMILY = "radiance pure MC -lw 0.5/ad"
+
+
+def mc_between_rows(rows: list[dict], target: float) -> dict | None:
+    """Pure Monte Carlo at mean error ``target`` between its measured ``rows``: its error falls
+    as 1/sqrt(samples), so its cost is ``seconds_r (e_r / target)^2`` from a measured row
+    ``r``; the cheapest such estimate over the rows, for a target within the measured errors
+    (None outside them: no extrapolation)."""
+    ok = [r for r in rows if "mean_rel" in r and not r.get("killed")]
+    if not ok or not (min(r["mean_rel"] for r in ok) <= target <= max(r["mean_rel"] for r in ok)):
+        return None
+    best = min(ok, key=lambda r: r["seconds"] * (r["mean_rel"] / target) ** 2)
+    return {"family": MC_FAMILY, "options": f"{best['options']} scaled to {target:.3%} "
+            f"(error^-2)", "seconds": best["seconds"] * (best["mean_rel"] / target) ** 2,
+            "mean_rel": target, "between_rows": True}
+
+
 def goal_table(results: dict) -> list[dict]:
-    """Per target mean error: the fastest Radiance run reaching it, our fastest (like-for-like
+    """Per target mean error: the fastest Radiance run reaching it (a measured run, or pure
+    Monte Carlo between its measured rows, :func:`mc_between_rows`), our fastest (like-for-like
     bilinear variant), and the speed-up."""
     rad = [r | {"family": f} for f in FAMILIES for r in results.get(f, []) if "mean_rel" in r]
     ours = [r for r in results.get("ours", []) if r["variant"] == "ours_bilinear"]
@@ -641,7 +662,8 @@ def goal_table(results: dict) -> list[dict]:
     best_rad = min(rad, key=lambda r: r["mean_rel"]) if rad else None
     targets = list(GOAL_ERRORS) + sorted({r["mean_rel"] for r in ours}, reverse=True)
     for target in targets:
-        r_ok = [r for r in rad if r["mean_rel"] <= target]
+        mc = mc_between_rows(results.get(MC_FAMILY, []), target)
+        r_ok = [r for r in rad if r["mean_rel"] <= target] + ([mc] if mc else [])
         o_ok = [r for r in ours if r["mean_rel"] <= target]
         best_r = min(r_ok, key=lambda r: r["seconds"]) if r_ok else None
         best_o = min(o_ok, key=lambda r: r["seconds"]) if o_ok else None
@@ -890,9 +912,23 @@ def write_markdown(results: dict, path: Path) -> None:
         tmp.write_text("\n".join(lines))
 
 
+def rewrite(stage_stem: str) -> None:
+    """Recompute the goal table of a finished run's ``results_lightmap[_<stage>].json`` and
+    rewrite it, its ``.md`` and its plot (``python lightmap.py report [stage]``)."""
+    stem = "results_lightmap" + ("" if stage_stem == "slater_room" else f"_{stage_stem}")
+    results = json.loads((HERE / f"{stem}.json").read_text())
+    results["goal"] = goal_table(results)
+    with atomic_path(HERE / f"{stem}.json") as tmp:
+        tmp.write_text(json.dumps(results, indent=1))
+    plot(results, HERE / f"pareto_{stem[8:]}.png")
+    write_markdown(results, HERE / f"{stem}.md")
+
+
 if __name__ == "__main__":
     if len(sys.argv) == 6 and sys.argv[1] == "ours":
         ours_worker(Path(sys.argv[2]), Path(sys.argv[3]), sys.argv[4], float(sys.argv[5]))
+    elif len(sys.argv) in (2, 3) and sys.argv[1] == "report":
+        rewrite(sys.argv[2] if len(sys.argv) == 3 else "slater_room")
     else:
         raise SystemExit("run the lightmap workload with: python bench/solve/run.py "
                          "--workload lightmap (lightmap.py ours ... is its worker)")
