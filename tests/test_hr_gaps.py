@@ -59,6 +59,26 @@ def test_gap_point_by_point_goal(gap_1cm):
     assert e.mean() <= 0.08 and e.max() <= 0.25
 
 
+def test_gap_refinement_meets_the_goal_5cm():
+    """The opt-in gap refinement (``refine_gaps``) at the draft target on the 5 cm gap (the
+    quickest width: ~15 s; 5 mm - 5 cm at the default target are in bench/hard_cases): point by
+    point within issue 10's goal, where without it the deep sensors read 2-3x the reference --
+    and the solve still does not claim its target met while the gap estimate is above it."""
+    ref = json.loads(REF.read_text())["0.05"]
+    case = plate_gap(0.05)
+    assert np.allclose(case.points, ref["points"]), "gap_reference.json is stale"
+    occ = build_occluders(case.scene)
+    direct = direct_of(case.lights, occ)
+    sol = solve_indirect(case.scene, direct, occ, error_target=0.05, refine_gaps=True)
+    E = direct(case.points, case.normals, occ) + sol.gather(case.points, case.normals, theta=0.3)
+    R = np.asarray(ref["E_total"])
+    ok = R >= 1e-3 * R.max()
+    e = np.abs(E[ok] / R[ok] - 1)
+    assert e.mean() <= 0.08 and e.max() <= 0.25, (e.mean(), e.max())
+    if sol.stats.error_parts["gaps"] > 0.05:
+        assert not sol.stats.converged
+
+
 def test_estimate_sees_the_gap(gap_1cm):
     """Where the gap is wrong the solver must not report that it met its target: the gap
     estimate (module radiosity.hr.gaps) is part of the reported one."""

@@ -547,9 +547,11 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
         its quadrature cannot resolve (a dome's, :attr:`radiosity.dome.DomeLuminaire.resolution`);
         the direct-light error of an element counts only what exceeds it, so that the
         quadrature's steps are not refined as if they were light.
-    refine_gaps : also refine the surfaces of thin gaps until their relative error (the gap
-        estimate, :mod:`.gaps`) meets the target (slow: a 1 cm gap takes ~10x the links); off,
-        the estimate still includes it, so a gap it cannot resolve is reported unmet.
+    refine_gaps : also refine the surfaces of thin gaps for their relative error (the gap
+        estimate, :mod:`.gaps`) until it meets the target or splitting stops paying
+        (:data:`~.refine.GAP_GAIN`); costs 4-30x the solve of a scene with gaps (a 1 cm gap:
+        ~100 s instead of 5 s, 2.8 % / 6.8 % point by point instead of 74 % / 433 %). Off, the
+        estimate still includes it, so a gap it cannot resolve is reported unmet.
     visibility : the links' visible fraction, :func:`~radiosity.hr.links.link_visibility`'s
         signature (a bench may pass an instrumented one).
     """
