@@ -15,7 +15,16 @@ worker, an interactive session, the order of a test run).
 
 from __future__ import annotations
 
+import os
+
 __all__ = ["enable", "enabled"]
+
+# numba reads its environment when first imported, so the kernel modules import this one first.
+# OpenMP threads sleep when idle instead of spinning (they share 2 cores with Embree's).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# Embree's bundled TBB is older than numba's TBB layer accepts: probing it first prints a
+# NumbaWarning; OpenMP (then numba's own workqueue) is tried before it unless the user chose.
+os.environ.setdefault("NUMBA_THREADING_LAYER_PRIORITY", "omp workqueue tbb")
 
 _ENABLED = False
 

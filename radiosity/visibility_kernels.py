@@ -16,7 +16,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from . import compiled  # noqa: F401  (numba's environment, before numba is imported)
+from numba import njit  # noqa: E402
 
 __all__ = ["prepare_segments"]
 

@@ -301,6 +301,23 @@ def test_load_compiled_switches_the_preparation():
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
 
 
+@pytest.mark.parametrize("first", ["radiosity.visibility_kernels", "radiosity.hr.gather_kernels"])
+def test_numba_threading_layer_is_chosen_before_numba_loads(first):
+    """Whichever compiled module loads numba first (the ray preparation before a bake, or the
+    gather kernels), numba tries OpenMP before TBB: probing Embree's bundled TBB, older than
+    numba accepts, printed a NumbaWarning into every lightmap solve's output."""
+    import subprocess
+    import sys
+
+    code = (f"import {first}, numba; "
+            "print(' '.join(numba.config.THREADING_LAYER_PRIORITY))")
+    env = {k: v for k, v in __import__("os").environ.items()
+           if k != "NUMBA_THREADING_LAYER_PRIORITY"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split()[0] == "omp"
+
+
 def test_gather_compiled_follows_the_gather_kernels():
     """The solve loads numba before its bake exactly when its indirect phase would load the
     compiled gather kernels (radiosity.hr.gather.kernels_for): lightmaps with interreflection, or

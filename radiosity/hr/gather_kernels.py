@@ -18,14 +18,10 @@ threads burn the CPU other processes need.
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-# Embree's bundled TBB is older than numba's TBB layer accepts: probing it first prints a
-# NumbaWarning; OpenMP (then numba's own workqueue) is tried before it unless the user chose.
-os.environ.setdefault("NUMBA_THREADING_LAYER_PRIORITY", "omp workqueue tbb")
+from .. import compiled  # noqa: F401  (numba's environment, before numba is imported)
 from numba import njit, prange  # noqa: E402
 
 __all__ = ["sender_sums", "visibility_segments", "traverse_pairs", "three_point_rows", "clear_rows",
