@@ -268,7 +268,9 @@ def test_tabulated_grid_is_planned_before_it_is_allocated():
     free = tabulate()
     first = 361 * 361 * BYTES_PER_GRID_VALUE  # the 0.5 x 1 deg grid it starts from
     assert free.grid.candela.size > 2 * 361 * 361
-    with memory.using(memory.MemoryPlan(memory.resident_bytes() + 0.5 * first, "test")):
+    # no room at all (a limit below what is resident: a room of half the grid read resident
+    # memory that the allocator could hand back before the grid was asked for)
+    with memory.using(memory.MemoryPlan(memory.resident_bytes() - 64e6, "test")):
         with pytest.raises(memory.MemoryBudgetError) as err:
             tabulate()
     text = str(err.value)

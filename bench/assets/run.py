@@ -108,13 +108,17 @@ def main(argv=None) -> int:
                 runs.append(rec)
     res = HERE / "results.json"
     old = json.loads(res.read_text()) if res.exists() else []
-    res.write_text(json.dumps(old + runs, indent=1) + "\n")
+    from radiosity.atomic import atomic_open
+
+    with atomic_open(res) as f:
+        f.write(json.dumps(old + runs, indent=1) + "\n")
     md = HERE / "results.md"
     text = md.read_text() if md.exists() else "# bench/assets results\n"
     info = (f"\n## {args.tag}\n\n{os.cpu_count()} cores, memory cap {args.memory_cap_gb:g} GB "
             f"(prlimit --as), default quality, one solve at a time; times in s from the "
             f"report, peak = child ru_maxrss; load = 1-min load average before-after.\n\n")
-    md.write_text(text + info + table(runs) + "\n")
+    with atomic_open(md) as f:
+        f.write(text + info + table(runs) + "\n")
     return 0
 
 

@@ -131,7 +131,6 @@ def points(stage_path: Path, work: Path, n_gap: int) -> dict:
         base += len(md.points)
     inp = Occluders(np.concatenate(pts_all), np.concatenate(tri_all))
     owner = np.concatenate(owner)
-    tri_pts = np.concatenate(pts_all)[np.concatenate(tri_all)]
 
     def on_input(c, nrm, reach):
         """Nearest input surface along +-nrm from c: (point, unit normal facing nrm, mesh)."""
@@ -381,7 +380,10 @@ def main(argv=None) -> int:
             print(json.dumps(data["compare"]["summary"], indent=1))
         print(f"[{step}: {time.perf_counter() - t0:.1f} s]", flush=True)
         _save(args.work, data)
-    OUT.write_text(json.dumps(data, indent=1, default=float))
+    from radiosity.atomic import atomic_open
+
+    with atomic_open(OUT) as f:
+        f.write(json.dumps(data, indent=1, default=float))
     return 0
 
 

@@ -39,6 +39,7 @@ sys.path.insert(0, str(HERE.parents[1] / "tests"))
 sys.path.insert(0, str(HERE.parents[1] / "bench" / "solve"))
 
 from hard_scenes import plate_gap, torus  # noqa: E402
+from radiosity.atomic import atomic_open  # noqa: E402
 from radiance_scene import WHITE_EFFICACY, _run, radiance_env  # noqa: E402
 
 GAPS = (0.002, 0.005, 0.01, 0.02, 0.05)
@@ -141,7 +142,8 @@ def main():
         rel = np.array(row["stderr"]) / np.maximum(E, 1e-30)
         print(json.dumps({"case": key, "wall_s": row["wall_s"],
                           "max_rel_stderr": float(rel[E >= 1e-3 * E.max()].max())}), flush=True)
-        path.write_text(json.dumps(data, indent=1))
+        with atomic_open(path) as f:
+            f.write(json.dumps(data, indent=1))
 
 
 if __name__ == "__main__":

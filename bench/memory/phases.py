@@ -112,7 +112,10 @@ def main(argv=None) -> int:
             print(f"            {s}")
     print(f"VmHWM {out['vmhwm_mb']:.0f} MB; {out['seconds']}; {out['indirect']}")
     if args.json:
-        args.json.write_text(json.dumps(out, indent=1))
+        from radiosity.atomic import atomic_open
+
+        with atomic_open(args.json) as f:
+            f.write(json.dumps(out, indent=1))
     return 0
 
 
