@@ -194,10 +194,12 @@ def timing(args) -> None:
     with open(args.rays, "rb") as f:
         calls = pickle.load(f)
     base = _baseline(args.baseline) if args.baseline else None
-    if args.numba:  # as in a process that loaded numba (radiosity.visibility._preparation)
-        import numba  # noqa: F401
-    # recorded before the preparation was: the numpy form unless numba was loaded
-    calls = [c if len(c) == 8 else (*c, "numba" in sys.modules) for c in calls]
+    from radiosity.compiled import enabled
+
+    if args.numba:  # as in a solve that turned the compiled loops on (radiosity.compiled)
+        visibility.load_compiled()
+    # recorded before the preparation was: the numpy form unless the compiled loops were on
+    calls = [c if len(c) == 8 else (*c, enabled()) for c in calls]
     threads = visibility.THREADS
     pool = ThreadPoolExecutor(threads)
     groups: dict[str, list] = {}
@@ -241,7 +243,7 @@ def timing(args) -> None:
     print("|---|---|---|---:|---:|---:|---:|" + ("---:|---:|" if base else ""))
     # as each call ran in its solve: the numpy form's groups first, then numba is loaded
     for (form, name), items in sorted(groups.items(), key=lambda g: g[0][0] == "compiled"):
-        if form == "compiled" and "numba" not in sys.modules:
+        if form == "compiled" and not enabled():
             visibility.load_compiled()
             for occ, method, a, kw, _, answer in (i for (f, _), g in groups.items()
                                                   if f == "compiled" for i in g):
