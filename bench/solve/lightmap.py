@@ -905,7 +905,7 @@ def write_markdown(results: dict, path: Path) -> None:
             + (f"{g['speedup']:.2f}x {'(met)' if g['met'] else '(not met)'}"
                if g["speedup"] is not None else "-") + " |")
     verdict = path.with_name(path.name.replace("results_", "verdict_"))
-    lines += ["", "![error against time](pareto_lightmap.png)", "", "## Verdict", "",
+    lines += ["", f"![error against time](pareto_{path.stem[8:]}.png)", "", "## Verdict", "",
               verdict.read_text().strip() if verdict.exists()
               else "(no verdict written yet: `bench/solve/verdict_lightmap.md`)", ""]
     with atomic_path(path) as tmp:
