@@ -442,18 +442,21 @@ def main(args) -> None:
 
     # 3b. reference at the independent points and its convergence
     runs.timeout, timeout = None, runs.timeout  # the reference always runs to the end
-    ref, t_ref, l_ref = runs.rtrace(scene, r_pts, r_nrm, REFERENCE, REFERENCE_NPROC)
+    ad = getattr(args, "reference_ad", None)   # --reference-ad: more divisions, both runs
+    reference = REFERENCE if not ad else ["-ad", str(int(ad)), *UNBIASED]
+    reference_check = REFERENCE_CHECK if not ad else ["-ad", str(int(ad) // 2), *UNBIASED]
+    ref, t_ref, l_ref = runs.rtrace(scene, r_pts, r_nrm, reference, REFERENCE_NPROC)
     e0_ref, _, _ = runs.rtrace(scene, r_pts, r_nrm, AB0)
     c_idx = np.sort(np.random.default_rng(SEED + 1).choice(n_ref, size=min(N_CHECK, n_ref),
                                                            replace=False))
-    chk, t_chk, _ = runs.rtrace(scene, r_pts[c_idx], r_nrm[c_idx], REFERENCE_CHECK,
+    chk, t_chk, _ = runs.rtrace(scene, r_pts[c_idx], r_nrm[c_idx], reference_check,
                                 REFERENCE_NPROC)
     runs.timeout = timeout
     tiny = ref <= TINY_REFERENCE * np.median(ref)
     keep = ~tiny & ~r_edge
     c_keep, c_surface = keep[c_idx], r_surface[c_idx]
     results["reference"] = {
-        "options": " ".join(REFERENCE), "seconds": t_ref, "load_before": l_ref,
+        "options": " ".join(reference), "seconds": t_ref, "load_before": l_ref,
         "mean_lux": float(ref.mean()), "mean_indirect_lux": float((ref - e0_ref).mean()),
         "min_lux": float(ref.min()), "excluded_tiny": int(tiny.sum()),
         "excluded_on_edges": int(r_edge.sum()),
@@ -461,7 +464,7 @@ def main(args) -> None:
                              "surface": str(r_surface[i]), "reference_lux": float(ref[i]),
                              "why": "tiny" if tiny[i] else "edge"}
                             for i in np.flatnonzero(~keep)],
-        "check_options": " ".join(REFERENCE_CHECK), "check_seconds": t_chk,
+        "check_options": " ".join(reference_check), "check_seconds": t_chk,
         "check_points": int(len(c_idx)),
         "check_vs_reference": errors(chk, ref[c_idx], c_keep),
         "check_vs_reference_by_surface": {

@@ -108,6 +108,9 @@ def main() -> None:
     ap.add_argument("--reference-points", type=int, default=None,
                     help="lightmap workload: points of the converged reference "
                          "(default lightmap.N_REFERENCE)")
+    ap.add_argument("--reference-ad", type=int, default=None,
+                    help="lightmap workload: -ad of the reference (default lightmap.REFERENCE's "
+                         "8192; its check runs at half)")
     ap.add_argument("--repeats", type=int, default=0,
                     help="lightmap workload: timing pass of K rounds interleaving our solves "
                          "and the cheap Radiance runs (same load; medians reported)")
