@@ -127,8 +127,10 @@ def main() -> None:
 
 
 def fastest_at(table, method_prefix: str, err: float):
+    """The row of ``method_prefix`` with the least CPU time among those within ``err`` (CPU:
+    wall time on this shared 2-core machine follows its load more than the work)."""
     ok = [r for r in table if r["method"].startswith(method_prefix) and r["mean_rel"] <= err]
-    return min(ok, key=lambda r: r["wall"]) if ok else None
+    return min(ok, key=lambda r: r["cpu"]) if ok else None
 
 
 def write_markdown(result: dict, path: Path) -> None:
@@ -149,17 +151,18 @@ def write_markdown(result: dict, path: Path) -> None:
         lines.append(f"| {r['method']} | `{r['settings']}` | {r['wall']:.2f} | {r['cpu']:.2f} | "
                      f"{r['mean_rel']:.3%} | {r['max_rel']:.3%} | {r['bias_rel']:+.3%} | {extra} |")
     lines += ["", "## At equal error", "",
-              "| mean error ≤ | Radiance fastest | ours (bilinear) fastest | ratio ours / Radiance "
-              "(wall, CPU) |",
+              "| mean error ≤ | Radiance least CPU | ours (bilinear) least CPU | ratio ours / "
+              "Radiance (wall, CPU) |",
               "|---:|---|---|---:|"]
     for err in (0.01, 0.005, 0.002, 0.001, 0.0005):
         rad = fastest_at(t, "radiance", err)
         us = fastest_at(t, "usdgonio (bilinear)", err)
-        fmt = (lambda r: f"`{r['settings']}` {r['wall']:.2f} s" if r else "not reached")
+        fmt = (lambda r: f"`{r['settings']}` {r['cpu']:.2f} s CPU" if r else "not reached")
         ratio = (f"{us['wall'] / rad['wall']:.2f}, {us['cpu'] / rad['cpu']:.2f}" if rad and us
                  else "-")
         lines.append(f"| {err:.2%} | {fmt(rad)} | {fmt(us)} | {ratio} |")
-    path.write_text("\n".join(lines) + "\n")
+    with atomic_path(path) as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
 
 
 def plot(result: dict, path: Path) -> None:
