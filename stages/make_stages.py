@@ -264,6 +264,31 @@ def _write_sky(path: Path, w: int = 128, h: int = 64) -> None:
     out.close()
 
 
+#: daylit_room's window in its y = 0 wall [m]: x from, x to, z from, z to.
+DAYLIT_WINDOW = (1.5, 3.5, 0.9, 2.3)
+
+
+def window_illuminance(sky, x, nu: int, nv: int):
+    """Illuminance [lux] at upward-facing points ``x`` (k, 3) [m] inside daylit_room from
+    ``sky`` (a dome light read by ``usdgonio.usd.read_lights``) seen through its window alone,
+    nothing else in the way: the midpoint sum E = sum L(w) cos(theta_s) cos(theta_w) dA / r^2
+    over ``nu`` x ``nv`` cells of the opening (the independent reference of the portal tests)."""
+    import numpy as np
+
+    x0, x1, z0, z1 = DAYLIT_WINDOW
+    wu, wv = np.meshgrid(x0 + (x1 - x0) * (np.arange(nu) + 0.5) / nu,
+                         z0 + (z1 - z0) * (np.arange(nv) + 0.5) / nv, indexing="ij")
+    pw = np.column_stack([wu.ravel(), np.zeros(wu.size), wv.ravel()])
+    da = (x1 - x0) * (z1 - z0) / wu.size
+    out = []
+    for p in np.asarray(x, float).reshape(-1, 3):
+        d = pw - p
+        r = np.linalg.norm(d, axis=1)
+        w = d / r[:, None]
+        out.append(float(np.sum(sky.luminance(w) * w[:, 2] * np.abs(w[:, 1]) / r ** 2) * da))
+    return np.array(out)
+
+
 def daylit_room(path: Path) -> None:
     from pxr import UsdLux
 
@@ -276,11 +301,12 @@ def daylit_room(path: Path) -> None:
     define_mesh(stage, "/Room/Geom/Ceiling", *parts[1],
                 define_material(stage, f"{looks}/Ceiling", 0.8))
     wall = define_material(stage, f"{looks}/Wall", 0.6)
-    # the y = 0 wall around a 2 x 1.4 m window (x 1.5..3.5, z 0.9..2.3), facing +y (inward)
+    # the y = 0 wall around the 2 x 1.4 m window (DAYLIT_WINDOW), facing +y (inward)
+    wx0, wx1, wz0, wz1 = DAYLIT_WINDOW
     south = [quad_grid((x0, 0.0, z0), (0.0, 0.0, z1 - z0), (x1 - x0, 0.0, 0.0),
                        max(1, round((z1 - z0) / 0.25)), max(1, round((x1 - x0) / 0.25)))
-             for x0, x1, z0, z1 in ((0.0, 5.0, 0.0, 0.9), (0.0, 5.0, 2.3, 2.8),
-                                    (0.0, 1.5, 0.9, 2.3), (3.5, 5.0, 0.9, 2.3))]
+             for x0, x1, z0, z1 in ((0.0, 5.0, 0.0, wz0), (0.0, 5.0, wz1, 2.8),
+                                    (0.0, wx0, wz0, wz1), (wx1, 5.0, wz0, wz1))]
     define_mesh(stage, "/Room/Geom/Walls", *merge(south + parts[3:]), wall)
     define_camera(stage, "/Room/Camera", (4.8, 3.8, 2.2), (2.5, 0.5, 0.8), (0, 0, 1), 14.0)
     (HERE / "textures").mkdir(exist_ok=True)

@@ -144,7 +144,7 @@ def test_daylit_room_work_plane_against_the_window_aperture(tmp_path, portal, qu
     root = __import__("pathlib").Path(__file__).resolve().parents[1]
     stage_path = root / "stages" / "daylit_room.usda"
     sys.path.insert(0, str(root / "stages"))
-    from make_stages import without_portals
+    from make_stages import window_illuminance, without_portals
 
     solved = stage_path if portal else without_portals(stage_path, tmp_path / "no_portal.usda")
     gx, gy = np.meshgrid(np.linspace(0.5, 4.5, 5), np.linspace(0.5, 3.5, 4), indexing="ij")
@@ -163,18 +163,7 @@ def test_daylit_room_work_plane_against_the_window_aperture(tmp_path, portal, qu
     from pxr import Usd
 
     (sky,) = read_lights(Usd.Stage.Open(str(stage_path)))
-    u = (np.arange(200) + 0.5) / 200
-    v = (np.arange(140) + 0.5) / 140
-    wu, wv = np.meshgrid(1.5 + 2.0 * u, 0.9 + 1.4 * v, indexing="ij")
-    pw = np.column_stack([wu.ravel(), np.zeros(wu.size), wv.ravel()])
-    da = 2.0 * 1.4 / wu.size
-    ref = []
-    for p in x:
-        d = pw - p
-        r = np.linalg.norm(d, axis=1)
-        w = d / r[:, None]
-        ref.append(float(np.sum(sky.luminance(w) * w[:, 2] * np.abs(w[:, 1]) / r ** 2) * da))
-    ref = np.array(ref)
+    ref = window_illuminance(sky, x, 200, 140)
     np.testing.assert_allclose(e, ref, rtol=rtol)
     assert abs(e.mean() / ref.mean() - 1) < mean_tol
 

@@ -56,19 +56,11 @@ def aperture_reference(x: np.ndarray) -> np.ndarray:
 
     from usdgonio.usd import read_lights
 
+    sys.path.insert(0, str(ROOT / "stages"))
+    from make_stages import window_illuminance
+
     (sky,) = read_lights(Usd.Stage.Open(str(STAGE)))
-    nu, nv = 400, 280
-    wu, wv = np.meshgrid(1.5 + 2.0 * (np.arange(nu) + 0.5) / nu,
-                         0.9 + 1.4 * (np.arange(nv) + 0.5) / nv, indexing="ij")
-    pw = np.column_stack([wu.ravel(), np.zeros(wu.size), wv.ravel()])
-    da = 2.0 * 1.4 / wu.size
-    out = []
-    for p in x:
-        d = pw - p
-        r = np.linalg.norm(d, axis=1)
-        w = d / r[:, None]
-        out.append(float(np.sum(sky.luminance(w) * w[:, 2] * np.abs(w[:, 1]) / r ** 2) * da))
-    return np.array(out)
+    return window_illuminance(sky, x, 400, 280)
 
 
 def uptime() -> str:
