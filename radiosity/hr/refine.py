@@ -75,7 +75,7 @@ class Refiner:
         self.min_radius = float(min_radius)
         self.max_links = int(max_links)
         #: whether the gap estimate still splits (False once splitting stopped paying,
-        #: :data:`GAP_GROWTH`); its re-tests go on
+        #: :data:`GAP_GAIN`); its re-tests go on
         self.gap_splits = True
         self._gap_last: tuple[int, float] | None = None
         # corner floor: near-field element pairs (a shared edge's 1/r singularity) below this
