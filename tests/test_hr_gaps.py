@@ -173,3 +173,24 @@ def test_gap_splits_stop_once_they_stop_paying():
     assert GAP_GAIN == 0.25
     assert round_(9000, 0.5) and not round_(10000, 0.5)   # doubled from 5000, fell 17 %: stop
     assert not round_(20000, 0.1)                # and it stays stopped
+
+
+def test_corner_floor_only_where_elements_touch():
+    """The corner floor (``Refiner.floored``) stops near-field links of tiny elements that touch
+    (a crease's 1/r singularity never converges); across a gap the kernel is bounded and the
+    links must refine down to the gap's width (a 2 mm gap's stopped at 14 mm edges:
+    15 % / 45 % point by point)."""
+    from radiosity.hr.elements import Elements
+    from radiosity.hr.refine import Refiner, separation
+
+    a = 0.004                                   # 4 mm triangles, far below the corner floor
+    floor = np.array([[0, 0, 0], [a, 0, 0], [0, a, 0]], float)            # facing up
+    wall = np.array([[0, 0, 0], [0, a, a], [0, a, 0]], float)             # shares an edge
+    lid = np.array([[0, 0, 0.002], [0, a, 0.002], [a, 0, 0.002]], float)  # 2 mm above, down
+    elem = Elements(np.stack([floor, wall, lid]), np.full(3, 0.5))
+    assert elem.normal[0, 2] > 0.99 and elem.normal[2, 2] < -0.99
+    r = Refiner(elem, 0.02, 8, 1e-5, 10**6)
+    r.corner_area = 9e-5                        # the plate-gap room's (edges below 14 mm)
+    np.testing.assert_allclose(separation(elem, np.array([0, 0]), np.array([1, 2])),
+                               [0.0, 0.002], atol=1e-12)
+    assert r.floored(np.array([0, 0]), np.array([1, 2])).tolist() == [True, False]

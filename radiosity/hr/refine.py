@@ -34,6 +34,10 @@ __all__ = ["Refiner", "Refinement", "warm_start", "PARTIAL_RAYS", "GAP_GAIN"]
 #: to 246 k for 0.129.
 GAP_GAIN = 0.25
 
+#: Two elements *touch* (the corner floor, :meth:`Refiner.floored`, applies) when their
+#: :func:`separation` is at most this share of the sum of their radii.
+TOUCH = 0.01
+
 #: Rays a partly visible link whose error is mostly visibility uncertainty is re-tested up to
 #: (x4 each time it is picked) before it is split.
 PARTIAL_RAYS = 64
@@ -56,6 +60,18 @@ class Refinement:
     def replaced(self) -> np.ndarray:
         """The links that the new (finer) links replace."""
         return np.concatenate([self.open_clusters, self.split_receiver, self.split_sender])
+
+
+def separation(elem: Elements, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(k,) [m] how far apart elements ``a`` and ``b`` (k,) lie: the smaller of the nearest
+    distance of ``a``'s vertices to ``b``'s plane and of ``b``'s vertices to ``a``'s plane.
+    0 where they share an edge or a vertex, or one stands on the other (a crease, a
+    T-junction: the kernel's 1/r singularity); the gap's width for facing plates."""
+    def to_plane(p, q):
+        return np.abs(np.einsum("kvc,kc->kv", elem.verts[p] - elem.centroid[q][:, None],
+                                elem.normal[q])).min(1)
+
+    return np.minimum(to_plane(a, b), to_plane(b, a))
 
 
 class Refiner:
@@ -103,7 +119,14 @@ class Refiner:
             r, s_ = recv[ie], send[ie]
             d = np.linalg.norm(elem.centroid[r] - elem.centroid[s_], axis=1)
             near = d < 2.0 * (elem.radius[r] + elem.radius[s_])
-            out[ie] = near & (np.maximum(elem.area[r], elem.area[s_]) < self.corner_area)
+            small = np.maximum(elem.area[r], elem.area[s_]) < self.corner_area
+            cand = np.flatnonzero(near & small)
+            # only where the two touch: across a gap the kernel is bounded (1 / (pi d^2)) and
+            # refining converges once the elements are no larger than the gap -- floored, a
+            # 2 mm gap's facing links stopped at 14 mm edges (7x the gap)
+            touch = separation(elem, r[cand], s_[cand]) <= TOUCH * (
+                elem.radius[r[cand]] + elem.radius[s_[cand]])
+            out[ie[cand[touch]]] = True
         return out
 
     def refine_direct(self, direct, rounds: int) -> None:
