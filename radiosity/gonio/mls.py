@@ -14,8 +14,9 @@ the table's own angles around X, so that grid lines stay parallel however anisot
 
 Weights are the kernel of :mod:`radiosity.gonio.kernels` on an elliptical support from the local
 grid spacing, ``w = (1 - q)^k`` with ``q = (u/h_plane)^2 + (v/h_polar)^2`` and
-``h = support * spacing``; degree k >= 2 makes the weights C1, hence F C1 wherever it is
-positive (it is clamped at 0). The support is chosen per table from the measurements
+``h = support * spacing``; degree k >= 2 makes the weights C1, hence the fit C1 wherever it
+is positive (it is clamped at 0; the node residual added back below is continuous, kinked on
+the grid lines like the bilinear interpolant, at the residual's scale). The support is chosen per table from the measurements
 themselves, along each grid direction: on a clean table by predicting every other node along
 each direction from the rest, i.e. between the nodes
 (:meth:`LocalPolynomialModel._cross_validate_between`), on a noisy one by Stein's unbiased
@@ -34,6 +35,16 @@ interpolant a photometric report states); ``bench/photometry`` measures both aga
 flux, and the table's is the less accurate on coarse grids (a cos^20 beam on 5 deg steps: the
 table's flux 1.3 % above the truth's, the model's 0.1 %).
 
+Measured nodes: moving least squares approximates - a quadratic over several samples does not
+pass through them, and on real files it left measured nodes of clean tables 3-9 % off. What
+the fit leaves at the nodes, ``r = F_i - fit(X_i)``, is added back by interpolating it
+bilinearly on the table's grid (one step of iterated approximate moving least squares, made
+exact): a clean table's model passes through every node. On a noisy table a residual within
+the noise is what the smoothing removed; only its part beyond :data:`_NODE_BAND` noise standard
+deviations (``noise x F_i``) contradicts the noise model - a beam edge, a cut-off, a peak the
+support was too wide for - and only that part is restored (soft threshold), so the model stays
+within that band of every measurement.
+
 Cut-offs: a polynomial fitted across the edge of a beam or the horizon of a downlight (a hinge
 where the intensity reaches 0) rings. Where dark samples (below 0.1 % of the peak) carry part of
 a query's weight, the reconstruction blends continuously into the bilinear interpolant, which is
@@ -46,7 +57,7 @@ from __future__ import annotations
 import numpy as np
 
 from .axial import AxialSmoother
-from .bilinear import BilinearModel
+from .bilinear import BilinearModel, bilinear_lookup
 from .igloo import IglooIndex
 from .kernels import _PairwiseModel, estimate_noise
 from .model import integrate_sphere
@@ -77,6 +88,10 @@ _CLEAN_NOISE = 0.005  # relative noise below which a table is treated as clean
 _CLEAN_TIE = 0.02  # a clean table's wider support must score this much better to be chosen
 _HOLDOUT_MIN_NODES = 5  # distinct nodes an axis needs for a clean table's every-other hold-out
 _BLEND_GAIN = 3.0  # dark weight share at which the bilinear interpolant takes over entirely
+#: A noisy table's model stays within this many noise standard deviations of every measurement
+#: (pure noise lies beyond 2 sigma at 4.6 % of the nodes; the part restored there is ~1 % of
+#: the noise variance).
+_NODE_BAND = 2.0
 
 
 def _monomials(u: np.ndarray, v: np.ndarray, order: int) -> np.ndarray:
@@ -98,16 +113,21 @@ class LocalPolynomialModel(_PairwiseModel):
         the data (see :meth:`_cross_validate`).
     degree : k of the weight profile (1 - q)^k; k >= 2 for a C1 distribution.
     preserve_flux : scale globally so that the flux equals the table's (see the module doc).
+    honour_nodes : restore the residual at the measured nodes (see the module doc); off only
+        for the hold-out models the support is chosen with.
     """
 
     name = "kernel"
     #: 2: rotational tables smoothed along their axis (:mod:`.axial`), supports per direction;
     #: 3: supports from 1.75 steps, noisy lines scored between their nodes too
     #: 4: clean tables' supports from every-other-node hold-outs (between the nodes)
-    version = 4
+    #: 5: the residual at the nodes restored (all of it on clean tables, beyond the noise band
+    #: on noisy ones)
+    version = 5
 
     def __init__(self, table: AngularTable, order: int | None = None,
-                 support: float | None = None, degree: int = 3, preserve_flux: bool = False):
+                 support: float | None = None, degree: int = 3, preserve_flux: bool = False,
+                 honour_nodes: bool = True):
         super().__init__(table)
         if degree < 2:
             raise ValueError("kernel degree must be >= 2 for a C1 distribution")
@@ -142,6 +162,7 @@ class LocalPolynomialModel(_PairwiseModel):
             self.order = int(order)
             self.support = support if np.ndim(support) else float(support)
             self._configure(self.order, self.support)
+        self._residual = self._node_residual() if honour_nodes else None
         self._flux = None
         if preserve_flux:
             unscaled = self.flux()
@@ -171,6 +192,21 @@ class LocalPolynomialModel(_PairwiseModel):
             self.table.rotation, ring_height=float(np.clip(np.median(theta_reach) / 2,
                                                            np.radians(0.1), np.radians(10))))
         self._fit_order = order
+
+    def _node_residual(self) -> np.ndarray | None:
+        """Residual [cd] at the table's nodes to add back (shape of ``table.candela``), or
+        None where there is none: ``F_i - fit(X_i)``, soft-thresholded at :data:`_NODE_BAND`
+        noise standard deviations on a noisy table."""
+        t = self.table
+        if self.axial is not None:
+            smooth = np.broadcast_to(self.axial(np.radians(t.polar_deg)), t.candela.shape)
+        else:
+            smooth = self._smooth(t.node_directions().reshape(-1, 3)).reshape(t.candela.shape)
+        r = t.candela - smooth
+        if self.noise >= _CLEAN_NOISE:
+            band = _NODE_BAND * self.noise * t.candela
+            r = np.sign(r) * np.maximum(np.abs(r) - band, 0.0)
+        return r if np.any(r) else None
 
     def _cross_validate(self) -> tuple[int, float]:
         """The (order, support) of :data:`CANDIDATES` with the least estimated error.
@@ -370,23 +406,40 @@ class LocalPolynomialModel(_PairwiseModel):
                 edges = np.linspace(lo, hi, int(np.ceil(np.degrees(hi - lo) / 0.02)) + 1)
                 band = np.cos(edges[:-1]) - np.cos(edges[1:])
                 self._flux = float(2 * np.pi * self.scale * np.sum(
-                    self.axial(0.5 * (edges[1:] + edges[:-1])) * band))
+                    self._line(0.5 * (edges[1:] + edges[:-1])) * band))
         return self._flux
 
-    def _evaluate(self, directions: np.ndarray) -> np.ndarray:
-        if self.axial is not None:
-            polar, _ = self.table.table_angles(directions)
-            f = self.scale * self.axial(np.radians(polar))
-            f[~self.table.in_domain(directions)] = 0.0
-            return f
+    def _line(self, polar_rad: np.ndarray) -> np.ndarray:
+        """A rotational table's intensity [cd] at polar angles [rad], unscaled."""
+        f = self.axial(polar_rad)
+        if self._residual is not None:
+            f = np.maximum(f + np.interp(np.degrees(polar_rad), self.table.polar_deg,
+                                         self._residual[0]), 0.0)
+        return f
+
+    def _smooth(self, directions: np.ndarray) -> np.ndarray:
+        """The 2-D fit [cd], blended into bilinear interpolation where dark, unscaled."""
         fit, dark_share, _ = self._fit(directions)
         blend = np.clip(_BLEND_GAIN * dark_share, 0.0, 1.0)
         f = np.maximum(fit, 0.0)
         if np.any(blend > 0):
             near = blend > 0
             f[near] = (1 - blend[near]) * f[near] + blend[near] * self._bilinear(directions[near])
-        f *= self.scale
-        f[~self.table.in_domain(directions)] = 0.0
+        return f
+
+    def _evaluate(self, directions: np.ndarray) -> np.ndarray:
+        t = self.table
+        if self.axial is not None:
+            polar, _ = t.table_angles(directions)
+            f = self._line(np.radians(polar))
+        else:
+            f = self._smooth(directions)
+            if self._residual is not None:
+                polar, plane = t.table_angles(directions)
+                f = np.maximum(f + bilinear_lookup(t.polar_deg, t.plane_deg, self._residual,
+                                                   polar, plane), 0.0)
+        f = self.scale * f
+        f[~t.in_domain(directions)] = 0.0
         return f
 
 
@@ -426,7 +479,7 @@ class _EveryOther:
         self.weights = t.node_weights().reshape(-1)[idx]
         self.usable = idx.size > 0
         self.model = LocalPolynomialModel(reduced, order=2, support=CANDIDATES[0][1],
-                                          degree=model.degree)
+                                          degree=model.degree, honour_nodes=False)
 
     def score(self, support) -> float:
         """Solid-angle-weighted RMS error [cd] at the held nodes of the model of the rest with
