@@ -40,7 +40,7 @@ pass through them, and on real files it left measured nodes of clean tables 3-9 
 the fit leaves at the nodes, ``r = F_i - fit(X_i)``, is added back by interpolating it
 bilinearly on the table's grid (one step of iterated approximate moving least squares, made
 exact): a clean table's model passes through every node. On a noisy table a residual within
-the noise is what the smoothing removed; only its part beyond :data:`_NODE_BAND` noise standard
+the noise is what the smoothing removed; only its part beyond :data:`NODE_BAND` noise standard
 deviations (``noise x F_i``) contradicts the noise model - a beam edge, a cut-off, a peak the
 support was too wide for - and only that part is restored (soft threshold), so the model stays
 within that band of every measurement.
@@ -64,7 +64,7 @@ from .model import integrate_sphere
 from .samples import SampleSet, table_samples
 from .table import AngularTable
 
-__all__ = ["LocalPolynomialModel", "CANDIDATES"]
+__all__ = ["LocalPolynomialModel", "CANDIDATES", "NODE_BAND"]
 
 #: (order, support in grid steps) tried by the cross-validation, cheapest first. The narrowest is
 #: 1.75 steps: half-way between two nodes a support of 1.5 steps reaches only those two along
@@ -91,7 +91,7 @@ _BLEND_GAIN = 3.0  # dark weight share at which the bilinear interpolant takes o
 #: A noisy table's model stays within this many noise standard deviations of every measurement
 #: (pure noise lies beyond 2 sigma at 4.6 % of the nodes; the part restored there is ~1 % of
 #: the noise variance).
-_NODE_BAND = 2.0
+NODE_BAND = 2.0
 
 
 def _monomials(u: np.ndarray, v: np.ndarray, order: int) -> np.ndarray:
@@ -195,7 +195,7 @@ class LocalPolynomialModel(_PairwiseModel):
 
     def _node_residual(self) -> np.ndarray | None:
         """Residual [cd] at the table's nodes to add back (shape of ``table.candela``), or
-        None where there is none: ``F_i - fit(X_i)``, soft-thresholded at :data:`_NODE_BAND`
+        None where there is none: ``F_i - fit(X_i)``, soft-thresholded at :data:`NODE_BAND`
         noise standard deviations on a noisy table."""
         t = self.table
         if self.axial is not None:
@@ -204,7 +204,7 @@ class LocalPolynomialModel(_PairwiseModel):
             smooth = self._smooth(t.node_directions().reshape(-1, 3)).reshape(t.candela.shape)
         r = t.candela - smooth
         if self.noise >= _CLEAN_NOISE:
-            band = _NODE_BAND * self.noise * t.candela
+            band = NODE_BAND * self.noise * t.candela
             r = np.sign(r) * np.maximum(np.abs(r) - band, 0.0)
         return r if np.any(r) else None
 
