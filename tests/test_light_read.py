@@ -171,6 +171,18 @@ def test_unsupported_lights_are_skipped_with_a_warning():
     assert any(n.startswith("/World/Portal:") and "ignored" in n for n in notes)
 
 
+def test_a_table_the_kernel_model_smooths_is_named():
+    # the Slater stage's downlight file reads as 8 % noise: the summary says it is smoothed
+    # and how to pass through its nodes; a clean file (the office's) is not mentioned
+    root = Path(__file__).resolve().parents[1] / "stages"
+    _, notes = read(Usd.Stage.Open(str(root / "slater_room.usda")))
+    smoothed = [n for n in notes if "measurement noise" in n]
+    assert len(smoothed) == 1 and smoothed[0].startswith("/Room/Lights/L00:")
+    assert "8.0%" in smoothed[0] and "16%" in smoothed[0] and 'gonio:model "bilinear"' in smoothed[0]
+    _, notes = read(Usd.Stage.Open(str(root / "office.usda")))
+    assert not [n for n in notes if "measurement noise" in n]
+
+
 # ------------------------------------------------------------------------------ IES lights
 def _ies_stage(tmp_path: Path) -> Path:
     path = tmp_path / "ies.usda"

@@ -292,6 +292,59 @@ def test_rotational_model_is_even_through_the_pole_and_keeps_clean_flux():
     assert integrate_sphere(model, table, 0.5, 2.0) == pytest.approx(truth.flux, rel=5e-3)
 
 
+# --------------------------------------------------------------------- the measured nodes
+def _at_nodes(model, table) -> np.ndarray:
+    return model(table.node_directions().reshape(-1, 3)).reshape(table.candela.shape)
+
+
+@pytest.mark.parametrize("dist,polar,planes,missed", [
+    ("batwing", np.arange(0.0, 180.1, 10.0), np.array([0.0]), 1e-4),   # one plane: axial fit
+    ("lobe12", np.arange(0.0, 180.1, 10.0), np.arange(0.0, 360.0, 30.0), 1e-2),
+])
+def test_default_model_passes_through_a_clean_tables_nodes(dist, polar, planes, missed):
+    # a local quadratic over several samples misses them (up to 9 % on real catalogue files):
+    # the residual at the nodes is added back, so a clean table is interpolated exactly
+    table = sample_table(DISTRIBUTIONS[dist], polar, planes)
+    model = build_model(DEFAULT_MODEL, table)
+    assert np.abs(model._residual).max() > missed * table.candela_max  # what the fit missed
+    np.testing.assert_allclose(_at_nodes(model, table), table.candela,
+                               atol=1e-9 * table.candela_max)
+
+
+@pytest.mark.parametrize("dist,polar,planes", [
+    ("batwing", np.arange(0.0, 180.1, 5.0), np.array([0.0])),
+    ("lobe12", POLAR, PLANES),
+])
+def test_default_model_keeps_a_noisy_tables_nodes_within_the_noise_band(dist, polar, planes):
+    from radiosity.gonio.mls import NODE_BAND
+
+    table = sample_table(DISTRIBUTIONS[dist], polar, planes, noise=0.10, seed=3)
+    model = build_model(DEFAULT_MODEL, table)
+    assert model.noise > 0.05
+    change = np.abs(_at_nodes(model, table) - table.candela)
+    band = NODE_BAND * model.noise * table.candela
+    assert np.all(change <= band + 1e-9 * table.candela_max)
+    assert np.any(change > 0.5 * band)  # it does smooth: nodes move, up to the band
+
+
+def test_shipped_downlight_keeps_its_cut_off():
+    # the Slater stage's ERCO double-focus downlight: 19 nodes on one plane, read as 8 % noise;
+    # the 40 deg node at its cut-off (561 -> 169 cd from 35 to 40 deg) was smoothed to 223 cd
+    from pathlib import Path
+
+    from radiosity.gonio.mls import NODE_BAND
+    from usdgonio.photometry import read_photometry
+
+    root = Path(__file__).resolve().parents[1]
+    table = read_photometry(root / "stages/photometry/rp_defined_diffuse.ies").table
+    model = build_model(DEFAULT_MODEL, table)
+    got = _at_nodes(model, table)[0]
+    lit = table.candela[0] > 0.05 * table.candela_max
+    change = np.abs(got - table.candela[0])[lit] / table.candela[0][lit]
+    assert change.max() <= NODE_BAND * model.noise + 1e-9
+    assert abs(got[8] / table.candela[0, 8] - 1) < 0.17   # 40 deg: was +32 %
+
+
 # ------------------------------------------- between the nodes: supports, tabulation, flux
 def test_default_model_between_planes_beats_bilinear():
     # a lobe on 20 deg planes predicts the planes half-way between them (the corpus's

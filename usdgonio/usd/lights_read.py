@@ -156,7 +156,28 @@ class _ModelCache:
                                      else self._build(table, name, params))
             except (ValueError, TypeError) as exc:
                 raise LightError(f"{prim.GetPath()}: gonio:model {name!r}: {exc}") from None
+            if name == "kernel":
+                _note_smoothing(prim, table)
         return self._models[key]
+
+
+#: Estimated noise from which the solve says that the kernel model smooths a table: beyond it,
+#: measured nodes may move by more than 5 % (NODE_BAND noise standard deviations).
+NOTED_NOISE = 0.025
+
+
+def _note_smoothing(prim, table) -> None:
+    """Warn when the ``kernel`` model smooths ``table`` enough to move its measured nodes
+    visibly: from one coarse polar line, structure finer than the grid and noise look alike."""
+    from radiosity.gonio.kernels import estimate_noise
+    from radiosity.gonio.mls import NODE_BAND
+
+    noise = estimate_noise(table, mirror_pole=True)
+    if noise >= NOTED_NOISE:
+        _warn(prim.GetPath(), f"its table reads as {noise:.1%} measurement noise, so the kernel "
+                              f"model smooths it (every measured node kept within "
+                              f"{NODE_BAND * noise:.0%}); gonio:model \"bilinear\" passes through "
+                              f"every node")
 
 
 # ---------------------------------------------------------------------------- validation
