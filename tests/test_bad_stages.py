@@ -499,3 +499,15 @@ def test_light_commands_route_usd_warnings(tmp_path, capfd):
         assert result.exit_code == 0, result.stderr
         assert "usdgonio: warning: USD: Could not load sublayer @missing.usda@" in result.stderr
         assert "Warning: in " not in raw.err and "Warning: in " not in result.stderr
+
+
+def test_sensor_grids_are_not_listed_as_unread_gprims():
+    # a GonioSensorGrid is a PointBased gprim the solve reads as sensors, not geometry it skips
+    from pxr import Usd, UsdGeom
+
+    from usdgonio.stage import read_scene
+
+    stage = Usd.Stage.Open(str(Path(__file__).resolve().parents[1] / "stages/slater_room.usda"))
+    UsdGeom.Sphere.Define(stage, "/Room/Ball")
+    notes = " ".join(read_scene(stage).warnings)
+    assert "/Room/Ball (Sphere)" in notes and "/Room/Grid" not in notes

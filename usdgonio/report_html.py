@@ -102,14 +102,14 @@ def read_baked_results(stage_path) -> dict:
 
     from .frame import stage_to_engine
     from .solve import read_sensor_grids
-    from .stage.writeback import BAKE_SETTINGS_TYPE
+    from .usd.schema import BAKE_SETTINGS
     from .usd.lights_read import read_lights
     from .usd.stage import open_stage
 
     stage = open_stage(stage_path)
     settings = {}
     for prim in stage.Traverse():
-        if prim.GetTypeName() == BAKE_SETTINGS_TYPE:
+        if prim.GetTypeName() == BAKE_SETTINGS:
             for attr in prim.GetAttributes():
                 name = attr.GetName()
                 if name.startswith(("gonio:bake:", "gonio:preview:")) and attr.HasValue():

@@ -415,14 +415,14 @@ def read_sensor_grids(stage, stage_to_engine: np.ndarray, time=None) -> list[Sen
     from pxr import Usd, UsdGeom
 
     from .frame import to_engine_points, to_engine_vectors
-    from .stage.writeback import SENSOR_GRID_TYPE
+    from .usd.schema import SENSOR_GRID
     from .usd.stage import read_time
 
     grids = []
     time = read_time(stage, time)
     cache = UsdGeom.XformCache(time)
     for prim in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
-        if prim.GetTypeName() != SENSOR_GRID_TYPE:
+        if prim.GetTypeName() != SENSOR_GRID:
             continue
         pts = prim.GetAttribute("points").Get(time) if prim.GetAttribute("points") else None
         pts = np.asarray(pts if pts is not None else [], float).reshape(-1, 3)

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..frame import stage_metrics, stage_to_engine, to_engine_points
+from ..usd.schema import SENSOR_GRID
 from ..usd.stage import open_stage
 from .errors import StageError
 from .materials import ReflectanceResolver
@@ -268,7 +269,8 @@ class _Reader:
             if prim.IsA(UsdGeom.Mesh):
                 if self._renderable_purpose(prim):
                     self._read_mesh(prim)
-            elif prim.IsA(UsdGeom.Gprim) and self._renderable_purpose(prim):
+            elif prim.IsA(UsdGeom.Gprim) and prim.GetTypeName() != SENSOR_GRID \
+                    and self._renderable_purpose(prim):  # sensor grids are read as sensors
                 self._other_gprims.append(f"{prim.GetPath()} ({prim.GetTypeName()})")
         self._summary_warnings()
 

@@ -61,15 +61,13 @@ from radiosity.atomic import atomic_path
 
 from ..fileio import check_output_path, ensure_not_input
 from ..frame import stage_to_engine
+from ..usd.schema import BAKE_SETTINGS, LIGHTMAP_API, SENSOR_GRID
 from .errors import WritebackError
 
 __all__ = ["MeshLightmap", "InstancerBake", "SensorGridBake", "BakeSettings", "write_baked_stage",
-           "write_sensor_grid", "baked_layer_paths", "LIGHTMAP_API", "LIGHTMAPS_SCOPE",
-           "SENSOR_GRID_TYPE", "BAKE_SETTINGS_TYPE", "LOOK_VARIANT_SET", "LOOKS"]
+           "write_sensor_grid", "baked_layer_paths", "LIGHTMAPS_SCOPE", "LOOK_VARIANT_SET",
+           "LOOKS"]
 
-LIGHTMAP_API = "GonioLightmapAPI"
-BAKE_SETTINGS_TYPE = "GonioBakeSettings"
-SENSOR_GRID_TYPE = "GonioSensorGrid"
 #: Scope (under the defaultPrim) holding the lightmap materials and the bake settings.
 LIGHTMAPS_SCOPE = "GonioLightmaps"
 #: Percentile of baked illuminance mapped to white in the preview displayColor.
@@ -230,7 +228,7 @@ def write_baked_stage(source_path, out_path, bakes: Mapping[str, MeshLightmap | 
     if sensor_grids:
         fallbacks = dict(final.pseudoRoot.GetInfo("fallbackPrimTypes") or {}) if \
             final.pseudoRoot.HasInfo("fallbackPrimTypes") else {}
-        fallbacks.setdefault(SENSOR_GRID_TYPE, Vt.TokenArray(["Points"]))
+        fallbacks.setdefault(SENSOR_GRID, Vt.TokenArray(["Points"]))
         final.pseudoRoot.SetInfo("fallbackPrimTypes", fallbacks)
 
     written = [(data, data_path)] + ([(look_layer, preview_path)] if preview else []) + \
@@ -362,7 +360,7 @@ class _Writer:
         self._edit(self.data)
         UsdGeom.Scope.Define(self.stage, self.scope)
         UsdGeom.Scope.Define(self.stage, self.looks)
-        self.stage.DefinePrim(self.settings_path, BAKE_SETTINGS_TYPE)
+        self.stage.DefinePrim(self.settings_path, BAKE_SETTINGS)
         lux = []
         for path, bake in bakes.items():
             if isinstance(bake, MeshLightmap):
@@ -622,7 +620,7 @@ def write_sensor_grid(stage, grid: SensorGridBake):
         raise WritebackError(f"{grid.path}: sensor grid arrays differ in length (points {n}, "
                              f"normals {len(normals)}, direct {len(direct)}, "
                              f"indirect {len(indirect)})")
-    prim = stage.DefinePrim(grid.path, SENSOR_GRID_TYPE)
+    prim = stage.DefinePrim(grid.path, SENSOR_GRID)
     parent = prim.GetParent()
     parent_l2w = np.array(UsdGeom.Imageable(parent).ComputeLocalToWorldTransform(
         Usd.TimeCode.Default()), dtype=float) if parent.IsA(UsdGeom.Imageable) \
