@@ -25,6 +25,15 @@ REFERENCE = ["-ab", "8", "-ad", "4096", "-aa", "0", "-lw", "1e-5", "-dt", "0"]
 REFERENCE_CHECK = ["-ab", "8", "-ad", "2048", "-aa", "0", "-lw", "1e-5", "-dt", "0"]
 
 
+def usdgonio_command() -> list[str]:
+    """The ``usdgonio`` console script as pip installs it (beside this interpreter), not a
+    version manager's shim of the same name found first on ``PATH``: pyenv's bash shim adds
+    ~0.07 s of CPU and ~0.4 s of wall time at a load of 7 to every process (``usdgonio --help``:
+    0.126 against 0.052 s CPU, medians of 10 paired runs), which is not the program's own cost."""
+    own = Path(sys.executable).parent / "usdgonio"
+    return [str(own)] if own.is_file() and os.access(own, os.X_OK) else ["usdgonio"]
+
+
 def installed_env(**extra: str) -> dict:
     """Environment of a timed ``usdgonio`` process: Python bytecode cached (under
     ``out/pycache``), as an installed package has it (pip compiles at install). With

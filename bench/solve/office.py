@@ -78,7 +78,8 @@ for _p in (str(HERE), str(ROOT)):
 
 from radiance_scene import (RadianceScene, export_stage, radiance_env,  # noqa: E402
                             to_lux)
-from common import bilinear_variant, errors, installed_env, override_layer  # noqa: E402
+from common import (bilinear_variant, errors, installed_env, override_layer,  # noqa: E402
+                    usdgonio_command)
 from radiosity.atomic import atomic_path  # noqa: E402
 
 STAGE = ROOT / "stages" / "office.usda"
@@ -337,7 +338,7 @@ def run_ours(stage: Path, tag: str, sensors_csv: Path, extra: list[str], rerun: 
     meta_path = out["proc.json"]
     meta = json.loads(meta_path.read_text()) if meta_path.exists() and not rerun else None
     if meta is None or retime:
-        cmd = ["usdgonio", "solve", str(stage), "-o", str(out["usda"]),
+        cmd = [*usdgonio_command(), "solve", str(stage), "-o", str(out["usda"]),
                "--sensors", str(sensors_csv), "--sensors-out", str(out["csv"]),
                "--report", str(out["json"]), "-q", *extra]
         load = os.getloadavg()[0]

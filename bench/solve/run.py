@@ -47,7 +47,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
 from common import (OUT, REFERENCE, REFERENCE_CHECK, bilinear_variant, errors,  # noqa: E402
-                    RunCache, installed_env, sensors_of, write_sensors_csv)
+                    RunCache, installed_env, sensors_of, usdgonio_command, write_sensors_csv)
 from radiance_scene import RadianceScene, export_stage  # noqa: E402
 
 CACHE_SWEEP = [
@@ -72,7 +72,7 @@ VARIANTS = {"ours": "stage as authored (gonio:model kernel)",
 
 
 def run_ours(stage: Path, prefix: str, quality: str, sensors_csv: Path) -> None:
-    cmd = ["usdgonio", "solve", str(stage), "-o", str(OUT / f"{prefix}_{quality}.usda"),
+    cmd = [*usdgonio_command(), "solve", str(stage), "-o", str(OUT / f"{prefix}_{quality}.usda"),
            "--bounces", "1", "--quality", quality, "--sensors", str(sensors_csv),
            "--sensors-out", str(OUT / f"{prefix}_{quality}.csv"),
            "--report", str(OUT / f"{prefix}_{quality}.json"), "-q"]

@@ -12,7 +12,9 @@ a sweep of ``-ad`` (the fastest family in ``results.md``), the same points, ``-n
 timed here, alternately, so they share the machine's load; medians over ``--repeats`` of the wall
 time and of the CPU time (user + system of the child process: less sensitive to the load), after
 one untimed warm-up solve of each variant; ours run from cached bytecode, as an installed package
-(:func:`common.installed_env`), and with the luminaire tabulation cache warm. Errors:
+(:func:`common.installed_env`), as the console script pip installs beside the interpreter (not a
+version manager's shim: :func:`common.usdgonio_command`), and with the luminaire tabulation cache
+warm. Errors:
 mean and max relative |E_total - ref| / ref per sensor against the converged reference of
 ``run.py`` (``-ab 8 -ad 4096 -aa 0 -lw 1e-5 -dt 0``, cached in ``out/radiance_runs.json``; run
 here when that cache lacks it).
@@ -41,7 +43,7 @@ sys.path.insert(0, str(ROOT))
 
 from radiance_scene import export_stage, rtrace_irradiance, to_lux  # noqa: E402
 from common import (OUT, REFERENCE, RunCache, bilinear_variant, installed_env,  # noqa: E402
-                    sensors_of)
+                    sensors_of, usdgonio_command)
 from radiosity.atomic import atomic_path  # noqa: E402
 
 STAGE = ROOT / "stages" / "slater_room.usda"
@@ -62,7 +64,7 @@ def ours(stage: Path, target: float, tag: str) -> tuple[np.ndarray, float, dict]
 
     out = OUT / f"sweep_{tag}.usda"
     rep = OUT / f"sweep_{tag}.json"
-    cmd = ["usdgonio", "solve", str(stage), "-o", str(out), "--no-lightmaps",
+    cmd = [*usdgonio_command(), "solve", str(stage), "-o", str(out), "--no-lightmaps",
            "--error-target", f"{target:g}", "--report", str(rep), "-q"]
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, env=installed_env())
