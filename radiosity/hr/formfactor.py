@@ -41,17 +41,23 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("...i,...i->...", a, b)
 
 
-def _arc(n0, n1, n2, p, q):
-    """Signed contour term ``angle(p, q) * n . (p x q)/|p x q|`` of unit vectors ``p, q``."""
-    cx = p[1] * q[2] - p[2] * q[1]
-    cy = p[2] * q[0] - p[0] * q[2]
-    cz = p[0] * q[1] - p[1] * q[0]
+def _arc(n0, n1, n2, px, py, pz, qx, qy, qz):
+    """Signed contour term ``angle(p, q) * n . (p x q)/|p x q|`` of unit vectors ``p, q``
+    (component arrays, like ``n0, n1, n2``)."""
+    cx = py * qz - pz * qy
+    cy = pz * qx - px * qz
+    cz = px * qy - py * qx
     sn = np.sqrt(cx * cx + cy * cy + cz * cz)
-    cs = p[0] * q[0] + p[1] * q[1] + p[2] * q[2]
-    ang = np.arctan2(sn, cs)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        g = np.where(sn > 1e-300, (n0 * cx + n1 * cy + n2 * cz) / sn, 0.0)
-    return ang * g
+    ang = np.arctan2(sn, px * qx + py * qy + pz * qz)
+    ok = sn > 1e-300
+    return np.where(ok, ang * (n0 * cx + n1 * cy + n2 * cz) / np.where(ok, sn, 1.0), 0.0)
+
+
+def _unit(px, py, pz):
+    """``p / |p|`` of component arrays (a zero vector stays zero)."""
+    ln = np.sqrt(px * px + py * py + pz * pz)
+    ln = np.where(ln > 0, ln, 1.0)
+    return px / ln, py / ln, pz / ln
 
 
 def point_triangle(x: np.ndarray, n: np.ndarray, tri: np.ndarray, chunk: int = 8192) -> np.ndarray:
@@ -87,47 +93,44 @@ def point_triangle(x: np.ndarray, n: np.ndarray, tri: np.ndarray, chunk: int = 8
 
 
 def _point_triangle(x: np.ndarray, n: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    # component-major (vertex, coordinate, row): every operation runs on contiguous (k,)
+    # arrays, ~1.4x faster than row-major (k, 3) with its broadcasts and transposes
     k = len(x)
     if k == 0:
         return np.zeros(0)
-    rel = tri - x[:, None, :]                                   # (k, 3, 3)
-    e1 = tri[:, 1] - tri[:, 0]
-    e2 = tri[:, 2] - tri[:, 0]
-    ns = np.cross(e1, e2)
-    front = np.einsum("ij,ij->i", ns, -rel[:, 0]) > 0           # x in front of the sender
-    d = np.einsum("kvc,kc->kv", rel, n)                          # heights above the plane
-    scale = np.abs(rel).max(axis=(1, 2)) + 1e-300
-    above = d > 1e-12 * scale[:, None]
-    ln = np.sqrt(np.einsum("kvc,kvc->kv", rel, rel))
-    u = rel / np.where(ln > 0, ln, 1.0)[:, :, None]
-    ut = [u[:, v].T for v in range(3)]                           # component-major (3, k)
-    n0, n1, n2 = n[:, 0], n[:, 1], n[:, 2]
+    T = tri.transpose(1, 2, 0)
+    R = T - x.T[None]                                            # (3, 3, k) relative to x
+    n0, n1, n2 = np.ascontiguousarray(n.T)
+    e1 = T[1] - T[0]
+    e2 = T[2] - T[0]
+    front = ((e1[1] * e2[2] - e1[2] * e2[1]) * R[0, 0] + (e1[2] * e2[0] - e1[0] * e2[2]) * R[0, 1]
+             + (e1[0] * e2[1] - e1[1] * e2[0]) * R[0, 2]) < 0     # x in front of the sender
+    d = R[:, 0] * n0 + R[:, 1] * n1 + R[:, 2] * n2               # (3, k) heights above the plane
+    scale = np.abs(R).reshape(9, k).max(axis=0) + 1e-300
+    above = d > 1e-12 * scale
+    U = [_unit(*R[v]) for v in range(3)]
     total = np.zeros(k)
-    exit_p = np.zeros((3, k))
-    entry_p = np.zeros((3, k))
+    exit_p = entry_p = (np.zeros(k),) * 3
     crossing = np.zeros(k, dtype=bool)
     for e in range(3):
         a, b = e, (e + 1) % 3
-        aa, ab = above[:, a], above[:, b]
+        aa, ab = above[a], above[b]
         cross = aa != ab
-        da, db = d[:, a], d[:, b]
+        da, db = d[a], d[b]
         with np.errstate(divide="ignore", invalid="ignore"):
             t = np.where(cross, da / (da - db), 0.0)
-        ip = rel[:, a] + t[:, None] * (rel[:, b] - rel[:, a])
-        il = np.sqrt(np.einsum("kc,kc->k", ip, ip))
-        iu = (ip / np.where(il > 0, il, 1.0)[:, None]).T
-        start = np.where(aa, ut[a], iu)
-        end = np.where(ab, ut[b], iu)
-        live = aa | ab
-        total += np.where(live, _arc(n0, n1, n2, start, end), 0.0)
+        iu = _unit(*(R[a] + t * (R[b] - R[a])))
+        start = [np.where(aa, U[a][c], iu[c]) for c in range(3)]
+        end = [np.where(ab, U[b][c], iu[c]) for c in range(3)]
+        total += np.where(aa | ab, _arc(n0, n1, n2, *start, *end), 0.0)
         ex = aa & ~ab
         en = ~aa & ab
-        exit_p = np.where(ex, iu, exit_p)
-        entry_p = np.where(en, iu, entry_p)
+        exit_p = [np.where(ex, iu[c], exit_p[c]) for c in range(3)]
+        entry_p = [np.where(en, iu[c], entry_p[c]) for c in range(3)]
         crossing |= cross
-    total += np.where(crossing, _arc(n0, n1, n2, exit_p, entry_p), 0.0)
+    total += np.where(crossing, _arc(n0, n1, n2, *exit_p, *entry_p), 0.0)
     f = np.abs(total) / (2 * np.pi)
-    ok = front & above.any(axis=1)
+    ok = front & above.any(axis=0)
     return np.where(ok, np.minimum(f, 1.0), 0.0)
 
 
