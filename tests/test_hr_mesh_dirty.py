@@ -10,7 +10,10 @@ three instances of one of them, in a room:
 * it keeps the input's area (within 1 %: the collapse moves the surface by a fraction of a
   patch, specks are below 1e-4 of a patch) and every triangle is well formed;
 * instances share the prototype's work: their simplified patches are the prototype's mapped by
-  the instance's transform (same count, same area).
+  the instance's transform (same count, same area);
+* many small meshes (60 dirty tori, each ~1 m^2, far below a patch, in a 20 x 20 m room) do
+  not each keep a floor of patches: the budget is global (2603 patches for a budget of 1000,
+  main had 25 k), and the props keep their area.
 """
 
 from __future__ import annotations
@@ -77,3 +80,28 @@ def test_instances_share_the_prototype_simplification():
     a, b = pts[tri[:half]], pts[tri[half:]]
     # the second is the first mapped by the instance's transform (rotation, scale 2, shift)
     assert np.allclose(b, a @ R.T * 2.0 + [5, 0, 0], atol=1e-9)
+
+
+def test_many_small_meshes_keep_the_budget_and_their_area():
+    from hard_scenes import area_of, dirty_mesh
+    from radiosity.geometry import MeshData, Scene, box_mesh
+    from radiosity.hr import build_solver_mesh
+
+    rng = np.random.default_rng(3)
+    meshes = [box_mesh("room", [-10, -10, 0], [20, 20, 3], n=2, inward=True)]
+    for i in range(60):   # distinct props (seeds), no instances to share work
+        d = dirty_mesh(1500, seed=i)
+        meshes.append(MeshData(f"p{i}", d.points * 0.5 + [rng.uniform(-9, 9),
+                                                          rng.uniform(-9, 9), 0.1],
+                               d.triangles, reflectance=0.5))
+    m = build_solver_mesh(Scene(meshes), target_patches=1000)
+    t = m.tri
+    area = 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    # the room alone takes ~900 of the budget; the 60 props ~20 patches each, not ~400
+    assert len(t) < 3000
+    assert (area > 0).all() and np.isfinite(t).all()
+    props = sum(area_of(x.points, x.triangles) for x in meshes[1:])
+    room = area_of(meshes[0].points, meshes[0].triangles)
+    # the props keep their area but for their duplicated faces (2 % of them, merged): 1.6 %
+    # less (without the area condition on the coarse shapes: 8 % less)
+    assert -0.03 < (area.sum() - room) / props - 1 < 0.005

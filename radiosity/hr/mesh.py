@@ -8,7 +8,12 @@ Steps (research/libs.md §3):
    :data:`SIMPLIFY_FLOOR` faces), on its own, material ids in face quality; copies of one
    prototype (same topology and reflectances, points related by an affine map: instances)
    share one collapse. The solver needs 10^3-10^5 patches, not the input's 10^6 triangles, and
-   nothing after this step sees the input's size.
+   nothing after this step sees the input's size. The budget is global: when those floors
+   would overrun it (hundreds of props, each far smaller than a patch: ``bench/assets``
+   dirty_1e6 kept 55 313 root patches for a budget of 1000), the floor drops to
+   :data:`SMALL_FLOOR` and each small mesh is collapsed on to the coarsest shape that,
+   inflated to its area, stays within the remesher's tolerance of it (:func:`_simplify`):
+   7342 root patches there, 99 % of the area.
 2. Merge all meshes into one MeshSet (so touching objects share vertices and no T-junctions
    survive between them), carry a *material id* in face quality (the only per-face attribute
    that survives remeshing), clean (duplicate vertices, ``merge_close_vertices`` at a
@@ -184,6 +189,21 @@ def detach_non_manifold(pts, tri):
 #: triangles its area needs at the target edge (and more than twice :data:`SIMPLIFY_FLOOR`).
 SIMPLIFY_OVER = 4
 SIMPLIFY_FLOOR = 500
+#: The floor when the meshes' floors would overrun the budget (:func:`simplify_scene`). There
+#: a mesh needing fewer faces than it (a prop far smaller than a patch) is collapsed further,
+#: halving its faces down to :data:`LEAST_FACES`, while its shape (inflated to its area) stays
+#: within :data:`SHAPE_DEVIATION` of the target edge of it both ways (root mean square: the
+#: remesher's own surface-distance tolerance) and within :data:`SHAPE_REACH` times that
+#: anywhere (``deviation.DEVIATION_REACH``, the largest deviation the final gather
+#: compensates), and inflating it within that distance restores its area to
+#: :data:`SHAPE_AREA_TOL` (:func:`_simplify`); distances sampled at ~:data:`SHAPE_SAMPLES` points
+#: each way.
+SMALL_FLOOR = 64
+LEAST_FACES = 8
+SHAPE_DEVIATION = 0.05
+SHAPE_REACH = 2.0
+SHAPE_AREA_TOL = 0.01
+SHAPE_SAMPLES = 2000
 #: Faces of a simplified mesh below this fraction of its mean face area are dropped first
 #: (at most this fraction of its area).
 SPECK = 1e-3
@@ -220,25 +240,106 @@ def _weld(pts, tri, face_mat, mats):
     return v, t, mats, q
 
 
-def _simplify(pts, tri, face_mat, mats, target_faces: int):
+def _collapse(ms, target_faces: int) -> None:
+    """pymeshlab's quadric edge collapse of the current mesh of ``ms`` to ``target_faces``,
+    every filter parameter passed (pymeshlab remembers omitted ones across calls)."""
+    ms.meshing_decimation_quadric_edge_collapse(
+        targetfacenum=int(target_faces), targetperc=0.0, qualitythr=0.3, preserveboundary=False,
+        boundaryweight=1.0, preservenormal=True, preservetopology=False, optimalplacement=True,
+        planarquadric=True, planarweight=0.001, qualityweight=False, autoclean=True,
+        selected=False)
+
+
+def _area(v: np.ndarray, t: np.ndarray) -> float:
+    w = v[t]
+    return 0.5 * float(np.linalg.norm(np.cross(w[:, 1] - w[:, 0], w[:, 2] - w[:, 0]), axis=1).sum())
+
+
+def _inflate(v: np.ndarray, t: np.ndarray, area: float, reach: float) -> np.ndarray:
+    """``v`` moved along the vertex normals (area-weighted face normals) by the one offset in
+    ``[-reach, reach]`` [m] that gives the triangles ``t`` the ``area`` [m^2] (bisection; the
+    nearest end when none does): a coarse shape's chords lie inside a curved surface, and
+    inflated they stand on both sides of it with its area."""
+    w = v[t]
+    cr = np.cross(w[:, 1] - w[:, 0], w[:, 2] - w[:, 0])
+    nv = np.zeros_like(v)
+    for j in range(3):
+        np.add.at(nv, t[:, j], cr)
+    nv /= np.maximum(np.linalg.norm(nv, axis=1), 1e-300)[:, None]
+    lo, hi = -float(reach), float(reach)
+    if _area(v + hi * nv, t) < area:
+        return v + hi * nv
+    if _area(v + lo * nv, t) > area:
+        return v + lo * nv
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if _area(v + mid * nv, t) < area:
+            lo = mid
+        else:
+            hi = mid
+    return v + 0.5 * (lo + hi) * nv
+
+
+def _simplify(pts, tri, face_mat, mats, target_faces: int, least_faces: int | None = None,
+              max_deviation: float = 0.0):
     """Quadric edge collapse of one mesh to about ``target_faces`` (pymeshlab), material ids
     (rows of ``mats``) carried in face quality: ``(points, triangles, mats, face_mat)``. The
-    mesh is welded first (:func:`_weld`), so the collapse's cost stays linear."""
+    mesh is welded first (:func:`_weld`), so the collapse's cost stays linear.
+
+    With ``least_faces`` below ``target_faces`` (a prop far smaller than a patch) the collapse
+    goes on, halving the face count down to ``least_faces``, for as long as the coarse shape --
+    inflated to the welded mesh's area (:func:`_inflate`), so that the object reflects and
+    absorbs on the area it has -- stays within ``max_deviation`` [m] of the welded mesh both
+    ways (root mean square of pymeshlab's sampled Hausdorff distances; their maximum within
+    :data:`SHAPE_REACH` times it: a dropped fin of dirt sticks out of any coarse shape) and
+    the inflation within that reach restores the area (to :data:`SHAPE_AREA_TOL`)."""
     import pymeshlab
 
     v, t, mats, q = _weld(pts, tri, face_mat, mats)
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v, face_matrix=t.astype(np.int32),
                                f_scalar_array=q.astype(float)))
-    ms.meshing_decimation_quadric_edge_collapse(
-        targetfacenum=int(target_faces), targetperc=0.0, qualitythr=0.3, preserveboundary=False,
-        boundaryweight=1.0, preservenormal=True, preservetopology=False, optimalplacement=True,
-        planarquadric=True, planarweight=0.001, qualityweight=False, autoclean=True,
-        selected=False)
-    m = ms.current_mesh()
-    m.compact()
-    q = np.clip(np.rint(m.face_scalar_array()).astype(np.int64), 0, len(mats) - 1)
-    return m.vertex_matrix(), m.face_matrix().astype(np.int64), mats, q
+    ladder = least_faces is not None and least_faces < target_faces
+    if ladder:   # mesh 0 stays the welded reference, mesh 1 is collapsed
+        ref = _area(v, t)
+        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v, face_matrix=t.astype(np.int32),
+                                   f_scalar_array=q.astype(float)))
+    work = ms.current_mesh_id()
+
+    def current():
+        m = ms.current_mesh()
+        m.compact()
+        qq = np.clip(np.rint(m.face_scalar_array()).astype(np.int64), 0, len(mats) - 1)
+        vv, tt = m.vertex_matrix(), m.face_matrix().astype(np.int64)
+        if ladder and len(tt):
+            vv = _inflate(vv, tt, ref, max_deviation)
+        return vv, tt, mats, qq
+
+    def close(vv, tt) -> bool:
+        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=vv, face_matrix=tt.astype(np.int32)))
+        k = ms.current_mesh_id()
+        far = pymeshlab.PureValue(1e300)
+        d = [ms.get_hausdorff_distance(sampledmesh=i, targetmesh=j, samplevert=True,
+                                       sampleface=True, samplenum=SHAPE_SAMPLES, maxdist=far)
+             for i, j in ((k, 0), (0, k))]
+        ms.set_current_mesh(k)
+        ms.delete_current_mesh()
+        ms.set_current_mesh(work)
+        return (max(x["RMS"] for x in d) <= max_deviation
+                and max(x["max"] for x in d) <= SHAPE_REACH * max_deviation)
+
+    _collapse(ms, target_faces)
+    best = current()
+    n = len(best[1])
+    while ladder and n // 2 >= least_faces:
+        n //= 2
+        _collapse(ms, n)
+        cand = current()
+        if (len(cand[1]) == 0 or abs(_area(cand[0], cand[1]) / ref - 1) > SHAPE_AREA_TOL
+                or not close(cand[0], cand[1])):
+            break
+        best = cand
+    return best
 
 
 def decimate(pts, tri, target_faces: int, cell: float | None = None):
@@ -274,11 +375,7 @@ def decimate(pts, tri, target_faces: int, cell: float | None = None):
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v, face_matrix=t.astype(np.int32)))
     if len(t) > target_faces:
-        ms.meshing_decimation_quadric_edge_collapse(
-            targetfacenum=int(target_faces), targetperc=0.0, qualitythr=0.3,
-            preserveboundary=False, boundaryweight=1.0, preservenormal=True,
-            preservetopology=False, optimalplacement=True, planarquadric=True,
-            planarweight=0.001, qualityweight=False, autoclean=True, selected=False)
+        _collapse(ms, target_faces)
     m = ms.current_mesh()
     m.compact()
     return m.vertex_matrix(), m.face_matrix().astype(np.int64)
@@ -290,23 +387,36 @@ def simplify_scene(scene, target_length: float):
     each mesh with far more triangles than its area needs at ``target_length`` [m] simplified
     first by quadric edge collapse (module doc). Copies of one prototype (the same topology
     and reflectances, points related by an affine map: instances) share its simplification.
+
+    The budget is global: when the meshes' floors (:data:`SIMPLIFY_FLOOR` faces each, or all
+    their triangles) would hold more than :data:`SIMPLIFY_OVER` times the whole budget -- many
+    small meshes, each far smaller than a patch -- the floor drops to :data:`SMALL_FLOOR` and
+    each small mesh goes on to the coarsest shape within :data:`SHAPE_DEVIATION` of the target
+    edge (:func:`_simplify`).
     Returns None when nothing needed simplifying (the caller keeps the input arrays)."""
     meshes = list(scene) if isinstance(scene, list) else None
     if not meshes or not (target_length > 0):
         return None
     patch_area = np.sqrt(3) / 4 * target_length ** 2
-    done: dict = {}
-    out, changed = [], False
+    parts = []
     for m in meshes:
         pts = np.asarray(m.points, float).reshape(-1, 3)
         tri = np.asarray(m.triangles, np.int64).reshape(-1, 3)
         refl = np.broadcast_to(np.asarray(m.reflectance, float), (len(tri),))
-        ds = bool(getattr(m, "double_sided", False))
         good = _clean_triangles(pts, tri)
         tri, refl = tri[good], refl[good]
         v = pts[tri]
         a = 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
-        target = max(SIMPLIFY_OVER * a.sum() / patch_area, SIMPLIFY_FLOOR)
+        parts.append((pts, tri, refl, bool(getattr(m, "double_sided", False)), a,
+                      SIMPLIFY_OVER * a.sum() / patch_area))
+    total = sum(p[4].sum() for p in parts) / patch_area
+    kept = sum(min(len(p[1]), max(p[5], SIMPLIFY_FLOOR)) for p in parts)
+    small = kept > SIMPLIFY_OVER * total
+    floor = SMALL_FLOOR if small else SIMPLIFY_FLOOR
+    done: dict = {}
+    out, changed = [], False
+    for pts, tri, refl, ds, a, want in parts:
+        target = max(want, floor)
         if len(tri) <= 2 * target:
             out.append((pts, tri, np.stack([refl, refl, np.full(len(tri), float(ds))], 1)))
             continue
@@ -324,7 +434,9 @@ def simplify_scene(scene, target_length: float):
             tri, refl = tri[big], refl[big]
             vals, mat = np.unique(refl, return_inverse=True)
             rows = np.stack([vals, vals, np.full(len(vals), float(ds))], 1)
-            sp, st, mats, sm = _simplify(pts, tri, mat.reshape(-1), rows, int(target))
+            least = int(max(want, LEAST_FACES)) if small else None
+            sp, st, mats, sm = _simplify(pts, tri, mat.reshape(-1), rows, int(target), least,
+                                         SHAPE_DEVIATION * target_length)
             res = (sp, st, mats[sm])
             done.setdefault(key, []).append((pts, res))
             hit = res
