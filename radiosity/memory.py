@@ -30,7 +30,8 @@ from dataclasses import dataclass, field
 
 __all__ = ["MemoryPlan", "MemoryBudgetError", "using", "active", "ray_batch", "gb",
            "memory_available_bytes", "resident_bytes", "jit_state", "MEMORY_FRACTION", "RAY_BATCH",
-           "BYTES_PER_RAY", "BYTES_PER_LINK", "BYTES_PER_OCCLUDER_TRIANGLE"]
+           "BYTES_PER_RAY", "BYTES_PER_LINK", "BYTES_PER_TW_ENTRY", "BYTES_PER_OCCLUDER_TRIANGLE",
+           "LINK_SHARE"]
 
 #: Share of the available memory a solve plans to use by default.
 MEMORY_FRACTION = 0.5
@@ -48,6 +49,13 @@ BYTES_PER_RAY = 600
 #: transport matrices and transposes, the error estimate's temporaries), measured ~850 B on the
 #: Slater room and the Teapot; rounded up.
 BYTES_PER_LINK = 1000
+#: Peak memory per transport-weight entry of a cluster link [bytes] (one per occupied normal bin
+#: of each descendant it is evaluated over, ``hr.links.CLUSTER_DEPTH`` levels down: ~8 on an
+#: axis-aligned room, 31 on ``bench/assets`` dirty_1e6's curved props): float64 value and int32
+#: column, held in the evaluated chunks and their stack at once.
+BYTES_PER_TW_ENTRY = 24
+#: Share of the memory headroom the links may take (the rest: elements, gather, temporaries).
+LINK_SHARE = 0.6
 #: Resident memory of the ray caster's scene per triangle [bytes] (Embree's BVH and vertex
 #: copies, :class:`radiosity.visibility.Occluders`): ~180 B measured at 10^6 triangles; rounded up.
 BYTES_PER_OCCLUDER_TRIANGLE = 200

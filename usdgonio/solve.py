@@ -628,8 +628,8 @@ MIN_PATCHES = 100
 #: Teapot stage (207 k links over 2286 patches). A solver mesh of N patches needs room for at
 #: least ``LINKS_PER_PATCH * N`` links; refinement past that is capped by the link budget.
 LINKS_PER_PATCH = 100
-#: Share of the memory headroom the links may take (the rest: elements, gather, temporaries).
-LINK_SHARE = 0.6
+#: Share of the memory headroom the links may take (:data:`radiosity.memory.LINK_SHARE`).
+from radiosity.memory import LINK_SHARE  # noqa: E402
 #: Working memory of the solver-mesh build per input triangle [bytes] (pymeshlab's mesh and
 #: cleaning filters, the merged arrays).
 BYTES_PER_MESH_TRIANGLE = 2000

@@ -191,6 +191,32 @@ class ClusterTree:
         order = np.lexsort((c[np.arange(len(pos)), axis[seg]], seg))
         self.perm[pos] = self.perm[pos[order]]
 
+    def descendants(self, node: np.ndarray, depth: int) -> np.ndarray:
+        """(L, 2**depth) descendants of ``node`` (L,) ``depth`` levels below (a leaf stands for
+        itself, padded -1)."""
+        cur = np.asarray(node, np.int64)[:, None]
+        for _ in range(depth):
+            l = np.where(cur >= 0, self.left[np.maximum(cur, 0)], -1)
+            r = np.where(cur >= 0, self.right[np.maximum(cur, 0)], -1)
+            leaf = (cur >= 0) & (l < 0)
+            l = np.where(leaf, cur, l)
+            cur = np.stack([l, r], 2).reshape(len(node), -1)
+        return cur
+
+    def bins_below(self, depth: int) -> np.ndarray:
+        """(m,) the occupied normal bins of every node's descendants ``depth`` levels down,
+        summed: the most transport-weight entries a cluster link from the node holds
+        (:func:`~.links.geometric_form_factors`). Computed once per depth."""
+        cache = self.__dict__.setdefault("_bins_below", {})
+        if depth not in cache:
+            count = self.bin_geometry[3]
+            out = np.zeros(self.n_nodes, np.int64)
+            for s in range(0, self.n_nodes, 1 << 16):
+                d = self.descendants(np.arange(s, min(self.n_nodes, s + (1 << 16))), depth)
+                out[s: s + len(d)] = np.where(d >= 0, count[np.maximum(d, 0)], 0).sum(1)
+            cache[depth] = out
+        return cache[depth]
+
     # ------------------------------------------------------------------ light
     @cached_property
     def bin_geometry(self):

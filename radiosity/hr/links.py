@@ -24,13 +24,13 @@ import numpy as np
 
 import scipy.sparse as sp
 
-from ..memory import ray_batch
+from ..memory import BYTES_PER_LINK, BYTES_PER_TW_ENTRY, ray_batch
 from .cluster import N_BINS, ClusterTree
 from .elements import Elements
 from .formfactor import point_triangle
 from .sender import code_node
 
-__all__ = ["LinkSet", "evaluate_links", "STRATA"]
+__all__ = ["LinkSet", "evaluate_links", "link_bytes", "STRATA"]
 
 
 def _strata(n: int) -> np.ndarray:
@@ -136,18 +136,6 @@ def _cluster_point_ff(tree: ClusterTree, node: np.ndarray, x: np.ndarray, n: np.
     return cr * tree.projected_area(node, -w) / (np.pi * r2)
 
 
-def _descendants(tree: ClusterTree, node: np.ndarray, depth: int) -> np.ndarray:
-    """(L, 2**depth) descendants ``depth`` levels below (a leaf stands for itself, padded -1)."""
-    cur = node[:, None]
-    for _ in range(depth):
-        l = np.where(cur >= 0, tree.left[np.maximum(cur, 0)], -1)
-        r = np.where(cur >= 0, tree.right[np.maximum(cur, 0)], -1)
-        leaf = (cur >= 0) & (l < 0)
-        l = np.where(leaf, cur, l)
-        cur = np.stack([l, r], 2).reshape(len(node), -1)
-    return cur
-
-
 #: Cluster links evaluate their form factor over the cluster's descendants this many (binary)
 #: levels down, each occupied normal bin of each descendant as one point at its own centroid with
 #: its own projected area, so the far-field error (r/d)^2 of a cluster link is about
@@ -155,6 +143,17 @@ def _descendants(tree: ClusterTree, node: np.ndarray, depth: int) -> np.ndarray:
 #: round (134k links): indirect bias -0.93 / -0.54 / -0.31 % at depth 1 / 2 / 3 (-5.7 % with
 #: one point per node and its plain mean exitance).
 CLUSTER_DEPTH = 3
+
+
+def link_bytes(tree: ClusterTree, send: np.ndarray) -> float:
+    """Planned peak memory [bytes] of evaluating and keeping links from senders ``send``
+    (before any is evaluated): :data:`~radiosity.memory.BYTES_PER_LINK` each, plus
+    :data:`~radiosity.memory.BYTES_PER_TW_ENTRY` per transport-weight entry of the cluster
+    links -- at most one per occupied normal bin of each descendant
+    :data:`CLUSTER_DEPTH` levels down (:func:`geometric_form_factors`), counted per node once."""
+    send = np.asarray(send, np.int64)
+    entries = float(tree.bins_below(CLUSTER_DEPTH)[code_node(send[send < 0])].sum())
+    return len(send) * float(BYTES_PER_LINK) + entries * BYTES_PER_TW_ENTRY
 
 
 def geometric_form_factors(elem: Elements, tree: ClusterTree, recv: np.ndarray,
@@ -205,7 +204,7 @@ def geometric_form_factors(elem: Elements, tree: ClusterTree, recv: np.ndarray,
     tw_r, tw_c, tw_v = [], [], []
     if len(ic):
         node = code_node(send[ic])
-        desc = _descendants(tree, node, CLUSTER_DEPTH)
+        desc = tree.descendants(node, CLUSTER_DEPTH)
         fq = np.zeros((len(ic), 3))
         f1 = np.zeros(len(ic))
         rmax = np.zeros(len(ic))

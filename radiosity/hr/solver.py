@@ -43,6 +43,7 @@ from typing import Callable
 import numpy as np
 from scipy.sparse.linalg import LinearOperator, gmres
 
+from .. import memory
 from ..memory import peak_resident_bytes
 from .cluster import ClusterTree, initial_links
 from .deviation import mesh_occluders, patch_deviation
@@ -53,7 +54,7 @@ from .error_estimate import ErrorEstimate, Sensors, estimate_errors
 from .gaps import FLOOR as GAP_FLOOR
 from .gaps import GapErrors
 from .gather import SenderTables
-from .links import LinkSet, evaluate_links, link_visibility
+from .links import LinkSet, evaluate_links, link_bytes, link_visibility
 from .mesh import SolverMesh, build_solver_mesh, scene_arrays
 from .oracle import CONFIRM_RAYS
 from .refine import Refiner, warm_start
@@ -61,6 +62,12 @@ from .transport import N_BINS, TransportOperator, bin_pull_matrix, cluster_pull_
 
 __all__ = ["solve_indirect", "HierarchicalSolver", "SolverSettings", "RoundSolution",
            "RadiositySolution", "SolveStats", "mesh_occluders", "patch_deviation"]
+
+
+#: Largest Barnes-Hut opening ratio the initial links are raised to under memory pressure (a
+#: cluster link then accepted at a distance of its size), in steps of :data:`THETA_STEP`.
+THETA_MAX = 1.0
+THETA_STEP = 1.25
 
 
 @dataclass
@@ -327,8 +334,7 @@ class HierarchicalSolver:
         t0 = time.perf_counter()
         nr = elem.n_roots
         self.clusters = clusters = ClusterTree(self.mesh.tri, elem.normal[:nr], elem.area[:nr])
-        r, sd = initial_links(clusters, elem.centroid[:nr], elem.normal[:nr], elem.radius[:nr],
-                              elem.verts[:nr], theta=s.theta)
+        r, sd = self._initial_links(clusters, s.theta)
         self.times["link"] = time.perf_counter() - t0
         self.say(f"initial links: {len(r)}")
         if self.sensor_points is not None:
@@ -475,6 +481,42 @@ class HierarchicalSolver:
                                  unseen_openings=self.unseen_openings)
 
     # ------------------------------------------------------------------------ visibility
+    def _initial_links(self, clusters: ClusterTree, theta: float):
+        """The Barnes-Hut links of the root patches (:func:`~.cluster.initial_links`), planned
+        before any is evaluated: under the memory plan in force, when their planned memory
+        (:func:`~.links.link_bytes`) exceeds :data:`~radiosity.memory.LINK_SHARE` of the
+        headroom, the opening ratio is raised (fewer, coarser cluster links: the refinement
+        opens them where it matters, within its link budget) up to :data:`THETA_MAX`, and the
+        plan's summary says so; beyond that, one line (:class:`~radiosity.memory.MemoryBudgetError`)
+        names the phase, the need and the limit -- before minutes of form factors."""
+        elem = self.elements
+        nr = elem.n_roots
+        args = (clusters, elem.centroid[:nr], elem.normal[:nr], elem.radius[:nr], elem.verts[:nr])
+        r, sd = initial_links(*args, theta=theta)
+        plan = memory.active()
+        if plan is None:
+            return r, sd
+        need = first = link_bytes(clusters, sd)
+        n_first = len(r)
+        room = memory.LINK_SHARE * plan.headroom()
+        th = theta
+        while need > room and th < THETA_MAX:
+            th = min(THETA_MAX, th * THETA_STEP)
+            r, sd = initial_links(*args, theta=th)
+            need = link_bytes(clusters, sd)
+        if need > room:
+            plan.require("indirect", need / memory.LINK_SHARE,
+                         f"{len(r)} initial links over {nr} root patches at the coarsest opening "
+                         f"ratio {th:.3g}", "--bounces 0 solves direct light only")
+        if th != theta:
+            plan.degrade("indirect", f"initial links at opening ratio {th:.3g} instead of "
+                                     f"{theta:g}: {len(r)} instead of {n_first} over {nr} root "
+                                     f"patches ({memory.gb(first)} would exceed the "
+                                     f"{memory.gb(room)} the links may take under the memory "
+                                     f"limit {memory.gb(plan.limit)}, {plan.source})")
+            self.say(f"initial links: opening ratio raised to {th:.3g} (memory plan)")
+        return r, sd
+
     def _add_links(self, recv: np.ndarray, send: np.ndarray) -> None:
         """Evaluate new links (form factors, visibility) and keep those that carry light."""
         F, dF, vis, F0, rays, tw = evaluate_links(self.elements, self.clusters, recv, send,
