@@ -5,7 +5,8 @@ winding, zero-area faces, needles, non-manifold fans of fins, an open shell) of 
 three instances of one of them, in a room:
 
 * the solver mesh is built under a 2 GB address-space cap (a subprocess with
-  ``resource.setrlimit``) -- the old global repair raised std::bad_alloc at 800 k triangles;
+  ``resource.setrlimit``) -- the old global repair raised std::bad_alloc at 800 k triangles --
+  within the memory its plan (``build_bytes``) promised;
 * its patch count follows the budget, not the input (< 5000 for a 1000 budget);
 * it keeps the input's area (within 1 %: the collapse moves the surface by a fraction of a
   patch, specks are below 1e-4 of a patch) and every triangle is well formed;
@@ -42,14 +43,20 @@ SCRIPT = textwrap.dedent("""
         R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
         meshes.append(MeshData(f"inst{i}", d.points @ R.T + [1.5 * i, 0, 0], d.triangles))
     scene = Scene(meshes)
+    from radiosity.hr.mesh import build_bytes
+    from radiosity.memory import peak_resident_bytes, resident_bytes
+    import pymeshlab
+    planned = build_bytes(scene, 1000)
+    before = resident_bytes()
     m = build_solver_mesh(scene, target_patches=1000)
+    used = peak_resident_bytes() - before
     t = m.tri
     cr = np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
     longest = np.sqrt(np.max([((t[:, i] - t[:, j]) ** 2).sum(1) for i, j in ((0, 1), (1, 2), (2, 0))], 0))
     print(json.dumps({"input": scene.n_triangles, "patches": len(t), "area": float(cr.sum() / 2),
                       "input_area": sum(area_of(x.points, x.triangles) for x in meshes),
                       "min_shape": float((cr / longest ** 2).min()),
-                      "finite": bool(np.isfinite(t).all())}))
+                      "finite": bool(np.isfinite(t).all()), "planned": planned, "used": used}))
 """) % str(HERE)
 
 
@@ -64,6 +71,9 @@ def test_dirty_instances_at_scale_under_a_memory_cap():
     assert r["patches"] < 5000
     assert r["finite"] and r["min_shape"] > 0
     assert abs(r["area"] / r["input_area"] - 1) < 0.01
+    # the memory plan of the build (radiosity.hr.mesh.build_bytes) covers what it used, and is
+    # not the 2000 B per input triangle it once was (0.6 GB here)
+    assert r["used"] <= r["planned"] < 1000 * r["input"], (r["used"], r["planned"])
 
 
 def test_instances_share_the_prototype_simplification():

@@ -630,9 +630,6 @@ MIN_PATCHES = 100
 LINKS_PER_PATCH = 100
 #: Share of the memory headroom the links may take (:data:`radiosity.memory.LINK_SHARE`).
 from radiosity.memory import LINK_SHARE  # noqa: E402
-#: Working memory of the solver-mesh build per input triangle [bytes] (pymeshlab's mesh and
-#: cleaning filters, the merged arrays).
-BYTES_PER_MESH_TRIANGLE = 2000
 #: Resident memory the indirect phase's code adds whatever the scene's size [bytes], measured
 #: (``bench/memory/costs.py --kinds code``), rounded up: pymeshlab's libraries on import
 #: (45 MiB); numba's runtime and the gather kernels loaded from their on-disk cache (48 MiB),
@@ -686,8 +683,8 @@ def gather_compiled(options: SolveOptions, sensor_sets: list[SensorSet]) -> bool
 def plan_indirect(geometry, bake, compiled: bool = True) -> tuple[int, int]:
     """``(target root patches, link cap)`` of the indirect solve under the memory plan in force.
 
-    The solver mesh needs :data:`BYTES_PER_MESH_TRIANGLE` per input triangle (no degradation:
-    a :class:`~radiosity.memory.MemoryBudgetError` when it cannot fit); the links get
+    The solver mesh needs what :func:`radiosity.hr.mesh.build_bytes` plans for the input (no
+    degradation: a :class:`~radiosity.memory.MemoryBudgetError` when it cannot fit); the links get
     :data:`LINK_SHARE` of the headroom at :data:`~radiosity.memory.BYTES_PER_LINK` each. When
     those cannot hold :data:`LINKS_PER_PATCH` links for each of :data:`TARGET_PATCHES` patches,
     the solver mesh is made coarser (down to :data:`MIN_PATCHES`, else the error), as the plan's
@@ -704,7 +701,9 @@ def plan_indirect(geometry, bake, compiled: bool = True) -> tuple[int, int]:
     also = f" and {memory.gb(code)} for {code_what}" if code else ""
     if "cold" in code_what:
         hint += "; one solve under a larger limit fills the kernels' cache for the next ones"
-    plan.require("indirect", n_tri * BYTES_PER_MESH_TRIANGLE + code,
+    from radiosity.hr.mesh import build_bytes
+
+    plan.require("indirect", build_bytes(geometry.to_scene(), TARGET_PATCHES) + code,
                  f"the solver mesh of {n_tri} input triangles{also}", hint)
     links = plan.fit(MAX_LINKS, memory.BYTES_PER_LINK, LINK_SHARE, reserved=code)
     patches = min(TARGET_PATCHES, links // LINKS_PER_PATCH)

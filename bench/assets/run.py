@@ -1,10 +1,10 @@
 """Time every phase of ``usdgonio solve`` and its peak memory on the ``bench/assets`` stages.
 
     python bench/assets/run.py [--scenes DIR] [--only dirty_1e6,teapot] [--bounces 0,1]
-                               [--memory-cap-gb 8] [--tag NAME]
+                               [--memory-cap-gb 8] [--memory-limit GB] [--tag NAME]
 
 Each solve is its own child process, ``prlimit --as=<cap>`` (8 GB by default), one at a time,
-default quality. Phase times come from the solve's ``--report`` JSON (``seconds``, and the
+default quality (``--memory-limit`` passed to the solve: its own memory plan). Phase times come from the solve's ``--report`` JSON (``seconds``, and the
 bake's sub-phases ``bake_seconds``); the peak memory is the child's ``ru_maxrss`` (``os.wait4``),
 so it counts everything the solve allocated, native libraries included. A solve that fails is
 recorded with its exit status and last stderr line. The machine's load (``/proc/loadavg``) is
@@ -35,13 +35,15 @@ def loadavg() -> float:
         return float(f.read().split()[0])
 
 
-def run_one(stage: Path, bounces: int, cap_gb: float, work: Path) -> dict:
-    """One solve under the memory cap; returns its record."""
+def run_one(stage: Path, bounces: int, cap_gb: float, work: Path,
+            memory_limit: float | None = None) -> dict:
+    """One solve under the memory cap (and ``--memory-limit``, if given); returns its record."""
     out = work / f"{stage.stem}_b{bounces}.usda"
     report = work / f"{stage.stem}_b{bounces}.json"
     cmd = ["prlimit", f"--as={int(cap_gb * (1 << 30))}", sys.executable, "-m", "usdgonio",
            "solve", str(stage), "-o", str(out), "--report", str(report), "--bounces",
-           str(bounces), "-q"]
+           str(bounces), "-q"] + ([] if memory_limit is None else
+                                  ["--memory-limit", f"{memory_limit:g}"])
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     load0 = loadavg()
     t0 = time.perf_counter()
@@ -55,12 +57,13 @@ def run_one(stage: Path, bounces: int, cap_gb: float, work: Path) -> dict:
     rec = {"stage": stage.name, "bounces": bounces, "exit": proc.returncode,
            "wall_s": round(wall, 2), "peak_mb": round(usage.ru_maxrss / 1024.0, 1),
            "cpu_s": round(usage.ru_utime + usage.ru_stime, 2), "load_before": load0,
-           "load_after": loadavg(), "cap_gb": cap_gb}
+           "load_after": loadavg(), "cap_gb": cap_gb, "memory_limit_gb": memory_limit}
     if proc.returncode == 0 and report.exists():
         r = json.loads(report.read_text())
         rec.update(triangles=r["triangles"], meshes=r["meshes"], texels=r["texels"],
                    seconds=r["seconds"], bake_seconds=r["bake_seconds"],
-                   messages=r.get("messages", []))
+                   messages=r.get("messages", []), indirect=r.get("indirect", {}),
+                   illuminance_lux=r.get("illuminance_lux", {}), memory=r.get("memory", {}))
     else:
         rec["error"] = tail[-1] if tail else ""
     return rec
@@ -92,6 +95,8 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="", help="comma-separated stage stems (default: all)")
     ap.add_argument("--bounces", default="0,1")
     ap.add_argument("--memory-cap-gb", type=float, default=8.0)
+    ap.add_argument("--memory-limit", type=float, default=None,
+                    help="passed to the solve as --memory-limit GB (default: its own plan)")
     ap.add_argument("--tag", default=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()))
     args = ap.parse_args(argv)
     stages = sorted(p for p in args.scenes.glob("*.usd*") if "_props" not in p.stem)
@@ -102,7 +107,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench_assets_") as tmp:
         for stage in stages:
             for b in (int(x) for x in args.bounces.split(",")):
-                rec = run_one(stage, b, args.memory_cap_gb, Path(tmp))
+                rec = run_one(stage, b, args.memory_cap_gb, Path(tmp), args.memory_limit)
                 rec["tag"] = args.tag
                 print(json.dumps(rec), flush=True)
                 runs.append(rec)

@@ -65,7 +65,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SolverMesh", "build_solver_mesh", "scene_arrays", "decimate"]
+__all__ = ["SolverMesh", "build_solver_mesh", "build_bytes", "scene_arrays", "decimate"]
 
 
 @dataclass(eq=False)
@@ -381,6 +381,72 @@ def decimate(pts, tri, target_faces: int, cell: float | None = None):
     return m.vertex_matrix(), m.face_matrix().astype(np.int64)
 
 
+def _simplify_plan(meshes: list, target_length: float):
+    """``(parts, floor, small)`` of :func:`simplify_scene`: per mesh ``(points, clean
+    triangles, reflectance, double_sided, triangle areas, faces its area wants)``, the floor of
+    faces a simplified mesh keeps, and whether the small-mesh floor is in force."""
+    patch_area = np.sqrt(3) / 4 * target_length ** 2
+    parts = []
+    for m in meshes:
+        pts = np.asarray(m.points, float).reshape(-1, 3)
+        tri = np.asarray(m.triangles, np.int64).reshape(-1, 3)
+        refl = np.broadcast_to(np.asarray(m.reflectance, float), (len(tri),))
+        good = _clean_triangles(pts, tri)
+        tri, refl = tri[good], refl[good]
+        v = pts[tri]
+        a = 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
+        parts.append((pts, tri, refl, bool(getattr(m, "double_sided", False)), a,
+                      SIMPLIFY_OVER * a.sum() / patch_area))
+    total = sum(p[4].sum() for p in parts) / patch_area
+    kept = sum(min(len(p[1]), max(p[5], SIMPLIFY_FLOOR)) for p in parts)
+    small = kept > SIMPLIFY_OVER * total
+    return parts, (SMALL_FLOOR if small else SIMPLIFY_FLOOR), small
+
+
+#: Working memory of the solver-mesh build [bytes]: per input triangle, the concatenated arrays
+#: every build holds; per triangle of the largest mesh simplified at once (pymeshlab's weld and
+#: quadric collapse: ~720 B measured on a 300 k-triangle dirty mesh); per triangle the remesher
+#: is given at once (the merged mesh: pymeshlab's cleaning and isotropic remeshing).
+#: ``bench/assets`` dirty_1e6 (1.06 M triangles, largest mesh 312 k): 386 MB measured, 522 MB
+#: planned.
+BYTES_PER_SCENE_TRIANGLE = 200
+BYTES_PER_SIMPLIFIED_TRIANGLE = 1000
+BYTES_PER_REMESHED_TRIANGLE = 2000
+
+
+def build_bytes(scene, target_patches: int = 3000) -> float:
+    """Planned peak working memory [bytes] of :func:`build_solver_mesh` on ``scene`` (a list of
+    meshes or a :class:`~radiosity.geometry.Scene`) for a budget of ``target_patches``, before
+    anything is built: the meshes simplified one at a time (:func:`simplify_scene`) cost what the
+    largest of them does, the remesher what it is given (the simplified meshes and the others)."""
+    meshes = list(scene)
+    n_tri = sum(len(np.asarray(m.triangles).reshape(-1, 3)) for m in meshes)
+    if not meshes:
+        return 0.0
+    parts, floor, _ = _simplify_plan(meshes, _target_length(meshes, target_patches))
+    largest, remeshed = 0, 0.0
+    for part in parts:
+        target = max(part[5], floor)
+        if len(part[1]) > 2 * target:
+            largest = max(largest, len(part[1]))
+            remeshed += target
+        else:
+            remeshed += len(part[1])
+    return (n_tri * BYTES_PER_SCENE_TRIANGLE + max(largest * BYTES_PER_SIMPLIFIED_TRIANGLE,
+                                                   remeshed * BYTES_PER_REMESHED_TRIANGLE))
+
+
+def _target_length(meshes: list, target_patches: int) -> float:
+    """The target edge [m] of ``target_patches`` equilateral patches over the meshes' area."""
+    area = 0.0
+    for m in meshes:
+        v = np.asarray(m.points, float).reshape(-1, 3)[np.asarray(m.triangles, np.int64)
+                                                       .reshape(-1, 3)]
+        area += 0.5 * float(np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]),
+                                           axis=1).sum())
+    return float(np.sqrt(4 * area / (np.sqrt(3) * max(1, target_patches))))
+
+
 def simplify_scene(scene, target_length: float):
     """The scene's meshes as concatenated ``(points, triangles, material rows)`` (a row per
     triangle: front reflectance, back reflectance, double-sided; :func:`_merge_duplicate_faces`),
@@ -397,22 +463,7 @@ def simplify_scene(scene, target_length: float):
     meshes = list(scene) if isinstance(scene, list) else None
     if not meshes or not (target_length > 0):
         return None
-    patch_area = np.sqrt(3) / 4 * target_length ** 2
-    parts = []
-    for m in meshes:
-        pts = np.asarray(m.points, float).reshape(-1, 3)
-        tri = np.asarray(m.triangles, np.int64).reshape(-1, 3)
-        refl = np.broadcast_to(np.asarray(m.reflectance, float), (len(tri),))
-        good = _clean_triangles(pts, tri)
-        tri, refl = tri[good], refl[good]
-        v = pts[tri]
-        a = 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
-        parts.append((pts, tri, refl, bool(getattr(m, "double_sided", False)), a,
-                      SIMPLIFY_OVER * a.sum() / patch_area))
-    total = sum(p[4].sum() for p in parts) / patch_area
-    kept = sum(min(len(p[1]), max(p[5], SIMPLIFY_FLOOR)) for p in parts)
-    small = kept > SIMPLIFY_OVER * total
-    floor = SMALL_FLOOR if small else SIMPLIFY_FLOOR
+    parts, floor, small = _simplify_plan(meshes, target_length)
     done: dict = {}
     out, changed = [], False
     for pts, tri, refl, ds, a, want in parts:
