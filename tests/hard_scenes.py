@@ -26,7 +26,7 @@ from radiosity.lights import IsotropicIntensity, PointLuminaire
 
 __all__ = ["icosphere", "torus_mesh", "sphere", "torus", "HardCase", "isotropic", "ball_in_room",
            "dirty_mesh", "uv_sphere_with_port", "sphere_with_port", "point_polygon_form_factor",
-           "direct_of", "area_of", "plate_gap", "GAP_DEPTHS"]
+           "direct_of", "area_of", "plate_gap", "GAP_DEPTHS", "capped_cylinder", "thin_walled_pot"]
 
 
 @dataclass
@@ -333,3 +333,74 @@ def plate_gap(gap: float, rho: float = 0.5, side: float = 0.6, thickness: float 
     area = sum(area_of(m.points, m.triangles) for m in scene)
     return HardCase(scene, [isotropic([1.2, 1.4, 2.2], intensity)], x, n,
                     4 * np.pi * intensity, area, float(rho))
+
+
+def capped_cylinder(radius: float, z0: float, z1: float, n_seg: int, n_ring: int,
+                    n_cap: int = 6, outward: bool = True):
+    """Closed capped cylinder about +Z ``(points, triangles)``: the side in ``n_ring`` rings of
+    ``n_seg`` segments, each cap in ``n_cap`` concentric rings; normals out (``outward``) or in."""
+    u = 2 * np.pi * np.arange(n_seg) / n_seg
+    ring = np.stack([radius * np.cos(u), radius * np.sin(u)], 1)
+    zs = np.linspace(z0, z1, n_ring + 1)
+    pts = [np.concatenate([ring, np.full((n_seg, 1), z)], 1) for z in zs]
+    i = np.arange(n_seg)
+    j = (i + 1) % n_seg
+    tri = []
+    for k in range(n_ring):
+        a, b = k * n_seg + i, k * n_seg + j
+        tri += [np.stack([a, b, b + n_seg], 1), np.stack([a, b + n_seg, a + n_seg], 1)]
+    base = (n_ring + 1) * n_seg
+    for z, up in ((z0, False), (z1, True)):
+        cap = [np.array([[0.0, 0.0, z]])]
+        cap += [np.concatenate([ring * q / n_cap, np.full((n_seg, 1), z)], 1)
+                for q in range(1, n_cap + 1)]
+        ct = [np.stack([np.zeros(n_seg, np.int64), 1 + i, 1 + j], 1)]
+        for q in range(1, n_cap):
+            o0, o1 = 1 + (q - 1) * n_seg, 1 + q * n_seg
+            ct += [np.stack([o0 + i, o1 + i, o1 + j], 1), np.stack([o0 + i, o1 + j, o0 + j], 1)]
+        ct = np.concatenate(ct) + base
+        tri.append(ct if up else ct[:, [0, 2, 1]])
+        pts += cap
+        base += 1 + n_cap * n_seg
+    tri = np.concatenate(tri)
+    return np.concatenate(pts), (tri if outward else tri[:, [0, 2, 1]])
+
+
+def thin_walled_pot(wall: float, lamp_inside: bool = False, radius: float = 0.15,
+                    height: float = 0.3, rho: float = 0.6, intensity: float = 100.0,
+                    n_sensors: int = 60, seed: int = 0) -> HardCase:
+    """A closed capped cylinder with walls ``wall`` [m] thick (outer surface facing out, inner
+    facing its cavity; 96 segments) standing on a 2 x 2 m floor (rho 0.5), an isotropic
+    source of ``intensity`` [cd] 1.2 m above and off the axis -- or at the cavity's centre
+    (``lamp_inside``). Sensors: ``n_sensors`` on the cavity's surfaces (inner side, inner
+    floor, inner ceiling, a third each, 0.1 mm off them), then a third as many on the outer
+    side: with the lamp outside the cavity's are the light that crosses the wall (truth 0)."""
+    from radiosity.geometry import grid_mesh
+
+    po, to = capped_cylinder(radius, 0.0, height, 96, 12)
+    pi_, ti = capped_cylinder(radius - wall, wall, height - wall, 96, 12, outward=False)
+    pot = MeshData("pot", np.concatenate([po, pi_]), np.concatenate([to, ti + len(po)]),
+                   reflectance=float(rho))
+    floor = grid_mesh("floor", [-1, -1, 0], [2, 0, 0], [0, 2, 0], 2, 2, reflectance=0.5)
+    scene = Scene([pot, floor])
+    rng = np.random.default_rng(seed)
+    m = n_sensors // 3
+    off = 1e-4
+    ri = radius - wall - off
+    a = rng.uniform(0, 2 * np.pi, m)
+    z = rng.uniform(wall + 0.02, height - wall - 0.02, m)
+    side = np.stack([ri * np.cos(a), ri * np.sin(a), z], 1)
+    side_n = -np.stack([np.cos(a), np.sin(a), np.zeros(m)], 1)
+    rr = np.sqrt(rng.uniform(0, 1, m)) * (radius - wall - 0.02)
+    b = rng.uniform(0, 2 * np.pi, m)
+    disc = np.stack([rr * np.cos(b), rr * np.sin(b)], 1)
+    bottom = np.concatenate([disc, np.full((m, 1), wall + off)], 1)
+    top = np.concatenate([disc, np.full((m, 1), height - wall - off)], 1)
+    outer = np.stack([(radius + off) * np.cos(a), (radius + off) * np.sin(a), z], 1)
+    x = np.concatenate([side, bottom, top, outer])
+    n = np.concatenate([side_n, np.tile([0.0, 0.0, 1.0], (m, 1)), np.tile([0.0, 0.0, -1.0], (m, 1)),
+                        -side_n])
+    lamp = [0.0, 0.0, 0.5 * height] if lamp_inside else [0.3, 0.2, 1.2]
+    area = sum(area_of(mm.points, mm.triangles) for mm in scene)
+    return HardCase(scene, [isotropic(lamp, intensity)], x, n, 4 * np.pi * intensity, area,
+                    float(rho))

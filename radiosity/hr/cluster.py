@@ -287,16 +287,32 @@ class ClusterTree:
             out[sl] = np.maximum(0.0, np.einsum("lbc,lc->lb", v, d[sl])).sum(axis=1)
         return out
 
-    def sample(self, nodes: np.ndarray, u: np.ndarray, uv: np.ndarray):
+    def sample(self, nodes: np.ndarray, u: np.ndarray, uv: np.ndarray, cdf=None):
         """Area-uniform points on the patches of nodes.
 
         ``u`` (L, s) in [0, 1) picks the patch (area quantile), ``uv`` (L, s, 2) the point in it.
+        ``cdf`` (patches + 1,): another cumulative weight over the patches in tree order
+        (``cum_area``'s layout) to pick them by, e.g. their light (area times exitance); a node
+        whose weight is zero is sampled by area.
         Returns (points (L, s, 3) [m], normals (L, s, 3), patch ids (L, s)).
         """
-        s0 = self.cum_area[self.start[nodes]]
-        s1 = self.cum_area[self.end[nodes]]
+        cum = np.broadcast_to(self.cum_area, self.cum_area.shape)
+        if cdf is not None:
+            cdf = np.asarray(cdf, float)
+            zero = cdf[self.end[nodes]] <= cdf[self.start[nodes]]
+            if zero.any():     # sampled by area: each node by its own cdf, searched per row
+                out = [np.empty(u.shape + (3,)), np.empty(u.shape + (3,)),
+                       np.empty(u.shape, np.int64)]
+                for sel, c in ((zero, None), (~zero, cdf)):
+                    if sel.any():
+                        for o, v in zip(out, self.sample(nodes[sel], u[sel], uv[sel], c)):
+                            o[sel] = v
+                return tuple(out)
+            cum = cdf
+        s0 = cum[self.start[nodes]]
+        s1 = cum[self.end[nodes]]
         target = s0[:, None] + u * (s1 - s0)[:, None]
-        pos = np.searchsorted(self.cum_area, target, side="right") - 1
+        pos = np.searchsorted(cum, target, side="right") - 1
         pos = np.clip(pos, self.start[nodes][:, None], self.end[nodes][:, None] - 1)
         pid = self.perm[pos]
         t = self._tri[pid]

@@ -14,7 +14,7 @@ import numpy as np
 from .formfactor import QUAD_BARY
 from .mesh import SolverMesh
 
-__all__ = ["mesh_occluders", "patch_deviation", "DEVIATION_REACH"]
+__all__ = ["mesh_occluders", "patch_deviation", "onto_input", "direct_on_input", "DEVIATION_REACH"]
 
 
 def mesh_occluders(mesh: SolverMesh):
@@ -34,9 +34,11 @@ def patch_deviation(mesh: SolverMesh, occluders) -> np.ndarray:
     """(n_patches,) [m]: how far each root patch lies from the input surface it stands for.
 
     From the centroid, the three degree-2 points and three points next to the vertices of each
-    patch a ray is cast each way along its normal against the exact input (``occluders``); the
-    nearest hit within :data:`DEVIATION_REACH` of the target edge on a surface of the patch's
-    authored orientation (normals within 60 degrees) is a candidate (none: 0). It is the
+    patch a ray is cast each way along its normal against the exact input (``occluders``),
+    from just behind the point (a surface through it is met, at 0); the first surface met
+    within :data:`DEVIATION_REACH` of the target edge is a candidate if it has the patch's
+    authored orientation (normals within 60 degrees), else there is none that way: the lift
+    must not pass through another surface first. It is the
     patch's *own* input surface only if its distance varies over the patch -- somewhere at
     most half its largest (a sphere's chord lies ~0 from it near the corners, its sagitta at
     the centroid; a simplified patch crosses its input) -- so a parallel surface nearby (the
@@ -59,10 +61,14 @@ def patch_deviation(mesh: SolverMesh, occluders) -> np.ndarray:
     na = np.repeat(authored, m, axis=0)
     dist = np.full(len(p), np.inf)
     ahead = np.zeros(len(p), bool)
+    eps = float(getattr(occluders, "epsilon", 0.0)) or 1e-7 * float(mesh.target_length)
     for sign in (1.0, -1.0):
-        hit = occluders.intersect(p, sign * nq, reach, origin_normals=sign * nq, full=True)
+        # from just behind the point: the first surface met is the own one or none (a floor
+        # patch reaching under a thin-walled box meets the box's bottom first, touching it,
+        # not the box's inner floor 2 mm up: lifted to that, the floor shone into the box)
+        hit = occluders.intersect(p - sign * eps * nq, sign * nq, reach + eps, full=True)
         own = np.isfinite(hit.t) & (np.einsum("ij,ij->i", hit.normal, na) > 0.5)
-        t = np.where(own, hit.t, np.inf)
+        t = np.where(own, np.maximum(hit.t - eps, 0.0), np.inf)
         ahead = np.where(t < dist, sign > 0, ahead)
         dist = np.minimum(dist, t)
     dist = np.where(np.isfinite(dist), dist, 0.0).reshape(k, m)
@@ -75,3 +81,48 @@ def patch_deviation(mesh: SolverMesh, occluders) -> np.ndarray:
     dev = np.where(ahead.reshape(k, m), dist, 0.0).max(axis=1)
     return np.where(own, dev, 0.0)
 
+
+
+def onto_input(occluders, points: np.ndarray, normals: np.ndarray, reach: float) -> np.ndarray:
+    """(k, 3): each point of a solver element moved along its unit normal onto the input
+    surface it stands for -- the first surface met either way from just behind it (within
+    ``reach`` [m]) if that faces like the element (cosine > 0.5), the nearer of the two ways
+    -- or left where it is (planar input: it is already there)."""
+    p = np.asarray(points, float).reshape(-1, 3)
+    n = np.asarray(normals, float).reshape(-1, 3)
+    if not len(p) or occluders is None or not (reach > 0):
+        return p
+    eps = float(getattr(occluders, "epsilon", 0.0)) or 1e-9
+    best = np.full(len(p), np.inf)
+    step = np.zeros(len(p))
+    for sign in (1.0, -1.0):
+        hit = occluders.intersect(p - sign * eps * n, sign * n, reach + eps, full=True)
+        own = np.isfinite(hit.t) & (np.einsum("ij,ij->i", hit.normal, n) > 0.5)
+        t = np.where(own, np.maximum(hit.t - eps, 0.0), np.inf)
+        better = t < best
+        best = np.where(better, t, best)
+        step = np.where(better, sign * t, step)
+    return p + step[:, None] * n
+
+
+def direct_on_input(direct, own, occluders, reach: float):
+    """The solver elements' direct light [lux]: ``direct(points, normals, occluders=own)`` on
+    the element (its own mesh's shadows: a chord inside a lit ball is not shadowed by the
+    ball, and the flux onto a closed solver surface is the lamp's), times the share of it the
+    *input* lets through at the input point the element stands for (:func:`onto_input`;
+    ``direct`` there with ``occluders`` over ``direct`` there unshadowed). Where the solver
+    mesh is coarser than what shades it -- a lid's overhanging rim cut off by its chords --
+    its own triangles let the lamp see the vessel's rim under the lid, and that light went
+    into the vessel."""
+    def on_input(points, normals):
+        e = np.asarray(direct(points, normals, occluders=own), float)
+        lit = np.flatnonzero(e > 0)
+        if len(lit):
+            q = onto_input(occluders, points[lit], normals[lit], reach)
+            shadowed = np.asarray(direct(q, normals[lit], occluders=occluders), float)
+            free = np.asarray(direct(q, normals[lit], occluders=None), float)
+            e[lit] *= np.where(free > 0, np.clip(shadowed / np.where(free > 0, free, 1.0),
+                                                 0.0, 1.0), 1.0)
+        return e
+
+    return on_input

@@ -146,6 +146,7 @@ class SenderTables:
         self._packed = None                                 # (element count, (NP, EP))
         self._bins = None
         self._wbins = None                                  # (B_elem it was built from, bins)
+        self._cdf = None                                    # (B_elem, light_cdf)
 
     def packed(self):
         """Nodes (m, 10): box centre (3), box half-extent (3), area centroid (3), radius; elements
@@ -185,6 +186,19 @@ class SenderTables:
                 v[inn] = v[tree.left[inn]] + v[tree.right[inn]]
         self._wbins = (B_elem, _sorted_bins(v))
         return self._wbins[1]
+
+
+    def light_cdf(self, B_elem):
+        """Cumulative light ``sum area x exitance`` [lm] of the root patches in the cluster
+        tree's order (:attr:`ClusterTree.cum_area`'s layout), for ``B_elem`` (kept while it is
+        the same array)."""
+        cached = getattr(self, "_cdf", None)
+        if cached is not None and cached[0] is B_elem:
+            return cached[1]
+        tree, elem = self.clusters, self.elements
+        light = elem.area[tree.perm] * np.maximum(np.asarray(B_elem, float)[tree.perm], 0.0)
+        self._cdf = (B_elem, np.concatenate([[0.0], np.cumsum(light)]))
+        return self._cdf[1]
 
 
 def sender_tables(sol) -> SenderTables:
@@ -333,11 +347,19 @@ def _traced_batch(sol, x, n, pi, code, n_rays, weighted, kernels):
     uv = np.broadcast_to(base[None], (len(uniq), n_rays, 2))
     if nc:
         u = np.broadcast_to(((base[:, 0] * 0.618034 + base[:, 1]) % 1.0)[None], (nc, n_rays))
-        Q[:nc], NQ[:nc], pid = tree.sample(code_node(uniq[:nc]), u, uv[:nc])
+        # weighted: the patches picked by their light (area x exitance), each sample weighted by
+        # its leaf's exitance over its patch's -- the visible share of the light, sampled where
+        # the light is: by area, a cluster holding both faces of a thin wall (a pot's inner
+        # floor and the lit floor around its foot) sent the outer face's light into the pot
+        # through samples that all fell on the inner, dark one
+        cdf = sender_tables(sol).light_cdf(sol.B_elem) if weighted else None
+        Q[:nc], NQ[:nc], pid = tree.sample(code_node(uniq[:nc]), u, uv[:nc], cdf)
         if dev is not None:
             DQ[:nc] = dev[pid]
         if weighted:
+            Bp = np.asarray(sol.B_elem, float)[pid]
             BQ[:nc] = _leaf_exitance(sol, pid.reshape(-1), uv[:nc].reshape(-1, 2)).reshape(nc, n_rays)
+            BQ[:nc] = np.where(Bp > 0, BQ[:nc] / np.where(Bp > 0, Bp, 1.0), BQ[:nc])
     if nc < len(uniq):
         ue = uniq[nc:]
         Q[nc:] = elem.sample_points(ue, uv[nc:])

@@ -46,7 +46,7 @@ from scipy.sparse.linalg import LinearOperator, gmres
 from .. import memory
 from ..memory import peak_resident_bytes
 from .cluster import ClusterTree, initial_links
-from .deviation import mesh_occluders, patch_deviation
+from .deviation import DEVIATION_REACH, direct_on_input, mesh_occluders, patch_deviation
 from .direct_light import DirectLight, with_occluders
 from .elements import Elements
 from .enclosure import ENCLOSURE_RAYS, enclosed_patches
@@ -59,6 +59,11 @@ from .mesh import SolverMesh, build_solver_mesh, scene_arrays
 from .oracle import CONFIRM_RAYS
 from .refine import Refiner, warm_start
 from .transport import N_BINS, TransportOperator, bin_pull_matrix, cluster_pull_matrix
+from .walls import split_wall_crossings
+
+#: Splitting the patches that cross thin walls (:mod:`.walls`) may grow the solver mesh to
+#: this many times its patches, no more.
+WALL_PATCHES = 2
 
 __all__ = ["solve_indirect", "HierarchicalSolver", "SolverSettings", "RoundSolution",
            "RadiositySolution", "SolveStats", "mesh_occluders", "patch_deviation"]
@@ -604,6 +609,11 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
     t0 = time.perf_counter()
     mesh = scene if isinstance(scene, SolverMesh) else build_solver_mesh(
         scene, target_patches=target_patches, remesh=remesh, cache_dir=mesh_cache)
+    wall_crossings = 0
+    if occluders is not None and remesh and not isinstance(scene, SolverMesh):
+        # chords through the far side of a thin wall put elements where the wall hides them
+        mesh, wall_crossings = split_wall_crossings(mesh, occluders,
+                                                    max_patches=WALL_PATCHES * len(mesh))
     t_mesh = time.perf_counter() - t0
     gather_occ, deviation = occluders, None
     if occluders is not None and solver_occluders is None and remesh \
@@ -629,7 +639,12 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
                               max_level=max_level, min_radius=min_radius, max_rounds=max_rounds,
                               max_links=max_links, direct_resolution=direct_resolution,
                               refine_gaps=refine_gaps)
-    solver = HierarchicalSolver(mesh, with_occluders(direct, elem_occ), elem_occ, settings,
+    elem_direct = with_occluders(direct, elem_occ)
+    if own_occ and elem_direct is not direct:
+        # shadowed as the input shadows the points the elements stand for
+        elem_direct = direct_on_input(direct, elem_occ, occluders,
+                                      DEVIATION_REACH * float(mesh.target_length))
+    solver = HierarchicalSolver(mesh, elem_direct, elem_occ, settings,
                                 seed=seed, sensors=importance_points, gather_occluders=gather_occ,
                                 deviation=deviation, apertures=holes, unseen_openings=unseen,
                                 visibility=visibility, progress=progress, started=t_start)
