@@ -29,9 +29,9 @@ import resource
 from dataclasses import dataclass, field
 
 __all__ = ["MemoryPlan", "MemoryBudgetError", "using", "active", "ray_batch", "gb",
-           "memory_available_bytes", "resident_bytes", "jit_state", "MEMORY_FRACTION", "RAY_BATCH",
-           "BYTES_PER_RAY", "BYTES_PER_LINK", "BYTES_PER_TW_ENTRY", "BYTES_PER_OCCLUDER_TRIANGLE",
-           "LINK_SHARE"]
+           "memory_available_bytes", "resident_bytes", "trim", "jit_state", "MEMORY_FRACTION",
+           "RAY_BATCH", "BYTES_PER_RAY", "BYTES_PER_LINK", "BYTES_PER_LINK_BASE",
+           "BYTES_PER_TW_ENTRY", "BYTES_PER_OCCLUDER_TRIANGLE", "LINK_SHARE"]
 
 #: Share of the available memory a solve plans to use by default.
 MEMORY_FRACTION = 0.5
@@ -49,11 +49,17 @@ BYTES_PER_RAY = 600
 #: transport matrices and transposes, the error estimate's temporaries), measured ~850 B on the
 #: Slater room and the Teapot; rounded up.
 BYTES_PER_LINK = 1000
-#: Peak memory per transport-weight entry of a cluster link [bytes] (one per occupied normal bin
-#: of each descendant it is evaluated over, ``hr.links.CLUSTER_DEPTH`` levels down: ~8 on an
-#: axis-aligned room, 31 on ``bench/assets`` dirty_1e6's curved props): float64 value and int32
-#: column, held in the evaluated chunks and their stack at once.
-BYTES_PER_TW_ENTRY = 24
+#: When the links are known (before they are evaluated: ``hr.links.link_bytes``), their peak
+#: working memory is counted in two parts [bytes]: per link without its transport weights, and
+#: per transport-weight entry of a cluster link (one per occupied normal bin of each descendant
+#: it is evaluated over, ``hr.links.CLUSTER_DEPTH`` levels down; float64 value and int32
+#: column, in the evaluated chunks and their stack at once). ``bench/assets`` dirty_1e6's
+#: first round: 1.06 M initial links, 17.4 entries each (its curved props occupy many bins),
+#: 946 B per link measured above the resident memory before them, 978 B planned; with
+#: :data:`BYTES_PER_LINK` the Slater room and the Teapot (a few entries per link) stay near
+#: their measured ~850 B.
+BYTES_PER_LINK_BASE = 700
+BYTES_PER_TW_ENTRY = 16
 #: Share of the memory headroom the links may take (the rest: elements, gather, temporaries).
 LINK_SHARE = 0.6
 #: Resident memory of the ray caster's scene per triangle [bytes] (Embree's BVH and vertex
@@ -150,6 +156,26 @@ def peak_resident_bytes() -> int:
                 if line.startswith("VmHWM:"):
                     return int(line.split()[1]) * 1024
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def trim() -> None:
+    """Give the heap's free pages back to the system (glibc ``malloc_trim``; nothing elsewhere).
+    A phase's freed temporaries otherwise stay resident: after the solver-mesh build of
+    ``bench/assets`` dirty_1e6, 300 of its 500 MB, which the plan would count as held."""
+    global _LIBC
+    if _LIBC is None:
+        try:
+            import ctypes
+
+            _LIBC = ctypes.CDLL("libc.so.6")
+            _LIBC.malloc_trim.argtypes = [ctypes.c_size_t]
+        except (OSError, AttributeError):
+            _LIBC = False
+    if _LIBC:
+        _LIBC.malloc_trim(0)
+
+
+_LIBC = None
 
 
 def resident_bytes() -> int:

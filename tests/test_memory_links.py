@@ -39,6 +39,9 @@ def lamp(points, normals):
 
 
 def plan_with_room(extra: float) -> memory.MemoryPlan:
+    """A plan whose headroom is ``extra`` bytes (the heap trimmed first, as the solver does
+    before it plans the links: a test run before this one may have left free pages resident)."""
+    memory.trim()
     return memory.MemoryPlan(memory.resident_bytes() + extra, "a test limit")
 
 
@@ -46,7 +49,7 @@ def test_link_bytes_count_links_and_transport_weights(room):
     _, need = room
     (n05, b05), (n10, b10) = need[0.5], need[hr_solver.THETA_MAX]
     assert n10 < n05
-    assert b05 >= n05 * memory.BYTES_PER_LINK and b10 < b05
+    assert b05 >= n05 * memory.BYTES_PER_LINK_BASE and b10 < b05
 
 
 def test_initial_links_degrade_to_the_plan_and_say_so(room):

@@ -703,6 +703,7 @@ def plan_indirect(geometry, bake, compiled: bool = True) -> tuple[int, int]:
         hint += "; one solve under a larger limit fills the kernels' cache for the next ones"
     from radiosity.hr.mesh import build_bytes
 
+    memory.trim()  # the bake's freed temporaries are not held
     plan.require("indirect", build_bytes(geometry.to_scene(), TARGET_PATCHES) + code,
                  f"the solver mesh of {n_tri} input triangles{also}", hint)
     links = plan.fit(MAX_LINKS, memory.BYTES_PER_LINK, LINK_SHARE, reserved=code)

@@ -24,7 +24,7 @@ import numpy as np
 
 import scipy.sparse as sp
 
-from ..memory import BYTES_PER_LINK, BYTES_PER_TW_ENTRY, ray_batch
+from ..memory import BYTES_PER_LINK_BASE, BYTES_PER_TW_ENTRY, ray_batch
 from .cluster import N_BINS, ClusterTree
 from .elements import Elements
 from .formfactor import point_triangle
@@ -147,13 +147,13 @@ CLUSTER_DEPTH = 3
 
 def link_bytes(tree: ClusterTree, send: np.ndarray) -> float:
     """Planned peak memory [bytes] of evaluating and keeping links from senders ``send``
-    (before any is evaluated): :data:`~radiosity.memory.BYTES_PER_LINK` each, plus
+    (before any is evaluated): :data:`~radiosity.memory.BYTES_PER_LINK_BASE` each, plus
     :data:`~radiosity.memory.BYTES_PER_TW_ENTRY` per transport-weight entry of the cluster
     links -- at most one per occupied normal bin of each descendant
     :data:`CLUSTER_DEPTH` levels down (:func:`geometric_form_factors`), counted per node once."""
     send = np.asarray(send, np.int64)
     entries = float(tree.bins_below(CLUSTER_DEPTH)[code_node(send[send < 0])].sum())
-    return len(send) * float(BYTES_PER_LINK) + entries * BYTES_PER_TW_ENTRY
+    return len(send) * float(BYTES_PER_LINK_BASE) + entries * BYTES_PER_TW_ENTRY
 
 
 def geometric_form_factors(elem: Elements, tree: ClusterTree, recv: np.ndarray,

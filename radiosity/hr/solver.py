@@ -501,6 +501,7 @@ class HierarchicalSolver:
         plan = memory.active()
         if plan is None:
             return r, sd
+        memory.trim()  # what the mesh build and the direct light freed is not held
         need = first = link_bytes(clusters, sd)
         n_first = len(r)
         room = memory.LINK_SHARE * plan.headroom()
