@@ -29,6 +29,26 @@ def test_cli_import_does_not_load_the_engine():
     assert not heavy & loaded, sorted(heavy & loaded)
 
 
+@pytest.mark.parametrize("given", [None, ("OPENBLAS_NUM_THREADS", "3"), ("OMP_NUM_THREADS", "2")])
+def test_cli_asks_one_blas_thread_unless_the_user_chose(given):
+    """The command line sets ``OPENBLAS_NUM_THREADS=1`` before numpy loads (its import loads no
+    numpy: above), and leaves a thread count the user set alone."""
+    from usdgonio.blas_threads import VARIABLES
+
+    code = ("import os, usdgonio.cli, numpy; "
+            "print(os.environ.get('OPENBLAS_NUM_THREADS'), os.environ.get('OMP_NUM_THREADS'))")
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    for k in VARIABLES:
+        env.pop(k, None)
+    if given:
+        env[given[0]] = given[1]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         check=True, cwd=ROOT).stdout.split()
+    expect = {None: ["1", "None"], "OPENBLAS_NUM_THREADS": ["3", "None"],
+              "OMP_NUM_THREADS": ["None", "2"]}[given and given[0]]
+    assert out == expect
+
+
 @pytest.mark.parametrize("first", ["usdgonio", "pxr"])
 def test_schema_plugin_is_live_whether_usd_loads_before_or_after(first):
     """``import usdgonio`` does not load OpenUSD (the plugin is registered on the first import

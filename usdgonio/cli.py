@@ -19,6 +19,8 @@ import json
 import sys
 from pathlib import Path
 
+from . import blas_threads  # noqa: F401  (first: before anything loads numpy's BLAS)
+
 import click
 
 from . import __version__
