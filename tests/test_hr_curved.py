@@ -7,7 +7,9 @@ its remeshed chords, the texels and sensors on the exact input.
   and the gathered mean over all input surfaces is the closed-room truth
   ``Phi rho / (A (1 - rho))`` -- which also needs the gather to ignore the input ball just
   behind each sender chord (:func:`radiosity.hr.solver.patch_deviation`: without it -5.6 %).
-* A **torus lit inside its tube** (convex one way, saddle the other): 9 % lost before.
+* A **torus lit inside its tube** (convex one way, saddle the other): 9 % lost before; and its
+  gather, with every element at exitance 1, receives 1 everywhere (senders lifted clear of the
+  input by their largest distance behind it, :func:`patch_deviation`).
 * :func:`patch_deviation` itself: the sagitta on a ball (input in front of the chords), at most
   a crossing's depth inside a sphere (input behind them), zero on planes and for a plate 1 cm
   above another (a parallel surface is not the patch's own).
@@ -56,11 +58,34 @@ def test_ball_gathered_mean_is_the_closed_room_truth(ball):
     assert np.all(np.isfinite(g)) and g.min() >= 0
 
 
-def test_torus_lit_inside_conserves_energy():
-    case = torus(0.5, n_major=96, n_minor=32)
-    _, sol = _solve(case, target_patches=400)
+@pytest.fixture(scope="module")
+def lit_torus():
+    case = torus(0.5, n_major=96, n_minor=32, n_sensors=300)
+    return case, _solve(case, target_patches=400)[1]
+
+
+def test_torus_lit_inside_conserves_energy(lit_torus):
+    case, sol = lit_torus
     assert sol.emitted_flux == pytest.approx(case.flux, rel=0.005)
     assert sol.absorbed_flux == pytest.approx(sol.emitted_flux, rel=0.005)
+
+
+def test_torus_gather_sees_the_whole_enclosure(lit_torus):
+    # every element at exitance 1: a point anywhere inside a closed enclosure receives 1 lux
+    # (less only the chords' area deficit). Senders left behind the input surface are shadowed
+    # by it: probed at 7 points per patch the lift missed most of a saddle patch's largest
+    # distance (mean 0.957, min 0.914); lifted per point onto the input 0.986 / 0.958
+    import copy
+
+    case, sol = lit_torus
+    unit = copy.copy(sol)
+    unit.B_elem = np.ones_like(np.asarray(sol.B_elem))
+    unit.B_node = np.ones_like(np.asarray(sol.B_node))
+    g = unit.gather(case.points, case.normals, theta=0.3)
+    assert g.mean() > 0.98 and g.min() > 0.95
+    # a few points on the inner equator gather up to 3 % more (as many at 16 rays and theta
+    # 0.1: not sampling; the chords' near field), on main too (1.5 %)
+    assert g.max() < 1.04
 
 
 def test_patch_deviation_is_the_sagitta_in_front_and_zero_on_planes():

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .formfactor import QUAD_BARY
 from .mesh import SolverMesh
 
-__all__ = ["mesh_occluders", "patch_deviation", "onto_input", "direct_on_input", "DEVIATION_REACH"]
+__all__ = ["mesh_occluders", "patch_deviation", "own_surface", "input_ahead", "onto_input",
+           "direct_on_input", "DEVIATION_REACH", "DEVIATION_ORDER"]
 
 
 def mesh_occluders(mesh: SolverMesh):
@@ -30,11 +30,27 @@ def mesh_occluders(mesh: SolverMesh):
 DEVIATION_REACH = 0.1
 
 
+#: Order of the barycentric lattice :func:`patch_deviation` probes each patch at.
+DEVIATION_ORDER = 6
+
+
+def deviation_pattern(order: int) -> np.ndarray:
+    """((order + 1)(order + 2) / 2, 3) barycentric points: the lattice ``(i, j, k) / order``
+    (``i + j + k = order``), drawn 4 % toward the centroid so that none lies on an edge."""
+    i, j = np.meshgrid(np.arange(order + 1), np.arange(order + 1), indexing="ij")
+    keep = i + j <= order
+    b = np.stack([i[keep], j[keep], order - i[keep] - j[keep]], 1) / order
+    return 0.96 * b + 0.04 / 3
+
+
 def patch_deviation(mesh: SolverMesh, occluders) -> np.ndarray:
     """(n_patches,) [m]: how far each root patch lies from the input surface it stands for.
 
-    From the centroid, the three degree-2 points and three points next to the vertices of each
-    patch a ray is cast each way along its normal against the exact input (``occluders``),
+    From the points of a barycentric lattice on each patch (:data:`DEVIATION_ORDER`: 28
+    points; the distance to a faceted input is piecewise linear over the patch, and its
+    largest lies anywhere -- 7 points found 0.6x the largest on the median patch of a torus,
+    1/6 on one in ten, and the gather lost 2.3 % of its light to senders left behind the
+    input) a ray is cast each way along its normal against the exact input (``occluders``),
     from just behind the point (a surface through it is met, at 0); the first surface met
     within :data:`DEVIATION_REACH` of the target edge is a candidate if it has the patch's
     authored orientation (normals within 60 degrees), else there is none that way: the lift
@@ -53,8 +69,7 @@ def patch_deviation(mesh: SolverMesh, occluders) -> np.ndarray:
     nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     nrm /= np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
     authored = np.where(np.asarray(mesh.flipped, bool)[:, None], -nrm, nrm)
-    corner = np.full((3, 3), 0.02) + 0.94 * np.eye(3)
-    bary = np.concatenate([[[1 / 3, 1 / 3, 1 / 3]], QUAD_BARY, corner])   # (7, 3)
+    bary = deviation_pattern(DEVIATION_ORDER)
     m = len(bary)
     p = np.einsum("qj,kjc->kqc", bary, tri).reshape(-1, 3)
     nq = np.repeat(nrm, m, axis=0)
@@ -63,12 +78,7 @@ def patch_deviation(mesh: SolverMesh, occluders) -> np.ndarray:
     ahead = np.zeros(len(p), bool)
     eps = float(getattr(occluders, "epsilon", 0.0)) or 1e-7 * float(mesh.target_length)
     for sign in (1.0, -1.0):
-        # from just behind the point: the first surface met is the own one or none (a floor
-        # patch reaching under a thin-walled box meets the box's bottom first, touching it,
-        # not the box's inner floor 2 mm up: lifted to that, the floor shone into the box)
-        hit = occluders.intersect(p - sign * eps * nq, sign * nq, reach + eps, full=True)
-        own = np.isfinite(hit.t) & (np.einsum("ij,ij->i", hit.normal, na) > 0.5)
-        t = np.where(own, np.maximum(hit.t - eps, 0.0), np.inf)
+        t = own_surface(occluders, p, sign * nq, na, reach, eps)
         ahead = np.where(t < dist, sign > 0, ahead)
         dist = np.minimum(dist, t)
     dist = np.where(np.isfinite(dist), dist, 0.0).reshape(k, m)
@@ -81,6 +91,33 @@ def patch_deviation(mesh: SolverMesh, occluders) -> np.ndarray:
     dev = np.where(ahead.reshape(k, m), dist, 0.0).max(axis=1)
     return np.where(own, dev, 0.0)
 
+
+
+def own_surface(occluders, points: np.ndarray, directions: np.ndarray, facing: np.ndarray,
+                reach: float, eps: float) -> np.ndarray:
+    """(k,) [m]: distance along unit ``directions`` from each point to the first input surface
+    met from just behind it (a surface through the point is met at 0) within ``reach``, if that
+    faces like ``facing`` (cosine > 0.5); inf where there is none. The first surface or none:
+    a floor patch reaching under a thin-walled box meets the box's bottom first, touching it,
+    not the box's inner floor 2 mm up (lifted to that, the floor shone into the box)."""
+    hit = occluders.intersect(points - eps * directions, directions, reach + eps, full=True)
+    own = np.isfinite(hit.t) & (np.einsum("ij,ij->i", hit.normal, facing) > 0.5)
+    return np.where(own, np.maximum(hit.t - eps, 0.0), np.inf)
+
+
+def input_ahead(occluders, points: np.ndarray, normals: np.ndarray, reach: float) -> np.ndarray:
+    """(k,) [m]: how far each sender sample point lies behind the input surface it stands for,
+    along its unit normal (:func:`own_surface` ahead; 0 where there is none): the height the
+    gather lifts it by, so that its own input surface cannot shadow it. Per point, not the
+    patch's largest: lifted by that, the points of a saddle patch (a torus's inner equator)
+    floated above the convex input and were seen past it (unit exitance gathered up to 1.03)."""
+    p = np.asarray(points, float).reshape(-1, 3)
+    n = np.asarray(normals, float).reshape(-1, 3)
+    if not len(p) or occluders is None or not (reach > 0):
+        return np.zeros(len(p))
+    eps = float(getattr(occluders, "epsilon", 0.0)) or 1e-9
+    t = own_surface(occluders, p, n, n, reach, eps)
+    return np.where(np.isfinite(t), t, 0.0)
 
 
 def onto_input(occluders, points: np.ndarray, normals: np.ndarray, reach: float) -> np.ndarray:
@@ -96,9 +133,7 @@ def onto_input(occluders, points: np.ndarray, normals: np.ndarray, reach: float)
     best = np.full(len(p), np.inf)
     step = np.zeros(len(p))
     for sign in (1.0, -1.0):
-        hit = occluders.intersect(p - sign * eps * n, sign * n, reach + eps, full=True)
-        own = np.isfinite(hit.t) & (np.einsum("ij,ij->i", hit.normal, n) > 0.5)
-        t = np.where(own, np.maximum(hit.t - eps, 0.0), np.inf)
+        t = own_surface(occluders, p, sign * n, n, reach, eps)
         better = t < best
         best = np.where(better, t, best)
         step = np.where(better, sign * t, step)

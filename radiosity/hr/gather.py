@@ -36,6 +36,7 @@ import numpy as np
 
 from ..memory import ray_batch
 from .cluster import normal_bins
+from .deviation import DEVIATION_REACH, input_ahead
 from .links import STRATA
 from .sender import code_node, root_code, tree_code
 
@@ -370,8 +371,15 @@ def _traced_batch(sol, x, n, pi, code, n_rays, weighted, kernels):
             BQ[nc:] = _leaf_exitance(sol, np.repeat(ue, n_rays), uv[nc:].reshape(-1, 2)).reshape(-1, n_rays)
     if BQ is None:
         BQ = np.ones((len(uniq), n_rays))
-    # sender points lifted off their patch (:data:`LIFT`); the weights use the unlifted ones
-    lift = np.zeros((len(uniq), n_rays)) if DQ is None else LIFT * DQ
+    # sample points lying behind the input surface their patch stands for (a remeshed chord of a
+    # ball lies inside the ball: its light leaves through the input surface) are lifted along
+    # the normal onto it, so that it cannot shadow them -- at every angle, as a planar patch's
+    # points lie on their input; the weights use the unlifted points
+    lift = np.zeros((len(uniq), n_rays))
+    behind = DQ > 0 if DQ is not None else np.zeros(lift.shape, bool)
+    if behind.any():
+        lift[behind] = input_ahead(sol.occluders, Q[behind], NQ[behind],
+                                   DEVIATION_REACH * float(sol.mesh.target_length))
     w, trace, O, T, NO, NT = (kernels or kernels_for(len(x))).visibility_segments(
         x, n, np.asarray(pi, np.int64), inv.astype(np.int64), Q, NQ, BQ, lift)
     ws = w.sum(1)                   # as the visible sum below: all visible is exactly 1
@@ -384,17 +392,6 @@ def _traced_batch(sol, x, n, pi, code, n_rays, weighted, kernels):
 #: :data:`VIS_TOL` of the point's indirect light (:func:`gather`).
 VIS_DEEP = 4
 VIS_TOL = 0.01
-
-
-#: Sender sample points are lifted along their patch's unit normal by this many times its
-#: deviation from the input surface it stands for (:func:`~radiosity.hr.solver.patch_deviation`:
-#: input lying in front of the patch), so that this input surface cannot block them and they
-#: never lie outside it: a remeshed chord of a ball lies inside the ball (its light must leave
-#: through the input surface), and a patch crossing its input pokes out of it in places -- a
-#: shadow ray from outside an integrating sphere to such a point on its inner wall, at grazing
-#: incidence, reached it without crossing the wall. Lifting along the normal (not along the ray)
-#: does both at every angle.
-LIFT = 1.5
 
 
 def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_rays: int = 8,

@@ -311,7 +311,7 @@ def visibility_segments(x, n, pi, inv, Q, NQ, BQ, L):
     Pair ``k`` is point ``pi[k]`` and the sample pattern ``inv[k]`` of its sender: points
     ``Q`` (u, s, 3), normals ``NQ``, exitance weights ``BQ`` (u, s) and the heights
     ``L`` (u, s) [m] by which each sample point is lifted along its normal for the segment
-    (:data:`radiosity.hr.gather.LIFT`). Returns the weights ``w`` (k, s), ``B cos cos / r^2``
+    (:func:`radiosity.hr.deviation.input_ahead`). Returns the weights ``w`` (k, s), ``B cos cos / r^2``
     of the unlifted points, which segments to trace (k, s: weight > 0, or every one of a pair of
     zero weight) and, for those in row-major order, origins, (lifted) targets, origin and target
     normals (m, 3)."""
