@@ -9,7 +9,7 @@ the outer face's light in through visibility samples that all fell on the inner 
 fixed at its cause (:mod:`radiosity.hr.walls`, :func:`radiosity.hr.deviation.patch_deviation`,
 the gather's light-weighted cluster samples; elements are also shadowed as the input shadows
 them, :func:`radiosity.hr.deviation.direct_on_input`). At draft quality the cavity's sensors
-read at most 3.0 % (mean 1.4 %) of the outside's light before, 0.8 % (0.6 %) after; the rest
+read at most 3.0 % (mean 1.4 %) of the outside's light before, 0.7 % (0.6 %) after; the rest
 is the solver's cluster links, whose one visibility covers both faces of the wall. Lit inside,
 the vessel keeps its flux and the outside stays dark.
 """
@@ -105,7 +105,7 @@ def test_closed_vessel_lit_from_outside_no_direct_light_inside(lit_outside):
 
 @pytest.mark.xfail(reason="issue 9: a cluster link's one visibility covers both faces of a "
                           "thin wall, so the solver's cavity elements still get light from "
-                          "outside (max 4 % of the lit exitance, main 11 %; area mean 0.26 %)",
+                          "outside (max 5 % of the lit exitance, main 11 %; area mean 0.23 %)",
                    strict=True)
 def test_closed_vessel_lit_from_outside_solver_elements_dark_inside(lit_outside):
     case, occ, sol, _ = lit_outside

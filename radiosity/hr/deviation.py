@@ -140,24 +140,25 @@ def onto_input(occluders, points: np.ndarray, normals: np.ndarray, reach: float)
     return p + step[:, None] * n
 
 
-def direct_on_input(direct, own, occluders, reach: float):
-    """The solver elements' direct light [lux]: ``direct(points, normals, occluders=own)`` on
-    the element (its own mesh's shadows: a chord inside a lit ball is not shadowed by the
-    ball, and the flux onto a closed solver surface is the lamp's), times the share of it the
-    *input* lets through at the input point the element stands for (:func:`onto_input`;
-    ``direct`` there with ``occluders`` over ``direct`` there unshadowed). Where the solver
-    mesh is coarser than what shades it -- a lid's overhanging rim cut off by its chords --
-    its own triangles let the lamp see the vessel's rim under the lid, and that light went
-    into the vessel."""
+def direct_on_input(direct, occluders, reach: float):
+    """The solver elements' direct light [lux]: ``direct(points, normals, occluders=None)``
+    unshadowed on the element (so the flux onto a closed solver surface is the lamp's), times
+    the share of it the *input* lets through at the input point the element stands for
+    (:func:`onto_input`: ``direct`` there with ``occluders`` over ``direct`` there unshadowed;
+    a soft shadow's fraction, not only 0 or 1). Not the solver mesh's own shadows: where the mesh
+    is coarser than what shades it -- a lid's overhanging rim cut off by its chords -- its own
+    triangles let the lamp see the vessel's rim under the lid, and that light went into the
+    vessel; and not both (an area luminaire's penumbra counted twice lost 10 % of the light
+    reflected by the Teapot)."""
     def on_input(points, normals):
-        e = np.asarray(direct(points, normals, occluders=own), float)
+        e = np.asarray(direct(points, normals, occluders=None), float)
         lit = np.flatnonzero(e > 0)
         if len(lit):
             q = onto_input(occluders, points[lit], normals[lit], reach)
             shadowed = np.asarray(direct(q, normals[lit], occluders=occluders), float)
             free = np.asarray(direct(q, normals[lit], occluders=None), float)
             e[lit] *= np.where(free > 0, np.clip(shadowed / np.where(free > 0, free, 1.0),
-                                                 0.0, 1.0), 1.0)
+                                                 0.0, 1.0), 0.0)
         return e
 
     return on_input

@@ -643,7 +643,7 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
     elem_direct = with_occluders(direct, elem_occ)
     if own_occ and elem_direct is not direct:
         # shadowed as the input shadows the points the elements stand for
-        elem_direct = direct_on_input(direct, elem_occ, occluders,
+        elem_direct = direct_on_input(direct, occluders,
                                       DEVIATION_REACH * float(mesh.target_length))
     solver = HierarchicalSolver(mesh, elem_direct, elem_occ, settings,
                                 seed=seed, sensors=importance_points, gather_occluders=gather_occ,
