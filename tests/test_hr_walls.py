@@ -96,6 +96,14 @@ def _facing_cavity(sol):
     return inner, np.asarray(sol.B_elem)[lv]
 
 
+def test_patches_left_crossing_are_reported(lit_outside):
+    # what the splitting could not resolve is said, not passed over by the estimate
+    case, occ, sol, _ = lit_outside
+    assert sol.stats.wall_crossings == int(crossing_patches(sol.mesh, occ).sum()) > 0
+    assert f"{sol.stats.wall_crossings} solver patches still cross a thin wall" \
+        in sol.stats.stop_reason
+
+
 def test_closed_vessel_lit_from_outside_no_direct_light_inside(lit_outside):
     case, occ, sol, _ = lit_outside
     inner, _ = _facing_cavity(sol)

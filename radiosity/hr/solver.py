@@ -94,6 +94,8 @@ class SolveStats:
     error_parts: dict = field(default_factory=dict)
     converged: bool = False
     stop_reason: str = ""
+    #: root patches still crossing the far side of a thin wall after splitting (:mod:`.walls`)
+    wall_crossings: int = 0
     times: dict = field(default_factory=dict)
     peak_memory_mb: float = 0.0
 
@@ -318,6 +320,10 @@ class HierarchicalSolver:
             else:
                 stop = self.refine(op, sol, errors, started=t0)
             if stop:
+                if stats.wall_crossings:
+                    # the estimate cannot see light through a wall the mesh crosses
+                    stop += (f"; {stats.wall_crossings} solver patches still cross a thin "
+                             f"wall (light may leak through it)")
                 stats.stop_reason = stop
                 self.times["refine"] += time.perf_counter() - t0
                 break
@@ -650,6 +656,7 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
                                 deviation=deviation, apertures=holes, unseen_openings=unseen,
                                 visibility=visibility, progress=progress, started=t_start)
     solver.times["mesh"] = t_mesh
+    solver.stats.wall_crossings = wall_crossings
     say(f"solver mesh: {solver.elements.n_roots} root patches "
         f"(target edge {mesh.target_length:.3g} m)")
     return solver.run()
