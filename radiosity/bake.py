@@ -127,15 +127,16 @@ class BakeResult:
 def build_occluders(scene: Sequence[MeshData], include: Sequence[int] | None = None) -> Occluders:
     """One Embree scene of the meshes ``include`` (default all)."""
     idx = range(len(scene)) if include is None else include
-    pts, tris, off = [], [], 0
+    pts, tris, two, off = [], [], [], 0
     for i in idx:
         m = scene[i]
         pts.append(m.points)
         tris.append(m.triangles + off)
+        two.append(np.full(len(m.triangles), bool(m.double_sided)))
         off += len(m.points)
     if not pts:
         return Occluders(np.zeros((0, 3)), np.zeros((0, 3), np.int64))
-    return Occluders(np.concatenate(pts), np.concatenate(tris))
+    return Occluders(np.concatenate(pts), np.concatenate(tris), np.concatenate(two))
 
 
 def _shape_key(mesh: MeshData) -> tuple:

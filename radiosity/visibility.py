@@ -236,6 +236,8 @@ class Occluders:
     points : (n, 3) world positions [m].
     triangles : (m, 3) integer indices into ``points``. Degenerate triangles are accepted
         (Embree never hits them).
+    double_sided : optional (m,) bool, the triangles whose both faces are surfaces (kept as
+        :attr:`double_sided`; None: all one-sided). Occlusion does not depend on it.
 
     Attributes
     ----------
@@ -246,7 +248,8 @@ class Occluders:
     n_triangles : number of triangles.
     """
 
-    def __init__(self, points: np.ndarray, triangles: np.ndarray):
+    def __init__(self, points: np.ndarray, triangles: np.ndarray,
+                 double_sided: np.ndarray | None = None):
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         t = np.asarray(triangles)
         if t.size and not np.issubdtype(t.dtype, np.integer):
@@ -267,6 +270,8 @@ class Occluders:
         radius = float(np.abs(local[np.unique(t)]).max()) if len(t) else 0.0
         self.epsilon = max(_REL_EPS * radius, _ABS_EPS)
         self.n_triangles = len(t)
+        self.double_sided = None if double_sided is None else \
+            np.asarray(double_sided, bool).reshape(len(t))
         self.rays_cast = 0
         self._p0 = local  # float64 recentred copy for normals
         self._tri = t

@@ -112,3 +112,30 @@ def test_patch_deviation_is_the_sagitta_in_front_and_zero_on_planes():
                     grid_mesh("b", [0, 0, 0.01], [1, 0, 0], [0, 1, 0], 4, 4)])
     mesh = build_solver_mesh(plates, target_patches=100)
     assert np.all(patch_deviation(mesh, build_occluders(plates)) == 0)
+
+
+def test_double_sided_ball_lit_on_its_back_face_gets_the_same_light():
+    # the solver's back copy of a double-sided surface faces against the input's authored
+    # normal: its points must still count that triangle as their own input surface, or the input
+    # shadows them (a ball authored inward, double-sided, lit from outside got 0.05 lm of the
+    # 54.9 lm an outward single-sided ball gets)
+    from radiosity.geometry import box_mesh
+
+    from hard_scenes import isotropic
+
+    pts, tri = icosphere(3, 0.5)
+    centre = np.array([1.5, 1.0, 0.8])
+    room = box_mesh("room", [0, 0, 0], [3, 2, 2.5], n=2, inward=True, reflectance=0.5)
+    flux = []
+    for winding, two in ((tri[:, [0, 2, 1]], False), (tri, True)):
+        ball = MeshData("ball", pts + centre, winding, reflectance=0.5, double_sided=two)
+        scene = Scene([room, ball])
+        occ = build_occluders(scene)
+        sol = solve_indirect(scene, direct_of([isotropic([1.5, 1.0, 2.0], 100.0)], occ), occ,
+                             error_target=0.05, seed=0, target_patches=600, max_rounds=1)
+        el, lv = sol.elements, sol.leaves
+        c = el.centroid[lv]
+        outer = (np.einsum("ij,ij->i", el.normal[lv], c - centre) > 0) \
+            & (np.linalg.norm(c - centre, axis=1) < 0.6)
+        flux.append(float((sol.Ed_leaf[outer] * el.area[lv][outer]).sum()))
+    assert flux[0] > 40.0 and flux[1] == pytest.approx(flux[0], rel=0.02)

@@ -82,7 +82,7 @@ def _weld(points, triangles, tol):
     _, first, inv = np.unique(q, axis=0, return_index=True, return_inverse=True)
     t = inv.reshape(-1)[np.asarray(triangles, np.int64)]
     ok = (t[:, 0] != t[:, 1]) & (t[:, 1] != t[:, 2]) & (t[:, 2] != t[:, 0])
-    return np.asarray(points, float)[first], t[ok]
+    return np.asarray(points, float)[first], t[ok], ok
 
 
 def _boundary_loops(tri):
@@ -137,7 +137,7 @@ def find(points, triangles, occluders, max_diameter: float,
     if occluders is None or not len(pts) or not (max_diameter > 0):
         return None
     diag = float(np.linalg.norm(np.ptp(pts, axis=0)))
-    p, tri = _weld(pts, triangles, max(1e-9, 1e-7 * diag))
+    p, tri, kept = _weld(pts, triangles, max(1e-9, 1e-7 * diag))
     e, loop = _boundary_loops(tri)
     ids = np.unique(loop[loop >= 0])
     fans, owner, cen, nrm, area, rad, samp = [], [], [], [], [], [], []
@@ -178,8 +178,12 @@ def find(points, triangles, occluders, max_diameter: float,
     from radiosity.visibility import Occluders
 
     fan = np.concatenate(fans)
-    closed = None if not close else Occluders(np.concatenate([p, fan.reshape(-1, 3)]),
-                       np.concatenate([tri, len(p) + np.arange(3 * len(fan)).reshape(-1, 3)]))
+    two = getattr(occluders, "double_sided", None)
+    closed = None if not close else Occluders(
+        np.concatenate([p, fan.reshape(-1, 3)]),
+        np.concatenate([tri, len(p) + np.arange(3 * len(fan)).reshape(-1, 3)]),
+        None if two is None or len(two) != len(kept) else
+        np.concatenate([two[kept], np.zeros(len(fan), bool)]))
     return Apertures(fan, np.concatenate(owner), np.array(cen), np.array(nrm), np.array(area),
                      np.array(rad), np.array(samp), open=occluders, closed=closed)
 

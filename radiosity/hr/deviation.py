@@ -2,9 +2,11 @@
 
 A remeshed curved surface is a set of chords *inside* the input surface: traced against the
 input, the elements would shadow themselves. So the solver's element-to-element visibility uses
-the solver mesh's own triangles (:func:`mesh_occluders`), and the final gather, which traces
-against the input, ignores input geometry within each sender patch's deviation from it
-(:func:`patch_deviation`).
+the solver mesh's own triangles (:func:`mesh_occluders`); the final gather traces against the
+input, from sender sample points lifted onto the input surface wherever their patch lies
+behind it (:func:`patch_deviation` marks those patches, :func:`input_ahead` lifts each point),
+and the elements' direct light is shadowed as the input shadows the points they stand for
+(:func:`direct_on_input`).
 """
 
 from __future__ import annotations
@@ -97,11 +99,17 @@ def own_surface(occluders, points: np.ndarray, directions: np.ndarray, facing: n
                 reach: float, eps: float) -> np.ndarray:
     """(k,) [m]: distance along unit ``directions`` from each point to the first input surface
     met from just behind it (a surface through the point is met at 0) within ``reach``, if that
-    faces like ``facing`` (cosine > 0.5); inf where there is none. The first surface or none:
-    a floor patch reaching under a thin-walled box meets the box's bottom first, touching it,
-    not the box's inner floor 2 mm up (lifted to that, the floor shone into the box)."""
+    faces like ``facing`` (cosine > 0.5; either way on a double-sided triangle,
+    ``occluders.double_sided``: the solver's back copy of it faces the other way); inf where
+    there is none. The first surface or none: a floor patch reaching under a thin-walled box
+    meets the box's bottom first, touching it, not the box's inner floor 2 mm up (lifted to
+    that, the floor shone into the box)."""
     hit = occluders.intersect(points - eps * directions, directions, reach + eps, full=True)
-    own = np.isfinite(hit.t) & (np.einsum("ij,ij->i", hit.normal, facing) > 0.5)
+    cos = np.einsum("ij,ij->i", hit.normal, facing)
+    two = getattr(occluders, "double_sided", None)
+    if two is not None and len(two):
+        cos = np.where(two[np.clip(hit.primitive, 0, None)] & (hit.primitive >= 0), np.abs(cos), cos)
+    own = np.isfinite(hit.t) & (cos > 0.5)
     return np.where(own, np.maximum(hit.t - eps, 0.0), np.inf)
 
 

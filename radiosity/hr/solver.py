@@ -137,7 +137,8 @@ class RadiositySolution:
         #: the solver mesh's own: visibility between its elements (links, their direct light)
         self.solver_occluders = occluders if solver_occluders is None else solver_occluders
         #: (n_roots,) [m] how far each root patch lies from the input surface it stands for
-        #: (:func:`patch_deviation`); the gather ignores input geometry that close to a sender
+        #: (:func:`patch_deviation`); the gather lifts the sample points of a sender lying
+        #: behind its input onto it (:func:`~radiosity.hr.deviation.input_ahead`)
         self.deviation = deviation
         #: small openings of the input (:mod:`.apertures`), integrated by the gather; when
         #: there are any, ``occluders`` is the input with them closed

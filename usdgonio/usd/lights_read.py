@@ -157,7 +157,7 @@ class _ModelCache:
             except (ValueError, TypeError) as exc:
                 raise LightError(f"{prim.GetPath()}: gonio:model {name!r}: {exc}") from None
             if name == "kernel":
-                _note_smoothing(prim, table)
+                _note_smoothing(prim, table, getattr(self._models[key], "noise", None))
         return self._models[key]
 
 
@@ -166,13 +166,16 @@ class _ModelCache:
 NOTED_NOISE = 0.025
 
 
-def _note_smoothing(prim, table) -> None:
+def _note_smoothing(prim, table, noise: float | None = None) -> None:
     """Warn when the ``kernel`` model smooths ``table`` enough to move its measured nodes
-    visibly: from one coarse polar line, structure finer than the grid and noise look alike."""
+    visibly: from one coarse polar line, structure finer than the grid and noise look alike.
+    ``noise``: the model's own estimate (None for a model read from the cache: estimated here,
+    as the model does)."""
     from radiosity.gonio.kernels import estimate_noise
     from radiosity.gonio.mls import NODE_BAND
 
-    noise = estimate_noise(table, mirror_pole=True)
+    if noise is None:
+        noise = estimate_noise(table, mirror_pole=True)
     if noise >= NOTED_NOISE:
         _warn(prim.GetPath(), f"its table reads as {noise:.1%} measurement noise, so the kernel "
                               f"model smooths it (every measured node kept within "
