@@ -115,3 +115,40 @@ def test_many_small_meshes_keep_the_budget_and_their_area():
     # the props keep their area but for their duplicated faces (2 % of them, merged): 1.6 %
     # less (without the area condition on the coarse shapes: 8 % less)
     assert -0.03 < (area.sum() - room) / props - 1 < 0.005
+
+
+def test_flat_props_stay_where_they_are_authored():
+    # many small flat props (posters, rugs) collapsed to coarse shapes: inflating a flat shape
+    # changes no area, and the old bisection then moved it to one end of its reach (a plate at
+    # z 0.5 came back at 0.51: into the wall or the floor)
+    from radiosity.geometry import Scene, box_mesh, grid_mesh
+    from radiosity.hr import build_solver_mesh
+
+    meshes = [box_mesh("room", [-10, -10, 0], [20, 20, 3], n=2, inward=True)]
+    for i in range(60):
+        x, y = divmod(i, 8)
+        meshes.append(grid_mesh(f"rug{i}", [-9 + 2 * x, -9 + 2 * y, 0.5], [0.3, 0, 0],
+                                [0, 0.2, 0], 14, 14))
+    m = build_solver_mesh(Scene(meshes), target_patches=1000)
+    c = m.tri.mean(axis=1)
+    rugs = (np.abs(c[:, 2] - 0.5) < 0.2) & (np.abs(c[:, 0]) < 9.9) & (np.abs(c[:, 1]) < 9.9)
+    assert rugs.sum() >= 60
+    assert np.abs(m.tri[rugs][..., 2] - 0.5).max() < 1e-9
+
+
+def test_shape_distance_is_reproducible_in_one_process():
+    # pymeshlab's face sampling draws from an unseeded generator: the same coarse shape was
+    # judged 0.0419 / 0.0423 / 0.0423 by three calls, so a second build could collapse differently
+    import pymeshlab
+
+    from hard_scenes import icosphere
+    from radiosity.hr.mesh import shape_distance
+
+    fine, coarse = icosphere(3, 0.5), icosphere(1, 0.5)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=fine[0], face_matrix=fine[1].astype(np.int32)))
+    got = {shape_distance(ms, 0, *coarse) for _ in range(3)}
+    assert len(got) == 1 and ms.mesh_number() == 1
+    rms, top = got.pop()
+    # the chords of an 80-face icosphere of radius 0.5: the deepest face centre ~0.05 m inside
+    assert 0.005 < rms < top < 0.08

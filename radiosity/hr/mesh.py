@@ -266,10 +266,15 @@ def _inflate(v: np.ndarray, t: np.ndarray, area: float, reach: float) -> np.ndar
     for j in range(3):
         np.add.at(nv, t[:, j], cr)
     nv /= np.maximum(np.linalg.norm(nv, axis=1), 1e-300)[:, None]
-    lo, hi = -float(reach), float(reach)
-    if _area(v + hi * nv, t) < area:
+    now = _area(v, t)
+    up, down = _area(v + reach * nv, t), _area(v - reach * nv, t)
+    if max(abs(up - now), abs(down - now)) <= 1e-9 * max(now, 1e-300):
+        return v    # flat (a poster, a rug): moving it changes no area, only where it stands
+    # the smallest offset that restores the area: from 0 toward the side that brings it
+    lo, hi = (0.0, float(reach)) if now < area else (-float(reach), 0.0)
+    if up < area and now < area:
         return v + hi * nv
-    if _area(v + lo * nv, t) > area:
+    if down > area and now > area:
         return v + lo * nv
     for _ in range(40):
         mid = 0.5 * (lo + hi)
@@ -278,6 +283,37 @@ def _inflate(v: np.ndarray, t: np.ndarray, area: float, reach: float) -> np.ndar
         else:
             hi = mid
     return v + 0.5 * (lo + hi) * nv
+
+
+def shape_distance(ms, ref: int, v: np.ndarray, t: np.ndarray) -> tuple[float, float]:
+    """(RMS, max) [m] of the two-way distance between mesh ``ref`` of the pymeshlab MeshSet
+    ``ms`` and the mesh ``(v, t)``: from ``ref``'s vertices and edges to it, and from points of a
+    fixed barycentric lattice on its faces (at most :data:`SHAPE_SAMPLES`) to ``ref``. No
+    random face sampling: pymeshlab's comes from an unseeded generator, so the same collapse
+    was judged differently by earlier calls in the process."""
+    import pymeshlab
+
+    far = pymeshlab.PureValue(1e300)
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v, face_matrix=t.astype(np.int32)))
+    k = ms.current_mesh_id()
+    order = max(1, int(np.sqrt(2 * SHAPE_SAMPLES / max(len(t), 1))) - 1)
+    i, j = np.meshgrid(np.arange(order + 1), np.arange(order + 1), indexing="ij")
+    keep = i + j <= order
+    bary = np.stack([i[keep], j[keep], order - i[keep] - j[keep]], 1) / order
+    cloud = np.einsum("qj,kjc->kqc", bary, v[t]).reshape(-1, 3)
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=cloud))
+    c = ms.current_mesh_id()
+    d = [ms.get_hausdorff_distance(sampledmesh=ref, targetmesh=k, samplevert=True,
+                                   sampleedge=True, sampleface=False, samplenum=SHAPE_SAMPLES,
+                                   maxdist=far),
+         ms.get_hausdorff_distance(sampledmesh=c, targetmesh=ref, samplevert=True,
+                                   sampleedge=False, sampleface=False, maxdist=far)]
+    for m in (c, k):
+        ms.set_current_mesh(m)
+        ms.delete_current_mesh()
+    n = [x["n_samples"] for x in d]
+    rms = float(np.sqrt(sum(x["RMS"] ** 2 * w for x, w in zip(d, n)) / max(sum(n), 1)))
+    return rms, float(max(x["max"] for x in d))
 
 
 def _simplify(pts, tri, face_mat, mats, target_faces: int, least_faces: int | None = None,
@@ -316,17 +352,9 @@ def _simplify(pts, tri, face_mat, mats, target_faces: int, least_faces: int | No
         return vv, tt, mats, qq
 
     def close(vv, tt) -> bool:
-        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=vv, face_matrix=tt.astype(np.int32)))
-        k = ms.current_mesh_id()
-        far = pymeshlab.PureValue(1e300)
-        d = [ms.get_hausdorff_distance(sampledmesh=i, targetmesh=j, samplevert=True,
-                                       sampleface=True, samplenum=SHAPE_SAMPLES, maxdist=far)
-             for i, j in ((k, 0), (0, k))]
-        ms.set_current_mesh(k)
-        ms.delete_current_mesh()
+        rms, top = shape_distance(ms, 0, vv, tt)
         ms.set_current_mesh(work)
-        return (max(x["RMS"] for x in d) <= max_deviation
-                and max(x["max"] for x in d) <= SHAPE_REACH * max_deviation)
+        return rms <= max_deviation and top <= SHAPE_REACH * max_deviation
 
     _collapse(ms, target_faces)
     best = current()
