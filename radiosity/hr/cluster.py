@@ -288,9 +288,10 @@ class ClusterTree:
         return out
 
     def sample(self, nodes: np.ndarray, u: np.ndarray, uv: np.ndarray, cdf=None):
-        """Area-uniform points on the patches of nodes.
+        """Points on the patches of nodes: area-uniform, or by ``cdf``.
 
-        ``u`` (L, s) in [0, 1) picks the patch (area quantile), ``uv`` (L, s, 2) the point in it.
+        ``u`` (L, s) in [0, 1) picks the patch (a quantile of area, or of ``cdf``), ``uv``
+        (L, s, 2) the point in it.
         ``cdf`` (patches + 1,): another cumulative weight over the patches in tree order
         (``cum_area``'s layout) to pick them by, e.g. their light (area times exitance); a node
         whose weight is zero is sampled by area.

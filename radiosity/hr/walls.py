@@ -12,7 +12,7 @@ and an element point in the cavity is seen from there): a closed teapot under a 
 :func:`split_wall_crossings` finds the patches whose plane meets input surface facing against
 the patch (:func:`crossing_patches`) and splits them conformingly (their neighbours along a
 split edge too), each new edge midpoint moved onto the input surface it stands for
-(:func:`own_surface`), until no patch crosses a wall or :data:`MAX_LEVELS` splits are done
+(:func:`onto_own_past_walls`), until no patch crosses a wall or :data:`MAX_LEVELS` splits are done
 (halving the edge quarters the chord's sagitta). What is left crossing is counted, so that the
 error estimate can say it.
 """
@@ -23,7 +23,7 @@ import numpy as np
 
 from .mesh import SolverMesh
 
-__all__ = ["crossing_patches", "own_surface", "split_wall_crossings", "MAX_LEVELS"]
+__all__ = ["crossing_patches", "onto_own_past_walls", "split_wall_crossings", "MAX_LEVELS"]
 
 #: An input surface faces against a patch when its normal's cosine with the patch's authored
 #: normal is below this (the far side of a wall, a lid's underside over a vessel's rim).
@@ -106,7 +106,7 @@ def crossing_patches(mesh: SolverMesh, occluders) -> np.ndarray:
     return np.isfinite(t).reshape(6, k).any(axis=0)
 
 
-def own_surface(occluders, points: np.ndarray, normals: np.ndarray, reach: np.ndarray):
+def onto_own_past_walls(occluders, points: np.ndarray, normals: np.ndarray, reach: np.ndarray):
     """(k, 3): each point moved onto the nearest input surface along its unit normal (either
     way, within ``reach`` [m]) that faces like it (cosine > 0.5) -- the surface a chord point
     stands for, found past the far side of a wall it may have crossed -- or left where it is
@@ -168,7 +168,7 @@ def _split(mesh: SolverMesh, cross: np.ndarray, occluders) -> SolverMesh:
     nrm = nsum / np.where(nl > 0, nl, 1.0)[:, None]
     ok = nl > 1e-9
     if ok.any():
-        midp[ok] = own_surface(occluders, midp[ok], nrm[ok], 0.25 * lengths[ok])
+        midp[ok] = onto_own_past_walls(occluders, midp[ok], nrm[ok], 0.25 * lengths[ok])
     mids = np.full((k, 3, 3), np.nan)
     mids[split_edge] = midp[pos]
     # red-green: 1, 2 or 3 split edges -> 2, 3 or 4 triangles, winding kept
