@@ -65,6 +65,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry import triangle_areas
+
 __all__ = ["SolverMesh", "build_solver_mesh", "build_bytes", "scene_arrays", "decimate"]
 
 
@@ -251,8 +253,7 @@ def _collapse(ms, target_faces: int) -> None:
 
 
 def _area(v: np.ndarray, t: np.ndarray) -> float:
-    w = v[t]
-    return 0.5 * float(np.linalg.norm(np.cross(w[:, 1] - w[:, 0], w[:, 2] - w[:, 0]), axis=1).sum())
+    return float(triangle_areas(v, t).sum())
 
 
 def _inflate(v: np.ndarray, t: np.ndarray, area: float, reach: float) -> np.ndarray:
@@ -421,8 +422,7 @@ def _simplify_plan(meshes: list, target_length: float):
         refl = np.broadcast_to(np.asarray(m.reflectance, float), (len(tri),))
         good = _clean_triangles(pts, tri)
         tri, refl = tri[good], refl[good]
-        v = pts[tri]
-        a = 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
+        a = triangle_areas(pts, tri)
         parts.append((pts, tri, refl, bool(getattr(m, "double_sided", False)), a,
                       SIMPLIFY_OVER * a.sum() / patch_area))
     total = sum(p[4].sum() for p in parts) / patch_area
@@ -468,10 +468,8 @@ def _target_length(meshes: list, target_patches: int) -> float:
     """The target edge [m] of ``target_patches`` equilateral patches over the meshes' area."""
     area = 0.0
     for m in meshes:
-        v = np.asarray(m.points, float).reshape(-1, 3)[np.asarray(m.triangles, np.int64)
-                                                       .reshape(-1, 3)]
-        area += 0.5 * float(np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]),
-                                           axis=1).sum())
+        area += _area(np.asarray(m.points, float).reshape(-1, 3),
+                      np.asarray(m.triangles, np.int64).reshape(-1, 3))
     return float(np.sqrt(4 * area / (np.sqrt(3) * max(1, target_patches))))
 
 
@@ -562,7 +560,7 @@ def _subdivision(pts, tri, target_patches: int, target_length: float):
     quads) is then cut exactly, and pymeshlab is not even imported."""
     v = pts[tri]
     edge = np.sqrt(((v - np.roll(v, 1, axis=1)) ** 2).sum(-1))
-    area = 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
+    area = triangle_areas(pts, tri)
     ids = np.unique(pts, axis=0, return_inverse=True)[1].reshape(-1)[tri]
     if not ((4 * np.sqrt(3) * area >= KEEP_SHAPE * (edge ** 2).sum(1)).all()
             and len(np.unique(np.sort(ids, axis=1), axis=0)) == len(tri)):
