@@ -191,7 +191,12 @@ def estimate_errors(elements, clusters, links, op, sol, Ed_leaf: np.ndarray,
         rho_eff = float((rho_l * irr).sum() / irr.sum()) if irr.sum() > 0 else 0.0
         amp = 1.0 / max(1e-3, 1.0 - rho_eff)
         w_link = np.full(len(links), amp)
-        e_dir = rho_l * area_l * dEd_leaf * 0.5 * float(rho_l.mean()) * amp
+        # a leaf's direct-light error dx = rho dEd / 2 [lm/m^2] misplaces dx * reach [lm] of
+        # the next bounce's reflected flux, reach = G^T (rho A): what its links carry to
+        # surfaces that reflect it. Closed, that is rho_seen A; in the open most of a ground
+        # patch's light leaves the scene (taken as rho_mean A, the ground of a 14 m open
+        # scene split to 600 k elements for light nobody receives)
+        e_dir = rho_l * dEd_leaf * 0.5 * np.maximum(op.rmatvec(rho_l * area_l), 0.0) * amp
         e_res = float((area_l * np.abs(sol.resid)).sum()) / max(1e-12, 1 - rho_max)
     else:
         eta, y, norm = sensors.importance(elements, clusters, op, sol.B_elem, sol.B_node)
