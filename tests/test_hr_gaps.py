@@ -10,7 +10,7 @@ read several times the reference). The error estimate sees it (``radiosity.hr.ga
 relative error on surfaces seen from nearer than their size): the solve does not report its
 target met. The opt-in ``refine_gaps`` meets the goal from 5 mm to 5 cm (1 cm: 2.8 % / 6.8 %
 at the default target, ~100 s: ``bench/hard_cases/run.py --cases gap_1cm_refine``, too slow
-for this suite); the goal test runs the default and is marked as an expected failure (strict),
+for this suite), at 2 mm its max but not its mean (8.4 % / 19.5 %); the goal test runs the default and is marked as an expected failure (strict),
 so it says when the default meets it. Below: unit tests of the facing distance, the receiver
 spread and the gap refinement's stop rule.
 """
@@ -164,7 +164,7 @@ def test_gap_splits_stop_once_they_stop_paying():
 
     def round_(n, est):
         elem.n = n
-        r._gap_progress(SimpleNamespace(estimate=est, floor=0.0))
+        r._gap_progress(SimpleNamespace(refinable=est))
         return r.gap_splits
 
     assert round_(1000, 0.5) and round_(1500, 0.7) and round_(2500, 0.9)   # rising: new highs
@@ -194,3 +194,33 @@ def test_corner_floor_only_where_elements_touch():
     np.testing.assert_allclose(separation(elem, np.array([0, 0]), np.array([1, 2])),
                                [0.0, 0.002], atol=1e-12)
     assert r.floored(np.array([0, 0]), np.array([1, 2])).tolist() == [True, False]
+
+
+def test_dropped_blocked_links_count_in_the_gap_estimate():
+    """A link into a gap's coarse face from beyond the facing surface, dropped as wholly
+    blocked after 256 rays, may have missed the strip along the opening that sees its sender
+    (a 2 mm gap's rim got a third of its light that way, and the estimate read 3.8 % for 8.4 %
+    point by point): its possible light ``F0 B / (m + 1)`` is kept per receiver and counted in
+    the estimate (``GapEstimate.hidden``, not refinable). A dropped link from the facing
+    surface itself, or into a surface no gap faces, is not."""
+    from types import SimpleNamespace
+
+    from radiosity.hr.gaps import GapErrors
+
+    case = plate_gap(0.01)
+    lower, upper = list(case.scene)[1:3]
+    elem, occ = _elements_of(lower, upper)
+    g = GapErrors(elem, occ)
+    c = elem.centroid
+    up = elem.normal[:, 2] > 0.99
+    recv = np.flatnonzero(up & np.isclose(c[:, 2], 0.8))[0]         # lower slab's top: the gap
+    facing = np.flatnonzero(~up & np.isclose(c[:, 2], 0.81))[0]      # upper slab's bottom
+    beyond = np.flatnonzero(up & np.isclose(c[:, 2], 0.83))[0]       # upper slab's top
+    outside = np.flatnonzero(~up & np.isclose(c[:, 2], 0.78))[0]     # lower slab's bottom
+    links = SimpleNamespace(recv=np.array([recv, recv, outside]),
+                            send=np.array([beyond, facing, beyond]),
+                            F0=np.array([0.5, 0.5, 0.5]), nray=np.array([256, 256, 256]))
+    g.dropped(elem, None, links, np.arange(3), np.full(3, 10.0))
+    expect = np.zeros(elem.n)
+    expect[recv] = 0.5 * 10.0 / 257
+    np.testing.assert_allclose(g.hidden, expect)

@@ -129,7 +129,8 @@ def geometric_spread(elem, tree, recv, send, F0) -> np.ndarray:
 class GapEstimate:
     """The gap estimate of one round (module doc): ``estimate`` the mean relative error over
     the close-facing area; ``link`` (links,) and ``leaf`` (leaves,) the refinable shares of it of
-    each link and of each leaf's direct light (with ``floor`` they add up to ``estimate``); ``split_receiver``
+    each link and of each leaf's direct light (with ``floor`` and ``hidden`` they add up to
+    ``estimate``); ``split_receiver``
     (links,) the links whose receiver spread dominates their error (refined by splitting the
     receiver); ``suspect`` (links,) all-clear links from beyond the facing surface (re-tested)."""
 
@@ -141,6 +142,14 @@ class GapEstimate:
     #: the part of ``estimate`` no refinement reduces: receivers no larger than their facing
     #: distance whose irradiance still varies over them
     floor: float = 0.0
+    #: the part of ``estimate`` from links dropped as wholly blocked (:meth:`GapErrors.dropped`),
+    #: which no refinement of the remaining links reduces either
+    hidden: float = 0.0
+
+    @property
+    def refinable(self) -> float:
+        """The part of ``estimate`` that refinement reduces (without ``floor`` and ``hidden``)."""
+        return self.estimate - self.floor - self.hidden
 
 
 class GapErrors:
@@ -160,6 +169,9 @@ class GapErrors:
         # of a gap-refining solve
         self._keys = np.zeros(0, np.int64)
         self._geo = np.zeros(0)
+        #: (n_elem,) [lux] light the links dropped as wholly blocked may still have brought
+        #: each close-facing receiver (:meth:`dropped`)
+        self.hidden = np.zeros(elem.n)
 
     @property
     def active(self) -> bool:
@@ -229,9 +241,36 @@ class GapErrors:
         link_share = share_ref * rel[links.recv]
         leaf_share = e_dir_leaf * rel[leaves]
         floor_part = float(((share - share_ref) * rel[links.recv]).sum())
-        est = float(link_share.sum() + leaf_share.sum()) + floor_part
+        hid = np.zeros(elem.n)
+        hid[: min(len(self.hidden), elem.n)] = self.hidden[: elem.n]
+        hidden_part = float((elem.rho * elem.area * hid * rel).sum())
+        est = float(link_share.sum() + leaf_share.sum()) + floor_part + hidden_part
         split_r = (recv_part * wl > mean_part) & (wl > 0)
-        return GapEstimate(est, link_share, leaf_share, split_r & ~clear, clear, floor_part)
+        return GapEstimate(est, link_share, leaf_share, split_r & ~clear, clear, floor_part,
+                           hidden_part)
+
+    def dropped(self, elem, tree, links, ids: np.ndarray, B_s: np.ndarray) -> None:
+        """Record links ``ids`` (senders' mean exitance ``B_s`` [lm/m^2]) as they are dropped,
+        believed wholly blocked after :data:`~.oracle.CONFIRM_RAYS` rays: into a receiver
+        larger than its facing distance from beyond the surface facing it, the light through
+        the gap's opening may reach a strip of it no ray started in (a 2 mm gap's root patches
+        see the room through ~1 % of their area: its links were dropped, and the rim got a
+        third of its light). Their possible light ``F0 B_s / (m + 1)`` [lux] counts in the
+        gap estimate as :attr:`GapEstimate.hidden`, relative to the receiver's illuminance as
+        the links' errors; not refined (re-finding them by splitting their receivers took a
+        2 mm gap 900 s and 4 M links)."""
+        if not self.active or len(ids) == 0:
+            return
+        w = self.weight(elem)
+        r = links.recv[ids]
+        on = np.flatnonzero(w[r] > 0)
+        if len(on):
+            on = on[self._beyond(elem, tree, r[on], links.send[ids[on]])]
+        if len(self.hidden) < elem.n:
+            self.hidden = np.concatenate([self.hidden, np.zeros(elem.n - len(self.hidden))])
+        if len(on):
+            i = ids[on]
+            np.add.at(self.hidden, r[on], links.F0[i] * B_s[on] / (links.nray[i] + 1.0))
 
     def _geometric(self, elem, tree, recv, send, F0) -> np.ndarray:
         """:func:`geometric_spread` of links ``(recv, send)``, computed for new links only; the

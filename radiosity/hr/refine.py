@@ -187,14 +187,14 @@ class Refiner:
                else np.zeros(0, np.int64))
         # each selection's share of its own estimate ranks it against the other's
         key = cand_err / max(errors.total, 1e-300)
-        if gap is not None and gap.estimate - gap.floor > 0.5 * self.error_target:
+        if gap is not None and gap.refinable > 0.5 * self.error_target:
             g_can = can if self.gap_splits else can & retest
             g_err = np.concatenate([np.where(g_can, gap.link, 0.0),
                                     np.where(d_ok & self.gap_splits, gap.leaf, 0.0)])
-            g_sel = select_largest(g_err, gap.estimate - gap.floor - 0.5 * self.error_target)
+            g_sel = select_largest(g_err, gap.refinable - 0.5 * self.error_target)
             # (all of them when the excess cannot be reached: only those with an error)
             sel = np.union1d(sel, g_sel[g_err[g_sel] > 0])
-            key = np.maximum(key, g_err / gap.estimate)
+            key = np.maximum(key, g_err / (gap.estimate - gap.hidden))
         sel = sel[key[sel] > 0]
         if gap is not None and self.gap_splits:
             # a gap's splits at most double the elements a round, so that the doubling test
@@ -237,7 +237,7 @@ class Refiner:
 
     def _gap_progress(self, gap) -> None:
         """Stop the gap's splits once they stopped paying (:data:`GAP_GAIN`)."""
-        n, g = self.elements.n, gap.estimate - gap.floor
+        n, g = self.elements.n, gap.refinable
         if self._gap_last is None:
             self._gap_last = (n, g)
             return

@@ -464,7 +464,13 @@ class HierarchicalSolver:
         keep = np.ones(len(links), bool)
         keep[plan.replaced] = False
         # links confirmed blocked carry nothing: drop them
-        keep &= ~((links.vis <= 0) & (links.nray >= CONFIRM_RAYS))
+        dead = np.flatnonzero(keep & (links.vis <= 0) & (links.nray >= CONFIRM_RAYS))
+        if self.gaps is not None and len(dead):
+            code = links.send[dead]
+            B_s = np.where(code >= 0, sol.B_elem[np.maximum(code, 0)],
+                           sol.B_node[np.maximum(-1 - code, 0)])
+            self.gaps.dropped(elem, self.clusters, links, dead, B_s)
+        keep[dead] = False
         links.keep(keep)
         self.times["refine"] += time.perf_counter() - t0
         t0 = time.perf_counter()
