@@ -10,7 +10,8 @@ read several times the reference). The error estimate sees it (``radiosity.hr.ga
 relative error on surfaces seen from nearer than their size): the solve does not report its
 target met. The opt-in ``refine_gaps`` meets the goal from 5 mm to 5 cm (1 cm: 2.8 % / 6.8 %
 at the default target, ~100 s: ``bench/hard_cases/run.py --cases gap_1cm_refine``, too slow
-for this suite), at 2 mm its max but not its mean (8.4 % / 19.5 %); the goal test runs the default and is marked as an expected failure (strict),
+for this suite), at 2 mm its max but not its mean (8.3 % / 19.5 %); the goal test runs the
+default and is marked as an expected failure (strict),
 so it says when the default meets it. Below: unit tests of the facing distance, the receiver
 spread and the gap refinement's stop rule.
 """
@@ -199,7 +200,7 @@ def test_corner_floor_only_where_elements_touch():
 def test_dropped_blocked_links_count_in_the_gap_estimate():
     """A link into a gap's coarse face from beyond the facing surface, dropped as wholly
     blocked after 256 rays, may have missed the strip along the opening that sees its sender
-    (a 2 mm gap's rim got a third of its light that way, and the estimate read 3.8 % for 8.4 %
+    (a 2 mm gap's rim got a third of its light that way, and the estimate read 3.8 % for 8.3 %
     point by point): its possible light ``F0 B / (m + 1)`` is kept per receiver and counted in
     the estimate (``GapEstimate.hidden``, not refinable). A dropped link from the facing
     surface itself, or into a surface no gap faces, is not."""
