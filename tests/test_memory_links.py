@@ -81,3 +81,22 @@ def test_initial_links_that_cannot_fit_fail_before_any_form_factor(room, monkeyp
     assert "\n" not in msg
     assert msg.startswith("indirect: needs about ") and "initial links over 1728 root patches" in msg
     assert "over the memory limit of" in msg and "a test limit" in msg
+
+
+def test_links_that_cannot_fit_at_any_ratio_rebuild_a_coarser_mesh():
+    scene = Scene([box_mesh("room", [0, 0, 0], [6, 5, 3], inward=True)])
+    fine = build_solver_mesh(scene, target_patches=3000)
+    elem = Elements(fine.tri, fine.rho)
+    tree = ClusterTree(fine.tri, elem.normal, elem.area)
+    _, sd = initial_links(tree, elem.centroid, elem.normal, elem.radius, elem.verts,
+                          theta=hr_solver.THETA_MAX)
+    need = link_bytes(tree, sd)
+    # room for about a third of the fine mesh's links at the coarsest ratio
+    plan = plan_with_room(need / 3 / memory.LINK_SHARE)
+    with memory.using(plan):
+        sol = solve_indirect(scene, lamp, None, target_patches=3000, max_rounds=1)
+    lines = [d for d in plan.degraded if "solver mesh rebuilt" in d]
+    assert len(lines) == 1, plan.degraded
+    assert f"instead of {len(fine)}" in lines[0]
+    assert sol.stats.root_patches < 0.5 * len(fine)
+    assert sol.H_leaf.max() > 0

@@ -562,6 +562,58 @@ class HierarchicalSolver:
             links.nray[sel] = m4
 
 
+#: Rebuilds of the solver mesh, each for a smaller budget, when its initial links cannot fit
+#: in :data:`REBUILD_MARGIN` of the memory plan's room for links even at :data:`THETA_MAX`
+#: (:func:`_mesh_for_links`): the solver's own data (its occluders, the patch deviation, the
+#: apertures, the direct light) is allocated between this check and the links.
+MESH_REBUILDS = 3
+REBUILD_MARGIN = 0.8
+#: Initial links per root patch at the default opening ratio, at most (``bench/assets``
+#: dirty_1e6: 144): below this many times the root patches' link cost no check is needed.
+LINKS_PER_ROOT_BOUND = 200
+
+
+def _mesh_for_links(scene, mesh: SolverMesh, target_patches: int, mesh_cache, say) -> SolverMesh:
+    """``mesh``, or the solver mesh rebuilt for a smaller budget (at most
+    :data:`MESH_REBUILDS` times) when the memory plan in force cannot hold its initial links even
+    at the coarsest opening ratio :data:`THETA_MAX` (:func:`~.links.link_bytes`): the links
+    follow the root patches, so fewer patches is the degradation left. The plan's summary says
+    so; :meth:`HierarchicalSolver._initial_links` then picks the opening ratio, or gives the
+    one-line error."""
+    plan = memory.active()
+    if plan is None:
+        return mesh
+    memory.trim()
+    room = memory.LINK_SHARE * plan.headroom()
+    if len(mesh) * LINKS_PER_ROOT_BOUND * memory.BYTES_PER_LINK <= room:
+        return mesh
+    first, budget, need, need0 = len(mesh), int(target_patches), 0.0, None
+    for _ in range(MESH_REBUILDS + 1):
+        elem = Elements(mesh.tri, mesh.rho)
+        tree = ClusterTree(mesh.tri, elem.normal, elem.area)
+        _, sd = initial_links(tree, elem.centroid, elem.normal, elem.radius, elem.verts,
+                              theta=THETA_MAX)
+        need = link_bytes(tree, sd)
+        need0 = need if need0 is None else need0
+        del elem, tree, sd
+        if need <= REBUILD_MARGIN * room or budget <= 1:
+            break
+        # the root patches follow the budget less than linearly (small props keep their
+        # coarsest shapes: dirty_1e6 7342 at 1000, 5305 at 400): cut by the ratio squared
+        budget = max(1, int(budget * min(1.0, REBUILD_MARGIN * room / need) ** 2))
+        say(f"solver mesh: rebuilt for a budget of {budget} patches (memory plan)")
+        mesh = build_solver_mesh(scene, target_patches=budget, remesh=True, cache_dir=mesh_cache)
+        memory.trim()
+        room = memory.LINK_SHARE * plan.headroom()
+    if len(mesh) != first:
+        plan.degrade("indirect", f"solver mesh rebuilt for a budget of {budget} patches: "
+                                 f"{len(mesh)} root patches instead of {first} (the initial links "
+                                 f"of {first} would need {memory.gb(need0)} even at opening ratio "
+                                 f"{THETA_MAX:g}, over the {memory.gb(room)} the links may take "
+                                 f"under the memory limit {memory.gb(plan.limit)}, {plan.source})")
+    return mesh
+
+
 def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
                    error_target: float = 0.02, seed: int = 0, importance_points=None,
                    progress: Callable[[str], None] | None = None, *, remesh: bool = True,
@@ -623,6 +675,8 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
     t0 = time.perf_counter()
     mesh = scene if isinstance(scene, SolverMesh) else build_solver_mesh(
         scene, target_patches=target_patches, remesh=remesh, cache_dir=mesh_cache)
+    if remesh and not isinstance(scene, SolverMesh):
+        mesh = _mesh_for_links(scene, mesh, target_patches, mesh_cache, say)
     wall_crossings = 0
     if occluders is not None and remesh and not isinstance(scene, SolverMesh):
         # chords through the far side of a thin wall put elements where the wall hides them
