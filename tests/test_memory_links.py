@@ -79,7 +79,8 @@ def test_initial_links_that_cannot_fit_fail_before_any_form_factor(room, monkeyp
         solve_indirect(mesh, lamp, None, remesh=False, max_rounds=1)
     msg = str(err.value)
     assert "\n" not in msg
-    assert msg.startswith("indirect: needs about ") and "initial links over 1728 root patches" in msg
+    assert msg.startswith("indirect: needs about ")
+    assert "initial links over 1728 root patches" in msg
     assert "over the memory limit of" in msg and "a test limit" in msg
 
 

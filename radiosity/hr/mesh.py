@@ -13,7 +13,7 @@ Steps (research/libs.md §3):
    dirty_1e6 kept 55 313 root patches for a budget of 1000), the floor drops to
    :data:`SMALL_FLOOR` and each small mesh is collapsed on to the coarsest shape that,
    inflated to its area, stays within the remesher's tolerance of it (:func:`_simplify`):
-   7342 root patches there, 99 % of the area.
+   7461 root patches there, 98.9 % of the area (meshes larger than about a patch keep the floor).
 2. Merge all meshes into one MeshSet (so touching objects share vertices and no T-junctions
    survive between them), carry a *material id* in face quality (the only per-face attribute
    that survives remeshing), clean (duplicate vertices, ``merge_close_vertices`` at a
@@ -201,6 +201,8 @@ SIMPLIFY_FLOOR = 500
 #: :data:`SHAPE_AREA_TOL` (:func:`_simplify`); distances sampled at ~:data:`SHAPE_SAMPLES` points
 #: each way.
 SMALL_FLOOR = 64
+#: A mesh counts as small when its diagonal is under this many target edges.
+SMALL_SIZE = 2.0
 LEAST_FACES = 8
 SHAPE_DEVIATION = 0.05
 SHAPE_REACH = 2.0
@@ -411,9 +413,10 @@ def decimate(pts, tri, target_faces: int, cell: float | None = None):
 
 
 def _simplify_plan(meshes: list, target_length: float):
-    """``(parts, floor, small)`` of :func:`simplify_scene`: per mesh ``(points, clean
-    triangles, reflectance, double_sided, triangle areas, faces its area wants)``, the floor of
-    faces a simplified mesh keeps, and whether the small-mesh floor is in force."""
+    """``(parts, small)`` of :func:`simplify_scene`: per mesh ``(points, clean triangles,
+    reflectance, double_sided, triangle areas, faces its area wants, whether it is small: its
+    diagonal under :data:`SMALL_SIZE` target edges)``, and whether the small-mesh floor is in
+    force (for the small meshes)."""
     patch_area = np.sqrt(3) / 4 * target_length ** 2
     parts = []
     for m in meshes:
@@ -423,12 +426,13 @@ def _simplify_plan(meshes: list, target_length: float):
         good = _clean_triangles(pts, tri)
         tri, refl = tri[good], refl[good]
         a = triangle_areas(pts, tri)
+        size = float(np.linalg.norm(np.ptp(pts[tri].reshape(-1, 3), axis=0))) if len(tri) else 0.0
         parts.append((pts, tri, refl, bool(getattr(m, "double_sided", False)), a,
-                      SIMPLIFY_OVER * a.sum() / patch_area))
+                      SIMPLIFY_OVER * a.sum() / patch_area, size < SMALL_SIZE * target_length))
     total = sum(p[4].sum() for p in parts) / patch_area
     kept = sum(min(len(p[1]), max(p[5], SIMPLIFY_FLOOR)) for p in parts)
     small = kept > SIMPLIFY_OVER * total
-    return parts, (SMALL_FLOOR if small else SIMPLIFY_FLOOR), small
+    return parts, small
 
 
 #: Working memory of the solver-mesh build [bytes]: per input triangle, the concatenated arrays
@@ -451,10 +455,10 @@ def build_bytes(scene, target_patches: int = 3000) -> float:
     n_tri = sum(len(np.asarray(m.triangles).reshape(-1, 3)) for m in meshes)
     if not meshes:
         return 0.0
-    parts, floor, _ = _simplify_plan(meshes, _target_length(meshes, target_patches))
+    parts, small = _simplify_plan(meshes, _target_length(meshes, target_patches))
     largest, remeshed = 0, 0.0
     for part in parts:
-        target = max(part[5], floor)
+        target = max(part[5], SMALL_FLOOR if small and part[6] else SIMPLIFY_FLOOR)
         if len(part[1]) > 2 * target:
             largest = max(largest, len(part[1]))
             remeshed += target
@@ -482,18 +486,22 @@ def simplify_scene(scene, target_length: float):
 
     The budget is global: when the meshes' floors (:data:`SIMPLIFY_FLOOR` faces each, or all
     their triangles) would hold more than :data:`SIMPLIFY_OVER` times the whole budget -- many
-    small meshes, each far smaller than a patch -- the floor drops to :data:`SMALL_FLOOR` and
-    each small mesh goes on to the coarsest shape within :data:`SHAPE_DEVIATION` of the target
-    edge (:func:`_simplify`).
+    small meshes -- the floor of each mesh about a patch's size or smaller (its diagonal under
+    :data:`SMALL_SIZE` target edges) drops to :data:`SMALL_FLOOR` and it goes on to the
+    coarsest shape within :data:`SHAPE_DEVIATION` of the target edge (:func:`_simplify`).
+    Larger meshes keep their floor: a 3 m sphere under a lamp 0.1 m above its top, collapsed to
+    16 faces and inflated, came 13 cm nearer the lamp and the indirect light of 50 sensors read
+    3.5x a finer solve's.
     Returns None when nothing needed simplifying (the caller keeps the input arrays)."""
     meshes = list(scene) if isinstance(scene, list) else None
     if not meshes or not (target_length > 0):
         return None
-    parts, floor, small = _simplify_plan(meshes, target_length)
+    parts, small = _simplify_plan(meshes, target_length)
     done: dict = {}
     out, changed = [], False
-    for pts, tri, refl, ds, a, want in parts:
-        target = max(want, floor)
+    for pts, tri, refl, ds, a, want, tiny in parts:
+        ladder = small and tiny
+        target = max(want, SMALL_FLOOR if ladder else SIMPLIFY_FLOOR)
         if len(tri) <= 2 * target:
             out.append((pts, tri, np.stack([refl, refl, np.full(len(tri), float(ds))], 1)))
             continue
@@ -511,7 +519,7 @@ def simplify_scene(scene, target_length: float):
             tri, refl = tri[big], refl[big]
             vals, mat = np.unique(refl, return_inverse=True)
             rows = np.stack([vals, vals, np.full(len(vals), float(ds))], 1)
-            least = int(max(want, LEAST_FACES)) if small else None
+            least = int(max(want, LEAST_FACES)) if ladder else None
             sp, st, mats, sm = _simplify(pts, tri, mat.reshape(-1), rows, int(target), least,
                                          SHAPE_DEVIATION * target_length)
             res = (sp, st, mats[sm])
