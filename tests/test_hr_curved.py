@@ -139,3 +139,16 @@ def test_double_sided_ball_lit_on_its_back_face_gets_the_same_light():
             & (np.linalg.norm(c - centre, axis=1) < 0.6)
         flux.append(float((sol.Ed_leaf[outer] * el.area[lv][outer]).sum()))
     assert flux[0] > 40.0 and flux[1] == pytest.approx(flux[0], rel=0.02)
+
+
+def test_sensor_solve_on_a_curved_surface(lit_torus):
+    # the sensors' importance walk views the solution without its mesh: the gather's lift of
+    # senders behind a curved input must not need one (AttributeError on 9ee2ba7..)
+    case, sol = lit_torus
+    occ = build_occluders(case.scene)
+    pts, nrm = case.points[:40], case.normals[:40]
+    s = solve_indirect(case.scene, direct_of(case.lights, occ), occ, error_target=DRAFT, seed=0,
+                       target_patches=400, importance_points=(pts, nrm))
+    got = s.gather(pts, nrm, theta=0.3)
+    ref = sol.gather(pts, nrm, theta=0.3)
+    assert np.all(np.isfinite(got)) and np.mean(np.abs(got / ref - 1)) < 0.05

@@ -113,15 +113,17 @@ def own_surface(occluders, points: np.ndarray, directions: np.ndarray, facing: n
     return np.where(own, np.maximum(hit.t - eps, 0.0), np.inf)
 
 
-def input_ahead(occluders, points: np.ndarray, normals: np.ndarray, reach: float) -> np.ndarray:
+def input_ahead(occluders, points: np.ndarray, normals: np.ndarray, reach) -> np.ndarray:
     """(k,) [m]: how far each sender sample point lies behind the input surface it stands for,
-    along its unit normal (:func:`own_surface` ahead; 0 where there is none): the height the
+    along its unit normal, within ``reach`` [m] (a number or one per point; :func:`own_surface`
+    ahead; 0 where there is none): the height the
     gather lifts it by, so that its own input surface cannot shadow it. Per point, not the
     patch's largest: lifted by that, the points of a saddle patch (a torus's inner equator)
     floated above the convex input and were seen past it (unit exitance gathered up to 1.03)."""
     p = np.asarray(points, float).reshape(-1, 3)
     n = np.asarray(normals, float).reshape(-1, 3)
-    if not len(p) or occluders is None or not (reach > 0):
+    reach = np.broadcast_to(np.asarray(reach, float), (len(p),))
+    if not len(p) or occluders is None or not np.any(reach > 0):
         return np.zeros(len(p))
     eps = float(getattr(occluders, "epsilon", 0.0)) or 1e-9
     t = own_surface(occluders, p, n, n, reach, eps)

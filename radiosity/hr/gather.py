@@ -36,7 +36,7 @@ import numpy as np
 
 from ..memory import ray_batch
 from .cluster import normal_bins
-from .deviation import DEVIATION_REACH, input_ahead
+from .deviation import input_ahead
 from .links import STRATA
 from .sender import code_node, root_code, tree_code
 
@@ -378,8 +378,9 @@ def _traced_batch(sol, x, n, pi, code, n_rays, weighted, kernels):
     lift = np.zeros((len(uniq), n_rays))
     behind = DQ > 0 if DQ is not None else np.zeros(lift.shape, bool)
     if behind.any():
-        lift[behind] = input_ahead(sol.occluders, Q[behind], NQ[behind],
-                                   DEVIATION_REACH * float(sol.mesh.target_length))
+        # within twice the patch's largest distance probed on its lattice: a sensor walk's view
+        # of the solution has no mesh, and a lift must not wander to an unrelated surface
+        lift[behind] = input_ahead(sol.occluders, Q[behind], NQ[behind], 2.0 * DQ[behind])
     w, trace, O, T, NO, NT = (kernels or kernels_for(len(x))).visibility_segments(
         x, n, np.asarray(pi, np.int64), inv.astype(np.int64), Q, NQ, BQ, lift)
     ws = w.sum(1)                   # as the visible sum below: all visible is exactly 1
