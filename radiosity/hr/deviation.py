@@ -15,8 +15,8 @@ import numpy as np
 
 from .mesh import SolverMesh
 
-__all__ = ["mesh_occluders", "patch_deviation", "own_surface", "input_ahead", "onto_input",
-           "direct_on_input", "DEVIATION_REACH", "DEVIATION_ORDER"]
+__all__ = ["mesh_occluders", "patch_deviation", "own_surface", "authored_normals", "ray_epsilon",
+           "input_ahead", "onto_input", "direct_on_input", "DEVIATION_REACH", "DEVIATION_ORDER"]
 
 
 def mesh_occluders(mesh: SolverMesh):
@@ -68,9 +68,9 @@ def patch_deviation(mesh: SolverMesh, occluders) -> np.ndarray:
     reach = DEVIATION_REACH * float(mesh.target_length)
     if k == 0 or not (reach > 0) or occluders is None:
         return np.zeros(k)
-    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
-    authored = np.where(np.asarray(mesh.flipped, bool)[:, None], -nrm, nrm)
+    flipped = np.asarray(mesh.flipped, bool)[:, None]
+    authored = authored_normals(tri, mesh.flipped)
+    nrm = np.where(flipped, -authored, authored)
     bary = deviation_pattern(DEVIATION_ORDER)
     m = len(bary)
     p = np.einsum("qj,kjc->kqc", bary, tri).reshape(-1, 3)
@@ -78,9 +78,8 @@ def patch_deviation(mesh: SolverMesh, occluders) -> np.ndarray:
     na = np.repeat(authored, m, axis=0)
     dist = np.full(len(p), np.inf)
     ahead = np.zeros(len(p), bool)
-    eps = float(getattr(occluders, "epsilon", 0.0)) or 1e-7 * float(mesh.target_length)
     for sign in (1.0, -1.0):
-        t = own_surface(occluders, p, sign * nq, na, reach, eps)
+        t = own_surface(occluders, p, sign * nq, na, reach)
         ahead = np.where(t < dist, sign > 0, ahead)
         dist = np.minimum(dist, t)
     dist = np.where(np.isfinite(dist), dist, 0.0).reshape(k, m)
@@ -95,8 +94,23 @@ def patch_deviation(mesh: SolverMesh, occluders) -> np.ndarray:
 
 
 
+def authored_normals(tri: np.ndarray, flipped: np.ndarray) -> np.ndarray:
+    """(k, 3) unit normals of solver triangles ``tri`` (k, 3, 3) as their input was authored: a
+    ``flipped`` (back) copy of a double-sided surface reversed."""
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+    return np.where(np.asarray(flipped, bool)[:, None], -n, n)
+
+
+def ray_epsilon(occluders) -> float:
+    """Offset [m] behind a point from which a ray meets a surface through the point: the
+    occluders' endpoint epsilon, at least 1e-7 of the scene's size."""
+    return float(max(getattr(occluders, "epsilon", 0.0),
+                     1e-7 * max(getattr(occluders, "scale", 1.0), 1e-3)))
+
+
 def own_surface(occluders, points: np.ndarray, directions: np.ndarray, facing: np.ndarray,
-                reach: float, eps: float) -> np.ndarray:
+                reach, eps: float | None = None) -> np.ndarray:
     """(k,) [m]: distance along unit ``directions`` from each point to the first input surface
     met from just behind it (a surface through the point is met at 0) within ``reach``, if that
     faces like ``facing`` (cosine > 0.5; either way on a double-sided triangle,
@@ -104,11 +118,13 @@ def own_surface(occluders, points: np.ndarray, directions: np.ndarray, facing: n
     there is none. The first surface or none: a floor patch reaching under a thin-walled box
     meets the box's bottom first, touching it, not the box's inner floor 2 mm up (lifted to
     that, the floor shone into the box)."""
+    eps = ray_epsilon(occluders) if eps is None else eps
     hit = occluders.intersect(points - eps * directions, directions, reach + eps, full=True)
     cos = np.einsum("ij,ij->i", hit.normal, facing)
     two = getattr(occluders, "double_sided", None)
     if two is not None and len(two):
-        cos = np.where(two[np.clip(hit.primitive, 0, None)] & (hit.primitive >= 0), np.abs(cos), cos)
+        back = two[np.clip(hit.primitive, 0, None)] & (hit.primitive >= 0)
+        cos = np.where(back, np.abs(cos), cos)
     own = np.isfinite(hit.t) & (cos > 0.5)
     return np.where(own, np.maximum(hit.t - eps, 0.0), np.inf)
 
@@ -125,8 +141,7 @@ def input_ahead(occluders, points: np.ndarray, normals: np.ndarray, reach) -> np
     reach = np.broadcast_to(np.asarray(reach, float), (len(p),))
     if not len(p) or occluders is None or not np.any(reach > 0):
         return np.zeros(len(p))
-    eps = float(getattr(occluders, "epsilon", 0.0)) or 1e-9
-    t = own_surface(occluders, p, n, n, reach, eps)
+    t = own_surface(occluders, p, n, n, reach)
     return np.where(np.isfinite(t), t, 0.0)
 
 
@@ -139,11 +154,10 @@ def onto_input(occluders, points: np.ndarray, normals: np.ndarray, reach: float)
     n = np.asarray(normals, float).reshape(-1, 3)
     if not len(p) or occluders is None or not (reach > 0):
         return p
-    eps = float(getattr(occluders, "epsilon", 0.0)) or 1e-9
     best = np.full(len(p), np.inf)
     step = np.zeros(len(p))
     for sign in (1.0, -1.0):
-        t = own_surface(occluders, p, sign * n, n, reach, eps)
+        t = own_surface(occluders, p, sign * n, n, reach)
         better = t < best
         best = np.where(better, t, best)
         step = np.where(better, sign * t, step)

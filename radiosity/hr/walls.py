@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .deviation import authored_normals, ray_epsilon
 from .mesh import SolverMesh
 
 __all__ = ["crossing_patches", "onto_own_past_walls", "split_wall_crossings", "MAX_LEVELS"]
@@ -38,16 +39,6 @@ END = 1e-3
 MAX_LEVELS = 3
 #: Hits followed along one segment (past surfaces that do not decide).
 STEPS = 4
-
-
-def _authored_normals(tri: np.ndarray, flipped: np.ndarray) -> np.ndarray:
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
-    return np.where(np.asarray(flipped, bool)[:, None], -n, n)
-
-
-def _eps(occ) -> float:
-    return float(max(getattr(occ, "epsilon", 0.0), 1e-7 * max(getattr(occ, "scale", 1.0), 1e-3)))
 
 
 def _first_decisive(occ, o, d, length, accept, eps):
@@ -84,7 +75,7 @@ def crossing_patches(mesh: SolverMesh, occluders) -> np.ndarray:
     k = len(tri)
     if k == 0 or occluders is None:
         return np.zeros(k, bool)
-    a = _authored_normals(tri, mesh.flipped)
+    a = authored_normals(tri, mesh.flipped)
     mid = 0.5 * (tri[:, [1, 2, 0]] + tri[:, [2, 0, 1]])           # midpoint opposite vertex i
     start = np.concatenate([tri[:, 0], tri[:, 1], tri[:, 2], tri[:, 0], tri[:, 1], tri[:, 2]])
     end = np.concatenate([tri[:, 1], tri[:, 2], tri[:, 0], mid[:, 0], mid[:, 1], mid[:, 2]])
@@ -100,9 +91,9 @@ def crossing_patches(mesh: SolverMesh, occluders) -> np.ndarray:
     # the ends lie on the input (the remesher puts vertices there): a hit within a hair of an
     # end is the surface the patch stands on or touches (a chamfer across a pot's foot meets
     # the floor at its vertex), not a crossing
-    hair = _eps(occluders) + END * length
+    hair = ray_epsilon(occluders) + END * length
     t, _ = _first_decisive(occluders, start + hair[:, None] * d, d, length - 2 * hair,
-                           against, _eps(occluders))
+                           against, ray_epsilon(occluders))
     return np.isfinite(t).reshape(6, k).any(axis=0)
 
 
@@ -116,7 +107,7 @@ def onto_own_past_walls(occluders, points: np.ndarray, normals: np.ndarray, reac
     reach = np.broadcast_to(np.asarray(reach, float), (len(p),))
     best = np.full(len(p), np.inf)
     out = p.copy()
-    eps = _eps(occluders)
+    eps = ray_epsilon(occluders)
     for sign in (1.0, -1.0):
         d = sign * n
 
@@ -155,7 +146,7 @@ def _split(mesh: SolverMesh, cross: np.ndarray, occluders) -> SolverMesh:
     split_edge = np.isin(ekey, marked)                                        # (k, 3)
     # each marked edge's midpoint, moved onto its own input surface along the mean normal of
     # the (front) patches beside it
-    a = _authored_normals(tri, flipped)
+    a = authored_normals(tri, flipped)
     pos = np.searchsorted(marked, ekey[split_edge])
     nsum = np.zeros((len(marked), 3))
     np.add.at(nsum, pos, np.repeat(a, 3, axis=0)[split_edge.reshape(-1)])   # front's
