@@ -170,8 +170,7 @@ def detach_non_manifold(pts, tri):
     e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
     key = _row_keys(e, len(p))
     face = np.tile(np.arange(m), 3)
-    v = p[t]
-    area = np.tile(np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1), 3)
+    area = np.tile(triangle_areas(p, t), 3)
     order = np.lexsort((-area, key))                    # by edge, largest face first
     ks = key[order]
     start = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
@@ -468,13 +467,16 @@ def build_bytes(scene, target_patches: int = 3000) -> float:
                                                    remeshed * BYTES_PER_REMESHED_TRIANGLE))
 
 
+def _patch_edge(area: float, patches: int) -> float:
+    """The edge [m] of ``patches`` equilateral triangles covering ``area`` [m^2]."""
+    return float(np.sqrt(4 * area / (np.sqrt(3) * max(1, patches))))
+
+
 def _target_length(meshes: list, target_patches: int) -> float:
     """The target edge [m] of ``target_patches`` equilateral patches over the meshes' area."""
-    area = 0.0
-    for m in meshes:
-        area += _area(np.asarray(m.points, float).reshape(-1, 3),
-                      np.asarray(m.triangles, np.int64).reshape(-1, 3))
-    return float(np.sqrt(4 * area / (np.sqrt(3) * max(1, target_patches))))
+    area = sum(_area(np.asarray(m.points, float).reshape(-1, 3),
+                     np.asarray(m.triangles, np.int64).reshape(-1, 3)) for m in meshes)
+    return _patch_edge(area, target_patches)
 
 
 def simplify_scene(scene, target_length: float):
@@ -638,10 +640,8 @@ def build_solver_mesh(scene, target_patches: int = 3000, target_length: float | 
     keys = np.stack([refl, refl, ds.astype(float)], 1)
     mats, mat_of_tri = np.unique(keys, axis=0, return_inverse=True)
     mat_of_tri = mat_of_tri.reshape(-1)
-    a, b, c = pts[tri[:, 0]], pts[tri[:, 1]], pts[tri[:, 2]]
-    total_area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum()
     if target_length is None:
-        target_length = float(np.sqrt(4 * total_area / (np.sqrt(3) * max(1, target_patches))))
+        target_length = _patch_edge(_area(pts, tri), target_patches)
     simple = simplify_scene(scene, target_length) if remesh else None
     cut = (_subdivision(pts, tri, target_patches, target_length)
            if remesh and simple is None else None)
