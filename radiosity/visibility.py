@@ -39,7 +39,8 @@ import numpy as np
 from embreex import rtcore_scene as rtcs
 from embreex.mesh_construction import TriangleMesh
 
-__all__ = ["Occluders", "Hit", "CHUNK", "MIN_CHUNK", "THREADS", "load_compiled"]
+__all__ = ["Occluders", "UnionOccluders", "Hit", "CHUNK", "MIN_CHUNK", "THREADS",
+           "load_compiled"]
 
 #: Rays prepared and traced per task (~5 MB of float64 temporaries: they stay in cache).
 CHUNK = 1 << 16
@@ -296,6 +297,21 @@ class Occluders:
         self.__dict__.update(state)
         self._commit()
 
+    def union(self, points: np.ndarray, triangles: np.ndarray,
+              double_sided: np.ndarray | None = None) -> "UnionOccluders":
+        """These occluders plus a few more triangles (world [m]): a :class:`UnionOccluders`
+        sharing this Embree scene (built once: of 10^6 input triangles it is ~200 MB), the
+        extra triangles in a small scene of their own (:class:`UnionOccluders`)."""
+        return UnionOccluders(self, points, triangles, double_sided)
+
+    def _run_occluded(self, org, d, tfar) -> np.ndarray:
+        """Blocked (k,) of prepared float32 rays (local frame) against the Embree scene."""
+        return self._scene.run(org, d, dists=tfar, query="OCCLUDED") == 0  # 0 = occluded
+
+    def _run_intersect(self, org, d, tfar) -> dict:
+        """embreex's INTERSECT output (``output=1``) of float32 rays (local frame)."""
+        return self._scene.run(org, d, dists=tfar, query="INTERSECT", output=1)
+
     # ------------------------------------------------------------------ helpers
     def _ray_eps(self, local_origins: np.ndarray) -> np.ndarray:
         """Per-ray epsilon [m]: the scene's, or 64 ulps of the origin's own magnitude."""
@@ -319,7 +335,8 @@ class Occluders:
         region (one on the triangles) can be blocked: the region holds the segment, and each
         triangle's plane bounds it."""
         if not hasattr(self, "_convex"):
-            self._convex = _convex_planes(self._p0, self._tri, self.epsilon)
+            self._convex = None if self.n_triangles > CONVEX_TRIANGLES else \
+                _convex_planes(self._p0, self._tri, self.epsilon)
         if self._convex is None:
             return None
         nrm, off = self._convex
@@ -364,11 +381,11 @@ class Occluders:
             if bad:
                 return bad, 0
             if scene is not None and n_live:
-                res = scene.run(org[:n_live], d[:n_live], dists=tfar[:n_live], query="OCCLUDED")
-                if n_live == sl.stop - sl.start:  # embreex: 0 = occluded, -1 = free
-                    np.equal(res, 0, out=blocked[sl])
+                res = self._run_occluded(org[:n_live], d[:n_live], tfar[:n_live])
+                if n_live == sl.stop - sl.start:
+                    blocked[sl] = res
                 else:
-                    blocked[index[:n_live] + sl.start] = res == 0
+                    blocked[index[:n_live] + sl.start] = res
             return 0, n_live
 
         parts = _map_chunks(chunk, k)
@@ -413,8 +430,7 @@ class Occluders:
                     lo = self._offset(lo, n_o[sl], lo + u, self._ray_eps(lo))
                 tm32 = np.where(np.isfinite(tm[sl]), np.minimum(tm[sl], float(_MISS)),
                                 float(_MISS)).astype(np.float32)
-                res = self._scene.run(lo.astype(np.float32), u.astype(np.float32), dists=tm32,
-                                      query="INTERSECT", output=1)
+                res = self._run_intersect(lo.astype(np.float32), u.astype(np.float32), tm32)
                 hit = res["primID"] >= 0
                 idx = np.flatnonzero(hit) + sl.start
                 t[idx] = res["tfar"][hit].astype(np.float64)
@@ -430,3 +446,103 @@ class Occluders:
         if full:
             return Hit(t, prim, bu, bv, nrm)
         return t, prim
+
+
+class UnionOccluders(Occluders):
+    """``base`` (an :class:`Occluders`) plus extra triangles, without building ``base`` again:
+    the luminaire bodies of the interreflection (``usdgonio.solve``) and the closed small
+    openings of the gather (:mod:`radiosity.hr.apertures`) each added to the 10^6 triangles of
+    the input held a second and third Embree scene of all of them (~200 MB each, plus their
+    float64 copies). The extra triangles get a small scene of their own in ``base``'s local
+    frame (its centre; epsilon the larger of ``base``'s and the one the extra vertices ask for):
+    a segment is blocked when either scene blocks it, a ray hits the nearer of the two hits,
+    primitives ``>= base.n_triangles`` being the extra triangles in order -- what one scene of
+    all the triangles answers, the same rays prepared the same way (bit for bit when the extra
+    triangles lie within ``base``'s bounding box, as a luminaire in its room does).
+
+    Holds a reference to ``base`` (its scene is shared, not copied); pickles with it."""
+
+    def __init__(self, base: Occluders, points: np.ndarray, triangles: np.ndarray,
+                 double_sided: np.ndarray | None = None):
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        t = np.asarray(triangles)
+        if t.size and not np.issubdtype(t.dtype, np.integer):
+            raise ValueError(f"triangle indices must be integers, got {t.dtype}")
+        t = t.astype(np.int64).reshape(-1, 3)
+        if len(t) and (t.min() < 0 or t.max() >= len(p)):
+            raise ValueError(f"triangle indices outside 0..{len(p) - 1}")
+        used = p[np.unique(t)] if len(t) else np.zeros((0, 3))
+        if not np.all(np.isfinite(used)):
+            raise ValueError("occluder vertices contain non-finite values")
+        self._base = base
+        self.centre = base.centre
+        local = p - self.centre
+        radius = float(np.abs(local[np.unique(t)]).max()) if len(t) else 0.0
+        self.epsilon = max(base.epsilon, _REL_EPS * radius, _ABS_EPS)
+        if len(used):
+            lo = np.minimum(used.min(axis=0), self.centre - 0.5 * base.scale)
+            hi = np.maximum(used.max(axis=0), self.centre + 0.5 * base.scale)
+            self.scale = max(base.scale, float(np.linalg.norm(hi - lo)))
+        else:
+            self.scale = base.scale
+        self.n_base = base.n_triangles
+        self.n_triangles = base.n_triangles + len(t)
+        two_b, two_x = base.double_sided, double_sided
+        if two_b is None and two_x is None:
+            self.double_sided = None
+        else:
+            self.double_sided = np.concatenate([
+                np.zeros(base.n_triangles, bool) if two_b is None else two_b,
+                np.zeros(len(t), bool) if two_x is None
+                else np.asarray(two_x, bool).reshape(len(t))])
+        self.rays_cast = 0
+        self._xp0 = local
+        self._xtri = t
+        self._commit()
+
+    @property
+    def _p0(self) -> np.ndarray:
+        """All vertices (base's, then the extra ones), local frame: for the rare whole-scene
+        use (:meth:`convex_inside` of a small scene, a dome's portals), not kept."""
+        return np.concatenate([self._base._p0, self._xp0])
+
+    @property
+    def _tri(self) -> np.ndarray:
+        return np.concatenate([self._base._tri, self._xtri + len(self._base._p0)])
+
+    def _commit(self) -> None:
+        self._scene = self._base._scene
+        self._xscene = rtcs.EmbreeScene()
+        if len(self._xtri):
+            TriangleMesh(self._xscene, np.ascontiguousarray(self._xp0, dtype=np.float32),
+                         np.ascontiguousarray(self._xtri, dtype=np.int32))
+        self._xscene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32),
+                         query="OCCLUDED", dists=np.float32(0.0))
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in ("_scene", "_xscene")}
+
+    def _run_occluded(self, org, d, tfar) -> np.ndarray:
+        blocked = self._base._run_occluded(org, d, tfar)
+        if len(self._xtri):
+            rest = np.flatnonzero(~blocked)
+            if len(rest):
+                blocked[rest] = self._xscene.run(org[rest], d[rest], dists=tfar[rest],
+                                                 query="OCCLUDED") == 0
+        return blocked
+
+    def _run_intersect(self, org, d, tfar) -> dict:
+        res = self._base._run_intersect(org, d, tfar)
+        if not len(self._xtri):
+            return res
+        # only as far as the base's hit: a farther extra triangle is not the nearest
+        near = np.where(res["primID"] >= 0, res["tfar"], tfar).astype(np.float32)
+        xr = self._xscene.run(org, d, dists=near, query="INTERSECT", output=1)
+        take = (xr["primID"] >= 0) & ((res["primID"] < 0) | (xr["tfar"] < res["tfar"]))
+        if take.any():
+            res = {k: np.array(v, copy=True) for k, v in res.items()}
+            for k in ("tfar", "u", "v", "Ng", "primID"):
+                if k in res and k in xr:
+                    res[k][take] = xr[k][take]
+            res["primID"][take] += self.n_base
+        return res

@@ -290,3 +290,26 @@ def test_only_measured_luminaires_have_bodies():
     point = PointLuminaire("p", np.zeros(3), np.eye(3), IsotropicIntensity(1.0),
                            metadata={"kind": "ies"})
     assert luminaire_bodies([usdlux, point]).shape == (0, 3, 3)
+
+
+def test_interreflection_occluders_add_the_bodies_without_rebuilding_the_scene():
+    """``usdgonio.solve._with_luminaire_bodies``: the input's ray-casting scene plus the
+    measured openings, as a union sharing the input's Embree scene (of 10^6 triangles it was
+    built twice): the opening blocks, the input still does, and no body: the input itself."""
+    from radiosity.visibility import UnionOccluders
+    from usdgonio.solve import _with_luminaire_bodies
+
+    floor = np.array([[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]], float)
+    occ = Occluders(floor, np.array([[0, 1, 2], [0, 2, 3]]))
+    light = AreaLuminaire("m", np.array([0.0, 0.0, 2.0]), np.eye(3), IsotropicIntensity(1.0),
+                          shape=rect_shape(0.6, 0.3), metadata={"kind": "ies"})
+    plain = AreaLuminaire("u", np.array([0.0, 0.0, 2.0]), np.eye(3), IsotropicIntensity(1.0),
+                          shape=rect_shape(0.6, 0.3))
+    assert _with_luminaire_bodies(occ, None, [plain]) is occ
+    both = _with_luminaire_bodies(occ, None, [light])
+    assert isinstance(both, UnionOccluders) and both._scene is occ._scene
+    assert both.n_triangles == occ.n_triangles + 2
+    o = np.array([[0.0, 0.0, 3.0], [1.0, 1.0, 3.0], [0.0, 0.0, 1.0]])
+    q = np.array([[0.0, 0.0, 1.0], [1.0, 1.0, 1.0], [0.0, 0.0, -1.0]])
+    assert both.occluded(o, q).tolist() == [True, False, True]
+    assert occ.occluded(o, q).tolist() == [False, False, True]

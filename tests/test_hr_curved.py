@@ -152,3 +152,37 @@ def test_sensor_solve_on_a_curved_surface(lit_torus):
     got = s.gather(pts, nrm, theta=0.3)
     ref = sol.gather(pts, nrm, theta=0.3)
     assert np.all(np.isfinite(got)) and np.mean(np.abs(got / ref - 1)) < 0.05
+
+
+def test_kept_sender_patterns_give_the_same_gather(lit_torus, monkeypatch):
+    """The gather keeps each sender's shadow-ray pattern (points, weights, the lift off its
+    curved input) per solution (``SenderTables.patterns``): a warm gather, one under a cache too
+    small to hold a batch's patterns, and one keeping none give the cold one's values and error
+    estimates bit for bit -- and the warm one builds no pattern again."""
+    import copy
+
+    from radiosity.hr import gather as G
+
+    case, sol = lit_torus
+    assert (np.asarray(sol.deviation) > 0).any()        # senders are lifted: rays per pattern
+
+    def fresh():
+        s = copy.copy(sol)
+        s.senders = G.SenderTables(sol.elements, sol.clusters)
+        return s
+
+    s = fresh()
+    cold = s.gather(case.points, case.normals, theta=0.3, return_error=True)
+    built = s.senders.pattern_misses
+    assert built > 0
+    warm = s.gather(case.points, case.normals, theta=0.3, return_error=True)
+    assert s.senders.pattern_misses == built and s.senders.pattern_hits >= built
+    out = [warm]
+    for cap in (20_000, 0):
+        monkeypatch.setattr(G, "PATTERN_CACHE_BYTES", cap)
+        t = fresh()
+        out.append(t.gather(case.points, case.normals, theta=0.3, return_error=True))
+        assert t.senders._held() <= cap
+    for other in out:
+        for a, b in zip(cold, other):
+            np.testing.assert_array_equal(a, b)

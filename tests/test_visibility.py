@@ -334,3 +334,49 @@ def test_gather_compiled_follows_the_gather_kernels():
     assert not gather_compiled(SolveOptions(lightmaps=False), [grid(169)])
     assert gather_compiled(SolveOptions(lightmaps=False), [grid(COMPILED_POINTS)])
     assert not gather_compiled(SolveOptions(lightmaps=False, bounces=0), [grid(COMPILED_POINTS)])
+
+
+def _random_boxes(rng, k, lo=0.5, hi=9.5):
+    """``k`` small axis-aligned boxes (12 triangles each) at random inside [lo, hi]^3."""
+    unit = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],
+                     [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
+    faces = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4],
+                      [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]])
+    parts = [(rng.uniform(lo, hi, 3) + rng.uniform(0.2, 1.0, 3) * unit, faces) for _ in range(k)]
+    return merge(*parts)
+
+
+def test_union_answers_as_one_scene_of_all_triangles_bit_for_bit():
+    """``Occluders.union`` (base scene shared, extra triangles in a small scene of their own)
+    gives the flags, distances, primitives and normals one scene of all the triangles gives,
+    when the extra triangles lie within the base's bounding box; and survives pickling."""
+    import pickle
+
+    rng = np.random.default_rng(3)
+    base_p, base_t = merge(grid(4, 10.0), grid(4, 10.0, z=10.0), _random_boxes(rng, 30))
+    two = rng.random(len(base_t)) < 0.3
+    extra_p, extra_t = _random_boxes(rng, 8)
+    all_p, all_t = merge((base_p, base_t), (extra_p, extra_t))
+    one = Occluders(all_p, all_t, np.concatenate([two, np.zeros(len(extra_t), bool)]))
+    base = Occluders(base_p, base_t, two)
+    uni = base.union(extra_p, extra_t)
+    assert uni.epsilon == one.epsilon and np.array_equal(uni.centre, one.centre)
+    assert uni.n_triangles == one.n_triangles
+    assert np.array_equal(uni.double_sided, one.double_sided)
+    o = rng.uniform(0.1, 9.9, (20000, 3))
+    q = rng.uniform(0.1, 9.9, (20000, 3))
+    blocked = one.occluded(o, q)
+    assert 0.1 < blocked.mean() < 0.9
+    # the extra boxes matter: some segments are blocked by them alone
+    assert (blocked & ~base.occluded(o, q)).sum() > 100
+    assert np.array_equal(uni.occluded(o, q), blocked)
+    d = q - o
+    for a, b in zip(one.intersect(o, d, full=True), uni.intersect(o, d, full=True)):
+        assert np.array_equal(a, b)
+    assert (uni.intersect(o, d)[1] >= base.n_triangles).sum() > 100
+    assert np.array_equal(uni._p0, one._p0) and np.array_equal(uni._tri, one._tri)
+    back = pickle.loads(pickle.dumps(uni))
+    assert np.array_equal(back.occluded(o, q), blocked)
+    # an empty extra set
+    again = base.union(extra_p[:0], extra_t[:0])
+    assert np.array_equal(again.occluded(o, q), base.occluded(o, q))

@@ -724,17 +724,15 @@ def plan_indirect(geometry, bake, compiled: bool = True) -> tuple[int, int]:
 def _with_luminaire_bodies(occluders, geometry, lights: list):
     """``occluders`` plus the luminous openings of the measured area luminaires
     (:func:`radiosity.area.luminaire_bodies`), for the interreflection only; ``occluders``
-    itself when there are none."""
+    itself when there are none. A :meth:`~radiosity.visibility.Occluders.union`: the input's
+    ray-casting scene is shared, not built a second time (of 10^6 triangles it was ~0.3 GB
+    more held through the indirect phase)."""
     from radiosity.area import luminaire_bodies
-    from radiosity.bake import build_occluders
-    from radiosity.geometry import MeshData
 
     tris = luminaire_bodies(lights)
     if occluders is None or not len(tris):
         return occluders
-    body = MeshData("luminaire bodies", tris.reshape(-1, 3),
-                    np.arange(3 * len(tris)).reshape(-1, 3))
-    return build_occluders([*geometry.to_scene(), body])
+    return occluders.union(tris.reshape(-1, 3), np.arange(3 * len(tris)).reshape(-1, 3))
 
 
 def _mesh_cache(options: SolveOptions):

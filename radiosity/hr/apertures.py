@@ -137,7 +137,7 @@ def find(points, triangles, occluders, max_diameter: float,
     if occluders is None or not len(pts) or not (max_diameter > 0):
         return None
     diag = float(np.linalg.norm(np.ptp(pts, axis=0)))
-    p, tri, kept = _weld(pts, triangles, max(1e-9, 1e-7 * diag))
+    p, tri, _ = _weld(pts, triangles, max(1e-9, 1e-7 * diag))
     e, loop = _boundary_loops(tri)
     ids = np.unique(loop[loop >= 0])
     fans, owner, cen, nrm, area, rad, samp = [], [], [], [], [], [], []
@@ -175,15 +175,11 @@ def find(points, triangles, occluders, max_diameter: float,
         samp.append(_samples(fan, SAMPLES))
     if not cen:
         return None
-    from radiosity.visibility import Occluders
-
     fan = np.concatenate(fans)
-    two = getattr(occluders, "double_sided", None)
-    closed = None if not close else Occluders(
-        np.concatenate([p, fan.reshape(-1, 3)]),
-        np.concatenate([tri, len(p) + np.arange(3 * len(fan)).reshape(-1, 3)]),
-        None if two is None or len(two) != len(kept) else
-        np.concatenate([two[kept], np.zeros(len(fan), bool)]))
+    # the fans added to ``occluders`` (a union: its 10^6-triangle scene is not built again, and
+    # what it holds beyond the input -- luminaire bodies -- stays)
+    closed = None if not close else occluders.union(
+        fan.reshape(-1, 3), np.arange(3 * len(fan)).reshape(-1, 3))
     return Apertures(fan, np.concatenate(owner), np.array(cen), np.array(nrm), np.array(area),
                      np.array(rad), np.array(samp), open=occluders, closed=closed)
 

@@ -148,6 +148,77 @@ class SenderTables:
         self._bins = None
         self._wbins = None                                  # (B_elem it was built from, bins)
         self._cdf = None                                    # (B_elem, light_cdf)
+        self._no_patterns()
+
+    def _no_patterns(self) -> None:
+        self._patterns = {}                                 # (n_rays, weighted) -> store
+        self._pattern_cap = None                            # bytes all stores may hold
+        self.pattern_hits = self.pattern_misses = 0
+
+    def __getstate__(self) -> dict:
+        # a solution shipped to Dask workers does not carry the kept patterns (up to 64 MB)
+        return {k: v for k, v in self.__dict__.items()
+                if k not in ("_patterns", "_pattern_cap", "pattern_hits", "pattern_misses")}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._no_patterns()
+
+    def patterns(self, sol, uniq, n_rays: int, weighted: bool):
+        """The shadow-ray sample pattern of each sender ``uniq`` (sorted distinct codes) for
+        :func:`visibility`: ``(Q, NQ, BQ, lift)`` (k, n_rays[, 3]) -- sample points [m], their
+        normals, their exitance weights, the lift off a sender lying behind its input [m].
+
+        A pattern depends on the sender alone (not on the points that see it), so it is built
+        once and kept per solution: the texel gather's thousands of batches, over hundreds of
+        meshes, meet the same senders again (each miss costs a walk down the leaf quadtree and,
+        behind a curved input, an Embree ray per sample: on ``dirty_1e5``'s floor a quarter of
+        the gather). Kept while the elements and (``weighted``) the exitances ``sol.B_elem``
+        are the same arrays, in at most :data:`PATTERN_CACHE_BYTES` (less when the memory plan
+        in force has less room: :data:`PATTERN_CACHE_SHARE` of its headroom) -- when full, the
+        patterns are dropped and built anew. The answer is the same either way."""
+        elem, tree = self.elements, self.clusters
+        key = (int(n_rays), bool(weighted))
+        B = sol.B_elem if weighted else None
+        st = self._patterns.get(key)
+        if st is None or st.B is not B or st.n_elem != elem.n:
+            if st is not None:
+                self._drop(key)
+            if self._pattern_cap is None:
+                from .. import memory
+
+                plan = memory.active()
+                self._pattern_cap = PATTERN_CACHE_BYTES if plan is None else plan.fit(
+                    PATTERN_CACHE_BYTES, 1, PATTERN_CACHE_SHARE)
+            st = self._patterns[key] = _PatternStore(elem.n, tree.n_nodes, n_rays, B)
+        slot = st.find(uniq)
+        miss = np.flatnonzero(slot < 0)
+        self.pattern_hits += len(uniq) - len(miss)
+        self.pattern_misses += len(miss)
+        if not len(miss):
+            return st.get(slot)
+        new = _sample_patterns(sol, uniq[miss], n_rays, weighted)
+        if len(miss) == len(uniq):
+            out = new
+        else:
+            out = st.get(np.maximum(slot, 0))
+            for o, v in zip(out, new):
+                o[miss] = v
+        rows = (self._pattern_cap - self._held(st)) // st.row_bytes   # this store's room
+        if st.n + len(miss) > rows:                 # full: start again
+            for other in self._patterns.values():
+                other.clear()
+            rows = self._pattern_cap // st.row_bytes
+        if st.n + len(miss) <= rows:
+            st.put(uniq[miss], new, rows)
+        return out
+
+    def _held(self, but=None) -> int:
+        """Bytes the kept patterns hold (all stores but ``but``)."""
+        return sum(st.nbytes for st in self._patterns.values() if st is not but)
+
+    def _drop(self, key) -> None:
+        del self._patterns[key]
 
     def packed(self):
         """Nodes (m, 10): box centre (3), box half-extent (3), area centroid (3), radius; elements
@@ -200,6 +271,64 @@ class SenderTables:
         light = elem.area[tree.perm] * np.maximum(np.asarray(B_elem, float)[tree.perm], 0.0)
         self._cdf = (B_elem, np.concatenate([[0.0], np.cumsum(light)]))
         return self._cdf[1]
+
+
+#: Most bytes a solution's kept sender sample patterns may hold (:meth:`SenderTables.patterns`:
+#: 64 B per sample) and the share of the memory plan's headroom they may take, if less.
+PATTERN_CACHE_BYTES = 64 << 20
+PATTERN_CACHE_SHARE = 0.05
+
+
+class _PatternStore:
+    """Sample patterns of one ``(n_rays, weighted)`` kind, addressed by sender code: element
+    ``e`` at ``slot_e[e]``, cluster node ``c`` at ``slot_c[c]`` (-1: not kept)."""
+
+    def __init__(self, n_elem: int, n_nodes: int, n_rays: int, B):
+        self.n_elem, self.n_rays, self.B = n_elem, n_rays, B
+        self.slot_e = np.full(n_elem, -1, np.int64)
+        self.slot_c = np.full(n_nodes, -1, np.int64)
+        self.row_bytes = 8 * n_rays * 8                     # Q, NQ (3 each), BQ, lift
+        self.n = 0
+        self.arrays = None
+
+    @property
+    def nbytes(self) -> int:
+        return 0 if self.arrays is None else sum(a.nbytes for a in self.arrays)
+
+    def clear(self) -> None:
+        self.slot_e.fill(-1)
+        self.slot_c.fill(-1)
+        self.n, self.arrays = 0, None
+
+    def find(self, codes):
+        el = codes >= 0
+        out = np.empty(len(codes), np.int64)
+        out[el] = self.slot_e[codes[el]]
+        out[~el] = self.slot_c[code_node(codes[~el])]
+        return out
+
+    def get(self, slot):
+        return tuple(a[slot] for a in self.arrays)
+
+    def put(self, codes, rows, most: int) -> None:
+        """Keep the patterns ``rows`` of senders ``codes``, in at most ``most`` rows."""
+        m = len(codes)
+        need = self.n + m
+        if self.arrays is None or need > len(self.arrays[0]):
+            cap = min(max(need, 2 * (0 if self.arrays is None else len(self.arrays[0])), 1024),
+                      most)
+            grown = tuple(np.empty((cap,) + r.shape[1:], r.dtype) for r in rows)
+            if self.arrays is not None:
+                for g, a in zip(grown, self.arrays):
+                    g[:self.n] = a[:self.n]
+            self.arrays = grown
+        for a, r in zip(self.arrays, rows):
+            a[self.n:need] = r
+        ids = np.arange(self.n, need)
+        el = codes >= 0
+        self.slot_e[codes[el]] = ids[el]
+        self.slot_c[code_node(codes[~el])] = ids[~el]
+        self.n = need
 
 
 def sender_tables(sol) -> SenderTables:
@@ -334,11 +463,23 @@ def _traced(sol, x, n, pi, code, n_rays, weighted, kernels):
 
 def _traced_batch(sol, x, n, pi, code, n_rays, weighted, kernels):
     """:func:`_traced` of one batch of pairs."""
-    tree, elem = sol.clusters, sol.elements
     k = len(pi)
+    uniq, inv = np.unique(code, return_inverse=True)
+    Q, NQ, BQ, lift = sender_tables(sol).patterns(sol, uniq, n_rays, weighted)
+    w, trace, O, T, NO, NT = (kernels or kernels_for(len(x))).visibility_segments(
+        x, n, np.asarray(pi, np.int64), inv.astype(np.int64), Q, NQ, BQ, lift)
+    ws = w.sum(1)                   # as the visible sum below: all visible is exactly 1
+    blocked = np.zeros((k, n_rays), bool)
+    blocked[trace] = sol.occluders.occluded(O, T, NO, NT)
+    return np.where(ws > 0, (w * ~blocked).sum(1) / np.where(ws > 0, ws, 1.0), (~blocked).mean(1))
+
+
+def _sample_patterns(sol, uniq, n_rays, weighted):
+    """:meth:`SenderTables.patterns` of senders ``uniq`` (sorted distinct codes: clusters
+    first, then elements), built."""
+    tree, elem = sol.clusters, sol.elements
     base = STRATA[n_rays]
     # sample pattern per distinct sender (sorted codes: clusters first, then elements)
-    uniq, inv = np.unique(code, return_inverse=True)
     nc = int(np.searchsorted(uniq, 0))
     Q = np.empty((len(uniq), n_rays, 3))
     NQ = np.empty((len(uniq), n_rays, 3))
@@ -381,12 +522,7 @@ def _traced_batch(sol, x, n, pi, code, n_rays, weighted, kernels):
         # within twice the patch's largest distance probed on its lattice: a sensor walk's view
         # of the solution has no mesh, and a lift must not wander to an unrelated surface
         lift[behind] = input_ahead(sol.occluders, Q[behind], NQ[behind], 2.0 * DQ[behind])
-    w, trace, O, T, NO, NT = (kernels or kernels_for(len(x))).visibility_segments(
-        x, n, np.asarray(pi, np.int64), inv.astype(np.int64), Q, NQ, BQ, lift)
-    ws = w.sum(1)                   # as the visible sum below: all visible is exactly 1
-    blocked = np.zeros((k, n_rays), bool)
-    blocked[trace] = sol.occluders.occluded(O, T, NO, NT)
-    return np.where(ws > 0, (w * ~blocked).sum(1) / np.where(ws > 0, ws, 1.0), (~blocked).mean(1))
+    return Q, NQ, BQ, lift
 
 
 #: Extra rounds of opening partly visible senders whose visibility's sampling error exceeds
