@@ -9,9 +9,11 @@ the outer face's light in through visibility samples that all fell on the inner 
 fixed at its cause (:mod:`radiosity.hr.walls`, :func:`radiosity.hr.deviation.patch_deviation`,
 the gather's light-weighted cluster samples; elements are also shadowed as the input shadows
 them, :func:`radiosity.hr.deviation.direct_on_input`). At draft quality the cavity's sensors
-read at most 3.0 % (mean 1.4 %) of the outside's light before, 0.7 % (0.6 %) after; the rest
-is the solver's cluster links, whose one visibility covers both faces of the wall. Lit inside,
-the vessel keeps its flux and the outside stays dark.
+read at most 3.0 % (mean 1.4 %) of the outside's light before, 0.7 % (0.6 %) after. The solver's own
+cavity elements still got up to 2.9 % of the lit exitance over its links, traced between chords
+that cut through the wall and drawing a cluster's samples by area: they are traced against the
+input between points lifted onto it, a cluster's samples drawn by light
+(:mod:`radiosity.hr.sight`). Lit inside, the vessel keeps its flux and the outside stays dark.
 """
 
 from __future__ import annotations
@@ -111,11 +113,8 @@ def test_closed_vessel_lit_from_outside_no_direct_light_inside(lit_outside):
     assert sol.Ed_leaf[inner].max() == 0.0
 
 
-@pytest.mark.xfail(reason="issue 9: a cluster link's one visibility covers both faces of a "
-                          "thin wall, so the solver's cavity elements still get light from "
-                          "outside (max 5 % of the lit exitance, main 11 %; area mean 0.23 %)",
-                   strict=True)
 def test_closed_vessel_lit_from_outside_solver_elements_dark_inside(lit_outside):
+    # links traced against the solver mesh: max 2.9 % (mean 0.36 %) of the lit exitance
     case, occ, sol, _ = lit_outside
     inner, B = _facing_cavity(sol)
     assert B[inner].max() <= 0.01 * B[sol.Ed_leaf > 0].mean()
@@ -130,3 +129,33 @@ def test_closed_vessel_lit_inside_keeps_its_flux_and_dark_outside():
     g = sol.gather(case.points, case.normals, theta=0.3)
     k = 3 * (len(case.points) // 4)
     assert np.all(g[k:] <= 0.01 * g[:k].mean())
+
+
+def test_links_across_the_wall_are_blocked(remeshed):
+    # the cause: chords of the wall's two faces that face each other, joined by shadow rays
+    # that cut through no triangle of the solver mesh (16 of 37 such pairs seen > 50 %)
+    from radiosity.hr.cluster import ClusterTree
+    from radiosity.hr.deviation import mesh_occluders
+    from radiosity.hr.elements import Elements
+    from radiosity.hr.links import geometric_form_factors, link_visibility
+    from radiosity.hr.sight import InputSight
+
+    occ, mesh = remeshed
+    mesh, _ = split_wall_crossings(mesh, occ, max_patches=2 * len(mesh))
+    elem = Elements(mesh.tri, mesh.rho)
+    tree = ClusterTree(mesh.tri, elem.normal, elem.area)
+    c, n = elem.centroid, elem.normal
+    r = np.hypot(c[:, 0], c[:, 1])
+    radial = np.einsum("ij,ij->i", n[:, :2], c[:, :2]) / np.maximum(r, 1e-9)
+    inner = (radial < -0.9) | ((n[:, 2] > 0.9) & (c[:, 2] > 1e-3) & (r < 0.15))
+    outer = (radial > 0.9) | ((n[:, 2] < -0.9) & (c[:, 2] < 1e-3) & (r < 0.15))
+    i, j = np.nonzero(inner[:, None] & outer[None]
+                      & (np.linalg.norm(c[:, None] - c[None], axis=2) < 0.03))
+    F0, _ = geometric_form_factors(elem, tree, i, j)
+    i, j = i[F0 > 0], j[F0 > 0]
+    assert len(i) >= 30
+    through_mesh = link_visibility(elem, tree, i, j, mesh_occluders(mesh), 16,
+                                   np.random.default_rng(0))
+    assert np.sum(through_mesh > 0.5) >= 10
+    sight = InputSight(mesh, occ)
+    assert np.all(link_visibility(elem, tree, i, j, sight, 16, np.random.default_rng(0)) == 0)

@@ -1,8 +1,10 @@
 """The solver mesh against the exact input: its own occluders, and how far its patches lie off.
 
 A remeshed curved surface is a set of chords *inside* the input surface: traced against the
-input, the elements would shadow themselves. So the solver's element-to-element visibility uses
-the solver mesh's own triangles (:func:`mesh_occluders`); the final gather traces against the
+input, the elements would shadow themselves. So the solver's own tests of its mesh (the
+enclosure test, the gaps' facing distances) use its own triangles (:func:`mesh_occluders`); its
+links trace against the input between points lifted onto it (:mod:`.sight`, :func:`onto_input`:
+the chords cut through walls thinner than their sagitta); the final gather traces against the
 input, from sender sample points lifted onto the input surface wherever their patch lies
 behind it (:func:`patch_deviation` marks those patches, :func:`input_ahead` lifts each point),
 and the elements' direct light is shadowed as the input shadows the points they stand for
@@ -110,10 +112,10 @@ def ray_epsilon(occluders) -> float:
 
 
 def own_surface(occluders, points: np.ndarray, directions: np.ndarray, facing: np.ndarray,
-                reach, eps: float | None = None) -> np.ndarray:
+                reach, eps: float | None = None, min_cos: float = 0.5) -> np.ndarray:
     """(k,) [m]: distance along unit ``directions`` from each point to the first input surface
     met from just behind it (a surface through the point is met at 0) within ``reach``, if that
-    faces like ``facing`` (cosine > 0.5; either way on a double-sided triangle,
+    faces like ``facing`` (cosine > ``min_cos``; either way on a double-sided triangle,
     ``occluders.double_sided``: the solver's back copy of it faces the other way); inf where
     there is none. The first surface or none: a floor patch reaching under a thin-walled box
     meets the box's bottom first, touching it, not the box's inner floor 2 mm up (lifted to
@@ -125,7 +127,7 @@ def own_surface(occluders, points: np.ndarray, directions: np.ndarray, facing: n
     if two is not None and len(two):
         back = two[np.clip(hit.primitive, 0, None)] & (hit.primitive >= 0)
         cos = np.where(back, np.abs(cos), cos)
-    own = np.isfinite(hit.t) & (cos > 0.5)
+    own = np.isfinite(hit.t) & (cos > min_cos)
     return np.where(own, np.maximum(hit.t - eps, 0.0), np.inf)
 
 
@@ -145,11 +147,12 @@ def input_ahead(occluders, points: np.ndarray, normals: np.ndarray, reach) -> np
     return np.where(np.isfinite(t), t, 0.0)
 
 
-def onto_input(occluders, points: np.ndarray, normals: np.ndarray, reach: float) -> np.ndarray:
+def onto_input(occluders, points: np.ndarray, normals: np.ndarray, reach: float,
+               min_cos: float = 0.5) -> np.ndarray:
     """(k, 3): each point of a solver element moved along its unit normal onto the input
     surface it stands for -- the first surface met either way from just behind it (within
-    ``reach`` [m]) if that faces like the element (cosine > 0.5), the nearer of the two ways
-    -- or left where it is (planar input: it is already there)."""
+    ``reach`` [m]) if that faces like the element (cosine > ``min_cos``), the nearer of the two
+    ways -- or left where it is (planar input: it is already there)."""
     p = np.asarray(points, float).reshape(-1, 3)
     n = np.asarray(normals, float).reshape(-1, 3)
     if not len(p) or occluders is None or not (reach > 0):
@@ -157,7 +160,7 @@ def onto_input(occluders, points: np.ndarray, normals: np.ndarray, reach: float)
     best = np.full(len(p), np.inf)
     step = np.zeros(len(p))
     for sign in (1.0, -1.0):
-        t = own_surface(occluders, p, sign * n, n, reach)
+        t = own_surface(occluders, p, sign * n, n, reach, min_cos=min_cos)
         better = t < best
         best = np.where(better, t, best)
         step = np.where(better, sign * t, step)

@@ -24,11 +24,12 @@ import numpy as np
 
 import scipy.sparse as sp
 
-from ..memory import BYTES_PER_LINK_BASE, BYTES_PER_TW_ENTRY, ray_batch
+from ..memory import BYTES_PER_LINK_BASE, BYTES_PER_RAY, BYTES_PER_TW_ENTRY, ray_batch
 from .cluster import N_BINS, ClusterTree
 from .elements import Elements
 from .formfactor import point_triangle
 from .sender import code_node
+from .sight import LIFT_BYTES_PER_RAY
 
 __all__ = ["LinkSet", "evaluate_links", "link_bytes", "STRATA"]
 
@@ -256,7 +257,10 @@ def link_visibility(elem: Elements, tree: ClusterTree, recv: np.ndarray, send: n
     of at most :func:`radiosity.memory.ray_batch` rays (~600 B of working memory per ray).
 
     The random rotations of every link's strata are drawn first, so the result does not depend
-    on the batch size (nor, through it, on the memory available)."""
+    on the batch size (nor, through it, on the memory available). With occluders that
+    ``lift`` the endpoints (:class:`~radiosity.hr.sight.InputSight`: the input), each segment
+    runs between its endpoints lifted onto the input surfaces their root patches stand for;
+    the kernel weights stay those of the elements' own points."""
     L = len(recv)
     if L == 0 or occluders is None:
         return np.ones(L)
@@ -267,7 +271,9 @@ def link_visibility(elem: Elements, tree: ClusterTree, recv: np.ndarray, send: n
     rot[ie, 2:4] = rng.random((len(ie), 2))
     rot[ic, 4:5] = rng.random((len(ic), 1))
     rot[ic, 5:7] = rng.random((len(ic), 2))
-    per = max(1, ray_batch() // n_rays)
+    lift = getattr(occluders, "lift", None)
+    per = max(1, (ray_batch(BYTES_PER_RAY + LIFT_BYTES_PER_RAY) if lift is not None
+                  else ray_batch()) // n_rays)
     out = np.empty(L)
     for s in range(0, L, per):
         sl = slice(s, min(L, s + per))
@@ -291,7 +297,9 @@ def _link_visibility(elem, tree, recv, send, occluders, n_rays, rot) -> np.ndarr
     ic = np.flatnonzero(~is_el)
     if len(ic):
         u = (STRATA[n_rays][None, :, 0] + rot[ic, 4:5]) % 1.0
-        qq, nn, _ = tree.sample(code_node(send[ic]), u, (base + rot[ic, None, 5:7]) % 1.0)
+        by_light = getattr(occluders, "light_cdf", None)
+        qq, nn, pid = tree.sample(code_node(send[ic]), u, (base + rot[ic, None, 5:7]) % 1.0,
+                                  by_light(tree) if by_light is not None else None)
         q[ic] = qq
         nq[ic] = nn
     d = q - p
@@ -300,6 +308,17 @@ def _link_visibility(elem, tree, recv, send, occluders, n_rays, rot) -> np.ndarr
     w = (np.maximum(0.0, np.einsum("lsc,lsc->ls", np_, d))
          * np.maximum(0.0, -np.einsum("lsc,lsc->ls", nq, d)) / (r2 * r2))
     del d, r2
+    lift = getattr(occluders, "lift", None)
+    if lift is not None:
+        # the patch each endpoint lies on: the receiver's and element senders' root patches,
+        # the cluster samples' own
+        qp = np.zeros(q.shape[:2], np.int64)
+        if len(ie):
+            qp[ie] = elem.root[send[ie]][:, None]
+        if len(ic):
+            qp[ic] = pid
+        p = lift(p, np_, np.broadcast_to(elem.root[recv][:, None], p.shape[:2]))
+        q = lift(q, nq, qp)
     blocked = occluders.occluded(p.reshape(-1, 3), q.reshape(-1, 3), np_.reshape(-1, 3),
                                  nq.reshape(-1, 3)).reshape(L, n_rays)
     wsum = w.sum(1)

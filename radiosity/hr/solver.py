@@ -58,6 +58,7 @@ from .links import LinkSet, evaluate_links, link_bytes, link_visibility
 from .mesh import SolverMesh, build_solver_mesh, scene_arrays
 from .oracle import CONFIRM_RAYS
 from .refine import Refiner, warm_start
+from .sight import InputSight
 from .transport import N_BINS, TransportOperator, bin_pull_matrix, cluster_pull_matrix
 from .walls import split_wall_crossings
 
@@ -240,6 +241,8 @@ class HierarchicalSolver:
         (:mod:`.apertures`) and how many it does not; the sensors use the same.
     visibility : ``(elements, clusters, recv, send, occluders, n_rays, rng) -> vis (L,)``, the
         links' visible fraction (:func:`~.links.link_visibility`).
+    link_occluders : what the links' visibility traces against (default ``occluders``; a
+        remeshed scene's: the input, :class:`~.sight.InputSight`).
     progress : optional callable receiving one-line progress messages.
     started : :func:`time.perf_counter` value the ``total`` time counts from (default: now).
 
@@ -251,7 +254,7 @@ class HierarchicalSolver:
                  settings: SolverSettings = SolverSettings(), *, seed: int = 0, sensors=None,
                  gather_occluders=None, deviation=None, apertures=None, unseen_openings: int = 0,
                  visibility=link_visibility, progress: Callable[[str], None] | None = None,
-                 started: float | None = None):
+                 started: float | None = None, link_occluders=None):
         self._started = time.perf_counter() if started is None else started
         self.mesh = mesh
         self.settings = settings
@@ -261,6 +264,7 @@ class HierarchicalSolver:
         self.apertures = apertures
         self.unseen_openings = int(unseen_openings)
         self.visibility = visibility
+        self.link_occluders = occluders if link_occluders is None else link_occluders
         self.say = progress or (lambda msg: None)
         self.rng = np.random.default_rng(seed)
         self.stats = SolveStats()
@@ -368,6 +372,7 @@ class HierarchicalSolver:
 
         self.links = LinkSet(clusters.n_nodes * N_BINS)
         t0 = time.perf_counter()
+        self._link_light(elem.rho[:nr] * self.direct.Ed[:nr])
         self._add_links(r, sd)
         self.times["formfactor"] = time.perf_counter() - t0
         self.times["solve"] = 0.0
@@ -457,6 +462,7 @@ class HierarchicalSolver:
         plan = self.refiner.plan(links, errors, op.leaves)
         if isinstance(plan, str):
             return plan
+        self._link_light(sol.B_elem[:elem.n_roots])
         self._retest(plan.retest)
         n_before = elem.n
         new_r, new_s = self.refiner.split(links, self.clusters, plan)
@@ -536,10 +542,18 @@ class HierarchicalSolver:
             self.say(f"initial links: opening ratio raised to {th:.3g} (memory plan)")
         return r, sd
 
+    def _link_light(self, exitance: np.ndarray) -> None:
+        """The root patches' exitance the links' cluster samples are drawn by, when their
+        occluders take it (:meth:`.sight.InputSight.set_light`)."""
+        set_light = getattr(self.link_occluders, "set_light", None)
+        if set_light is not None:
+            set_light(exitance)
+
     def _add_links(self, recv: np.ndarray, send: np.ndarray) -> None:
         """Evaluate new links (form factors, visibility) and keep those that carry light."""
         F, dF, vis, F0, rays, tw = evaluate_links(self.elements, self.clusters, recv, send,
-                                                  self.occluders, self.settings.n_rays, self.rng,
+                                                  self.link_occluders, self.settings.n_rays,
+                                                  self.rng,
                                                   visibility=self.visibility)
         live = (F0 > 0) | (dF > 0)
         self.links.append(recv[live], send[live], F[live], dF[live], vis[live], F0[live],
@@ -555,7 +569,7 @@ class HierarchicalSolver:
             sel = ids[links.nray[ids] == m]
             m4 = int(min(CONFIRM_RAYS, 4 * m))
             v = self.visibility(self.elements, self.clusters, links.recv[sel], links.send[sel],
-                                self.occluders, m4, self.rng)
+                                self.link_occluders, m4, self.rng)
             self.stats.rays += len(sel) * m4
             links.vis[sel] = v
             links.F[sel] = links.F0[sel] * v
@@ -642,7 +656,10 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
         the light through them (False: only the gather's ordinary shadow rays find it).
     solver_occluders : Occluders for visibility between the solver's own elements (links,
         direct light, enclosure test); default: built from the solver mesh when this call
-        builds it from a scene with ``remesh``, else ``occluders``.
+        builds it from a scene with ``remesh``, else ``occluders``. When built so, the links
+        trace against ``occluders`` instead, from points lifted onto the input
+        (:class:`~.sight.InputSight`), and the elements' direct light is the input's
+        (:func:`~.deviation.direct_on_input`).
     error_target : relative error target of the indirect light (a preset's
         :attr:`~radiosity.quality.Quality.error_target`).
     seed : seeds the stratified shadow-ray rotations (results are deterministic per seed).
@@ -707,6 +724,10 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
                               max_level=max_level, min_radius=min_radius, max_rounds=max_rounds,
                               max_links=max_links, direct_resolution=direct_resolution,
                               refine_gaps=refine_gaps)
+    link_occ = None
+    if own_occ:
+        # links traced against the input: the mesh's chords cut through thin walls
+        link_occ = InputSight(mesh, occluders)
     elem_direct = with_occluders(direct, elem_occ)
     if own_occ and elem_direct is not direct:
         # shadowed as the input shadows the points the elements stand for
@@ -715,7 +736,8 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
     solver = HierarchicalSolver(mesh, elem_direct, elem_occ, settings,
                                 seed=seed, sensors=importance_points, gather_occluders=gather_occ,
                                 deviation=deviation, apertures=holes, unseen_openings=unseen,
-                                visibility=visibility, progress=progress, started=t_start)
+                                visibility=visibility, progress=progress, started=t_start,
+                                link_occluders=link_occ)
     solver.times["mesh"] = t_mesh
     solver.stats.wall_crossings = wall_crossings
     say(f"solver mesh: {solver.elements.n_roots} root patches "

@@ -97,11 +97,12 @@ def crossing_patches(mesh: SolverMesh, occluders) -> np.ndarray:
     return np.isfinite(t).reshape(6, k).any(axis=0)
 
 
-def onto_own_past_walls(occluders, points: np.ndarray, normals: np.ndarray, reach: np.ndarray):
+def onto_own_past_walls(occluders, points: np.ndarray, normals: np.ndarray, reach: np.ndarray,
+                        min_cos: float = 0.5):
     """(k, 3): each point moved onto the nearest input surface along its unit normal (either
-    way, within ``reach`` [m]) that faces like it (cosine > 0.5) -- the surface a chord point
-    stands for, found past the far side of a wall it may have crossed -- or left where it is
-    when there is none."""
+    way, within ``reach`` [m]) that faces like it (cosine > ``min_cos``) -- the surface a chord
+    point stands for, found past the far side of a wall it may have crossed -- or left where it
+    is when there is none."""
     p = np.asarray(points, float)
     n = np.asarray(normals, float)
     reach = np.broadcast_to(np.asarray(reach, float), (len(p),))
@@ -112,7 +113,7 @@ def onto_own_past_walls(occluders, points: np.ndarray, normals: np.ndarray, reac
         d = sign * n
 
         def own(t, nrm, idx):
-            return np.einsum("ij,ij->i", nrm, n[idx]) > 0.5
+            return np.einsum("ij,ij->i", nrm, n[idx]) > min_cos
 
         t, _ = _first_decisive(occluders, p - eps * d, d, reach + eps, own, eps)
         t = t - eps

@@ -1,0 +1,151 @@
+"""Visibility between the solver's elements, traced against the exact input.
+
+The solver mesh's chords cut through walls thinner than their sagitta (a teapot's 2 mm wall
+under 10 cm patches: :mod:`.walls` splits what it can, not all): traced against the solver
+mesh, a link between an element on the outside of a wall and one on its inside found no
+triangle between their chords, and the cavity's elements gathered the lit outside's light
+(4-5 % of its exitance on a closed vessel; 10x the Radiance reference under the Teapot's lid).
+
+:class:`InputSight` traces the links' shadow rays against the input instead, each endpoint
+*lifted* first along its element's normal onto the input surface its root patch stands for --
+the light of the patch is that surface's, and a chord point left inside the wall or the
+vessel's solid would be shadowed by its own surface (a ball lit from outside). Which lift a
+patch needs is found once per root patch from a lattice of points on it
+(:func:`~.deviation.deviation_pattern`), so that the patches lying on their input (planes) cost
+no ray:
+
+* on its input (every lattice point within :data:`ON_INPUT` of it): none;
+* off it (a curved surface's chord): the first surface either way that faces like the patch
+  (:func:`~.deviation.onto_input`);
+* crossing a wall (:func:`~.walls.crossing_patches`): the nearest such surface past the far
+  side of the wall (:func:`~.walls.onto_own_past_walls`) -- the first-surface rule would leave
+  the chord's points that lie in the cavity there.
+
+A point that finds no surface of its own stays where it is: traced from there against the
+input, the wall it lies in shadows it both ways.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .deviation import DEVIATION_REACH, deviation_pattern, own_surface, ray_epsilon
+from .deviation import authored_normals, onto_input
+from .mesh import SolverMesh
+from .walls import crossing_patches, onto_own_past_walls
+
+__all__ = ["InputSight", "lift_modes", "ON_INPUT", "NONE", "FIRST", "PAST_WALLS",
+           "LIFT_BYTES_PER_RAY"]
+
+#: A root patch lies on its input when every lattice point is within this many ray epsilons
+#: (:func:`~.deviation.ray_epsilon`) of it: the float32 ray caster's noise on a plane.
+ON_INPUT = 8.0
+#: A lift lands on the first surface met along the normal if that faces within this cosine of
+#: the patch (any surface not facing against it: a chamfer across a vessel's 90 degree rim meets
+#: the face it leans toward at 70 degrees).
+LIFT_COS = 0.2
+#: Ray epsilons the ends of a segment are moved in front of their surfaces
+#: (:meth:`InputSight.occluded`).
+FRONT = 4.0
+#: Lift modes of a root patch (module doc).
+NONE, FIRST, PAST_WALLS = 0, 1, 2
+#: Extra working memory per shadow ray of a link-visibility batch when its endpoints are lifted
+#: [bytes]: the lifted copies of both endpoints and the lift rays' hits (float64 points,
+#: normals, distances, one endpoint at a time).
+LIFT_BYTES_PER_RAY = 400
+
+
+def lift_modes(mesh: SolverMesh, occluders, reach: float) -> np.ndarray:
+    """(n_patches,) int8: how :class:`InputSight` lifts the points of each root patch
+    (:data:`NONE`, :data:`FIRST`, :data:`PAST_WALLS`; module doc). ``reach`` [m]: the farthest
+    a lattice point's own surface is looked for along the patch normal, either way."""
+    tri = np.asarray(mesh.tri, float)
+    k = len(tri)
+    modes = np.zeros(k, np.int8)
+    if k == 0 or occluders is None or not (reach > 0):
+        return modes
+    authored = authored_normals(tri, mesh.flipped)
+    nrm = np.where(np.asarray(mesh.flipped, bool)[:, None], -authored, authored)
+    bary = deviation_pattern(3)
+    m = len(bary)
+    p = np.einsum("qj,kjc->kqc", bary, tri).reshape(-1, 3)
+    nq = np.repeat(nrm, m, axis=0)
+    dist = np.full(len(p), np.inf)
+    for sign in (1.0, -1.0):
+        dist = np.minimum(dist, own_surface(occluders, p, sign * nq, nq, reach))
+    off = ~(dist.reshape(k, m) <= ON_INPUT * ray_epsilon(occluders)).all(axis=1)
+    modes[off] = FIRST
+    modes[crossing_patches(mesh, occluders)] = PAST_WALLS
+    return modes
+
+
+class InputSight:
+    """The links' occluders (:func:`~.links.link_visibility`): the exact input ``occluders``,
+    with :meth:`lift` moving the rays' endpoints onto the input surfaces their root patches
+    stand for (module doc). ``reach`` [m]: how far a lift looks, either way (default
+    :data:`~.deviation.DEVIATION_REACH` of the target edge)."""
+
+    def __init__(self, mesh: SolverMesh, occluders, reach: float | None = None):
+        self.input = occluders
+        self.reach = (DEVIATION_REACH * float(mesh.target_length) if reach is None
+                      else float(reach))
+        #: (n_patches,) the lift mode of each root patch (:func:`lift_modes`)
+        self.modes = lift_modes(mesh, occluders, self.reach)
+        #: (n_patches,) [lm/m^2] the root patches' exitance the cluster samples are drawn by
+        #: (:meth:`set_light`; None: by area)
+        self.light = None
+        self._cdf = None
+        self.epsilon = getattr(occluders, "epsilon", 0.0)
+        self.scale = getattr(occluders, "scale", 1.0)
+        self.double_sided = getattr(occluders, "double_sided", None)
+
+    def set_light(self, exitance) -> None:
+        """Draw the cluster senders' samples by light, ``area x exitance`` (n_patches,)
+        [lm/m^2] of the root patches -- the solve's current one. A link's one visibility
+        stands for all of the cluster's light; drawn by area, a cluster holding the lit floor
+        around a vessel's foot and the dark floor inside it (one normal bin) sent the floor's
+        light into the vessel through samples that fell on the inner floor, seen from there."""
+        self.light = None if exitance is None else np.maximum(np.asarray(exitance, float), 0.0)
+        self._cdf = None
+
+    def light_cdf(self, tree):
+        """Cumulative light of the root patches in ``tree``'s order
+        (:attr:`~.cluster.ClusterTree.cum_area`'s layout) for
+        :meth:`~.cluster.ClusterTree.sample`, or None (by area)."""
+        if self.light is None:
+            return None
+        if self._cdf is None or self._cdf[0] is not tree:
+            w = np.diff(tree.cum_area) * self.light[tree.perm]
+            self._cdf = (tree, np.concatenate([[0.0], np.cumsum(w)]))
+        return self._cdf[1]
+
+    def lift(self, points: np.ndarray, normals: np.ndarray, patch: np.ndarray) -> np.ndarray:
+        """``points`` (..., 3) of root patches ``patch`` (...) moved along their unit
+        ``normals`` onto the input surface they stand for (same shape); points of patches on
+        their input and points that find no surface of their own are returned unmoved."""
+        shape = np.shape(points)
+        p = np.asarray(points, float).reshape(-1, 3)
+        n = np.asarray(normals, float).reshape(-1, 3)
+        mode = self.modes[np.asarray(patch, np.int64).reshape(-1)]
+        out = p.copy()
+        first = np.flatnonzero(mode == FIRST)
+        if len(first):
+            out[first] = onto_input(self.input, p[first], n[first], self.reach, LIFT_COS)
+        past = np.flatnonzero(mode == PAST_WALLS)
+        if len(past):
+            out[past] = onto_own_past_walls(self.input, p[past], n[past],
+                                            np.full(len(past), self.reach), LIFT_COS)
+        return out.reshape(shape)
+
+    def occluded(self, origins, targets, origin_normals, target_normals):
+        """(k,) bool: the segments between (lifted, :meth:`lift`) ``origins`` and ``targets``
+        (k, 3) blocked by the input, each end moved :data:`FRONT` ray epsilons along its
+        element's unit normal first: in *front* of the surface it lies on, the side its light
+        leaves or arrives by -- not toward the other end, as
+        :meth:`~radiosity.visibility.Occluders.occluded` offsets them: lifted onto the two
+        faces of a wall, a cavity point and a point outside whose chords faced each other were
+        joined through the wall's inside."""
+        eps = FRONT * ray_epsilon(self.input)
+        o = np.asarray(origins, float) + eps * np.asarray(origin_normals, float)
+        t = np.asarray(targets, float) + eps * np.asarray(target_normals, float)
+        return self.input.occluded(o, t)
