@@ -308,20 +308,29 @@ def _link_visibility(elem, tree, recv, send, occluders, n_rays, rot) -> np.ndarr
     w = (np.maximum(0.0, np.einsum("lsc,lsc->ls", np_, d))
          * np.maximum(0.0, -np.einsum("lsc,lsc->ls", nq, d)) / (r2 * r2))
     del d, r2
+    wsum = w.sum(1)
+    # a segment of zero kernel weight does not enter the visible fraction (unless none of its
+    # link's has any): it is not cast, nor are its ends lifted
+    cast = np.flatnonzero(((w > 0) | (wsum <= 0)[:, None]).reshape(-1))
+    p = p.reshape(-1, 3)[cast]
+    q = q.reshape(-1, 3)[cast]
+    np_ = np_.reshape(-1, 3)[cast]
+    nq = nq.reshape(-1, 3)[cast]
     lift = getattr(occluders, "lift", None)
     if lift is not None:
         # the patch each endpoint lies on: the receiver's and element senders' root patches,
         # the cluster samples' own
-        qp = np.zeros(q.shape[:2], np.int64)
+        qp = np.zeros((L, n_rays), np.int64)
         if len(ie):
             qp[ie] = elem.root[send[ie]][:, None]
         if len(ic):
             qp[ic] = pid
-        p = lift(p, np_, np.broadcast_to(elem.root[recv][:, None], p.shape[:2]))
-        q = lift(q, nq, qp)
-    blocked = occluders.occluded(p.reshape(-1, 3), q.reshape(-1, 3), np_.reshape(-1, 3),
-                                 nq.reshape(-1, 3)).reshape(L, n_rays)
-    wsum = w.sum(1)
+        pp = np.broadcast_to(elem.root[recv][:, None], (L, n_rays)).reshape(-1)[cast]
+        p = lift(p, np_, pp)
+        q = lift(q, nq, qp.reshape(-1)[cast])
+    blocked = np.zeros(L * n_rays, bool)
+    blocked[cast] = occluders.occluded(p, q, np_, nq)
+    blocked = blocked.reshape(L, n_rays)
     vis_w = np.where(wsum > 0, (w * ~blocked).sum(1) / np.where(wsum > 0, wsum, 1.0),
                      (~blocked).mean(1))
     return vis_w

@@ -11,12 +11,13 @@ triangle between their chords, and the cavity's elements gathered the lit outsid
 the light of the patch is that surface's, and a chord point left inside the wall or the
 vessel's solid would be shadowed by its own surface (a ball lit from outside). Which lift a
 patch needs is found once per root patch from a lattice of points on it
-(:func:`~.deviation.deviation_pattern`), so that the patches lying on their input (planes) cost
-no ray:
+(:func:`~.deviation.deviation_pattern`), so that the patches that need none cost no ray:
 
-* on its input (every lattice point within :data:`ON_INPUT` of it): none;
-* off it (a curved surface's chord): the first surface either way that faces like the patch
-  (:func:`~.deviation.onto_input`);
+* on its input (planes), or with its input only *behind* it (a vessel's inside: its chords lie
+  in the cavity, in front of the surface, and see what it sees): none;
+* with its input ahead somewhere (the chords of a convex outside): the first surface ahead
+  along the normal, if it faces like the patch (:func:`~.deviation.own_surface`) -- one ray a
+  point;
 * crossing a wall (:func:`~.walls.crossing_patches`): the nearest such surface past the far
   side of the wall (:func:`~.walls.onto_own_past_walls`) -- the first-surface rule would leave
   the chord's points that lie in the cavity there.
@@ -29,16 +30,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from .deviation import DEVIATION_REACH, deviation_pattern, own_surface, ray_epsilon
-from .deviation import authored_normals, onto_input
+from .deviation import DEVIATION_REACH, authored_normals, deviation_pattern, own_surface
+from .deviation import ray_epsilon
 from .mesh import SolverMesh
 from .walls import crossing_patches, onto_own_past_walls
 
-__all__ = ["InputSight", "lift_modes", "ON_INPUT", "NONE", "FIRST", "PAST_WALLS",
+__all__ = ["InputSight", "lift_modes", "ON_INPUT", "NONE", "AHEAD", "PAST_WALLS",
            "LIFT_BYTES_PER_RAY"]
 
-#: A root patch lies on its input when every lattice point is within this many ray epsilons
-#: (:func:`~.deviation.ray_epsilon`) of it: the float32 ray caster's noise on a plane.
+#: A root patch has its input ahead when a lattice point finds it farther than this many ray
+#: epsilons (:func:`~.deviation.ray_epsilon`): the float32 ray caster's noise on a plane.
 ON_INPUT = 8.0
 #: A lift lands on the first surface met along the normal if that faces within this cosine of
 #: the patch (any surface not facing against it: a chamfer across a vessel's 90 degree rim meets
@@ -48,7 +49,7 @@ LIFT_COS = 0.2
 #: (:meth:`InputSight.occluded`).
 FRONT = 4.0
 #: Lift modes of a root patch (module doc).
-NONE, FIRST, PAST_WALLS = 0, 1, 2
+NONE, AHEAD, PAST_WALLS = 0, 1, 2
 #: Extra working memory per shadow ray of a link-visibility batch when its endpoints are lifted
 #: [bytes]: the lifted copies of both endpoints and the lift rays' hits (float64 points,
 #: normals, distances, one endpoint at a time).
@@ -57,8 +58,8 @@ LIFT_BYTES_PER_RAY = 400
 
 def lift_modes(mesh: SolverMesh, occluders, reach: float) -> np.ndarray:
     """(n_patches,) int8: how :class:`InputSight` lifts the points of each root patch
-    (:data:`NONE`, :data:`FIRST`, :data:`PAST_WALLS`; module doc). ``reach`` [m]: the farthest
-    a lattice point's own surface is looked for along the patch normal, either way."""
+    (:data:`NONE`, :data:`AHEAD`, :data:`PAST_WALLS`; module doc). ``reach`` [m]: the farthest
+    a lattice point's own surface is looked for ahead along the patch normal."""
     tri = np.asarray(mesh.tri, float)
     k = len(tri)
     modes = np.zeros(k, np.int8)
@@ -70,11 +71,9 @@ def lift_modes(mesh: SolverMesh, occluders, reach: float) -> np.ndarray:
     m = len(bary)
     p = np.einsum("qj,kjc->kqc", bary, tri).reshape(-1, 3)
     nq = np.repeat(nrm, m, axis=0)
-    dist = np.full(len(p), np.inf)
-    for sign in (1.0, -1.0):
-        dist = np.minimum(dist, own_surface(occluders, p, sign * nq, nq, reach))
-    off = ~(dist.reshape(k, m) <= ON_INPUT * ray_epsilon(occluders)).all(axis=1)
-    modes[off] = FIRST
+    dist = own_surface(occluders, p, nq, nq, reach, min_cos=LIFT_COS).reshape(k, m)
+    ahead = (np.isfinite(dist) & (dist > ON_INPUT * ray_epsilon(occluders))).any(axis=1)
+    modes[ahead] = AHEAD
     modes[crossing_patches(mesh, occluders)] = PAST_WALLS
     return modes
 
@@ -128,9 +127,11 @@ class InputSight:
         n = np.asarray(normals, float).reshape(-1, 3)
         mode = self.modes[np.asarray(patch, np.int64).reshape(-1)]
         out = p.copy()
-        first = np.flatnonzero(mode == FIRST)
-        if len(first):
-            out[first] = onto_input(self.input, p[first], n[first], self.reach, LIFT_COS)
+        ahead = np.flatnonzero(mode == AHEAD)
+        if len(ahead):
+            t = own_surface(self.input, p[ahead], n[ahead], n[ahead], self.reach,
+                            min_cos=LIFT_COS)
+            out[ahead] += np.where(np.isfinite(t), t, 0.0)[:, None] * n[ahead]
         past = np.flatnonzero(mode == PAST_WALLS)
         if len(past):
             out[past] = onto_own_past_walls(self.input, p[past], n[past],
