@@ -83,8 +83,9 @@ def test_closed_vessel_lit_from_outside_is_dark_inside(lit_outside):
     k = 3 * (len(case.points) // 4)
     inside, outside = g[:k], g[k:]
     assert outside.min() > 1.0                       # lux: the outside is lit
-    # analytic truth 0 inside, point by point (main: up to 96 % of the outside's mean)
-    assert np.all(inside <= 0.01 * outside.mean()), inside.max() / outside.mean()
+    # analytic truth 0 inside, point by point (before the walls were split: up to 96 % of the
+    # outside's mean; links traced against the solver mesh: 0.98 %; against the input 0.19 %)
+    assert np.all(inside <= 0.005 * outside.mean()), inside.max() / outside.mean()
 
 
 def _facing_cavity(sol):
@@ -124,8 +125,9 @@ def test_closed_vessel_lit_inside_keeps_its_flux_and_dark_outside():
     case = thin_walled_pot(WALL, lamp_inside=True)
     occ, sol = _solve(case)
     assert sol.emitted_flux == pytest.approx(case.flux, rel=0.005)
-    # a closed cavity of rho 0.6 at draft quality: its residual (main: -1.9 %)
-    assert sol.absorbed_flux == pytest.approx(sol.emitted_flux, rel=0.02)
+    # a closed cavity of rho 0.6 at draft quality (links traced against the solver mesh:
+    # -1.4 %; against the input, its cluster samples drawn by light: -0.02 %)
+    assert sol.absorbed_flux == pytest.approx(sol.emitted_flux, rel=0.005)
     g = sol.gather(case.points, case.normals, theta=0.3)
     k = 3 * (len(case.points) // 4)
     assert np.all(g[k:] <= 0.01 * g[:k].mean())
