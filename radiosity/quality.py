@@ -23,7 +23,15 @@ class Quality:
     target_texels : covered texels the automatic texel size aims at (over the scene's area).
     max_texels : cap on the total atlas texels.
     edge_samples_per_side : stratified shadow-edge samples per texel side (0: none; 3: 3 x 3).
-    error_target : relative error target of the indirect light (radiosity solver).
+    error_target : relative error target of the illuminance the user reads: the area-weighted
+        mean, over the lightmapped surfaces (or the sensors), of the error of each point's
+        *total* illuminance relative to itself. Direct light is exact per texel, so the target
+        bounds what the indirect light may add: where it is 1 % of the light a 50 % indirect
+        error is 0.5 % of the answer. Split between the radiosity solve and the texel gather
+        (:meth:`split`).
+    solver_share : the radiosity solve's share of ``error_target`` (its estimate's target);
+        the rest is the texel gather's tolerance (the relative miss of its interpolation at
+        which it adds samples).
     texel_spacing_fraction : texel gather lattice step as a fraction of the solver mesh's
         root-patch edge (indirect light is resolved by the hierarchy at about that scale).
     area_target : relative target of the area luminaires' near-field integration and of their
@@ -55,13 +63,20 @@ class Quality:
     dome_lattice_m: float = 0.1
     dome_resolution: float = 0.03
     root_patches: int = 1000
+    solver_share: float = 0.5
+
+    def split(self, error_target: float | None = None) -> tuple[float, float]:
+        """``(solver target, gather tolerance)`` of ``error_target`` (default: the preset's):
+        ``solver_share`` of it and the rest (the two errors add at a texel)."""
+        t = self.error_target if error_target is None else float(error_target)
+        return self.solver_share * t, (1.0 - self.solver_share) * t
 
     def describe(self) -> str:
         """One phrase for the command line's help."""
         edge = (f"{self.edge_samples_per_side}x{self.edge_samples_per_side} shadow-edge samples"
                 if self.edge_samples_per_side else "no shadow-edge samples")
-        return (f"{self.name}: ~{self.target_texels / 1e6:g} M texels, {edge}, indirect error "
-                f"target {self.error_target:g}")
+        return (f"{self.name}: ~{self.target_texels / 1e6:g} M texels, {edge}, error target "
+                f"{self.error_target:g} of the total light")
 
 
 #: The presets, by name, in increasing cost.

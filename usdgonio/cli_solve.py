@@ -175,9 +175,12 @@ def _check_address_space() -> None:
               help="0 = direct light only; >0 = direct + interreflected light (hierarchical "
                    "radiosity to the quality's error target, every bounce).")
 @click.option("--error-target", "error_target", type=float, default=None, metavar="E",
-              help="Relative error target of the indirect light, e.g. 0.02; with "
-                   "--no-lightmaps the mean relative error of the sensors' total light (their "
-                   "direct light is exact) (default: the quality's: " + ", ".join(
+              help="Relative error target of the total light a user reads (direct light "
+                   "is exact, so it bounds what the indirect light adds), e.g. 0.02: the "
+                   "area-weighted mean of each surface point's error relative to its own total, "
+                   "split between the radiosity solve and the texel gather (the report shows "
+                   "the split); with --no-lightmaps the mean relative error of the sensors' "
+                   "total light (default: the quality's: " + ", ".join(
                        f"{q.name} {q.error_target:g}" for q in PRESETS.values()) + ").")
 @click.option("--lightmaps/--no-lightmaps", default=True, show_default=True,
               help="--no-lightmaps: sensors only (--sensors or GonioSensorGrid prims); the "

@@ -326,6 +326,16 @@ def _verdict(stats: dict, reqs: list[Requirement]) -> tuple[str, bool | None]:
     return " ".join(parts), ok_all
 
 
+def _split(s: dict) -> str:
+    """The error target's split: the radiosity solve's target and the texel gather's tolerance
+    (stages written before the split have neither)."""
+    solver, gather = s.get("solverTarget"), s.get("gatherTolerance")
+    if not solver:
+        return "&ndash;"
+    return (f"{100 * solver:.3g} % / {100 * gather:.3g} %" if gather
+            else f"{100 * solver:.3g} % / &ndash; (sensors: exact gather)")
+
+
 def _settings_rows(settings: dict) -> list[tuple[str, str]]:
     s = settings
     est = s.get("errorEstimate")
@@ -335,8 +345,9 @@ def _settings_rows(settings: dict) -> list[tuple[str, str]]:
             ("interreflection", f"{s.get('solver', '?')}, bounces {s.get('bounces', '?')}"),
             ("lightmap texel", f"{_fmt(s.get('texelSize'), 3)} m"
              if s.get("texelSize") else "no lightmaps (sensors only)"),
-            ("error target (indirect)", f"{100 * target:.3g} %" if target else "&ndash;"),
-            ("error estimate (indirect)", f"{100 * est:.3g} %" if est is not None and est >= 0
+            ("error target (total light)", f"{100 * target:.3g} %" if target else "&ndash;"),
+            ("split: solve / texel gather", _split(s)),
+            ("error estimate (solve)", f"{100 * est:.3g} %" if est is not None and est >= 0
              else "&ndash;"),
             ("stop reason", html.escape(str(s.get("stopReason") or "&ndash;"))),
             ("elements / links", f"{s.get('elements', 0):,} / {s.get('links', 0):,}"

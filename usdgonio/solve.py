@@ -86,9 +86,13 @@ class SolveOptions:
     max_texels : cap on the total atlas texels (default: the quality's, and what fits in memory).
     uv_set : name of the lightmap UV primvar.
     preview : write the preview layer (grey-ramp displayColor, preview material binding).
-    error_target : relative error target of the indirect light (default: the quality's
-        :attr:`~radiosity.quality.Quality.error_target`); sensors only (``lightmaps`` False):
-        the mean relative error of the sensors' total illuminance (their direct light is exact).
+    error_target : relative error target of the total illuminance (direct light is exact, so
+        it bounds what the indirect light adds; default: the quality's
+        :attr:`~radiosity.quality.Quality.error_target`): with lightmaps the area-weighted mean
+        over the surfaces of each point's error relative to its own total, split between the
+        radiosity solve and the texel gather (:meth:`~radiosity.quality.Quality.split`);
+        sensors only (``lightmaps`` False): the mean relative error of the sensors' total
+        illuminance.
     time_code : the time code the stage is read at (default: its ``startTimeCode``).
     default_reflectance : reflectance of faces whose material cannot be read and that have no
         ``displayColor`` (default :data:`usdgonio.stage.materials.DEFAULT_REFLECTANCE`).
@@ -788,6 +792,11 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
                   if seen and not options.lightmaps else None)
     error_target = (options.error_target if options.error_target is not None
                     else preset(options.quality).error_target)
+    # lightmaps: the target is one of every surface's total light, shared by the solve (its
+    # estimate) and the texel gather (its interpolation tolerance); sensors alone: the solve's
+    # importance and their exact gather (folded below) each meet the whole of it
+    solver_target, gather_tolerance = (preset(options.quality).split(error_target)
+                                       if importance is None else (error_target, 0.0))
     steps = 1 + sum(1 for mb in bake.meshes if len(mb.texels)) + sum(1 for s in sensor_sets
                                                                        if len(s))
     done = 0
@@ -803,10 +812,11 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
     say = (lambda msg: progress("indirect", 0, steps, msg)) if progress else None
     # a dome's quadrature steps between nearby points are not light to refine (radiosity.dome)
     resolution = max((float(getattr(L, "resolution", 0.0)) for L in engine), default=0.0)
-    solution = solve_indirect(geometry.to_scene(), direct, transport, error_target=error_target,
+    solution = solve_indirect(geometry.to_scene(), direct, transport, error_target=solver_target,
                               seed=options.seed, importance_points=importance, progress=say,
                               target_patches=patches, max_links=max_links,
-                              direct_resolution=resolution, mesh_cache=_mesh_cache(options))
+                              direct_resolution=resolution, mesh_cache=_mesh_cache(options),
+                              error_of="total")
     st = solution.stats
     if st.stop_reason.startswith("link budget") and max_links < MAX_LINKS:
         from radiosity import memory
@@ -816,12 +826,19 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
             plan.degrade("indirect", f"refinement stopped at {st.links} links (memory limit "
                                      f"{memory.gb(plan.limit)}, {plan.source}: "
                                      f"{memory.BYTES_PER_LINK} B per link); error estimate "
-                                     f"{st.error_estimate:.3g} for a target of {error_target:g}")
+                                     f"{st.error_estimate:.3g} for a target of {solver_target:g}")
     from radiosity.hr.texel_gather import gather_texels, texel_spacing
 
     from .dgather import open_gather
 
     exact = open_gather(options.scheduler, solution)  # local, or split across Dask workers
+    from radiosity.hr.error_estimate import surface_floor
+
+    # the gather's tolerance counts against the light the solve's did (dark texels: its floor)
+    lux_floor = surface_floor(solution)
+    from radiosity.hr.texel_read import read_solution
+
+    n_read = n_gathered = 0
     gather_err = []
     done += 1
     for i, mb in enumerate(bake.meshes):
@@ -829,17 +846,27 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
         if len(tx):
             if progress:
                 progress("indirect", done, steps, f"texels of {records[i].path}")
-            # texels: exact gather on a sparse lattice, interpolated within each chart
+            # texels: the solution read directly where it is accurate enough for the texel's
+            # total (radiosity.hr.texel_read), else exact gather on a sparse lattice,
+            # interpolated within each chart
             k = texel_spacing(solution, mb.atlas.texel_size, preset(options.quality))
             chart = np.asarray(mb.atlas.chart_of_triangle)[tx.triangle]
-            args = (tx.rows, tx.cols, chart)
-            # buried_nan: NaN at texels buried inside an object, filled like gutters (image_from)
-            texels[i] = gather_texels(solution, tx.position, tx.normal, *args, spacing=k,
-                                      exact=exact, direct=mb.direct, buried_nan=True)
-            if records[i].double_sided:  # both faces: a flipped normal gathers the back side
-                texels[i] = texels[i] + gather_texels(solution, tx.position, -tx.normal, *args,
-                                                      spacing=k, exact=exact, direct=mb.direct,
-                                                      buried_nan=True)
+            faces = (1, -1) if records[i].double_sided else (1,)
+            texels[i] = np.zeros(len(tx))
+            for sign in faces:  # both faces: a flipped normal gathers the back side
+                nrm = sign * tx.normal
+                h, read = read_solution(solution, tx.position, nrm, mb.direct, gather_tolerance,
+                                        lux_floor)
+                g = np.flatnonzero(~read)
+                n_read += int(read.sum())
+                n_gathered += len(g)
+                if len(g):
+                    # buried_nan: NaN at texels buried inside an object, filled like gutters
+                    h[g] = gather_texels(solution, tx.position[g], nrm[g], tx.rows[g], tx.cols[g],
+                                         chart[g], spacing=k, exact=exact, direct=mb.direct[g],
+                                         buried_nan=True, tolerance=gather_tolerance,
+                                         floor=lux_floor)
+                texels[i] = texels[i] + h
             done += 1
     for j, s in enumerate(sensor_sets):
         if len(s):
@@ -849,14 +876,18 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
             # theta only sets how finely visibility is traced: 0.3 agrees with 0.05 to 0.01 %
             h, e = exact(solution, s.points, s.normals, theta=SENSOR_THETA, return_error=True)
             sensors[j] = np.asarray(h, float)
-            # sensors alone: the target is on their total light (as the solve's importance)
-            ed = s.e_direct if importance is not None else np.zeros(len(s))
+            # the target is on their total light (direct is exact)
+            ed = s.e_direct
             gather_err.append((sensors[j] + ed, np.asarray(e, float)))
             done += 1
     exact.close()
     if progress:
         progress("indirect", steps, steps)
     stats = solution.stats.as_dict()
+    stats["solver_target"] = float(solver_target)
+    stats["gather_tolerance"] = float(gather_tolerance)
+    stats["texels_read"] = n_read          # read from the solution (texel faces)
+    stats["texels_gathered"] = n_gathered  # by the texel gather
     if gather_err:
         _fold_gather_error(stats, gather_err, error_target)
     if exact.stats:
@@ -867,7 +898,7 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
 def _fold_gather_error(stats: dict, parts, error_target: float) -> None:
     """Add the sensors' gather error to the solve's estimate (in place): the mean over the
     sensors of the gather's own error estimate relative to each sensor's light ``parts[i][0]``
-    (its indirect light, or its total in a sensors-only solve; floored at 5 % of their mean, as
+    (its total, direct being exact; floored at 5 % of their mean, as
     the importance weights are), ``gather_error_estimate``; the
     estimate becomes the larger of the two, and a gather that misses the target (light through
     an opening its rays cannot resolve) says so in ``stop_reason``."""
@@ -977,14 +1008,18 @@ def write_outputs(source: Path, out: Path, bake, records, finals, instancers, li
 
 def solve_summary(options: SolveOptions, indirect: dict, seconds: float) -> dict:
     """What ``usdgonio report`` shows about a solve, recorded on its BakeSettings prim: the
-    indirect light's error target and estimate (relative; -1 = no estimate), its stop reason,
-    elements and links, and the solve's wall time up to writing [s]."""
+    error target of the total light, its split (the radiosity solve's target, the texel gather's
+    tolerance; :meth:`~radiosity.quality.Quality.split`), the solve's estimate against its
+    share (relative; -1 = no estimate), its stop reason, elements and links, and the solve's
+    wall time up to writing [s]."""
     indirect = indirect or {}
     estimate = indirect.get("error_estimate")
     target = options.error_target if options.error_target is not None else \
         preset(options.quality).error_target
     finite = estimate is not None and math.isfinite(float(estimate))
     return {"errorTarget": float(target) if options.bounces > 0 else 0.0,
+            "solverTarget": float(indirect.get("solver_target", 0.0)),
+            "gatherTolerance": float(indirect.get("gather_tolerance", 0.0)),
             "errorEstimate": float(estimate) if finite else -1.0,
             "stopReason": str(indirect.get("stop_reason") or
                               ("direct light only" if options.bounces <= 0 else "")),

@@ -8,11 +8,21 @@ Three parts (:class:`ErrorEstimate`), all in lumens of *reflected* light put in 
   first bounce;
 * ``residual``: what the linear solve leaves, ``sum A |b - (I - rho G) x|``.
 
-Without sensors each part is amplified by ``1 / (1 - rho_eff)`` (transport errors recur at
-every bounce) and the relative estimate divides by the reflected indirect flux ``sum rho A H``.
-With sensors (:class:`Sensors`) every part is weighted by the importance of where it lands
-(:mod:`.importance`, an adjoint solve that carries every later bounce itself) and the estimate
-is a mean relative error over the sensors.
+What the estimate is relative to (``error_of``):
+
+* ``"indirect"``: each part is amplified by ``1 / (1 - rho_eff)`` (transport errors recur at
+  every bounce) and the relative estimate divides by the reflected indirect flux ``sum rho A H``:
+  a flux-weighted relative error of the indirect light;
+* ``"total"`` (:class:`Surfaces`, a lightmap of every surface): the area-weighted mean, over
+  the surfaces, of the error of each point's *total* illuminance ``Ed + H`` relative to itself
+  (direct light is exact per texel, so where indirect is 1 % of the light a 50 % indirect error
+  is 0.5 % of the answer; a corner lit only indirectly still needs its indirect light to the
+  target). Each part is weighted by what it does to that functional: read where it lands, and
+  carried by every later bounce through an adjoint solve (Smits, Arvo & Salesin 1992), as the
+  sensors' importance;
+* with sensors (:class:`Sensors`) every part is weighted by the importance of where it lands
+  (:mod:`.importance`, an adjoint solve that carries every later bounce itself) and the estimate
+  is a mean relative error over the sensors.
 """
 
 from __future__ import annotations
@@ -26,7 +36,14 @@ from .importance import element_importance, sensor_weights
 from .oracle import link_error_parts
 from .sender import code_node
 
-__all__ = ["ErrorEstimate", "Sensors", "estimate_errors", "COMBINE"]
+__all__ = ["ErrorEstimate", "Sensors", "Surfaces", "estimate_errors", "COMBINE", "ERROR_OF",
+           "SURFACE_FLOOR", "surface_floor"]
+
+#: What a relative error target can be relative to (module doc).
+ERROR_OF = ("indirect", "total")
+#: With ``error_of="total"`` a surface's total illuminance counts as at least this share of the
+#: area-weighted mean (the sensors' floor): surfaces no light reaches do not dominate the mean.
+SURFACE_FLOOR = 0.05
 
 #: How the errors of the links into one receiver combine: "rss" (root sum of squares -- the
 #: link errors are independent once the cluster transport is unbiased) or "sum" (a strict bound).
@@ -129,6 +146,53 @@ class Sensors:
         return eta, y, float((scale * E_s).sum())
 
 
+def surface_floor(sol) -> float:
+    """[lux] The illuminance below which a surface's error counts against this instead of its
+    own total (``error_of="total"``): :data:`SURFACE_FLOOR` of the area-weighted mean total
+    illuminance of a :class:`~.solver.RadiositySolution`'s leaves (what the solve used)."""
+    a = sol.elements.area[sol.leaves]
+    A = float(a.sum())
+    return SURFACE_FLOOR * float((a * (sol.Ed_leaf + sol.H_leaf)).sum()) / A if A > 0 else 0.0
+
+
+@dataclass
+class Surfaces:
+    """The importance of every surface for the area-weighted mean relative error of its total
+    illuminance (``error_of="total"``, module doc).
+
+    The functional is ``J = sum_l A_l s_l (Ed_l + H_l)`` over the leaves, ``s_l = 1 /
+    max(E_l, floor)`` (``floor``: :data:`SURFACE_FLOOR` of the area-weighted mean ``E``), so
+    ``J`` is the area that sees light and an error ``dH_l`` of leaf ``l``'s indirect light
+    changes it by ``A_l s_l dH_l`` where it lands plus, once reflected, ``y . dx`` with ``y``
+    the adjoint ``(I - G^T diag(rho)) y = G^T (A s)`` (the transport ``G``: ``x -> H``).
+    """
+
+    rtol: float = 1e-3
+
+    def importance(self, op, E_leaf: np.ndarray):
+        """``(s_elem (n_elem,) [1/lux], eta (n_elem,) [1/lm], y (L,), J [m^2])``: each element's
+        area-weighted mean of ``s`` (an error ``A_R dH_R`` read where it lands counts
+        ``s_elem[R]`` of it), the density of the reflected importance (a reflected error ``e``
+        [lm] counts ``e eta[R]``), the leaves' importance and the functional's value."""
+        from scipy.sparse.linalg import LinearOperator, gmres
+
+        rho, area = op.rho, op.area
+        A = float(area.sum())
+        mean = float((area * E_leaf).sum()) / A if A > 0 else 0.0
+        floor = SURFACE_FLOOR * mean
+        n_elem = op.tree.pull_m.shape[0]
+        L = len(rho)
+        if not floor > 0:
+            return np.zeros(n_elem), np.zeros(n_elem), np.zeros(L), 0.0
+        s = 1.0 / np.maximum(E_leaf, floor)
+        g = op.rmatvec(area * s)
+        lin = LinearOperator((L, L), matvec=lambda v: v - op.rmatvec(rho * v), dtype=float)
+        y, _ = gmres(lin, g, x0=g.copy(), rtol=self.rtol, atol=0.0, restart=60, maxiter=50)
+        y = np.maximum(y, 0.0)  # importance is non-negative; clip GMRES round-off
+        pull = op.tree.pull_m
+        return pull @ s, pull @ (y / area), y, float((area * s * E_leaf).sum())
+
+
 def sender_spread(elements, clusters, links, bin_pull, pull_m, x: np.ndarray,
                   B_elem: np.ndarray):
     """Each link's sender exitance and its spread, ``(B_s, dB_s)`` (links,) [lm/m^2].
@@ -161,15 +225,18 @@ def sender_spread(elements, clusters, links, bin_pull, pull_m, x: np.ndarray,
 
 def estimate_errors(elements, clusters, links, op, sol, Ed_leaf: np.ndarray,
                     dEd_leaf: np.ndarray, bin_pull, sensors: Sensors | None = None,
-                    gaps: GapErrors | None = None) -> ErrorEstimate:
+                    gaps: GapErrors | None = None, error_of: str = "indirect") -> ErrorEstimate:
     """The :class:`ErrorEstimate` of a solved round (module doc).
 
     ``op`` is the round's :class:`~.transport.TransportOperator`; ``sol`` its solution (``x``
     leaf exitance [lm/m^2], ``H_leaf`` [lux], ``resid`` the linear residual, ``B_elem``,
     ``B_node``); ``Ed_leaf``, ``dEd_leaf`` [lux] the leaves' direct light and its error;
     ``bin_pull`` the :func:`~.transport.bin_pull_matrix`; ``gaps`` the scene's close-facing
-    surfaces (:class:`~.gaps.GapErrors`: adds their relative error, ``ErrorEstimate.gap``).
+    surfaces (:class:`~.gaps.GapErrors`: adds their relative error, ``ErrorEstimate.gap``);
+    ``error_of`` what the estimate is relative to without sensors (:data:`ERROR_OF`, module doc).
     """
+    if error_of not in ERROR_OF:
+        raise ValueError(f"error_of must be one of {ERROR_OF}, got {error_of!r}")
     rho_l, area_l = op.rho, op.area
     norm = float((rho_l * area_l * sol.H_leaf).sum())
     Bs, dBs = sender_spread(elements, clusters, links, bin_pull, op.tree.pull_m, sol.x,
@@ -182,7 +249,28 @@ def estimate_errors(elements, clusters, links, op, sol, Ed_leaf: np.ndarray,
                           op.tree.pull_m @ (Ed_leaf + sol.H_leaf), op.leaves,
                           rho_l * area_l * dEd_leaf * 0.5)
     rho_max = float(rho_l.max()) if len(rho_l) else 0.0
-    if sensors is None:
+    if sensors is None and error_of == "total":
+        E_leaf = Ed_leaf + sol.H_leaf
+        s_elem, eta, y, norm = Surfaces().importance(op, E_leaf)
+        # the parts are reflected flux rho_R A_R dH_R; read where they land they count as the
+        # irradiance error A_R dH_R (a black surface's lux is read too), reflected through eta
+        rho_r = elements.rho[links.recv]
+        w_link = np.where(rho_r > 0, s_elem[links.recv] / np.where(rho_r > 0, rho_r, 1.0),
+                          0.0) + eta[links.recv]
+        e_dir = rho_l * area_l * dEd_leaf * 0.5 * eta[op.leaves]
+        e_res = float((y * np.abs(sol.resid)).sum())
+        black = rho_r <= 0
+        if black.any():
+            # a black receiver reflects nothing, but its lux is read: its links' error as
+            # irradiance, A_R dH_R
+            irr = link_error_parts(np.ones(int(black.sum())), elements.area[links.recv[black]],
+                                   Bs[black], dBs[black], links.F[black], links.F0[black],
+                                   links.dF[black], links.vis[black], links.nray[black])
+            for k in parts:
+                parts[k] = parts[k].copy()
+                parts[k][black] = irr[k]
+            w_link = np.where(black, s_elem[links.recv], w_link)
+    elif sensors is None:
         # transport errors recur at every bounce: amplify by 1 / (1 - rho_eff), rho_eff the
         # irradiance-weighted reflectance (exact for the uniform room, conservative when
         # light escapes); direct-light errors matter through the exitance they feed into

@@ -50,7 +50,7 @@ from .deviation import DEVIATION_REACH, direct_on_input, mesh_occluders, patch_d
 from .direct_light import DirectLight, with_occluders
 from .elements import Elements
 from .enclosure import ENCLOSURE_RAYS, enclosed_patches
-from .error_estimate import ErrorEstimate, Sensors, estimate_errors
+from .error_estimate import ERROR_OF, ErrorEstimate, Sensors, estimate_errors
 from .gaps import FLOOR as GAP_FLOOR
 from .gaps import GapErrors
 from .gather import SenderTables
@@ -182,8 +182,12 @@ class RadiositySolution:
 class SolverSettings:
     """The knobs of :class:`HierarchicalSolver` (see :func:`solve_indirect` for each)."""
 
-    #: relative error target of the indirect light
+    #: relative error target (of the indirect light, or of the total: ``error_of``)
     error_target: float = 0.02
+    #: without sensors, what ``error_target`` is relative to
+    #: (:data:`~.error_estimate.ERROR_OF`): ``"indirect"`` the flux-weighted indirect light,
+    #: ``"total"`` the area-weighted mean of each surface's total illuminance relative to itself
+    error_of: str = "indirect"
     #: Barnes-Hut opening ratio of the initial cluster links
     theta: float = 0.5
     #: shadow rays per new link
@@ -341,10 +345,11 @@ class HierarchicalSolver:
         t0 = time.perf_counter()
         self.direct.evaluate(np.arange(elem.n))
         self.direct.probe_roots()
-        # with sensors, the importance-weighted direct error of the refinement loop does it
-        # instead, so that what the sensors do not see stays coarse
-        self.refiner.refine_direct(self.direct, 0 if self.sensor_points is not None
-                                   else s.max_level)
+        # with sensors, or a target on the total light, the importance-weighted direct error
+        # of the refinement loop does it instead, so that what the sensors do not see (or
+        # light whose reflection matters little to anyone's total) stays coarse
+        by_importance = self.sensor_points is not None or s.error_of == "total"
+        self.refiner.refine_direct(self.direct, 0 if by_importance else s.max_level)
         self.times["direct"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
@@ -446,7 +451,7 @@ class HierarchicalSolver:
         leaves = op.leaves
         return estimate_errors(self.elements, self.clusters, self.links, op, sol,
                                self.direct.Ed[leaves], self.direct.dEd[leaves], self.bin_pull,
-                               self.sensors, self.gaps)
+                               self.sensors, self.gaps, error_of=self.settings.error_of)
 
     def refine(self, op: TransportOperator, sol: RoundSolution, errors: ErrorEstimate,
                started: float | None = None) -> str | None:
@@ -636,7 +641,7 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
                    max_level: int = 8, min_radius: float | None = None, max_rounds: int = 40,
                    max_links: int = 30_000_000, direct_resolution: float = 0.0,
                    visibility=link_visibility, refine_gaps: bool = False,
-                   mesh_cache=None) -> RadiositySolution:
+                   mesh_cache=None, error_of: str = "indirect") -> RadiositySolution:
     """Solve the interreflected (indirect) light of a scene to a relative error target.
 
     Parameters
@@ -660,8 +665,13 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
         trace against ``occluders`` instead, from points lifted onto the input
         (:class:`~.sight.InputSight`), and the elements' direct light is the input's
         (:func:`~.deviation.direct_on_input`).
-    error_target : relative error target of the indirect light (a preset's
-        :attr:`~radiosity.quality.Quality.error_target`).
+    error_target : relative error target of the indirect light, or with ``error_of="total"``
+        of the surfaces' total illuminance (the solver's share of a preset's
+        :attr:`~radiosity.quality.Quality.error_target`, :meth:`~radiosity.quality.Quality.split`).
+    error_of : ``"indirect"`` (flux-weighted relative error of the indirect light) or
+        ``"total"`` (area-weighted mean relative error of each surface's total illuminance
+        ``Ed + H``, direct being exact: :class:`~.error_estimate.Surfaces`); sensors with their
+        direct light always count their total.
     seed : seeds the stratified shadow-ray rotations (results are deterministic per seed).
     importance_points : optional ``(points (s,3), normals (s,3)[, direct lux (s,)])`` of
         sensors: refinement is then driven by their importance. With their direct illuminance
@@ -687,6 +697,8 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
     """
     if not (error_target > 0):
         raise ValueError(f"error_target must be > 0, got {error_target!r}")
+    if error_of not in ERROR_OF:
+        raise ValueError(f"error_of must be one of {ERROR_OF}, got {error_of!r}")
     t_start = time.perf_counter()
     say = progress or (lambda msg: None)
     t0 = time.perf_counter()
@@ -723,7 +735,7 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
     settings = SolverSettings(error_target=error_target, theta=theta, n_rays=n_rays,
                               max_level=max_level, min_radius=min_radius, max_rounds=max_rounds,
                               max_links=max_links, direct_resolution=direct_resolution,
-                              refine_gaps=refine_gaps)
+                              refine_gaps=refine_gaps, error_of=error_of)
     link_occ = None
     if own_occ:
         # links traced against the input: the mesh's chords cut through thin walls

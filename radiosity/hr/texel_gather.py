@@ -83,7 +83,7 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
                   max_normal_angle: float = 30.0, info: dict | None = None,
                   interpolant: str = "linear", refine: bool = True, tolerance: float = 0.01,
                   budget: float = 2.0, exact=None, direct=None, buried_nan: bool = False,
-                  **gather_kw) -> np.ndarray:
+                  floor: float | None = None, **gather_kw) -> np.ndarray:
     """Indirect illuminance [lux] at lightmap texels by sparse gather + interpolation (module doc).
 
     Parameters
@@ -116,6 +116,10 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
         to the total illuminance ``direct + indirect`` the texel receives, not to its indirect part
         alone (where indirect light is a tenth of the total, a 5 % indirect miss is 0.5 % of the
         answer).
+    floor : [lux] the illuminance a darker texel's ``tolerance`` counts against instead of its
+        own (the solve's :data:`~radiosity.hr.error_estimate.SURFACE_FLOOR` of the mean: where
+        no light arrives a miss of a thousandth of a lux is no error anyone reads); default
+        1e-3 of the samples' median.
     buried_nan : return NaN at buried texels (module doc, step 5): no value, to be filled from the
         neighbours; False: every texel gets a value.
     gather_kw : passed to the exact gather for the samples (default ``n_rays=4``).
@@ -230,14 +234,14 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
                                    np.unique(near[near >= 0]), cos_max)
         # the dark side (under a closed box) needs no samples: drop foot texels whose usable
         # first-pass neighbours are all dark
-        floor = 1e-3 * float(np.median(out[sample]))
+        dark_lux = 1e-3 * float(np.median(out[sample]))
         pos = np.full(T, -1, np.int64)
         pos[q0] = np.arange(len(q0))
         pf = pos[foot]
         m = pf >= 0
         wf, sf = w0[pf[m]], s0[pf[m]]
         dark = np.zeros(len(foot), bool)
-        dark[m] = (wf > 0).any(1) & (np.where(wf > 0, out[sf], 0.0).max(1) <= floor)
+        dark[m] = (wf > 0).any(1) & (np.where(wf > 0, out[sf], 0.0).max(1) <= dark_lux)
         foot, count = foot[~dark], count[~dark]
         # where the foot line turns (a box's corner) the light changes within a texel
         add(cover(vis, xyz, foot[count != 3], sid, 1), "foot")
@@ -257,9 +261,10 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
                 break
             # the miss counts against the texel's total illuminance when its direct part is known
             scale = out if direct is None else out + direct
-            floor = 1e-3 * float(np.median(scale[sid]))
+            miss_floor = (1e-3 * float(np.median(scale[sid])) if floor is None
+                          else 4.0 * tolerance * float(floor))
             new, ratio = unresolved_midpoints(xyz, rows, cols, group, index, sid, out, g, b,
-                                               okb, tree, tolerance, floor, min_pair,
+                                               okb, tree, tolerance, miss_floor, min_pair,
                                                scale=scale)
             keep = ~sample[new]
             new, ratio = new[keep], ratio[keep]

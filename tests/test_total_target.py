@@ -1,0 +1,115 @@
+"""The error target of the *total* light (issue 11 section 1): a lightmap user reads each
+texel's direct + indirect illuminance, and direct light is exact, so the target bounds what the
+indirect light adds, relative to each surface's own total -- where indirect is 1 % of the light
+the solve may be that much coarser, and a face lit only indirectly still gets its indirect light
+to the target. The solve and the texel gather share the target (Quality.split); texels whose
+indirect light is a small, smooth share of their total read the solution directly."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from radiosity.hr import solve_indirect
+from radiosity.hr.error_estimate import surface_floor
+from radiosity.hr.texel_read import read_solution
+from radiosity.quality import PRESETS, preset
+
+from test_hr_open import scene  # noqa: F401  (the open scene fixture)
+
+
+def surface_points(tri: np.ndarray, n: int, seed: int = 11):
+    """``n`` points uniform by area on ``tri`` (independent of any element or texel), lifted
+    1e-4 m off the surface, and their unit normals."""
+    rng = np.random.default_rng(seed)
+    cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = 0.5 * np.linalg.norm(cr, axis=1)
+    nrm = cr / (2 * area)[:, None]
+    t = rng.choice(len(tri), size=n, p=area / area.sum())
+    r1, r2 = np.sqrt(rng.random(n)), rng.random(n)
+    bary = np.column_stack([1 - r1, r1 * (1 - r2), r1 * r2])
+    p = np.einsum("ij,ijk->ik", bary, tri[t]) + 1e-4 * nrm[t]
+    return p, nrm[t]
+
+
+@pytest.fixture(scope="module")
+def solves(scene):  # noqa: F811
+    mesh, occ, direct, _, _ = scene
+    total = solve_indirect(mesh, direct, occ, error_target=0.01, error_of="total")
+    indirect = solve_indirect(mesh, direct, occ, error_target=0.01)
+    ref = solve_indirect(mesh, direct, occ, error_target=0.002)
+    pts, nrm = surface_points(mesh.tri, 3000)
+    return total, indirect, ref, pts, nrm
+
+
+def test_total_target_is_cheaper_and_meets_itself(scene, solves):  # noqa: F811
+    mesh, occ, direct, _, _ = scene
+    total, indirect, ref, pts, nrm = solves
+    assert total.stats.converged and total.stats.error_estimate <= 0.01
+    # measured 1.5 k elements against 9.9 k for the same number on the indirect light: the
+    # ground's indirect light is ~1 % of its total
+    assert total.stats.elements < 0.4 * indirect.stats.elements
+    Ed = direct(pts, nrm)
+    E_ref = Ed + ref.gather(pts, nrm)
+    E = Ed + total.gather(pts, nrm)
+    seen = E_ref > 1e-3 * np.median(E_ref)
+    err = np.abs(E - E_ref)[seen] / E_ref[seen]
+    # the target is the area-weighted mean of each point's relative error of its total
+    assert err.mean() < 0.01
+    # faces lit only indirectly (the boxes' sides away from the light, shadowed ground):
+    # their indirect light is all of their total and still within the target on average
+    dark = (Ed <= 0)[seen]
+    assert dark.sum() > 30
+    assert err[dark].mean() < 0.02
+
+
+def test_error_of_is_checked(scene):  # noqa: F811
+    mesh, occ, direct, _, _ = scene
+    with pytest.raises(ValueError, match="error_of"):
+        solve_indirect(mesh, direct, occ, error_target=0.02, error_of="flux")
+
+
+def test_read_solution_where_indirect_is_a_small_smooth_share(scene, solves):  # noqa: F811
+    mesh, occ, direct, _, _ = scene
+    total, _, ref, pts, nrm = solves
+    ground = nrm[:, 2] > 0.9
+    p, n = pts[ground], nrm[ground]
+    Ed = direct(p, n)
+    tol = 0.01
+    H, read = read_solution(total, p, n, Ed, tol, surface_floor(total))
+    assert not read[Ed <= 0].any()          # in a shadow the indirect light is the answer
+    assert read.mean() > 0.3                # the lit ground: indirect ~1 % of its light
+    H_ref = ref.gather(p[read], n[read])
+    rel = np.abs(H[read] - H_ref) / (Ed[read] + H_ref)
+    assert np.percentile(rel, 99) < tol and rel.max() < 2 * tol
+    # and not where the indirect light is a larger share: the boxes' lit faces
+    box = (nrm[:, 2] < 0.1)
+    Eb = direct(pts[box], nrm[box])
+    _, read_b = read_solution(total, pts[box], nrm[box], Eb, tol, surface_floor(total))
+    H_b = total.gather(pts[box], nrm[box])
+    big = H_b > 0.05 * (Eb + H_b)
+    assert big.any() and not read_b[big].any()
+
+
+def test_quality_split_adds_up():
+    for q in PRESETS.values():
+        s, g = q.split()
+        assert s > 0 and g > 0 and s + g == pytest.approx(q.error_target)
+    s, g = preset("default").split(0.004)
+    assert s + g == pytest.approx(0.004)
+
+
+def test_summary_and_report_show_the_split():
+    from usdgonio.report_html import _settings_rows
+    from usdgonio.solve import SolveOptions, solve_summary
+
+    stats = {"error_estimate": 0.004, "solver_target": 0.01, "gather_tolerance": 0.01,
+             "stop_reason": "error target reached", "elements": 10, "links": 20}
+    s = solve_summary(SolveOptions(), stats, 1.0)
+    assert s["errorTarget"] == pytest.approx(preset("default").error_target)
+    assert s["solverTarget"] == pytest.approx(0.01)
+    assert s["gatherTolerance"] == pytest.approx(0.01)
+    rows = dict(_settings_rows(s))
+    assert rows["error target (total light)"] == "2 %"
+    assert rows["split: solve / texel gather"] == "1 % / 1 %"
+    assert rows["error estimate (solve)"] == "0.4 %"
