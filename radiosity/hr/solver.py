@@ -345,11 +345,13 @@ class HierarchicalSolver:
         t0 = time.perf_counter()
         self.direct.evaluate(np.arange(elem.n))
         self.direct.probe_roots()
-        # with sensors, or a target on the total light, the importance-weighted direct error
-        # of the refinement loop does it instead, so that what the sensors do not see (or
-        # light whose reflection matters little to anyone's total) stays coarse
-        by_importance = self.sensor_points is not None or s.error_of == "total"
-        self.refiner.refine_direct(self.direct, 0 if by_importance else s.max_level)
+        # with sensors, the importance-weighted direct error of the refinement loop does it
+        # instead, so that what the sensors do not see stays coarse. Not for a target on every
+        # surface's total light: left to the loop, an open scene's ground stayed coarse
+        # (test_hr_open's: 500 instead of 5500 elements at 1 %, mean error 0.55 % instead of
+        # 0.32 %) and the faces beside it lit only by it read 11 % off instead of 7 %
+        self.refiner.refine_direct(self.direct, 0 if self.sensor_points is not None
+                                   else s.max_level)
         self.times["direct"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()

@@ -6,6 +6,8 @@ leaf values are accurate enough for the answer: a lit ground whose indirect ligh
 total can read it 50 % wrong and stay within 0.5 %. So a texel reads the solution when
 
 * its direct light is positive (in a shadow the indirect light is all of the answer), and
+* no solver leaf of another orientation lies within ``REACH`` of its radius (a box standing
+  on the ground, a wall's foot: there the light changes faster than the leaves' means), and
 * its ``K`` nearest solver leaves facing its way (normals within ``max_normal_angle``, centroids
   within ``REACH`` of their radius) span, with a margin for the variation inside a leaf,
 
@@ -65,12 +67,16 @@ def read_solution(sol, points: np.ndarray, normals: np.ndarray, direct: np.ndarr
     m = min(4 * K, len(leaves))
     d, j = tree.query(x[cand], k=m)
     d, j = d.reshape(len(cand), m), j.reshape(len(cand), m)
-    usable = (np.einsum("tkc,tc->tk", elem.normal[leaves[j]], n[cand]) >= cos_max)
-    usable &= d <= REACH * elem.radius[leaves[j]]
+    facing = np.einsum("tkc,tc->tk", elem.normal[leaves[j]], n[cand]) >= cos_max
+    near = d <= REACH * elem.radius[leaves[j]]
+    usable = facing & near
+    # a surface of another orientation within reach (a box standing on the ground, a wall's
+    # foot): the indirect light changes there faster than the leaves' means show
+    other = (~facing & near).any(1)
     # the K nearest usable ones (stable: by distance)
     rank = np.cumsum(usable, axis=1)
     pick = usable & (rank <= K)
-    have = pick.sum(1) == K
+    have = (pick.sum(1) == K) & ~other
     Hl = np.asarray(sol.H_leaf, float)[j]
     hi = np.where(pick, Hl, -np.inf).max(1)
     lo = np.where(pick, Hl, np.inf).min(1)
