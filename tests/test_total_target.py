@@ -118,3 +118,19 @@ def test_summary_and_report_show_the_split():
     assert rows["error target (total light)"] == "2 %"
     assert rows["split: solve / texel gather"] == "1 % / 1 %"
     assert rows["error estimate (solve)"] == "0.4 %"
+
+
+def test_console_summary_shows_the_split():
+    from usdgonio.report import format_report
+
+    report = {"source": "in.usda", "output": "out.usda", "meshes": 1, "baked_meshes": 1,
+              "triangles": 2, "lights": 1, "texels": 10, "atlas_texels": 12,
+              "texel_size_m": 0.05, "sensors": 0, "rays": 5, "seconds": {"total": 1.0},
+              "peak_memory_mb": 10.0, "illuminance_lux": {},
+              "indirect": {"elements": 10, "links": 20, "error_estimate": 0.004,
+                           "stop_reason": "error target reached", "solver_target": 0.01,
+                           "gather_tolerance": 0.01, "texels_read": 1234,
+                           "texels_gathered": 5678}}
+    text = format_report(report)
+    assert ("2 % of the total light: solve 1 %, texel gather 1 % (1 234 texel faces read from "
+            "the solution, 5 678 gathered)") in text

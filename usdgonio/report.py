@@ -177,6 +177,15 @@ def format_report(report: dict) -> str:
                                  f"{_n(int(ind.get('links', 0)))} links, error estimate "
                                  + (f"{100 * est:.2g} %" if est is not None else "-")
                                  + f" ({ind.get('stop_reason') or 'converged'})"))
+        if ind.get("solver_target"):
+            # the target of the total light and its split (radiosity.quality.Quality.split)
+            solve, gather = ind["solver_target"], ind.get("gather_tolerance", 0.0)
+            read, gathered = ind.get("texels_read", 0), ind.get("texels_gathered", 0)
+            rows.append(("error target", f"{100 * (solve + gather):.3g} % of the total light: "
+                         f"solve {100 * solve:.3g} %"
+                         + (f", texel gather {100 * gather:.3g} % ({_n(int(read))} texel faces "
+                            f"read from the solution, {_n(int(gathered))} gathered)"
+                            if gather else " (sensors)")))
     for name, info in (report.get("area_lights") or {}).items():
         rows.append((f"area light {name}",
                      f"{info['shape']}: {_n(info['texels'])} texels, {_n(info['receivers'])} "
