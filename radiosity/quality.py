@@ -31,7 +31,10 @@ class Quality:
         (:meth:`split`).
     solver_share : the radiosity solve's share of ``error_target`` (its estimate's target);
         the rest is the texel gather's tolerance (the relative miss of its interpolation at
-        which it adds samples).
+        which it adds samples). 0.75 (``bench/solve/total_target.py``, the Slater-like room
+        at default and the 12-triangle room at draft: the time and the mean error of the
+        target on the indirect light, 0.5 cost 1.3 and 2.2x the elements for no error
+        gained; the gather's tolerance is its old 1 % at default).
     texel_spacing_fraction : texel gather lattice step as a fraction of the solver mesh's
         root-patch edge (indirect light is resolved by the hierarchy at about that scale).
     area_target : relative target of the area luminaires' near-field integration and of their
@@ -63,7 +66,7 @@ class Quality:
     dome_lattice_m: float = 0.1
     dome_resolution: float = 0.03
     root_patches: int = 1000
-    solver_share: float = 0.5
+    solver_share: float = 0.75
 
     def split(self, error_target: float | None = None) -> tuple[float, float]:
         """``(solver target, gather tolerance)`` of ``error_target`` (default: the preset's):

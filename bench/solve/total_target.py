@@ -250,7 +250,7 @@ def main(argv=None):
                                        "all": errs(v, part, ref["total"], ok)}
             scene["trees"][t] = row
         res["scenes"][name] = scene
-    stem = "total_target_" + a.scenes.replace(",", "_").replace("/", "_")
+    stem = "total_target_" + "_".join(Path(n).stem for n in a.scenes.split(","))
     (HERE / f"{stem}.json").write_text(json.dumps(res, indent=1, default=float) + "\n")
     pct = lambda e: (f"{100 * e['mean']:.3g} / {100 * e['p99']:.3g} / {100 * e['max']:.3g}"
                      if e else "-")
