@@ -3,8 +3,9 @@
 The solver mesh's chords cut through walls thinner than their sagitta (a teapot's 2 mm wall
 under 10 cm patches: :mod:`.walls` splits what it can, not all): traced against the solver
 mesh, a link between an element on the outside of a wall and one on its inside found no
-triangle between their chords, and the cavity's elements gathered the lit outside's light
-(4-5 % of its exitance on a closed vessel; 10x the Radiance reference under the Teapot's lid).
+triangle between their chords, and the cavity's elements gathered the lit outside's light (up
+to 2.9 % of its exitance on a closed vessel, ``tests/test_hr_walls.py``, 0.2 % traced against
+the input; under the Teapot's lid 4.6-6.6 lux where Radiance reads 0.3, 1.6-2.6 after).
 
 :class:`InputSight` traces the links' shadow rays against the input instead, each endpoint
 *lifted* first along its element's normal onto the input surface its root patch stands for --
@@ -51,8 +52,10 @@ FRONT = 4.0
 #: Lift modes of a root patch (module doc).
 NONE, AHEAD, PAST_WALLS = 0, 1, 2
 #: Extra working memory per shadow ray of a link-visibility batch when its endpoints are lifted
-#: [bytes]: the lifted copies of both endpoints and the lift rays' hits (float64 points,
-#: normals, distances, one endpoint at a time).
+#: [bytes]: the cast subset's copies of both endpoints and the lift rays' hits (float64 points,
+#: normals, distances, one endpoint at a time). Traced (tracemalloc, 16 rays on Teapot links
+#: of F0 > 0): 292 B per ray against 170 through the solver mesh, which
+#: :data:`~radiosity.memory.BYTES_PER_RAY` plans as 600; planned in that proportion.
 LIFT_BYTES_PER_RAY = 400
 
 
