@@ -34,7 +34,7 @@ class Quality:
         which it adds samples). 0.75 (``bench/solve/total_target.py``, the Slater-like room
         at default and the 12-triangle room at draft: the time and the mean error of the
         target on the indirect light, 0.5 cost 1.3 and 2.2x the elements for no error
-        gained; the gather's tolerance is its old 1 % at default).
+        gained; the gather's tolerance is then 0.5 % at default, 1 % before).
     texel_spacing_fraction : texel gather lattice step as a fraction of the solver mesh's
         root-patch edge (indirect light is resolved by the hierarchy at about that scale).
     area_target : relative target of the area luminaires' near-field integration and of their
