@@ -46,6 +46,9 @@ ON_INPUT = 8.0
 #: the patch (any surface not facing against it: a chamfer across a vessel's 90 degree rim meets
 #: the face it leans toward at 70 degrees).
 LIFT_COS = 0.2
+#: Past a wall, the surface a lift lands on faces within this cosine of the patch: a crossing
+#: patch of the Teapot's lid met a surface 63 degrees off nearer than its own lid underside.
+PAST_COS = 0.5
 #: Ray epsilons the ends of a segment are moved in front of their surfaces
 #: (:meth:`InputSight.occluded`).
 FRONT = 4.0
@@ -138,7 +141,7 @@ class InputSight:
         past = np.flatnonzero(mode == PAST_WALLS)
         if len(past):
             out[past] = onto_own_past_walls(self.input, p[past], n[past],
-                                            np.full(len(past), self.reach), LIFT_COS)
+                                            np.full(len(past), self.reach), PAST_COS)
         return out.reshape(shape)
 
     def occluded(self, origins, targets, origin_normals, target_normals):
