@@ -44,11 +44,18 @@ from .formfactor import QUAD_BARY, point_triangle
 from .oracle import CONFIRM_RAYS
 
 __all__ = ["facing_distance", "facing_weight", "receiver_spread", "geometric_spread",
-           "GapErrors", "GapEstimate", "FLOOR"]
+           "GapErrors", "GapEstimate", "FLOOR", "GAP_CONFIRM_RAYS"]
 
 #: Illuminance floor of the relative errors, as a fraction of the largest root patch's mean
 #: illuminance (issue 10 counts points whose reference is at least 1e-3 of the maximum).
 FLOOR = 1e-3
+
+#: Rays a link into a close-facing receiver from beyond the surface facing it gets before it is
+#: believed wholly blocked (:meth:`GapErrors.confirm`), instead of :data:`~.oracle.CONFIRM_RAYS`:
+#: such a receiver sees its sender only through the gap's opening, from a strip along it. A
+#: 1 cm gap's links dropped after 256 rays, re-traced with 4096: a quarter of them visible,
+#: carrying a fifth of the ``F0 B / 257`` counted for them (the rim and its facing strip).
+GAP_CONFIRM_RAYS = 1024
 
 _PTS = np.concatenate([[[1 / 3, 1 / 3, 1 / 3]], QUAD_BARY])      # centroid + degree-2 points
 
@@ -129,7 +136,7 @@ def geometric_spread(elem, tree, recv, send, F0) -> np.ndarray:
 class GapEstimate:
     """The gap estimate of one round (module doc): ``estimate`` the mean relative error over
     the close-facing area; ``link`` (links,) and ``leaf`` (leaves,) the refinable shares of it of
-    each link and of each leaf's direct light (with ``floor`` and ``hidden`` they add up to
+    each link and of each leaf's direct light (with ``hidden`` they add up to
     ``estimate``); ``split_receiver``
     (links,) the links whose receiver spread dominates their error (refined by splitting the
     receiver); ``suspect`` (links,) all-clear links from beyond the facing surface (re-tested)."""
@@ -139,17 +146,14 @@ class GapEstimate:
     leaf: np.ndarray
     split_receiver: np.ndarray
     suspect: np.ndarray
-    #: the part of ``estimate`` no refinement reduces: receivers no larger than their facing
-    #: distance whose irradiance still varies over them
-    floor: float = 0.0
     #: the part of ``estimate`` from links dropped as wholly blocked (:meth:`GapErrors.dropped`),
     #: which no refinement of the remaining links reduces either
     hidden: float = 0.0
 
     @property
     def refinable(self) -> float:
-        """The part of ``estimate`` that refinement reduces (without ``floor`` and ``hidden``)."""
-        return self.estimate - self.floor - self.hidden
+        """The part of ``estimate`` that refinement reduces (without ``hidden``)."""
+        return self.estimate - self.hidden
 
 
 class GapErrors:
@@ -226,28 +230,26 @@ class GapErrors:
             clear, elem.rho[links.recv] * elem.area[links.recv] * Bs * links.F0
             / (links.nray + 1.0), 0.0)
         mean_part = parts["form_factor"] + vis_part + parts["sender"]
-        # the spread counts in full, but refining it stops at the facing distance: what a
-        # receiver no larger than that still spreads is the resolution floor
+        # the spread counts with the receiver's own facing weight: the facing points blur a
+        # receiver no larger than its facing distance over more than its size, so what it
+        # still spreads reaches no sensor (counted in full, the 5 cm gap's estimate read
+        # 9.5 % for 2.2 % point by point, two thirds of it such spreads)
         wl = w[links.recv]
-        e = mean_part + recv_part
-        e_ref = mean_part + recv_part * wl
+        e = mean_part + recv_part * wl
         # each receiver's root-sum-square error, shared among its links by e^2 / rss
         e2 = np.bincount(links.recv, e * e, minlength=elem.n)
         rss = np.sqrt(e2)[links.recv]
         share = np.where(rss > 0, e * e / np.where(rss > 0, rss, 1.0), 0.0)
-        share_ref = np.where(e > 0, share * e_ref / np.where(e > 0, e, 1.0), 0.0)
         ref = elem.rho * elem.area * np.maximum(E_elem, floor)
         rel = np.where(ref > 0, elem.area * w_in / np.where(ref > 0, ref, 1.0), 0.0) / self.area
-        link_share = share_ref * rel[links.recv]
+        link_share = share * rel[links.recv]
         leaf_share = e_dir_leaf * rel[leaves]
-        floor_part = float(((share - share_ref) * rel[links.recv]).sum())
         hid = np.zeros(elem.n)
         hid[: min(len(self.hidden), elem.n)] = self.hidden[: elem.n]
         hidden_part = float((elem.rho * elem.area * hid * rel).sum())
-        est = float(link_share.sum() + leaf_share.sum()) + floor_part + hidden_part
+        est = float(link_share.sum() + leaf_share.sum()) + hidden_part
         split_r = (recv_part * wl > mean_part) & (wl > 0)
-        return GapEstimate(est, link_share, leaf_share, split_r & ~clear, clear, floor_part,
-                           hidden_part)
+        return GapEstimate(est, link_share, leaf_share, split_r & ~clear, clear, hidden_part)
 
     def dropped(self, elem, tree, links, ids: np.ndarray, B_s: np.ndarray) -> None:
         """Record links ``ids`` (senders' mean exitance ``B_s`` [lm/m^2]) as they are dropped,
@@ -271,6 +273,43 @@ class GapErrors:
         if len(on):
             i = ids[on]
             np.add.at(self.hidden, r[on], links.F0[i] * B_s[on] / (links.nray[i] + 1.0))
+
+    def unconfirmed(self, elem, tree, links, ids: np.ndarray) -> np.ndarray:
+        """The links among ``ids`` (believed wholly blocked after
+        :data:`~.oracle.CONFIRM_RAYS` rays) that :meth:`confirm` re-tests first: into a
+        close-facing receiver, from beyond the surface facing it, traced with fewer than
+        :data:`GAP_CONFIRM_RAYS` rays."""
+        ids = np.asarray(ids, np.int64)
+        if not self.active or len(ids) == 0:
+            return ids[:0]
+        w = self.weight(elem)
+        r = links.recv[ids]
+        on = np.flatnonzero((w[elem.root[r]] > 0) & (links.nray[ids] < GAP_CONFIRM_RAYS))
+        if len(on):
+            on = on[self._beyond(elem, tree, r[on], links.send[ids[on]])]
+        return ids[on]
+
+    def confirm(self, elem, tree, links, ids: np.ndarray, visibility, occluders, rng) -> int:
+        """Re-test links ``ids`` (:meth:`unconfirmed`) up to :data:`GAP_CONFIRM_RAYS` rays in
+        passes of :data:`~.oracle.CONFIRM_RAYS` (``visibility``: the solver's link visibility);
+        their visible fraction, ``F`` and ray count are updated in place, so those found visible
+        carry their light and the rest are dropped with the tighter bound of :meth:`dropped`.
+        Returns the rays cast."""
+        ids = np.asarray(ids, np.int64)
+        if len(ids) == 0:
+            return 0
+        m0 = links.nray[ids].astype(float)
+        passes = max(1, GAP_CONFIRM_RAYS // CONFIRM_RAYS - 1)
+        hits = links.vis[ids] * m0
+        for _ in range(passes):
+            hits = hits + CONFIRM_RAYS * visibility(elem, tree, links.recv[ids], links.send[ids],
+                                                    occluders, CONFIRM_RAYS, rng)
+        m = m0 + passes * CONFIRM_RAYS
+        v = hits / m
+        links.vis[ids] = v
+        links.F[ids] = links.F0[ids] * v
+        links.nray[ids] = m.astype(links.nray.dtype)
+        return int(len(ids) * passes * CONFIRM_RAYS)
 
     def _geometric(self, elem, tree, recv, send, F0) -> np.ndarray:
         """:func:`geometric_spread` of links ``(recv, send)``, computed for new links only; the

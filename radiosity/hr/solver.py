@@ -479,6 +479,11 @@ class HierarchicalSolver:
         # links confirmed blocked carry nothing: drop them
         dead = np.flatnonzero(keep & (links.vis <= 0) & (links.nray >= CONFIRM_RAYS))
         if self.gaps is not None and len(dead):
+            # (into a gap's faces from beyond it: only after more rays, :meth:`.GapErrors.confirm`)
+            self.stats.rays += self.gaps.confirm(
+                elem, self.clusters, links, self.gaps.unconfirmed(elem, self.clusters, links, dead),
+                self.visibility, self.occluders, self.rng)
+            dead = dead[links.vis[dead] <= 0]
             code = links.send[dead]
             B_s = np.where(code >= 0, sol.B_elem[np.maximum(code, 0)],
                            sol.B_node[np.maximum(-1 - code, 0)])
