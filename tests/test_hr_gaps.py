@@ -3,17 +3,14 @@ sensors in the gap from its rim (2 mm) to its centre (30 cm), against converged 
 (``bench/hard_cases/gap_reference.json``, made by ``bench/hard_cases/gap_reference.py`` with the
 settings it records; its standard error on the counted sensors is at most 5.4 %).
 
-The open surfaces agree (which checks the reference's export: light, units, reflectance); by
-default the gap does **not** meet issue 10's goal (mean <= 8 %, max <= 25 %): the solver's
-coarse patches on the gap's faces average the light falling from the rim inward (deep sensors
-read several times the reference). The error estimate sees it (``radiosity.hr.gaps``: the
-relative error on surfaces seen from nearer than their size): the solve does not report its
-target met. The opt-in ``refine_gaps`` meets the goal from 5 mm to 5 cm (1 cm: 2.8 % / 6.8 %
-at the default target, ~100 s: ``bench/hard_cases/run.py --cases gap_1cm_refine``, too slow
-for this suite), at 2 mm its max but not its mean (8.3 % / 19.5 %); the goal test runs the
-default and is marked as an expected failure (strict),
-so it says when the default meets it. Below: unit tests of the facing distance, the receiver
-spread and the gap refinement's stop rule.
+The open surfaces agree (which checks the reference's export: light, units, reflectance). The
+gap refinement (``refine_gaps``, on by default; ``radiosity.hr.gaps``: the relative error on
+surfaces seen from nearer than their size) meets issue 10's goal (mean <= 8 %, max <= 25 %)
+here; without it the solver's coarse patches on the gap's faces average the light falling
+from the rim inward (deep sensors read several times the reference). All widths at the default
+target: ``bench/hard_cases/run.py --cases gap_2mm_refine,...`` (2 mm - 5 cm, too slow for this
+suite). Below: unit tests of the facing distance, the receiver spread, the re-test of links
+into a gap from beyond and the gap refinement's stop rule.
 """
 
 from __future__ import annotations
@@ -50,10 +47,8 @@ def test_open_surfaces_agree_with_radiance(gap_1cm):
     assert np.allclose(E[-2:], R[-2:], rtol=0.01)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 10: by default (refine_gaps off) deep gap sensors "
-                                       "read several times the reference (coarse receivers "
-                                       "average the fall-off)")
 def test_gap_point_by_point_goal(gap_1cm):
+    """Issue 10's goal for the gap at the default settings (``refine_gaps`` on)."""
     R, E, _ = gap_1cm
     ok = R >= 1e-3 * R.max()
     e = np.abs(E[ok] / R[ok] - 1)
@@ -225,3 +220,46 @@ def test_dropped_blocked_links_count_in_the_gap_estimate():
     expect = np.zeros(elem.n)
     expect[recv] = 0.5 * 10.0 / 257
     np.testing.assert_allclose(g.hidden, expect)
+
+
+def test_links_into_a_gap_from_beyond_are_confirmed_with_more_rays():
+    """A link into a gap's face from beyond the surface facing it, all of whose 256 rays were
+    blocked, is re-tested up to GAP_CONFIRM_RAYS before it is dropped (the light through the
+    gap's opening reaches a strip of the face few rays start in: a 1 cm gap's dropped links
+    carried a fifth of their F0 B / 257 bound); found visible it keeps its light, else it is
+    dropped with the tighter bound. Links from the facing surface or into open surfaces are
+    not re-tested."""
+    from types import SimpleNamespace
+
+    from radiosity.hr.gaps import GAP_CONFIRM_RAYS, GapErrors
+
+    case = plate_gap(0.01)
+    lower, upper = list(case.scene)[1:3]
+    elem, occ = _elements_of(lower, upper)
+    g = GapErrors(elem, occ)
+    c = elem.centroid
+    up = elem.normal[:, 2] > 0.99
+    recv = np.flatnonzero(up & np.isclose(c[:, 2], 0.8))[0]
+    facing = np.flatnonzero(~up & np.isclose(c[:, 2], 0.81))[0]
+    beyond = np.flatnonzero(up & np.isclose(c[:, 2], 0.83))
+    outside = np.flatnonzero(~up & np.isclose(c[:, 2], 0.78))[0]
+    links = SimpleNamespace(recv=np.array([recv, recv, outside, recv]),
+                            send=np.array([beyond[0], facing, beyond[0], beyond[1]]),
+                            F0=np.full(4, 0.5), F=np.zeros(4), vis=np.zeros(4),
+                            nray=np.full(4, 256))
+    ids = g.unconfirmed(elem, None, links, np.arange(4))
+    assert ids.tolist() == [0, 3]
+    calls = []
+
+    def vis(elem_, tree, r, s_, occ_, m, rng):       # the first link is seen from a strip
+        calls.append(m)
+        return np.where(s_ == beyond[0], 2.0 / m, 0.0)
+
+    rays = g.confirm(elem, None, links, ids, vis, occ, None)
+    passes = GAP_CONFIRM_RAYS // 256 - 1
+    assert calls == [256] * passes and rays == 2 * passes * 256
+    assert links.nray.tolist() == [GAP_CONFIRM_RAYS, 256, 256, GAP_CONFIRM_RAYS]
+    np.testing.assert_allclose(links.vis, [2 * passes / GAP_CONFIRM_RAYS, 0, 0, 0])
+    np.testing.assert_allclose(links.F, 0.5 * links.vis)
+    # confirmed, not re-tested again
+    assert len(g.unconfirmed(elem, None, links, np.arange(4))) == 0

@@ -22,7 +22,8 @@ both, only where an element is seen from nearer than its size:
   pass, those from its shadowed part do not: the light through a gap's slit). Splitting the
   *receiver* reduces it; it vanishes where the irradiance is smooth;
 * the **gap estimate**: over the close-facing elements, each link's error (the oracle's parts
-  plus the receiver spread) *relative to its receiver's own illuminance*, area- and
+  plus the receiver spread, with the receiver's own facing weight) *relative to its receiver's
+  own illuminance*, area- and
   weight-averaged over the area of the close-facing root patches -- the mean relative error of
   the light on the surfaces of gaps, as a sensor or a texel there would read it. The
   illuminance is floored at :data:`FLOOR` of the largest root patch's, the point-by-point
@@ -257,10 +258,11 @@ class GapErrors:
         larger than its facing distance from beyond the surface facing it, the light through
         the gap's opening may reach a strip of it no ray started in (a 2 mm gap's root patches
         see the room through ~1 % of their area: its links were dropped, and the rim got a
-        third of its light). Their possible light ``F0 B_s / (m + 1)`` [lux] counts in the
-        gap estimate as :attr:`GapEstimate.hidden`, relative to the receiver's illuminance as
-        the links' errors; not refined (re-finding them by splitting their receivers took a
-        2 mm gap 900 s and 4 M links)."""
+        third of its light; :meth:`confirm` first re-tests them with :data:`GAP_CONFIRM_RAYS`).
+        Their possible light ``F0 B_s / (m + 1)`` [lux] counts in the gap estimate as
+        :attr:`GapEstimate.hidden`, relative to the receiver's illuminance as the links'
+        errors; not refined (re-finding them by splitting their receivers took a 2 mm gap
+        900 s and 4 M links)."""
         if not self.active or len(ids) == 0:
             return
         w = self.weight(elem)

@@ -201,8 +201,8 @@ class SolverSettings:
     #: relative resolution of the ``direct`` callable's own quadrature
     direct_resolution: float = 0.0
     #: refine the surfaces of thin gaps for their relative error (:mod:`.gaps`); off, the
-    #: estimate still reports it
-    refine_gaps: bool = False
+    #: estimate still reports it (issue 10: on by default)
+    refine_gaps: bool = True
 
 
 @dataclass
@@ -647,7 +647,7 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
                    target_patches: int = 1000, theta: float = 0.5, n_rays: int = 4,
                    max_level: int = 8, min_radius: float | None = None, max_rounds: int = 40,
                    max_links: int = 30_000_000, direct_resolution: float = 0.0,
-                   visibility=link_visibility, refine_gaps: bool = False,
+                   visibility=link_visibility, refine_gaps: bool = True,
                    mesh_cache=None, error_of: str = "indirect") -> RadiositySolution:
     """Solve the interreflected (indirect) light of a scene to a relative error target.
 
@@ -696,9 +696,10 @@ def solve_indirect(scene, direct: Callable[..., np.ndarray], occluders,
         quadrature's steps are not refined as if they were light.
     refine_gaps : also refine the surfaces of thin gaps for their relative error (the gap
         estimate, :mod:`.gaps`) until it meets the target or splitting stops paying
-        (:data:`~.refine.GAP_GAIN`); costs 4-30x the solve of a scene with gaps (a 1 cm gap:
-        ~100 s instead of 5 s, 2.8 % / 6.8 % point by point instead of 74 % / 433 %). Off, the
-        estimate still includes it, so a gap it cannot resolve is reported unmet.
+        (:data:`~.refine.GAP_GAIN`); on by default (a 1 cm gap: ~80 s instead of 5 s, 3.8 % /
+        9.8 % point by point instead of 74 % / 433 %; nothing on a scene without surfaces
+        facing closer than their patches' size). Off, the estimate still includes it, so a gap
+        left unresolved is reported unmet.
     visibility : the links' visible fraction, :func:`~radiosity.hr.links.link_visibility`'s
         signature (a bench may pass an instrumented one).
     """
