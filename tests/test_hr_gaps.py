@@ -263,3 +263,26 @@ def test_links_into_a_gap_from_beyond_are_confirmed_with_more_rays():
     np.testing.assert_allclose(links.F, 0.5 * links.vis)
     # confirmed, not re-tested again
     assert len(g.unconfirmed(elem, None, links, np.arange(4))) == 0
+
+
+def test_contact_and_remesh_artefacts_are_no_gap():
+    """A box standing on a floor: its bottom and the floor under it touch (sealed, dark) and
+    are no gap (CONTACT); a solver-mesh surface facing another closely where the input's do not
+    (a remeshed chord across a pot's base, 2 mm off the floor it stands on) is not counted
+    either (``input_occluders``). The same box raised 1 cm is a gap."""
+    from radiosity.geometry import box_mesh, grid_mesh
+    from radiosity.hr.gaps import GapErrors, facing_distance
+
+    floor = grid_mesh("floor", [-1, -1, 0], [2, 0, 0], [0, 2, 0], 2, 2)
+    for z, gap in ((0.0, False), (0.01, True)):
+        box = box_mesh("box", [-0.3, -0.3, z], [0.3, 0.3, z + 0.2])
+        elem, occ = _elements_of(floor, box)
+        g = GapErrors(elem, occ)
+        bottom = np.flatnonzero((elem.normal[:, 2] < -0.99) & np.isclose(elem.centroid[:, 2], z))
+        assert len(bottom) == 2
+        assert g.close_roots[bottom].all() == gap and np.isfinite(g.d_f[bottom]).all() == gap
+        if gap:
+            np.testing.assert_allclose(facing_distance(elem, bottom, occ), 0.01, rtol=1e-3)
+            # an input without the floor does not confirm the box's bottom: not counted
+            _, occ_box = _elements_of(box)
+            assert not GapErrors(elem, occ, occ_box).close_roots[bottom].any()

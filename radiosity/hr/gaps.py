@@ -51,6 +51,12 @@ __all__ = ["facing_distance", "facing_weight", "receiver_spread", "geometric_spr
 #: illuminance (issue 10 counts points whose reference is at least 1e-3 of the maximum).
 FLOOR = 1e-3
 
+#: Surfaces in contact are no gap: a facing surface nearer than this share of the scene's
+#: diagonal (the solver's default smallest element radius) is not counted (a pot standing on
+#: a floor: its bottom and the floor under it, sealed and dark, took a draft solve 6 -> 460 s
+#: of refinement for their relative error against a floored illuminance).
+CONTACT = 1e-4
+
 #: Rays a link into a close-facing receiver from beyond the surface facing it gets before it is
 #: believed wholly blocked (:meth:`GapErrors.confirm`), instead of :data:`~.oracle.CONFIRM_RAYS`:
 #: such a receiver sees its sender only through the gap's opening, from a strip along it. A
@@ -61,10 +67,12 @@ GAP_CONFIRM_RAYS = 1024
 _PTS = np.concatenate([[[1 / 3, 1 / 3, 1 / 3]], QUAD_BARY])      # centroid + degree-2 points
 
 
-def facing_distance(elem, ids: np.ndarray, occluders) -> np.ndarray:
+def facing_distance(elem, ids: np.ndarray, occluders, contact: float = 0.0) -> np.ndarray:
     """(len(ids),) [m] distance from elements ``ids`` along their normals to the nearest surface
     facing back at them (module doc), the smallest over the centroid and three degree-2 points;
-    inf when none lies within twice the element's radius (or there are no occluders)."""
+    inf when none lies within twice the element's radius (or there are no occluders), and
+    where one of its points lies in contact with it (no farther than ``contact`` [m],
+    :data:`CONTACT`): sealed, dark, no gap."""
     ids = np.asarray(ids, np.int64)
     out = np.full(len(ids), np.inf)
     if len(ids) == 0 or occluders is None:
@@ -76,7 +84,10 @@ def facing_distance(elem, ids: np.ndarray, occluders) -> np.ndarray:
     hit = occluders.intersect(p, n, reach, origin_normals=n, full=True)
     back = np.isfinite(hit.t) & (np.einsum("ij,ij->i", hit.normal, n) < -0.5)
     t = np.where(back, hit.t, np.inf).reshape(-1, m)
-    return t.min(axis=1)
+    # an element one of whose points touches the surface facing it stands in contact (its
+    # other points, a remeshed chord's width away, face it at a fraction of a millimetre)
+    touching = (t <= contact).any(axis=1)
+    return np.where(touching, np.inf, t.min(axis=1))
 
 
 def facing_weight(radius: np.ndarray, d_f: np.ndarray) -> np.ndarray:
@@ -160,11 +171,23 @@ class GapEstimate:
 class GapErrors:
     """Facing distances of the elements (kept up to date as they split) and the gap estimate."""
 
-    def __init__(self, elem, occluders):
+    def __init__(self, elem, occluders, input_occluders=None):
         self.occluders = occluders
-        self.d_f = facing_distance(elem, np.arange(elem.n), occluders)
         k = elem.n_roots
-        w0 = facing_weight(elem.radius[:k], self.d_f[:k])
+        #: [m] facing surfaces no farther are in contact (:data:`CONTACT`)
+        self.contact = CONTACT * float(np.linalg.norm(np.ptp(elem.verts[:k].reshape(-1, 3),
+                                                              axis=0))) if k else 0.0
+        self.d_f = facing_distance(elem, np.arange(elem.n), occluders, self.contact)
+        #: bool per root patch: a gap of the input too (``input_occluders``, the exact
+        #: surfaces, confirm it), not only of the solver mesh -- a remeshed chord across a
+        #: pot's base faced the floor 2 mm off where the input stands on it, and its refinement
+        #: for a gap that is not there doubled a draft solve
+        self.in_input = np.ones(k, bool)
+        if input_occluders is not None and input_occluders is not occluders and k:
+            cand = np.flatnonzero(np.isfinite(self.d_f[:k]))
+            d_in = facing_distance(elem, cand, input_occluders, self.contact)
+            self.in_input[cand] = np.isfinite(d_in)
+        w0 = facing_weight(elem.radius[:k], self.d_f[:k]) * self.in_input
         #: bool per root patch: seen from nearer than its size (facing weight > 0)
         self.close_roots = w0 > 0
         #: area [m^2] of the close-facing root patches: the gap estimate's denominator
@@ -186,8 +209,9 @@ class GapErrors:
         """(n_elem,) facing weights, the facing distances of new elements found first."""
         if len(self.d_f) < elem.n:
             new = np.arange(len(self.d_f), elem.n)
-            self.d_f = np.concatenate([self.d_f, facing_distance(elem, new, self.occluders)])
-        return facing_weight(elem.radius, self.d_f[: elem.n])
+            self.d_f = np.concatenate([self.d_f, facing_distance(elem, new, self.occluders,
+                                                                 self.contact)])
+        return facing_weight(elem.radius, self.d_f[: elem.n]) * self.in_input[elem.root]
 
     def errors(self, elem, tree, links, parts: dict, Bs: np.ndarray, E_elem: np.ndarray,
                leaves: np.ndarray, e_dir_leaf: np.ndarray):

@@ -368,7 +368,7 @@ class HierarchicalSolver:
         #: (nodes * N_BINS x root patches) the directional cluster pull (:mod:`.transport`)
         self.bin_pull = bin_pull_matrix(clusters, elem.normal[:nr])
         #: the surfaces seen from nearer than their size (:mod:`.gaps`)
-        self.gaps = GapErrors(elem, self.occluders)
+        self.gaps = GapErrors(elem, self.occluders, self.gather_occluders)
         #: bool per root patch (:func:`~.enclosure.enclosed_patches`), close-facing ones left
         #: out: a gap's light reaches the room through cluster links whose members share one
         #: visibility, so their transport's column sums are no quadrature noise to normalise
