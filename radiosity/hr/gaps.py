@@ -190,6 +190,12 @@ class GapErrors:
         w0 = facing_weight(elem.radius[:k], self.d_f[:k]) * self.in_input
         #: bool per root patch: seen from nearer than its size (facing weight > 0)
         self.close_roots = w0 > 0
+        #: bool per root patch: facing a surface of the solver mesh nearer than its size, in
+        #: contact or not, confirmed by the input or not (what the enclosure test leaves out)
+        self.facing_roots = self.close_roots.copy()
+        if k:
+            raw = facing_distance(elem, np.arange(k), occluders)
+            self.facing_roots |= facing_weight(elem.radius[:k], raw) > 0
         #: area [m^2] of the close-facing root patches: the gap estimate's denominator
         self.area = float((elem.area[:k] * w0).sum())
         # geometric spreads of the links into close-facing receivers, by link key (sorted):

@@ -164,6 +164,10 @@ class Refiner:
         # (the Teapot: half the estimate, falling ~links^-0.2 by splitting)
         pv = parts["visibility"]
         gap = errors.gap if self.refine_gaps else None
+        if gap is not None and not gap.estimate > 0:
+            # no gap (none in the scene, or none left): nothing of it applies, not even the
+            # cap on a round's splits
+            gap = None
         if gap is not None:
             self._gap_progress(gap)
         # a link whose light varies over a close-facing receiver more than it is uncertain

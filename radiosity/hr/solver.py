@@ -373,7 +373,8 @@ class HierarchicalSolver:
         #: out: a gap's light reaches the room through cluster links whose members share one
         #: visibility, so their transport's column sums are no quadrature noise to normalise
         #: away (kept in, a 5 cm gap read +85 % deep inside; left out, +12 %)
-        self.enclosed = enclosed_patches(elem, self.occluders, self.rng) & ~self.gaps.close_roots
+        self.enclosed = (enclosed_patches(elem, self.occluders, self.rng)
+                         & ~self.gaps.facing_roots)
         stats.enclosed_fraction = float(np.average(self.enclosed, weights=elem.area[:nr]))
         stats.rays += nr * ENCLOSURE_RAYS if self.occluders is not None else 0
 
