@@ -483,7 +483,7 @@ class HierarchicalSolver:
             # (into a gap's faces from beyond it: only after more rays, :meth:`.GapErrors.confirm`)
             self.stats.rays += self.gaps.confirm(
                 elem, self.clusters, links, self.gaps.unconfirmed(elem, self.clusters, links, dead),
-                self.visibility, self.occluders, self.rng)
+                self.visibility, self.link_occluders, self.rng)
             dead = dead[links.vis[dead] <= 0]
             code = links.send[dead]
             B_s = np.where(code >= 0, sol.B_elem[np.maximum(code, 0)],
