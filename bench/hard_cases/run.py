@@ -1,6 +1,6 @@
 """Issue 10 hard cases, point by point, through the same calls ``usdgonio solve`` makes.
 
-``python3 bench/hard_cases/run.py [--cases sphere_w_0.8,port_5cm,gap_1cm,gap_1cm_sensors,gap_1cm_refine,...]
+``python3 bench/hard_cases/run.py [--cases sphere_w_0.8,port_5cm,gap_1cm,gap_1cm_sensors,gap_1cm_off,...]
 [--quality default]``
 
 Each case: input occluders of the exact scene (``radiosity.bake.build_occluders``), exact direct
@@ -88,12 +88,13 @@ def port_case_row(name, port, error_target):
     return row
 
 
-def gap_case_row(name, gap, error_target, sensors_only=False, refine_gaps=False):
+def gap_case_row(name, gap, error_target, sensors_only=False, refine_gaps=True):
     """Two slabs with an air gap of ``gap`` [m] in a room (``hard_scenes.plate_gap``); sensors
     in the gap at depths; reference: converged Radiance (``gap_reference.json``, made by
     ``gap_reference.py``). ``sensors_only``: refinement driven by the sensors' importance, as
-    ``usdgonio solve --no-lightmaps`` does. ``refine_gaps``: ``solve_indirect``'s opt-in gap
-    refinement (case names ending ``_refine``)."""
+    ``usdgonio solve --no-lightmaps`` does. ``refine_gaps``: ``solve_indirect``'s gap
+    refinement (on by default; case names ending ``_off`` turn it off, ``_refine`` is the
+    default's old name)."""
     ref = json.loads((HERE / "gap_reference.json").read_text())[f"{gap:g}"]
     case = plate_gap(gap)
     if not np.allclose(case.points, ref["points"]):
@@ -143,10 +144,10 @@ def main():
     for name in args.cases.split(","):
         if name in PORTS:
             row = port_case_row(name, PORTS[name], preset(args.quality).error_target)
-        elif name.removesuffix("_sensors").removesuffix("_refine") in GAPS:
-            base = name.removesuffix("_sensors").removesuffix("_refine")
+        elif name.removesuffix("_sensors").removesuffix("_refine").removesuffix("_off") in GAPS:
+            base = name.removesuffix("_sensors").removesuffix("_refine").removesuffix("_off")
             row = gap_case_row(name, GAPS[base], preset(args.quality).error_target,
-                               name.endswith("_sensors"), name.endswith("_refine"))
+                               name.endswith("_sensors"), not name.endswith("_off"))
         else:
             case, uniform = CASES[name]()
             row = closed_case_row(name, case, preset(args.quality).error_target, uniform)
