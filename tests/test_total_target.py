@@ -37,18 +37,20 @@ def solves(scene):  # noqa: F811
     mesh, occ, direct, _, _ = scene
     total = solve_indirect(mesh, direct, occ, error_target=0.02, error_of="total")
     indirect = solve_indirect(mesh, direct, occ, error_target=0.02)
-    ref = solve_indirect(mesh, direct, occ, error_target=0.002, error_of="total")
+    # the reference: the indirect light itself to 0.8 % (20 k elements; a total-light solve
+    # at 0.2 % guards the dark faces to 0.2 % too: millions of elements)
+    ref = solve_indirect(mesh, direct, occ, error_target=0.008)
     pts, nrm = surface_points(mesh.tri, 2000)
     return total, indirect, ref, pts, nrm
 
 
-def test_total_target_is_cheaper_and_meets_itself(scene, solves):  # noqa: F811
+def test_total_target_meets_itself_on_lit_and_dark_faces(scene, solves):  # noqa: F811
     mesh, occ, direct, _, _ = scene
     total, indirect, ref, pts, nrm = solves
     assert total.stats.converged and total.stats.error_estimate <= 0.02
-    # the ground's indirect light is ~2 % of its total: the same number on the indirect light
-    # alone needs 2x the elements (measured 3.3 k against 7.0 k)
-    assert total.stats.elements < 0.6 * indirect.stats.elements
+    # never costlier than the same number on the indirect light alone (measured 6.4 k against
+    # 7.0 k: here the faces lit only indirectly set the work, below)
+    assert total.stats.elements <= indirect.stats.elements
     Ed = direct(pts, nrm)
     E_ref = Ed + ref.gather(pts, nrm, n_rays=16)
     E = Ed + total.gather(pts, nrm)
@@ -56,15 +58,16 @@ def test_total_target_is_cheaper_and_meets_itself(scene, solves):  # noqa: F811
     # each point's error relative to its own total, or to the target's floor where darker
     den = np.maximum(E_ref, SURFACE_FLOOR * E_ref.mean())[seen]
     err = np.abs(E - E_ref)[seen] / den
-    # the target is the area-weighted mean (measured 0.37 %; the solve's share of a 2 %
-    # preset is 1 %)
+    # the target is the area-weighted mean (measured 0.15 %)
     assert err.mean() < 0.01
     # faces lit only indirectly (the boxes' sides away from the light, shadowed ground) read
-    # their own indirect light: measured 7.8 % mean (1.5 % with the target on the indirect
-    # light, whose solve splits them for the ground's flux) -- contacts the estimate does not see
+    # their own indirect light to the target: mean / median 2.9 / 0.65 % (the indirect
+    # target's solve: 3.1 / 0.79 %); the area-weighted mean alone, which the lit ground
+    # swamps, left them at 8.1 / 2.5 %
     dark = (Ed <= 0)[seen]
     assert dark.sum() > 30
-    assert err[dark].mean() < 0.1
+    assert np.median(err[dark]) < 0.015
+    assert err[dark].mean() < 0.05
 
 
 def test_error_of_is_checked(scene):  # noqa: F811

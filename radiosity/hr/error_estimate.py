@@ -19,7 +19,11 @@ What the estimate is relative to (``error_of``):
   is 0.5 % of the answer; a corner lit only indirectly still needs its indirect light to the
   target). Each part is weighted by what it does to that functional: read where it lands, and
   carried by every later bounce through an adjoint solve (Smits, Arvo & Salesin 1992), as the
-  sensors' importance;
+  sensors' importance. An area-weighted mean alone lets a large lit floor swamp a small face
+  that only reflected light reaches (a box's shadowed side read 7-8 % wrong under a 2 % target),
+  so the same mean over the leaves lit *mostly indirectly* (``H >= Ed``; counted as at least
+  :data:`SURFACE_FLOOR` of the whole) is estimated too, and the larger of the two is the
+  estimate, its parts what the refinement splits;
 * with sensors (:class:`Sensors`) every part is weighted by the importance of where it lands
   (:mod:`.importance`, an adjoint solve that carries every later bounce itself) and the estimate
   is a mean relative error over the sensors.
@@ -55,8 +59,8 @@ class ErrorEstimate:
     """The error parts of one round [lm] and what they are relative to.
 
     ``norm`` is the reflected indirect flux ``sum rho A H`` [lm] (with sensors: the functional
-    ``S``, the number of sensors that see indirect light, and the parts are importance-weighted,
-    dimensionless). ``link`` (links,) is each link's share of its receiver's combined error;
+    ``S``, the number of sensors that see indirect light; with ``error_of="total"`` the
+    functional ``J`` [m^2] of :class:`Surfaces`; both with importance-weighted parts). ``link`` (links,) is each link's share of its receiver's combined error;
     ``link_parts`` the oracle's three terms per link (weighted like ``link``, before combining);
     ``direct`` (leaves,) the direct light's quadrature error; ``residual`` the linear solve's.
     """
@@ -169,11 +173,13 @@ class Surfaces:
 
     rtol: float = 1e-3
 
-    def importance(self, op, E_leaf: np.ndarray):
-        """``(s_elem (n_elem,) [1/lux], eta (n_elem,) [1/lm], y (L,), J [m^2])``: each element's
+    def importance(self, op, E_leaf: np.ndarray, mask: np.ndarray | None = None):
+        """``(s_elem (n_elem,) [1/lux], eta (n_elem,) [1/lux], y (L,), J [m^2])``: each element's
         area-weighted mean of ``s`` (an error ``A_R dH_R`` read where it lands counts
         ``s_elem[R]`` of it), the density of the reflected importance (a reflected error ``e``
-        [lm] counts ``e eta[R]``), the leaves' importance and the functional's value."""
+        [lm] counts ``e eta[R]``), the leaves' importance and the functional's value; with a
+        boolean ``mask`` (L,) over the leaves, of the functional over those leaves only (the
+        floor stays the one of every surface)."""
         from scipy.sparse.linalg import LinearOperator, gmres
 
         rho, area = op.rho, op.area
@@ -185,6 +191,8 @@ class Surfaces:
         if not floor > 0:
             return np.zeros(n_elem), np.zeros(n_elem), np.zeros(L), 0.0
         s = 1.0 / np.maximum(E_leaf, floor)
+        if mask is not None:
+            s = np.where(mask, s, 0.0)
         g = op.rmatvec(area * s)
         lin = LinearOperator((L, L), matvec=lambda v: v - op.rmatvec(rho * v), dtype=float)
         y, _ = gmres(lin, g, x0=g.copy(), rtol=self.rtol, atol=0.0, restart=60, maxiter=50)
@@ -250,15 +258,7 @@ def estimate_errors(elements, clusters, links, op, sol, Ed_leaf: np.ndarray,
                           rho_l * area_l * dEd_leaf * 0.5)
     rho_max = float(rho_l.max()) if len(rho_l) else 0.0
     if sensors is None and error_of == "total":
-        E_leaf = Ed_leaf + sol.H_leaf
-        s_elem, eta, y, norm = Surfaces().importance(op, E_leaf)
-        # the parts are reflected flux rho_R A_R dH_R; read where they land they count as the
-        # irradiance error A_R dH_R (a black surface's lux is read too), reflected through eta
         rho_r = elements.rho[links.recv]
-        w_link = np.where(rho_r > 0, s_elem[links.recv] / np.where(rho_r > 0, rho_r, 1.0),
-                          0.0) + eta[links.recv]
-        e_dir = rho_l * area_l * dEd_leaf * 0.5 * eta[op.leaves]
-        e_res = float((y * np.abs(sol.resid)).sum())
         black = rho_r <= 0
         if black.any():
             # a black receiver reflects nothing, but its lux is read: its links' error as
@@ -269,8 +269,26 @@ def estimate_errors(elements, clusters, links, op, sol, Ed_leaf: np.ndarray,
             for k in parts:
                 parts[k] = parts[k].copy()
                 parts[k][black] = irr[k]
-            w_link = np.where(black, s_elem[links.recv], w_link)
-    elif sensors is None:
+        E_leaf = Ed_leaf + sol.H_leaf
+        found = []
+        norm_all = 0.0
+        # every surface, then those lit mostly indirectly (module doc): the binding one counts
+        for mask in (None, sol.H_leaf >= Ed_leaf):
+            if mask is not None and not mask.any():
+                break
+            s_elem, eta, y, J = Surfaces().importance(op, E_leaf, mask)
+            norm_all = J if mask is None else norm_all
+            norm = max(J, SURFACE_FLOOR * norm_all)
+            # the parts are reflected flux rho_R A_R dH_R; read where they land they count as
+            # the irradiance error A_R dH_R (a black surface's lux too), reflected through eta
+            w_link = np.where(black, s_elem[links.recv],
+                              s_elem[links.recv] / np.where(black, 1.0, rho_r)
+                              + eta[links.recv])
+            found.append(_weighted(norm, parts, w_link, links.recv, elements.n,
+                                   rho_l * area_l * dEd_leaf * 0.5 * eta[op.leaves],
+                                   float((y * np.abs(sol.resid)).sum()), gap))
+        return max(found, key=lambda e: e.flux_relative)
+    if sensors is None:
         # transport errors recur at every bounce: amplify by 1 / (1 - rho_eff), rho_eff the
         # irradiance-weighted reflectance (exact for the uniform room, conservative when
         # light escapes); direct-light errors matter through the exitance they feed into
@@ -291,9 +309,15 @@ def estimate_errors(elements, clusters, links, op, sol, Ed_leaf: np.ndarray,
         w_link = eta[links.recv]
         e_dir = rho_l * area_l * dEd_leaf * 0.5 * eta[op.leaves]
         e_res = float((y * np.abs(sol.resid)).sum())
+    return _weighted(norm, parts, w_link, links.recv, elements.n, e_dir, e_res, gap)
+
+
+def _weighted(norm, parts, w_link, recv, n, e_dir, e_res, gap) -> ErrorEstimate:
+    """The :class:`ErrorEstimate` of the oracle's link ``parts`` weighted by ``w_link``, the
+    per-leaf direct-light errors ``e_dir`` and the residual's ``e_res``, relative to ``norm``."""
     parts = {k: v * w_link for k, v in parts.items()}
     e_link = parts["form_factor"] + parts["visibility"] + parts["sender"]
-    e_link = _marginal(e_link, links.recv, elements.n) if COMBINE == "rss" else e_link
+    e_link = _marginal(e_link, recv, n) if COMBINE == "rss" else e_link
     return ErrorEstimate(norm=norm, link=e_link, link_parts=parts, direct=e_dir, residual=e_res,
                          gap=gap)
 
