@@ -34,6 +34,8 @@ K = 4
 LEAF_SHARE = 0.25
 #: a leaf counts when its centroid lies within this many of its radii of the texel
 REACH = 2.0
+#: texels read per chunk (~0.85 kB each while read: ~55 MB)
+CHUNK = 65_536
 
 
 def read_solution(sol, points: np.ndarray, normals: np.ndarray, direct: np.ndarray,
@@ -61,13 +63,24 @@ def read_solution(sol, points: np.ndarray, normals: np.ndarray, direct: np.ndarr
     if not len(cand):
         return H, ok
     cos_max = np.cos(np.radians(max_normal_angle))
-    c = elem.centroid[leaves]
-    tree = cKDTree(c)
+    tree = cKDTree(elem.centroid[leaves])
+    H_leaf = np.asarray(sol.H_leaf, float)
+    for at in range(0, len(cand), CHUNK):
+        part = cand[at:at + CHUNK]
+        h, good = _read(tree, elem, leaves, H_leaf, x[part], n[part], direct[part], tolerance,
+                        floor, cos_max)
+        H[part[good]] = h[good]
+        ok[part[good]] = True
+    return H, ok
+
+
+def _read(tree, elem, leaves, H_leaf, x, n, direct, tolerance, floor, cos_max):
+    """:func:`read_solution` on one chunk of texels with direct light: ``(H, good)``."""
     # more candidates than K: some face the other way (a double-sided surface's back copy)
     m = min(4 * K, len(leaves))
-    d, j = tree.query(x[cand], k=m)
-    d, j = d.reshape(len(cand), m), j.reshape(len(cand), m)
-    facing = np.einsum("tkc,tc->tk", elem.normal[leaves[j]], n[cand]) >= cos_max
+    d, j = tree.query(x, k=m)
+    d, j = d.reshape(len(x), m), j.reshape(len(x), m)
+    facing = np.einsum("tkc,tc->tk", elem.normal[leaves[j]], n) >= cos_max
     near = d <= REACH * elem.radius[leaves[j]]
     usable = facing & near
     # a surface of another orientation within reach (a box standing on the ground, a wall's
@@ -77,13 +90,11 @@ def read_solution(sol, points: np.ndarray, normals: np.ndarray, direct: np.ndarr
     rank = np.cumsum(usable, axis=1)
     pick = usable & (rank <= K)
     have = (pick.sum(1) == K) & ~other
-    Hl = np.asarray(sol.H_leaf, float)[j]
+    Hl = H_leaf[j]
     hi = np.where(pick, Hl, -np.inf).max(1)
     lo = np.where(pick, Hl, np.inf).min(1)
     w = np.where(pick, 1.0 / np.maximum(d, 1e-9) ** 2, 0.0)
     val = (w * Hl).sum(1) / np.maximum(w.sum(1), 1e-300)
     bound = 2.0 * (hi - lo) + LEAF_SHARE * hi
-    good = have & (bound <= tolerance * np.maximum(direct[cand] + np.maximum(lo, 0.0), floor))
-    H[cand[good]] = val[good]
-    ok[cand[good]] = True
-    return H, ok
+    good = have & (bound <= tolerance * np.maximum(direct + np.maximum(lo, 0.0), floor))
+    return val, good
