@@ -80,7 +80,8 @@ def _box(name, lo, hi, colour):
     (x0, y0, z0), (x1, y1, z1) = lo, hi
     p = [(x0, y0, z0), (x1, y0, z0), (x1, y1, z0), (x0, y1, z0),
          (x0, y0, z1), (x1, y0, z1), (x1, y1, z1), (x0, y1, z1)]
-    q = [(0, 4, 5, 1), (1, 5, 6, 2), (2, 6, 7, 3), (3, 7, 4, 0), (4, 7, 6, 5)]  # no bottom
+    # counter-clockwise seen from outside (USD's default orientation): faces point outward
+    q = [(0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7), (4, 5, 6, 7)]  # no bottom
     return _mesh(name, p, q, colour)
 
 
