@@ -229,6 +229,22 @@ def _as_rays(name: str, a, k: int | None = None, check: bool = True) -> np.ndarr
     return arr
 
 
+def _checked_mesh(points, triangles):
+    """``(points (n,3) float64, triangles (m,3) int64, the points they use)``; ValueError for
+    non-integer or out-of-range indices and non-finite used vertices."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    t = np.asarray(triangles)
+    if t.size and not np.issubdtype(t.dtype, np.integer):
+        raise ValueError(f"triangle indices must be integers, got {t.dtype}")
+    t = t.astype(np.int64).reshape(-1, 3)
+    if len(t) and (t.min() < 0 or t.max() >= len(p)):
+        raise ValueError(f"triangle indices outside 0..{len(p) - 1}")
+    used = p[np.unique(t)] if len(t) else np.zeros((0, 3))
+    if not np.all(np.isfinite(used)):
+        raise ValueError("occluder vertices contain non-finite values")
+    return p, t, used
+
+
 class Occluders:
     """An Embree scene of occluding triangles (world metres), built once.
 
@@ -251,16 +267,7 @@ class Occluders:
 
     def __init__(self, points: np.ndarray, triangles: np.ndarray,
                  double_sided: np.ndarray | None = None):
-        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        t = np.asarray(triangles)
-        if t.size and not np.issubdtype(t.dtype, np.integer):
-            raise ValueError(f"triangle indices must be integers, got {t.dtype}")
-        t = t.astype(np.int64).reshape(-1, 3)
-        if len(t) and (t.min() < 0 or t.max() >= len(p)):
-            raise ValueError(f"triangle indices outside 0..{len(p) - 1}")
-        used = p[np.unique(t)] if len(t) else np.zeros((0, 3))
-        if not np.all(np.isfinite(used)):
-            raise ValueError("occluder vertices contain non-finite values")
+        p, t, used = _checked_mesh(points, triangles)
         if len(used):
             lo, hi = used.min(axis=0), used.max(axis=0)
         else:
@@ -464,16 +471,7 @@ class UnionOccluders(Occluders):
 
     def __init__(self, base: Occluders, points: np.ndarray, triangles: np.ndarray,
                  double_sided: np.ndarray | None = None):
-        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        t = np.asarray(triangles)
-        if t.size and not np.issubdtype(t.dtype, np.integer):
-            raise ValueError(f"triangle indices must be integers, got {t.dtype}")
-        t = t.astype(np.int64).reshape(-1, 3)
-        if len(t) and (t.min() < 0 or t.max() >= len(p)):
-            raise ValueError(f"triangle indices outside 0..{len(p) - 1}")
-        used = p[np.unique(t)] if len(t) else np.zeros((0, 3))
-        if not np.all(np.isfinite(used)):
-            raise ValueError("occluder vertices contain non-finite values")
+        p, t, _ = _checked_mesh(points, triangles)
         self._base = base
         self.centre = base.centre
         local = p - self.centre

@@ -138,3 +138,25 @@ class RunCache:
             print(f"  rtrace {key}: {wall:.1f} s", flush=True)
         rec = self.data[key]
         return np.array(rec["E"]), rec["seconds"]
+
+
+def surface_points(meshes, atlases, n: int, seed: int) -> dict:
+    """``n`` points drawn uniformly by area (``seed``) on the charted triangles of ``meshes``
+    (:class:`radiosity.geometry.MeshData`, engine frame) - **independent** of the texel grid:
+    ``mesh`` index, ``position`` [m], front ``normal`` and lightmap ``uv`` (the triangle's
+    corner UVs interpolated with the point's barycentrics, the way a DCC reads a lightmap)."""
+    tri_pts, tri_uv, tri_n, owner = [], [], [], []
+    for i, (m, a) in enumerate(zip(meshes, atlases)):
+        good = (a.chart_of_triangle >= 0) & ~m.degenerate
+        tri_pts.append(m.points[m.triangles[good]])
+        tri_uv.append(a.triangle_uv[good])
+        tri_n.append(m.normals[good])
+        owner.append(np.full(int(good.sum()), i))
+    P, UV, N, owner = (np.concatenate(x) for x in (tri_pts, tri_uv, tri_n, owner))
+    area = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+    rng = np.random.default_rng(seed)
+    t = rng.choice(len(P), size=n, p=area / area.sum())
+    r1, r2 = np.sqrt(rng.random(n)), rng.random(n)
+    bary = np.column_stack([1 - r1, r1 * (1 - r2), r1 * r2])
+    return {"mesh": owner[t], "position": np.einsum("ij,ijk->ik", bary, P[t]),
+            "normal": N[t], "uv": np.einsum("ij,ijk->ik", bary, UV[t])}

@@ -66,6 +66,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from common import OUT as SOLVE_OUT, bilinear_variant, installed_env  # noqa: E402
+from common import surface_points  # noqa: E402
 from radiosity.atomic import atomic_path  # noqa: E402
 from radiance_scene import export_stage, rtrace_irradiance, to_lux  # noqa: E402
 
@@ -128,28 +129,6 @@ def surface_of(mesh_path: str, normal: np.ndarray) -> str:
     return "floor" if normal[2] > 0.7 else "ceiling" if normal[2] < -0.7 else "walls"
 
 
-def surface_points(meshes, atlases, n: int, seed: int = SEED + 7) -> dict:
-    """``n`` points drawn uniformly by area (``seed``) on the charted triangles of ``meshes``
-    (:class:`radiosity.geometry.MeshData`, engine frame) - **independent** of the texel grid:
-    ``mesh`` index, ``position`` [m], front ``normal`` and lightmap ``uv`` (the triangle's
-    corner UVs interpolated with the point's barycentrics, the way a DCC reads a lightmap)."""
-    tri_pts, tri_uv, tri_n, owner = [], [], [], []
-    for i, (m, a) in enumerate(zip(meshes, atlases)):
-        good = (a.chart_of_triangle >= 0) & ~m.degenerate
-        tri_pts.append(m.points[m.triangles[good]])
-        tri_uv.append(a.triangle_uv[good])
-        tri_n.append(m.normals[good])
-        owner.append(np.full(int(good.sum()), i))
-    P, UV, N, owner = (np.concatenate(x) for x in (tri_pts, tri_uv, tri_n, owner))
-    area = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
-    rng = np.random.default_rng(seed)
-    t = rng.choice(len(P), size=n, p=area / area.sum())
-    r1, r2 = np.sqrt(rng.random(n)), rng.random(n)
-    bary = np.column_stack([1 - r1, r1 * (1 - r2), r1 * r2])
-    return {"mesh": owner[t], "position": np.einsum("ij,ijk->ik", bary, P[t]),
-            "normal": N[t], "uv": np.einsum("ij,ijk->ik", bary, UV[t])}
-
-
 def ours_worker(stage: Path, prefix: Path, quality: str, texel_size: float) -> None:
     """One solve (fresh process): writes ``<prefix>.usda`` (+ layers, EXRs), ``<prefix>.json``
     (the solve's report) and ``<prefix>.texels.npz``: per texel (mesh index, row, col,
@@ -200,7 +179,7 @@ def ours_worker(stage: Path, prefix: Path, quality: str, texel_size: float) -> N
         cols["total"].append(image[tx.rows, tx.cols])
     arrays = {k: np.concatenate(v) for k, v in cols.items()}
     surf = surface_points([r.to_mesh_data() for r in records],
-                          [mb.atlas for mb in result.bake.meshes], N_SURFACE_POINTS)
+                          [mb.atlas for mb in result.bake.meshes], N_SURFACE_POINTS, SEED + 7)
     surf_total = np.zeros(N_SURFACE_POINTS)
     for i, image in enumerate(images):
         at = surf["mesh"] == i

@@ -49,26 +49,6 @@ SEED = 7
 SURFACE_FLOOR = 0.05
 
 
-def surface_points(meshes, atlases, n: int, seed: int = SEED) -> dict:
-    """``n`` points uniform by area on the charted triangles (``mesh`` index, ``position``,
-    front ``normal``, lightmap ``uv``), as ``bench/solve/lightmap.py`` draws them."""
-    tri_pts, tri_uv, tri_n, owner = [], [], [], []
-    for i, (m, a) in enumerate(zip(meshes, atlases)):
-        good = (a.chart_of_triangle >= 0) & ~m.degenerate
-        tri_pts.append(m.points[m.triangles[good]])
-        tri_uv.append(a.triangle_uv[good])
-        tri_n.append(m.normals[good])
-        owner.append(np.full(int(good.sum()), i))
-    P, UV, N, owner = (np.concatenate(x) for x in (tri_pts, tri_uv, tri_n, owner))
-    area = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
-    rng = np.random.default_rng(seed)
-    t = rng.choice(len(P), size=n, p=area / area.sum())
-    r1, r2 = np.sqrt(rng.random(n)), rng.random(n)
-    bary = np.column_stack([1 - r1, r1 * (1 - r2), r1 * r2])
-    return {"mesh": owner[t], "position": np.einsum("ij,ijk->ik", bary, P[t]),
-            "normal": N[t], "uv": np.einsum("ij,ijk->ik", bary, UV[t])}
-
-
 def worker(stage: Path, prefix: Path, quality: str, n_points: int) -> None:
     """One solve in this process (the tree on ``PYTHONPATH``): ``<prefix>.json`` with the
     report, the solve's seconds and the points' values read through the UVs."""
@@ -78,11 +58,13 @@ def worker(stage: Path, prefix: Path, quality: str, n_points: int) -> None:
     from usdgonio.solve import SolveOptions, solve
     from usdgonio.stage.lightmap_io import read_lightmap_exr
 
+    from common import surface_points
+
     result = solve(stage, prefix.with_suffix(".usda"), SolveOptions(quality=quality, seed=0))
     t_solve = time.perf_counter() - t0
     records = [r for r in result.geometry.meshes if r.writable]
     surf = surface_points([r.to_mesh_data() for r in records],
-                          [mb.atlas for mb in result.bake.meshes], n_points)
+                          [mb.atlas for mb in result.bake.meshes], n_points, SEED)
     total = np.zeros(n_points)
     indirect = np.zeros(n_points)
     for i, (mb, rec) in enumerate(zip(result.bake.meshes, records)):
