@@ -471,7 +471,7 @@ class UnionOccluders(Occluders):
 
     def __init__(self, base: Occluders, points: np.ndarray, triangles: np.ndarray,
                  double_sided: np.ndarray | None = None):
-        p, t, _ = _checked_mesh(points, triangles)
+        p, t, used = _checked_mesh(points, triangles)
         self._base = base
         self.centre = base.centre
         local = p - self.centre
