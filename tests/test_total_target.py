@@ -12,7 +12,7 @@ import pytest
 
 from radiosity.hr import solve_indirect
 from radiosity.hr.error_estimate import SURFACE_FLOOR, surface_floor
-from radiosity.hr.texel_read import read_solution
+from radiosity.hr.texel_read import REACH, read_solution
 from radiosity.quality import PRESETS, preset
 
 from test_hr_open import scene  # noqa: F401  (the open scene fixture)
@@ -97,6 +97,26 @@ def test_read_solution_where_indirect_is_a_small_smooth_share(scene, solves):  #
     H_b = total.gather(pts[box], nrm[box])
     big = H_b > 0.05 * (Eb + H_b)
     assert big.any() and not read_b[big].any()
+
+
+def test_read_solution_never_beside_another_orientation(scene, solves):  # noqa: F811
+    """The module's rule checked over every leaf: no texel that reads the solution has a leaf of
+    another orientation in front of it within REACH of that leaf's radius (the nearest leaves
+    alone missed the large leaves of a box's wall beyond many small ground leaves: reads up to
+    4 % of the total off on this scene, found by review)."""
+    mesh, occ, direct, _, _ = scene
+    total, _, _, pts, nrm = solves
+    ground = nrm[:, 2] > 0.9
+    p, n = pts[ground], nrm[ground]
+    _, read = read_solution(total, p, n, direct(p, n), 0.01, surface_floor(total))
+    assert read.sum() > 100
+    elem, lv = total.elements, np.asarray(total.leaves)
+    c, nl, r = elem.centroid[lv], elem.normal[lv], elem.radius[lv]
+    x, nx = p[read], n[read]
+    d2 = (x * x).sum(1)[:, None] + (c * c).sum(1)[None] - 2 * x @ c.T
+    other = nx @ nl.T < np.cos(np.radians(30))
+    ahead = nx @ c.T - (nx * x).sum(1)[:, None] > 0.1 * r[None]
+    assert not (other & ahead & (d2 <= (REACH * r[None]) ** 2)).any()
 
 
 def test_quality_split_adds_up():

@@ -6,8 +6,13 @@ leaf values are accurate enough for the answer: a lit ground whose indirect ligh
 total can read it 50 % wrong and stay within 0.5 %. So a texel reads the solution when
 
 * its direct light is positive (in a shadow the indirect light is all of the answer), and
-* no solver leaf of another orientation lies within ``REACH`` of its radius (a box standing
-  on the ground, a wall's foot: there the light changes faster than the leaves' means), and
+* no solver leaf of another orientation lies within ``REACH`` of its radius in front of the
+  texel's plane (a box standing on the ground, a wall's foot, a plate over a gap: there the
+  light changes faster than the leaves' means; a surface behind it, such as a double-sided
+  surface's back copy, does not count) -- checked among the nearest leaves and, since a large
+  leaf's centroid may lie beyond many small ones, among the nearest root patches (a leaf within
+  ``REACH`` of its radius lies in a root patch whose centroid is within ``REACH + 1`` of the
+  patch's radius), and
 * its ``K`` nearest solver leaves facing its way (normals within ``max_normal_angle``, centroids
   within ``REACH`` of their radius) span, with a margin for the variation inside a leaf,
 
@@ -34,8 +39,10 @@ K = 4
 LEAF_SHARE = 0.25
 #: a leaf counts when its centroid lies within this many of its radii of the texel
 REACH = 2.0
-#: texels read per chunk (~0.85 kB each while read: ~55 MB)
-CHUNK = 65_536
+#: texels read per chunk (~2.5 kB each while read: ~80 MB)
+CHUNK = 32_768
+#: root patches each texel checks for a surface of another orientation beside it
+ROOTS_CHECKED = 32
 
 
 def read_solution(sol, points: np.ndarray, normals: np.ndarray, direct: np.ndarray,
@@ -64,11 +71,13 @@ def read_solution(sol, points: np.ndarray, normals: np.ndarray, direct: np.ndarr
         return H, ok
     cos_max = np.cos(np.radians(max_normal_angle))
     tree = cKDTree(elem.centroid[leaves])
+    roots = cKDTree(elem.centroid[:elem.n_roots])
     H_leaf = np.asarray(sol.H_leaf, float)
     for at in range(0, len(cand), CHUNK):
         part = cand[at:at + CHUNK]
         h, good = _read(tree, elem, leaves, H_leaf, x[part], n[part], direct[part], tolerance,
                         floor, cos_max)
+        good &= ~_beside_roots(roots, elem, x[part], n[part], cos_max)
         H[part[good]] = h[good]
         ok[part[good]] = True
     return H, ok
@@ -83,9 +92,7 @@ def _read(tree, elem, leaves, H_leaf, x, n, direct, tolerance, floor, cos_max):
     facing = np.einsum("tkc,tc->tk", elem.normal[leaves[j]], n) >= cos_max
     near = d <= REACH * elem.radius[leaves[j]]
     usable = facing & near
-    # a surface of another orientation within reach (a box standing on the ground, a wall's
-    # foot): the indirect light changes there faster than the leaves' means show
-    other = (~facing & near).any(1)
+    other = _beside(elem, leaves[j], x, n, near & ~facing).any(1)
     # the K nearest usable ones (stable: by distance)
     rank = np.cumsum(usable, axis=1)
     pick = usable & (rank <= K)
@@ -98,3 +105,21 @@ def _read(tree, elem, leaves, H_leaf, x, n, direct, tolerance, floor, cos_max):
     bound = 2.0 * (hi - lo) + LEAF_SHARE * hi
     good = have & (bound <= tolerance * np.maximum(direct + np.maximum(lo, 0.0), floor))
     return val, good
+
+
+def _beside(elem, e, x, n, cand):
+    """``cand`` (T, k) of elements ``e`` (T, k) kept where the element's centroid lies in front
+    of texel ``x``'s plane (normal ``n``) by more than a tenth of its radius: a surface of
+    another orientation the texel sees (module doc)."""
+    ahead = np.einsum("tkc,tc->tk", elem.centroid[e] - x[:, None, :], n)
+    return cand & (ahead > 0.1 * elem.radius[e])
+
+
+def _beside_roots(roots, elem, x, n, cos_max):
+    """(T,) texels with a root patch of another orientation in front of them within ``REACH
+    + 1`` of its radius (module doc)."""
+    m = min(ROOTS_CHECKED, elem.n_roots)
+    d, e = roots.query(x, k=m)
+    d, e = d.reshape(len(x), m), e.reshape(len(x), m)
+    other = np.einsum("tkc,tc->tk", elem.normal[e], n) < cos_max
+    return _beside(elem, e, x, n, other & (d <= (REACH + 1) * elem.radius[e])).any(1)
