@@ -116,10 +116,10 @@ def gather_texels(sol, points: np.ndarray, normals: np.ndarray, rows: np.ndarray
         to the total illuminance ``direct + indirect`` the texel receives, not to its indirect part
         alone (where indirect light is a tenth of the total, a 5 % indirect miss is 0.5 % of the
         answer).
-    floor : [lux] the illuminance a darker texel's ``tolerance`` counts against instead of its
-        own (the solve's :data:`~radiosity.hr.error_estimate.SURFACE_FLOOR` of the mean: where
-        no light arrives a miss of a thousandth of a lux is no error anyone reads); default
-        1e-3 of the samples' median.
+    floor : [lux] added to a texel's own illuminance in what its ``tolerance`` counts against
+        (the solve's :data:`~radiosity.hr.error_estimate.SURFACE_FLOOR` of the mean: where no
+        light arrives a miss of a thousandth of a lux is no error anyone reads; a texel at the
+        floor gets twice its own tolerance); default 1e-3 of the samples' median.
     buried_nan : return NaN at buried texels (module doc, step 5): no value, to be filled from the
         neighbours; False: every texel gets a value.
     gather_kw : passed to the exact gather for the samples (default ``n_rays=4``).
