@@ -1,9 +1,11 @@
 """The memory plan of a solve: what each phase may allocate, decided before it allocates.
 
 A :class:`MemoryPlan` holds the **limit** [bytes] the whole process may hold: by default
-:data:`MEMORY_FRACTION` of what is available when the solve starts (the process's own resident
-memory plus the system's ``MemAvailable``, bounded by a cgroup ``memory.max``), or what the user
-asked (``usdgonio solve --memory-limit GB``). An address-space limit (``ulimit -v``,
+:data:`MEMORY_FRACTION` of the machine's memory (``MemTotal``, bounded by a cgroup
+``memory.max``), or less when less is available as the solve starts (the process's own resident
+memory plus the system's ``MemAvailable``: at most :data:`BUSY_SHARE` of it) -- a fixed number on a given machine unless it is
+busy, so the phases sized from it, and the solution, do not change from run to run with the
+other processes' memory -- or what the user asked (``usdgonio solve --memory-limit GB``). An address-space limit (``ulimit -v``,
 ``prlimit --as``, ``resource.RLIMIT_AS``) bounds it too: there an allocation fails with a
 ``MemoryError`` instead of the kernel killing the process, so the plan keeps
 :data:`AS_FRACTION` of the free address space as headroom.
@@ -29,12 +31,15 @@ import resource
 from dataclasses import dataclass, field
 
 __all__ = ["MemoryPlan", "MemoryBudgetError", "using", "active", "ray_batch", "gb",
-           "memory_available_bytes", "resident_bytes", "trim", "jit_state", "MEMORY_FRACTION",
+           "memory_available_bytes", "memory_total_bytes", "resident_bytes", "trim", "jit_state",
+           "MEMORY_FRACTION", "BUSY_SHARE",
            "RAY_BATCH", "BYTES_PER_RAY", "BYTES_PER_LINK", "BYTES_PER_LINK_BASE",
            "BYTES_PER_TW_ENTRY", "BYTES_PER_OCCLUDER_TRIANGLE", "LINK_SHARE"]
 
-#: Share of the available memory a solve plans to use by default.
+#: Share of the machine's memory a solve plans to use by default.
 MEMORY_FRACTION = 0.5
+#: ... at most this share of what is available when the solve starts (a busy machine).
+BUSY_SHARE = 0.8
 #: Share of the free address space (under an address-space limit) a phase may plan to use: the
 #: estimates are approximate and allocators fragment.
 AS_FRACTION = 0.7
@@ -100,21 +105,34 @@ def _meminfo(key: str) -> int | None:
     return None
 
 
-def _cgroup_free() -> int | None:
-    """Bytes left under the cgroup v2 ``memory.max`` of this process, or None (no limit)."""
+def _cgroup(key: str) -> int | None:
+    """This process's cgroup v2 ``memory.<key>`` [bytes], or None (unknown or "max")."""
     try:
         with open("/proc/self/cgroup", encoding="ascii") as handle:
             rel = handle.read().strip().split("\n")[0].split(":", 2)[2]
         base = os.path.join("/sys/fs/cgroup", rel.lstrip("/"))
-        with open(os.path.join(base, "memory.max"), encoding="ascii") as handle:
-            cap = handle.read().strip()
-        if cap == "max":
-            return None
-        with open(os.path.join(base, "memory.current"), encoding="ascii") as handle:
-            used = int(handle.read().strip())
-        return max(0, int(cap) - used)
+        with open(os.path.join(base, f"memory.{key}"), encoding="ascii") as handle:
+            value = handle.read().strip()
+        return None if value == "max" else int(value)
     except (OSError, ValueError, IndexError):
         return None
+
+
+def _cgroup_free() -> int | None:
+    """Bytes left under the cgroup v2 ``memory.max`` of this process, or None (no limit)."""
+    cap = _cgroup("max")
+    if cap is None:
+        return None
+    used = _cgroup("current")
+    return None if used is None else max(0, cap - used)
+
+
+def memory_total_bytes() -> int | None:
+    """The machine's memory [bytes] (``MemTotal``), bounded by a cgroup ``memory.max``."""
+    total, cap = _meminfo("MemTotal"), _cgroup("max")
+    if cap is not None:
+        total = cap if total is None else min(total, cap)
+    return total
 
 
 def memory_available_bytes() -> int | None:
@@ -230,8 +248,9 @@ class MemoryPlan:
     @classmethod
     def default(cls, limit_gb: float | None = None, source: str | None = None) -> "MemoryPlan":
         """The plan for a solve starting now: ``limit_gb`` [GB] when given (> 0; ``source`` says
-        where it comes from, default ``--memory-limit``), else :data:`MEMORY_FRACTION` of this
-        process's resident memory plus what is available."""
+        where it comes from, default ``--memory-limit``), else :data:`MEMORY_FRACTION` of the
+        machine's memory, at most :data:`BUSY_SHARE` of what is available (this process's
+        resident memory plus ``MemAvailable``; module doc)."""
         if limit_gb is not None:
             if not (limit_gb > 0) or limit_gb != limit_gb or limit_gb == float("inf"):
                 raise ValueError(f"memory limit must be a positive number of GB, got {limit_gb!r}")
@@ -239,9 +258,15 @@ class MemoryPlan:
         free = memory_available_bytes()
         if free is None:
             return cls(float("inf"), "memory available unknown")
-        total = resident_bytes() + free
-        return cls(MEMORY_FRACTION * total,
-                   f"{MEMORY_FRACTION:g} of the {gb(total)} available")
+        available = resident_bytes() + free
+        total = memory_total_bytes()
+        if total is None:
+            return cls(MEMORY_FRACTION * available,
+                       f"{MEMORY_FRACTION:g} of the {gb(available)} available")
+        if MEMORY_FRACTION * total <= BUSY_SHARE * available:
+            return cls(MEMORY_FRACTION * total, f"{MEMORY_FRACTION:g} of the {gb(total)} memory")
+        return cls(BUSY_SHARE * available,
+                   f"{BUSY_SHARE:g} of the {gb(available)} available (of {gb(total)})")
 
     def limit_now(self) -> tuple[float, float, str]:
         """(headroom, the limit it is under, why that limit) [bytes]."""

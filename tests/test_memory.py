@@ -476,3 +476,22 @@ def test_rasterize_chunks_follow_the_plan_with_the_same_texels():
     for f in ("rows", "cols", "triangle", "position", "normal", "coverage", "distance",
               "touch_offsets", "touch_triangles"):
         assert np.array_equal(getattr(cut, f), getattr(whole, f)), f
+
+
+def test_default_limit_is_half_the_machine_whatever_the_other_processes_hold(monkeypatch):
+    """The default limit does not follow the other processes' memory from run to run (it did:
+    half of what was available, so a shared machine's solves of one stage differed); only a
+    busy machine, with less than the limit available, lowers it (to BUSY_SHARE of that)."""
+    monkeypatch.setattr(memory, "memory_total_bytes", lambda: 16e9)
+    monkeypatch.setattr(memory, "resident_bytes", lambda: 0.1e9)
+    limits = set()
+    for free in (15.0e9, 14.1e9, 12.7e9, 10.2e9):
+        monkeypatch.setattr(memory, "memory_available_bytes", lambda f=free: f)
+        plan = memory.MemoryPlan.default()
+        limits.add(plan.limit)
+        assert plan.source == "0.5 of the 16 GB memory"
+    assert limits == {8e9}
+    monkeypatch.setattr(memory, "memory_available_bytes", lambda: 5.9e9)
+    plan = memory.MemoryPlan.default()
+    assert plan.limit == pytest.approx(memory.BUSY_SHARE * 6e9)
+    assert plan.source.startswith("0.8 of the 6 GB available")
