@@ -320,8 +320,9 @@ class MemoryPlan:
         n = max(self.fit(RAY_BATCH, bytes_per_ray, RAY_SHARE), MIN_RAY_BATCH)
         if n < min(RAY_BATCH, self._ray_min):
             self._ray_min = n
+            _, limit, why = self.limit_now()    # the limit that binds, e.g. an address-space one
             self.degrade("rays", f"shadow-ray batches cut to {n} rays or fewer from "
-                                 f"{RAY_BATCH} (memory limit {gb(self.limit)})", key="rays")
+                                 f"{RAY_BATCH} (memory limit {gb(limit)}, {why})", key="rays")
         return n
 
 
