@@ -154,9 +154,13 @@ def surface_floor(sol) -> float:
     """[lux] The illuminance below which a surface's error counts against this instead of its
     own total (``error_of="total"``): :data:`SURFACE_FLOOR` of the area-weighted mean total
     illuminance of a :class:`~.solver.RadiositySolution`'s leaves (what the solve used)."""
-    a = sol.elements.area[sol.leaves]
-    A = float(a.sum())
-    return SURFACE_FLOOR * float((a * (sol.Ed_leaf + sol.H_leaf)).sum()) / A if A > 0 else 0.0
+    return _floor(sol.elements.area[sol.leaves], sol.Ed_leaf + sol.H_leaf)
+
+
+def _floor(area: np.ndarray, E: np.ndarray) -> float:
+    """[lux] :data:`SURFACE_FLOOR` of the ``area``-weighted mean of ``E`` (0 without area)."""
+    A = float(area.sum())
+    return SURFACE_FLOOR * (float((area * E).sum()) / A) if A > 0 else 0.0
 
 
 @dataclass
@@ -183,9 +187,7 @@ class Surfaces:
         from scipy.sparse.linalg import LinearOperator, gmres
 
         rho, area = op.rho, op.area
-        A = float(area.sum())
-        mean = float((area * E_leaf).sum()) / A if A > 0 else 0.0
-        floor = SURFACE_FLOOR * mean
+        floor = _floor(area, E_leaf)
         n_elem = op.tree.pull_m.shape[0]
         L = len(rho)
         if not floor > 0:

@@ -71,8 +71,7 @@ def lift_modes(mesh: SolverMesh, occluders, reach: float) -> np.ndarray:
     modes = np.zeros(k, np.int8)
     if k == 0 or occluders is None or not (reach > 0):
         return modes
-    authored = authored_normals(tri, mesh.flipped)
-    nrm = np.where(np.asarray(mesh.flipped, bool)[:, None], -authored, authored)
+    nrm = authored_normals(tri, np.zeros(k, bool))     # the patch's own facing, as meshed
     bary = deviation_pattern(3)
     m = len(bary)
     p = np.einsum("qj,kjc->kqc", bary, tri).reshape(-1, 3)
