@@ -32,8 +32,8 @@ from dataclasses import dataclass, field
 
 __all__ = ["MemoryPlan", "MemoryBudgetError", "using", "active", "ray_batch", "gb",
            "memory_available_bytes", "memory_total_bytes", "resident_bytes", "trim", "jit_state",
-           "MEMORY_FRACTION", "BUSY_SHARE",
-           "RAY_BATCH", "BYTES_PER_RAY", "BYTES_PER_LINK", "BYTES_PER_LINK_BASE",
+           "MEMORY_FRACTION", "BUSY_SHARE", "RAY_BATCH", "RAY_BATCH_REPORTED",
+           "BYTES_PER_RAY", "BYTES_PER_LINK", "BYTES_PER_LINK_BASE",
            "BYTES_PER_TW_ENTRY", "BYTES_PER_OCCLUDER_TRIANGLE", "LINK_SHARE"]
 
 #: Share of the machine's memory a solve plans to use by default.
@@ -47,6 +47,10 @@ AS_FRACTION = 0.7
 RAY_BATCH = 1 << 20
 #: Smallest batch a loop is ever cut to (below it the batch overhead dominates).
 MIN_RAY_BATCH = 1 << 12
+#: A batch cut to this many rays or fewer is listed among the solve's degradations; a smaller cut
+#: is not (the rays and the results are the same to the bit, and a few more calls cost nothing
+#: measurable: the Teapot's 1 010 041-ray batches under an 8 GB address-space cap were reported).
+RAY_BATCH_REPORTED = RAY_BATCH // 2
 #: Peak working memory per shadow ray of a link-visibility batch [bytes]: the (L, s, 3) float64
 #: endpoints and normals, kernel weights, and the ray caster's float32 copies and offsets.
 BYTES_PER_RAY = 600
@@ -316,9 +320,10 @@ class MemoryPlan:
 
     def ray_batch(self, bytes_per_ray: float = BYTES_PER_RAY) -> int:
         """Rays a loop may cast at once: :data:`RAY_BATCH`, fewer when :data:`RAY_SHARE` of the
-        headroom holds less (never below :data:`MIN_RAY_BATCH`)."""
+        headroom holds less (never below :data:`MIN_RAY_BATCH`); a cut to
+        :data:`RAY_BATCH_REPORTED` or fewer is recorded as a degradation."""
         n = max(self.fit(RAY_BATCH, bytes_per_ray, RAY_SHARE), MIN_RAY_BATCH)
-        if n < min(RAY_BATCH, self._ray_min):
+        if n <= RAY_BATCH_REPORTED and n < self._ray_min:
             self._ray_min = n
             _, limit, why = self.limit_now()    # the limit that binds, e.g. an address-space one
             self.degrade("rays", f"shadow-ray batches cut to {n} rays or fewer from "

@@ -338,6 +338,23 @@ def test_link_visibility_batches_are_bounded_and_do_not_change_it():
     assert memory.ray_batch() == memory.RAY_BATCH  # no plan in force: the full batch
 
 
+def test_a_small_ray_batch_cut_is_not_a_degradation():
+    """A batch cut a little (the Teapot's 1 010 041 of 1 048 576 rays under an address-space cap)
+    gives the same rays and results, so the summary does not list it; a cut to half or less
+    is listed, once, with the limit that binds."""
+    per_ray = memory.BYTES_PER_RAY / memory.RAY_SHARE
+    plan = memory.MemoryPlan(memory.resident_bytes() + 0.96 * memory.RAY_BATCH * per_ray, "test")
+    with memory.using(plan):
+        batch = memory.ray_batch()
+    assert memory.RAY_BATCH_REPORTED < batch < memory.RAY_BATCH
+    assert plan.degraded == []
+    plan = memory.MemoryPlan(memory.resident_bytes() + 0.3 * memory.RAY_BATCH * per_ray, "test")
+    with memory.using(plan):
+        first, again = memory.ray_batch(), memory.ray_batch()
+    assert first == again <= memory.RAY_BATCH_REPORTED
+    assert len(plan.degraded) == 1 and plan.degraded[0].startswith("rays: ")
+
+
 def test_linkset_append_is_amortised_and_exact():
     """Many small appends give the arrays and transport weights a single concatenation would,
     the attributes stay writable views, and ``keep`` filters rows of both."""
