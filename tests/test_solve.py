@@ -22,6 +22,7 @@ from click.testing import CliRunner
 import usdgonio  # noqa: F401  (plugin registration first)
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux, UsdValidation, Vt
 
+from radiosity.quality import preset
 from usdgonio.cli import cli
 from usdgonio.photometry import read_photometry
 from usdgonio.stage import read_lightmap_exr, read_scene, sample_lightmap
@@ -576,6 +577,14 @@ def test_default_solve_adds_indirect_light_and_sensors_only_agrees(tmp_path):
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["bounces"] == 1 and report["indirect"]["converged"]
     assert report["indirect"]["error_estimate"] <= 0.05
+    # the draft target of the total light, split between the solve and the texel gather, as the
+    # report states it; the solve met its share, and every texel face was read or gathered
+    ind = report["indirect"]
+    solve_share, gather_share = preset("draft").split()
+    assert ind["solver_target"] == pytest.approx(solve_share)
+    assert ind["gather_tolerance"] == pytest.approx(gather_share)
+    assert ind["error_estimate"] <= ind["solver_target"]
+    assert ind["texels_read"] + ind["texels_gathered"] == report["texels"]  # one-sided faces
     res = CliRunner().invoke(cli, ["solve", str(src), "-o", str(only), "--quality", "draft",
                                    "-q", "--no-lightmaps"], catch_exceptions=False)
     assert res.exit_code == 0, res.stderr
