@@ -145,8 +145,7 @@ class Sensors:
         if floor <= 0:
             return np.zeros(elements.n), np.zeros(len(op.rho)), 0.0
         scale = 1.0 / np.maximum(E_s, floor)
-        eta, y = element_importance(elements.n, elements.n_roots, op.tree.pull_m, op.rmatvec,
-                                    self.cluster_pull, op.rho, op.area, sensor, code, w, scale)
+        eta, y = element_importance(op, self.cluster_pull, sensor, code, w, scale)
         return eta, y, float((scale * E_s).sum())
 
 
@@ -184,21 +183,15 @@ class Surfaces:
         [lm] counts ``e eta[R]``), the leaves' importance and the functional's value; with a
         boolean ``mask`` (L,) over the leaves, of the functional over those leaves only (the
         floor stays the one of every surface)."""
-        from scipy.sparse.linalg import LinearOperator, gmres
-
-        rho, area = op.rho, op.area
+        area = op.area
         floor = _floor(area, E_leaf)
         n_elem = op.tree.pull_m.shape[0]
-        L = len(rho)
         if not floor > 0:
-            return np.zeros(n_elem), np.zeros(n_elem), np.zeros(L), 0.0
+            return np.zeros(n_elem), np.zeros(n_elem), np.zeros(len(area)), 0.0
         s = 1.0 / np.maximum(E_leaf, floor)
         if mask is not None:
             s = np.where(mask, s, 0.0)
-        g = op.rmatvec(area * s)
-        lin = LinearOperator((L, L), matvec=lambda v: v - op.rmatvec(rho * v), dtype=float)
-        y, _ = gmres(lin, g, x0=g.copy(), rtol=self.rtol, atol=0.0, restart=60, maxiter=50)
-        y = np.maximum(y, 0.0)  # importance is non-negative; clip GMRES round-off
+        y = op.adjoint(op.rmatvec(area * s), self.rtol)
         pull = op.tree.pull_m
         return pull @ s, pull @ (y / area), y, float((area * s * E_leaf).sum())
 

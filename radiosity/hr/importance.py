@@ -24,8 +24,6 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import numpy as np
-from scipy.sparse.linalg import LinearOperator, gmres
-
 from .gather import SenderTables, form_factors, open_senders, traverse, visibility
 from .sender import code_node, root_code
 
@@ -80,27 +78,21 @@ def sensor_weights(elements, clusters, occluders, points: np.ndarray, normals: n
     return np.concatenate(out_p), np.concatenate(out_c), np.concatenate(out_w)
 
 
-def element_importance(n_elem: int, n_root: int, pull_m, gather_t, C, rho_leaf: np.ndarray,
-                       area_leaf: np.ndarray, sensor: np.ndarray, code: np.ndarray,
-                       w: np.ndarray, scale: np.ndarray, rtol: float = 1e-3):
+def element_importance(op, C, sensor: np.ndarray, code: np.ndarray, w: np.ndarray,
+                       scale: np.ndarray, rtol: float = 1e-3):
     """Importance density ``eta`` (n_elem,) [1/lm] and leaf importance ``y`` (L,) (module doc).
 
-    ``pull_m`` (n_elem x L) leaf -> element means; ``gather_t`` the transpose of the solver's
-    leaf gather ``G`` (``x -> H``, so ``M = diag(rho) G``); ``C`` the
-    :func:`~.transport.cluster_pull_matrix` (sensors read cluster node means);
+    ``op`` the round's :class:`~.transport.TransportOperator` (its adjoint solves for ``y``);
+    ``C`` the :func:`~.transport.cluster_pull_matrix` (sensors read cluster node means);
     ``(sensor, code, w)`` from :func:`sensor_weights`; ``scale`` (sensors,) the weight of each
     sensor in the functional (``1 / H_ref``).
     """
-    n_nodes = C.shape[0]
+    pull_m = op.tree.pull_m
+    n_elem = pull_m.shape[0]
     ws = w * scale[sensor]
     el = code >= 0
     g_elem = np.bincount(code[el], ws[el], minlength=n_elem)
-    g_node = np.bincount(code_node(code[~el]), ws[~el], minlength=n_nodes)
-    g_elem[:n_root] += C.T @ g_node
-    g = pull_m.T @ g_elem
-    L = len(rho_leaf)
-    op = LinearOperator((L, L), matvec=lambda v: v - gather_t(rho_leaf * v), dtype=float)
-    y, _ = gmres(op, g, x0=g.copy(), rtol=rtol, atol=0.0, restart=60, maxiter=50)
-    y = np.maximum(y, 0.0)  # importance is non-negative; clip GMRES round-off
-    eta = pull_m @ (y / area_leaf)
-    return eta, y
+    g_node = np.bincount(code_node(code[~el]), ws[~el], minlength=C.shape[0])
+    g_elem[:C.shape[1]] += C.T @ g_node
+    y = op.adjoint(pull_m.T @ g_elem, rtol)
+    return pull_m @ (y / op.area), y

@@ -176,6 +176,17 @@ class TransportOperator:
         """``G^T u``, the adjoint transport."""
         return self.col_scale * self.raw_rmatvec(self.row_scale * u)
 
+    def adjoint(self, g: np.ndarray, rtol: float = 1e-3) -> np.ndarray:
+        """The importance ``y`` (L,) of a functional ``g . x`` of the leaves' exitance: the
+        solution of the adjoint ``(I - G^T diag(rho)) y = g`` (GMRES to ``rtol``; light that
+        reaches ``g`` after any number of bounces counts), clipped to be non-negative."""
+        from scipy.sparse.linalg import LinearOperator, gmres
+
+        L = len(self.rho)
+        op = LinearOperator((L, L), matvec=lambda v: v - self.rmatvec(self.rho * v), dtype=float)
+        y, _ = gmres(op, g, x0=g.copy(), rtol=rtol, atol=0.0, restart=60, maxiter=50)
+        return np.maximum(y, 0.0)  # importance is non-negative; clip GMRES round-off
+
     def pull(self, x: np.ndarray):
         """``(B_elem (n_elem,), B_node (nodes,))`` [lm/m^2]: the area-weighted mean exitance of
         every element and every cluster node, from the leaves' ``x``."""
