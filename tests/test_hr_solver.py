@@ -224,3 +224,45 @@ def test_light_in_box_with_small_opening():
     outside = sol.gather(np.array([[0.5, 0.5, 0.0]]), np.array([[0.0, 0.0, 1.0]]))[0]
     inside = sol.gather(np.array([[2.0, 2.0, 1.0]]), np.array([[0.0, 0.0, 1.0]]))[0]
     assert 0 < outside < 0.05 * inside
+
+
+# ------------------------------------------------------------------ the stall stop rule
+def test_a_stalled_refinement_stops_and_says_so():
+    """A 2 mm gap between plates whose elements may not split below their root patches
+    (``max_level=1``): once they cannot, the gap estimate sits near 18 % while each round only
+    re-tests and opens links (without the stall rule: all 40 rounds, links 13.6 k -> 30 k for
+    18.6 -> 17.7 %). The solve stops as stalled, names the estimate it stalled at and the gaps
+    that set it, and does not claim the target met."""
+    from radiosity.bake import build_occluders
+    from radiosity.hr.solver import STALL_ROUNDS
+
+    from hard_scenes import direct_of, plate_gap
+
+    case = plate_gap(0.002)
+    occ = build_occluders(case.scene)
+    sol = solve_indirect(case.scene, direct_of(case.lights, occ), occ, error_target=0.05,
+                         target_patches=60, max_level=1)
+    st = sol.stats
+    assert st.stop_reason.startswith(f"estimate stalled at {100 * st.error_estimate:.3g} %"), \
+        st.stop_reason
+    assert "gaps" in st.stop_reason
+    assert not st.converged and st.error_estimate > 0.05
+    assert STALL_ROUNDS < st.rounds < 40
+    assert len(st.round_log) == st.rounds and st.round_log[-1][2] == st.error_estimate
+
+
+def test_stall_rule_spares_rounds_that_pay():
+    """Not stalled: a transient rise while the elements grow (a receiver's spread shows once
+    it splits), nor a slow fall of more than the gain with few elements added; stalled: a
+    flat estimate with few elements added, or one that rose back above its best."""
+    from radiosity.hr.solver import STALL_ROUNDS, stalled
+
+    rise = [[1000, 0, 0.76]] + [[1000 * 1.2 ** k, 0, 0.9 + 0.05 * k] for k in range(1, 7)]
+    assert stalled(rise) is None
+    slow = [[1000 + k, 0, 0.1 * 0.98 ** k] for k in range(12)]     # -10 % over 5 rounds
+    assert stalled(slow) is None
+    flat = [[1000 + k, 0, 0.1 * 0.995 ** k] for k in range(12)]    # -2.5 % over 5 rounds
+    assert stalled(flat).startswith("estimate stalled at 9.46 %")
+    back = [[1000, 0, 0.1]] + [[1000, 0, 0.12]] * STALL_ROUNDS
+    assert "did not lower it" in stalled(back)
+    assert stalled(back[:-1]) is None                               # too few rounds to judge

@@ -75,6 +75,17 @@ __all__ = ["solve_indirect", "HierarchicalSolver", "SolverSettings", "RoundSolut
 THETA_MAX = 1.0
 THETA_STEP = 1.25
 
+#: The loop stops as *stalled* when over the last :data:`STALL_ROUNDS` rounds the estimate fell
+#: by less than :data:`STALL_GAIN` of its best before them while the elements grew by less than
+#: :data:`STALL_GROWTH`: rounds of re-tests that no longer buy error (the Teapot ran its 40-round
+#: budget at 3.3 %, rounds 23-40 adding 316 of 128 k elements). Both conditions: while the
+#: elements grow the estimate may rise for a few rounds (a coarse receiver's spread shows once it
+#: splits; a 1 cm gap's rose over rounds 3-7 while its elements doubled), and while it falls the
+#: rounds pay however few elements they add.
+STALL_ROUNDS = 5
+STALL_GAIN = 0.05
+STALL_GROWTH = 0.02
+
 
 @dataclass
 class SolveStats:
@@ -97,6 +108,8 @@ class SolveStats:
     stop_reason: str = ""
     #: root patches still crossing the far side of a thin wall after splitting (:mod:`.walls`)
     wall_crossings: int = 0
+    #: per round ``[elements, links, estimate]`` (the estimate before that round's refinement)
+    round_log: list = field(default_factory=list)
     times: dict = field(default_factory=dict)
     peak_memory_mb: float = 0.0
 
@@ -106,6 +119,26 @@ class SolveStats:
 
 def _peak_mb() -> float:
     return peak_resident_bytes() / 2**20
+
+
+def stalled(round_log: list, rounds: int = STALL_ROUNDS, gain: float = STALL_GAIN,
+            growth: float = STALL_GROWTH) -> str | None:
+    """The stop reason when refinement stopped buying error (:data:`STALL_ROUNDS`), else None.
+
+    ``round_log``: per round ``[elements, links, estimate]`` (:attr:`SolveStats.round_log`)."""
+    if len(round_log) <= rounds:
+        return None
+    n0 = round_log[-rounds - 1][0]
+    best_before = min(r[2] for r in round_log[:-rounds])
+    best_since = min(r[2] for r in round_log[-rounds:])
+    n = round_log[-1][0]
+    if best_since > (1.0 - gain) * best_before and n < (1.0 + growth) * n0:
+        est = round_log[-1][2]
+        fell = (f"lowered it {100 * (1 - best_since / best_before):.2g} %"
+                if best_since < best_before else "did not lower it")
+        return (f"estimate stalled at {100 * est:.3g} % (the last {rounds} rounds {fell} and "
+                f"added {n - n0} elements)")
+    return None
 
 
 class RadiositySolution:
@@ -317,6 +350,7 @@ class HierarchicalSolver:
             est = errors.relative
             stats.error_estimate = est
             stats.error_parts = errors.shares()
+            stats.round_log.append([int(self.elements.n), int(len(self.links)), float(est)])
             self.say(f"round {rnd + 1}: {self.elements.n} elements, {len(self.links)} links, "
                      f"estimate {est:.4g}")
             if est <= s.error_target or errors.norm <= 0:
@@ -327,7 +361,10 @@ class HierarchicalSolver:
             elif rnd == s.max_rounds - 1:
                 stop = f"round budget ({s.max_rounds}) exhausted"
             else:
-                stop = self.refine(op, sol, errors, started=t0)
+                stop = stalled(stats.round_log)
+                if stop and errors.gap is not None and errors.gap.estimate >= est:
+                    stop += " - set by the thin gaps' relative error"
+                stop = stop or self.refine(op, sol, errors, started=t0)
             if stop:
                 if stats.wall_crossings:
                     # the estimate cannot see light through a wall the mesh crosses
