@@ -77,9 +77,11 @@ def read_solution(sol, points: np.ndarray, normals: np.ndarray, direct: np.ndarr
         part = cand[at:at + CHUNK]
         h, good = _read(tree, elem, leaves, H_leaf, x[part], n[part], direct[part], tolerance,
                         floor, cos_max)
-        good &= ~_beside_roots(roots, elem, x[part], n[part], cos_max)
-        H[part[good]] = h[good]
-        ok[part[good]] = True
+        # (only where the leaves allow the read: the root check is the costlier query)
+        g = np.flatnonzero(good)
+        g = g[~_beside_roots(roots, elem, x[part[g]], n[part[g]], cos_max)]
+        H[part[g]] = h[g]
+        ok[part[g]] = True
     return H, ok
 
 
