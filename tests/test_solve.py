@@ -603,3 +603,43 @@ def test_default_solve_adds_indirect_light_and_sensors_only_agrees(tmp_path):
     np.testing.assert_allclose(dire2, dire, rtol=1e-6)
     # the importance-driven solve reaches the same target for the sensors it was asked for
     assert np.abs(ind2 / ind - 1).mean() < 0.02
+
+
+def test_double_sided_faces_share_the_gather_tolerance(tmp_path, monkeypatch):
+    """A double-sided texel's value sums its two faces' indirect light, each read from the
+    solution or gathered against the texel's total: each face gets half the texel gather's
+    tolerance, so that the two together stay within it (each spent all of it, up to twice the
+    tolerance in all - review)."""
+    import radiosity.hr.texel_gather as tg
+    import radiosity.hr.texel_read as tr
+
+    tols = []
+    real_read, real_gather = tr.read_solution, tg.gather_texels
+
+    def read(sol, points, normals, direct, tolerance, *a, **kw):
+        tols.append(("read", len(points), tolerance))
+        return real_read(sol, points, normals, direct, tolerance, *a, **kw)
+
+    def gather(*a, tolerance=0.0, **kw):
+        tols.append(("gather", len(a[1]), tolerance))
+        return real_gather(*a, tolerance=tolerance, **kw)
+
+    monkeypatch.setattr(tr, "read_solution", read)
+    monkeypatch.setattr(tg, "gather_texels", gather)
+    ies = iso_file(tmp_path)
+    for double_sided in (False, True):
+        tols.clear()
+        stage_path = make_stage(tmp_path / f"s{double_sided}.usda", size=2.0,
+                                double_sided=double_sided, plate=(0.3, 0.4),
+                                light=(ies, (0.0, 0.0, 1.0)))
+        rep = tmp_path / f"r{double_sided}.json"
+        res = run("solve", stage_path, "-o", tmp_path / f"o{double_sided}.usda", "--texel-size",
+                  "0.05", "--quality", "draft", "-q", "--report", rep, "--bounces", "1")
+        assert res.exit_code == 0, res.stderr
+        report = json.loads(rep.read_text())
+        share = report["indirect"]["gather_tolerance"]
+        # the floor (single- or double-sided) and the plate (double-sided): one read per face
+        reads = [t[2] for t in tols if t[0] == "read"]
+        assert len(reads) == (4 if double_sided else 3), tols
+        want = {share / 2} if double_sided else {share, share / 2}
+        assert {round(t[2] / share, 9) for t in tols} == {round(w / share, 9) for w in want}

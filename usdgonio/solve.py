@@ -852,11 +852,13 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
             k = texel_spacing(solution, mb.atlas.texel_size, preset(options.quality))
             chart = np.asarray(mb.atlas.chart_of_triangle)[tx.triangle]
             faces = (1, -1) if records[i].double_sided else (1,)
+            # a texel's value sums its faces' light, each read or gathered against the texel's
+            # total: each face gets its share of the tolerance, so that the two together keep it
+            tol = gather_tolerance / len(faces)
             texels[i] = np.zeros(len(tx))
             for sign in faces:  # both faces: a flipped normal gathers the back side
                 nrm = sign * tx.normal
-                h, read = read_solution(solution, tx.position, nrm, mb.direct, gather_tolerance,
-                                        lux_floor)
+                h, read = read_solution(solution, tx.position, nrm, mb.direct, tol, lux_floor)
                 g = np.flatnonzero(~read)
                 n_read += int(read.sum())
                 n_gathered += len(g)
@@ -864,8 +866,7 @@ def compute_indirect(bake, records, lights: list, geometry, occluders,
                     # buried_nan: NaN at texels buried inside an object, filled like gutters
                     h[g] = gather_texels(solution, tx.position[g], nrm[g], tx.rows[g], tx.cols[g],
                                          chart[g], spacing=k, exact=exact, direct=mb.direct[g],
-                                         buried_nan=True, tolerance=gather_tolerance,
-                                         floor=lux_floor)
+                                         buried_nan=True, tolerance=tol, floor=lux_floor)
                 texels[i] = texels[i] + h
             done += 1
     for j, s in enumerate(sensor_sets):
