@@ -303,3 +303,26 @@ def test_leaf_exitance_finds_the_leaf_under_a_point(slater_small):
         inside = (bv >= -1e-9) & (bw >= -1e-9) & (bv + bw <= 1 + 1e-9)
         assert inside.any()
         assert np.any(sol.B_elem[cand[inside]] == b[i])
+
+
+def test_faint_blocked_senders_are_not_re_tested(block_room, monkeypatch):
+    """A sender all of whose rays are blocked is re-tested with more rays unless it is among
+    the point's faintest such senders whose light / (m + 1) sums to at most
+    :data:`~radiosity.hr.gather.RETEST_SHARE` of the point's visible light: fewer rays, and
+    the points about that share from the gather that re-tests them all."""
+    from radiosity.hr import gather as G
+
+    sol, x, n, _ = block_room
+    out, rays = {}, {}
+    for share in (None, G.RETEST_SHARE):
+        monkeypatch.setattr(G, "RETEST_SHARE", share)
+        r0 = sol.occluders.rays_cast
+        out[share] = gather(sol, x, n, n_rays=4)
+        rays[share] = sol.occluders.rays_cast - r0
+    share = G.RETEST_SHARE
+    assert 0 < share <= 0.01
+    # measured: 10 % fewer rays; 0.07 % mean, 0.38 % (95th percentile), 0.85 % at most (the
+    # share bounds the skipped light / (m + 1), not its visible part)
+    assert rays[share] < 0.95 * rays[None]
+    d = np.abs(out[share] - out[None]) / out[None]
+    assert d.mean() < 0.5 * share and d.max() < 2 * share

@@ -43,10 +43,27 @@ def _cpu() -> float:
 def capture(stage: Path, out: Path, memory_limit: float | None) -> int:
     import radiosity.hr as hr
     import radiosity.hr.texel_gather as tg
+    import radiosity.hr.texel_read as tr
+    import usdgonio.solve as us
     from usdgonio.solve import SolveOptions, solve
 
-    calls, sols = [], []
-    real_solve = hr.solve_indirect
+    calls, sols, reads, bakes = [], [], [], []
+    real_solve, real_read, real_indirect = hr.solve_indirect, tr.read_solution, us.compute_indirect
+
+    def compute_indirect(bake, *a, **kw):
+        bakes.append(bake)
+        return real_indirect(bake, *a, **kw)
+
+    def read_solution(sol, points, normals, direct, *a, **kw):
+        # the whole face as read: the texels read and their values, for runs that give them
+        # to the gather as samples
+        h, ok = real_read(sol, points, normals, direct, *a, **kw)
+        mb = next(m for m in bakes[-1].meshes if m.texels.position is points)
+        reads.append(dict(points=np.array(points), normals=np.array(normals),
+                          direct=np.array(direct), h=np.array(h), read=np.array(ok),
+                          rows=np.array(mb.texels.rows), cols=np.array(mb.texels.cols),
+                          group=np.asarray(mb.atlas.chart_of_triangle)[mb.texels.triangle]))
+        return h, ok
 
     def solve_indirect(*a, **kw):
         sols.append(real_solve(*a, **kw))
@@ -54,13 +71,15 @@ def capture(stage: Path, out: Path, memory_limit: float | None) -> int:
 
     def gather_texels(sol, points, normals, rows, cols, group, **kw):
         kw.pop("exact", None)                   # the local gather when re-run
-        calls.append(dict(points=np.array(points), normals=np.array(normals),
+        calls.append(dict(face=reads[-1] if reads else None, points=np.array(points), normals=np.array(normals),
                           rows=np.array(rows), cols=np.array(cols), group=np.array(group),
                           kw={k: (np.array(v) if isinstance(v, np.ndarray) else v)
                               for k, v in kw.items()}))
         return np.zeros(len(points))
 
-    hr.solve_indirect, tg.gather_texels = solve_indirect, gather_texels
+    hr.solve_indirect, tg.gather_texels, tr.read_solution = (solve_indirect, gather_texels,
+                                                              read_solution)
+    us.compute_indirect = compute_indirect
     opts = dict(bounces=1)
     if memory_limit is not None:
         opts["memory_limit"] = memory_limit

@@ -529,6 +529,32 @@ def _sample_patterns(sol, uniq, n_rays, weighted):
 #: :data:`VIS_TOL` of the point's indirect light (:func:`gather`).
 VIS_DEEP = 4
 VIS_TOL = 0.01
+#: A sender all of whose rays are blocked is re-tested with more rays unless it is among a
+#: point's faintest such senders whose light, each times ``1 / (m + 1)`` (what an opening could
+#: hide between ``m`` rays, as the error estimate counts it), sums -- over all rounds of the
+#: point's gather -- to at most this share of the point's visible light. Dirty props standing close together (``bench/assets``,
+#: ``dirty_1e6``, 720 texel points): the re-tests were 65 % of the rays, mostly of faint
+#: senders; at 0.005 the points cast 43 % (4 rays) and 50 % (8 rays) fewer rays and moved by
+#: 0.004 % of their total light on average (95th percentile 0.015 %, at most 0.4 %; their
+#: indirect part 0.09 % lower). None: re-test every one.
+RETEST_SHARE = 0.005
+
+
+def _worth_retesting(z, pi, E, vis, H, n_rays, skipped):
+    """The blocked senders ``z`` to re-test (:data:`RETEST_SHARE`): at each point all but its
+    faintest ones whose ``E / (n_rays + 1)``, with what earlier rounds skipped (``skipped``
+    (k,) [lux], updated), sum to at most the share of its visible light."""
+    seen = H + np.bincount(pi, E * vis, len(skipped))
+    b = E[z] / (n_rays + 1.0)
+    order = np.lexsort((b, pi[z]))                  # by point, faintest first
+    zs, bs = z[order], b[order]
+    p = pi[zs]
+    c = np.cumsum(bs)
+    start = np.searchsorted(p, p, side="left")
+    before = np.concatenate([[0.0], c])[start]
+    skip = skipped[p] + (c - before) <= RETEST_SHARE * seen[p]
+    skipped += np.bincount(p[skip], bs[skip], len(skipped))
+    return np.sort(zs[~skip])
 
 
 def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_rays: int = 8,
@@ -538,7 +564,8 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
 
     ``theta``: opening ratio (of what is traced as one sender; form factors are resolved finer,
     :data:`FF_THETA`); ``n_rays``: shadow rays per sender (1, 2, 4, 8 or 16; a sender all of
-    whose rays are blocked is re-tested with ``max(16, 4 n_rays)``); ``vis_refine``: how many
+    whose rays are blocked is re-tested with ``max(16, 4 n_rays)``, but for the faintest,
+    :data:`RETEST_SHARE`); ``vis_refine``: how many
     times partly visible senders are opened and traced again. ``chunk``: points per batch.
     ``compiled``: run the compiled inner loops (True) or the numpy ones (False); default by the
     number of points (:func:`kernels_for`), so that one gather split in parts (Dask) can keep
@@ -579,6 +606,7 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
         H = np.zeros(len(x))
         var = np.zeros(len(x))
         hidden = np.zeros(len(x))
+        skipped = np.zeros(len(x))                  # blocked light left un-re-tested [lux]
         for rnd in range(vis_refine + VIS_DEEP + 1):
             pi, code = traverse(sol, x, n, pi, code, theta, kern)
             if not len(pi):
@@ -593,6 +621,8 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
                 # all rays blocked is the least certain verdict (a sender half hidden behind a
                 # block can hide its visible half from a few rays): re-test with more rays
                 z = np.flatnonzero(vis <= 0)
+                if len(z) and RETEST_SHARE is not None:
+                    z = _worth_retesting(z, pi, E, vis, H, n_rays, skipped)
                 if len(z):
                     vis[z] = visibility(sol, x, n, pi[z], code[z], retest, True, kern)
                     m_ray[z] = retest
