@@ -18,7 +18,7 @@ import pytest
 from radiosity.hr import SolverMesh, solve_indirect
 from radiosity.hr.formfactor import point_triangle, subdivide_triangles, QUAD_BARY
 from radiosity.hr.gather import (_leaf_exitance, _packed, _point_triangle_clear, _three_point,
-                                 gather)
+                                 gather, near_leaf_variation)
 
 from helpers import rect_grid  # noqa: E402
 
@@ -89,34 +89,54 @@ def query_points(tri, rng):
     return np.concatenate([sp, ip, qp]), np.concatenate([sn, inn, qn])
 
 
-def brute_force(sol, x, n):
-    """sum over every leaf element of its exact point form factor times its exitance [lux]."""
+def brute_force(sol, x, n, direct=None):
+    """sum over every leaf element of its exact point form factor times its exitance [lux]; with
+    ``direct`` (the solve's direct light) each leaf's direct light is exact over it: 64
+    sub-triangles, each with the leaf's exitance plus ``rho`` times its direct light's
+    difference to the leaf's mean there."""
     lv = sol.leaves
+    el = sol.elements
+    tri, B = el.verts[lv], np.asarray(sol.B_elem)[lv]
+    if direct is not None:
+        m = 64
+        tri = subdivide_triangles(tri, 3)
+        Ed = direct(tri.mean(1), np.repeat(el.normal[lv], m, axis=0)).reshape(-1, m)
+        B = (B[:, None] + el.rho[lv][:, None] * (Ed - sol.Ed_leaf[:, None])).ravel()
     out = np.zeros(len(x))
     for i in range(len(x)):
-        f = point_triangle(np.broadcast_to(x[i], (len(lv), 3)), np.broadcast_to(n[i], (len(lv), 3)),
-                           sol.elements.verts[lv])
-        out[i] = (f * sol.B_elem[lv]).sum()
+        f = point_triangle(np.broadcast_to(x[i], (len(tri), 3)), np.broadcast_to(n[i], (len(tri), 3)),
+                           tri)
+        out[i] = (f * B).sum()
     return out
+
+
+def leaf_sum(sol, x, n):
+    """:func:`brute_force` of the gather's own model: each leaf near a point with its linear
+    direct-light variation (:func:`~radiosity.hr.gather.near_leaf_variation`)."""
+    lv = sol.leaves
+    pi, code = np.repeat(np.arange(len(x)), len(lv)), np.tile(lv, len(x))
+    return brute_force(sol, x, n) + np.bincount(pi, near_leaf_variation(sol, x, n, pi, code),
+                                                minlength=len(x))
 
 
 def test_default_theta_matches_the_leaf_sum(slater_small):
     tri, sol = slater_small
     x, n = query_points(tri, np.random.default_rng(0))
-    ref = brute_force(sol, x, n)
+    ref = brute_force(sol, x, n, downlights(LIGHTS, 300.0))
     g = gather(sol, x, n)                       # default theta 0.3
     r = g / ref - 1
     # what remains is the far-field one-point error of sub-clusters at r/d < FF_THETA = 0.1
     # (O((r/d)^2) ~ 1e-2 of a node holding a few % of the light), the degree-2 rule's
-    # < 4e-3 on single elements, and the linear exitance model inside split elements: a few
-    # 1e-4 per point. Accepting clusters whole (mean exitance, one point) read -0.5 % mean,
-    # -1.5 % worst here.
+    # < 4e-3 on single elements, and the linear exitance model inside split elements and
+    # near leaves: a few 1e-4 per point. Accepting clusters whole (mean exitance, one point)
+    # read -0.5 % mean, -1.5 % worst here; near leaves at their mean exitance, 3.1 % worst.
     assert abs(r.mean()) < 1.5e-3
     assert np.abs(r).max() < 3e-3
-    # and the opening ratio no longer matters for an unoccluded scene
+    # and the opening ratio no longer matters for an unoccluded scene: a fine walk converges to
+    # its model's sum over the leaves
     g05 = gather(sol, x, n, theta=0.05)
     assert abs(g.mean() / g05.mean() - 1) < 1.5e-3
-    assert np.abs(g05 / ref - 1).max() < 1e-3
+    assert np.abs(g05 / leaf_sum(sol, x, n) - 1).max() < 1e-3
 
 
 def test_closed_box_gathers_all_the_light_that_leaves(slater_small):
@@ -302,7 +322,12 @@ def test_leaf_exitance_finds_the_leaf_under_a_point(slater_small):
         bv, bw = (d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den
         inside = (bv >= -1e-9) & (bw >= -1e-9) & (bv + bw <= 1 + 1e-9)
         assert inside.any()
-        assert np.any(sol.B_elem[cand[inside]] == b[i])
+        # its exitance there: the leaf's mean plus rho times its direct light's linear variation
+        lam = np.stack([1 - bv - bw, bv, bw], 1)[inside]
+        leaf = cand[inside]
+        want = sol.B_elem[leaf] + elem.rho[leaf] * (sol.Ed_vertex[leaf] * lam).sum(1)
+        assert np.any(np.isclose(np.maximum(want, 0.0), b[i], rtol=1e-9, atol=1e-12))
+    assert np.abs(sol.Ed_vertex[lv]).max() > 0          # the downlights' light varies
 
 
 def test_faint_blocked_senders_are_not_re_tested(block_room, monkeypatch):

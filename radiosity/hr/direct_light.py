@@ -4,6 +4,9 @@
 points, :data:`~radiosity.hr.formfactor.QUAD_BARY`); ``dEd[i]`` [lux] its error: twice the
 difference to the embedded centroid rule beyond the caller's quadrature resolution. The
 refinement splits elements where ``rho A dEd / 2`` (misplaced reflected flux [lm]) is large.
+The rule's three values also fit the direct light linearly over the element
+(:meth:`DirectLight.vertex_deviation`), which the final gather integrates over a sender near
+the point (:func:`radiosity.hr.gather.irradiance`).
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from typing import Callable
 import numpy as np
 
 from .elements import Elements
+from .formfactor import QUAD_BARY
 
 __all__ = ["DirectLight", "with_occluders"]
 
@@ -34,6 +38,7 @@ class DirectLight:
         self.resolution = float(resolution)
         self._Ed = np.zeros(0)
         self._dEd = np.zeros(0)
+        self._Ed3 = np.zeros((0, 3))
 
     @property
     def Ed(self) -> np.ndarray:
@@ -45,12 +50,20 @@ class DirectLight:
         """(n,) [lux] the error of :attr:`Ed` (a view, writable)."""
         return self._dEd[: self.elements.n]
 
+    def vertex_deviation(self, ids: np.ndarray) -> np.ndarray:
+        """(k, 3) [lux] the direct illuminance of elements ``ids`` at their three vertices less
+        their mean :attr:`Ed`: the linear function through the rule's three points (exact for
+        light varying linearly over the element; its mean over the element is :attr:`Ed`)."""
+        e3 = self._Ed3[np.asarray(ids, np.int64)]
+        return e3 @ _VERTEX_FROM_RULE.T - e3.mean(1, keepdims=True)
+
     def _grow(self) -> None:
         n = self.elements.n
         if len(self._Ed) < n:
             cap = max(n, int(1.6 * len(self._Ed)))
             self._Ed = np.concatenate([self._Ed, np.zeros(cap - len(self._Ed))])
             self._dEd = np.concatenate([self._dEd, np.zeros(cap - len(self._dEd))])
+            self._Ed3 = np.concatenate([self._Ed3, np.zeros((cap - len(self._Ed3), 3))])
 
     def evaluate(self, ids: np.ndarray) -> None:
         """Fill ``Ed`` and ``dEd`` of elements ``ids`` (the rule's 3 points and the centroid)."""
@@ -62,6 +75,7 @@ class DirectLight:
         nn = np.repeat(elem.normal[ids], 4, axis=0)
         e = self._call(X.reshape(-1, 3), nn).reshape(-1, 4)
         self._Ed[ids] = e[:, :3].mean(1)
+        self._Ed3[ids] = e[:, :3]
         # error of the mean: the degree-2 rule against the embedded centroid rule
         self._dEd[ids] = beyond(self._Ed[ids], e[:, 3], self.resolution)
 
@@ -85,6 +99,11 @@ class DirectLight:
         if not np.all(np.isfinite(e)) or (e < 0).any():
             raise ValueError("direct illuminance callable returned negative or non-finite lux")
         return e
+
+
+#: Vertex values of the linear function through values at the rule's points:
+#: ``vertex = _VERTEX_FROM_RULE @ rule`` (the rule's points are ``QUAD_BARY @ vertices``).
+_VERTEX_FROM_RULE = np.linalg.inv(QUAD_BARY)
 
 
 def beyond(a: np.ndarray, b: np.ndarray, resolution: float) -> np.ndarray:

@@ -37,6 +37,7 @@ import numpy as np
 from ..memory import ray_batch
 from .cluster import normal_bins
 from .deviation import input_ahead
+from .formfactor import point_triangle, subdivide_triangles
 from .links import STRATA
 from .sender import code_node, root_code, tree_code
 
@@ -398,14 +399,71 @@ def form_factors(sol, x, n, pi, code, kernels=None):
 
 def irradiance(sol, x, n, pi, code, kernels=None):
     """Unoccluded irradiance [lux] each (point, sender) pair delivers, every part of the sender
-    with its own exitance (:func:`_sender_sum`)."""
-    return _sender_sum(sol, x, n, pi, code, True, kernels)
+    with its own exitance (:func:`_sender_sum`), and a leaf near the point with its direct
+    light's variation over it (:func:`near_leaf_variation`)."""
+    return _sender_sum(sol, x, n, pi, code, True, kernels) + near_leaf_variation(sol, x, n, pi,
+                                                                                 code)
 
 
-def leaf_under(elements, e, uv):
+#: A leaf sender whose radius is at least this share of its distance to the point delivers its
+#: direct light's linear variation too (:func:`near_leaf_variation`); farther ones, where the
+#: kernel is nearly linear over the leaf, as their mean.
+NEAR_RATIO = 0.1
+#: Midpoint subdivisions of such a leaf (each sub-triangle an exact form factor times the fit at
+#: its centroid): one below ``NEAR_RATIO_FINE``, two (16 sub-triangles) at or above it.
+NEAR_RATIO_FINE = 0.3
+#: Barycentrics of the sub-triangles' centroids, per number of subdivisions.
+_NEAR_BARY = {lv: subdivide_triangles(np.eye(3)[None], lv).mean(axis=1) for lv in (1, 2)}
+#: (point, leaf) pairs whose sub-triangles are evaluated at once.
+_NEAR_CHUNK = 4096
+
+
+def near_leaf_variation(sol, x, n, pi, code) -> np.ndarray:
+    """[lux] (k,) what the pairs' leaf senders near the point (:data:`NEAR_RATIO`) deliver beyond
+    their mean exitance: ``rho`` times their direct light's variation over them
+    (``sol.Ed_vertex``, linear; exitance kept >= 0), integrated by exact form factors of
+    sub-triangles (:data:`NEAR_RATIO_FINE`). 0 for other pairs.
+
+    A leaf's mean misplaces the light where its direct light varies and the point sees one part
+    of it far more than the rest: a point on a wall 2 cm above a floor lit from a lamp 0.6 m out
+    sees mostly the floor's strip along the wall, darker than the mean of the floor's leaves
+    there -- +4.6 % of its indirect light at the 2 % target against the quadrature of the
+    one-bounce integral, +0.3 % with the variation (``tests/test_hr_near_field.py``).
+    """
+    out = np.zeros(len(pi))
+    dev = getattr(sol, "Ed_vertex", None)
+    if dev is None or not len(pi):
+        return out
+    elem = sol.elements
+    c = np.where(code >= 0, code, 0)
+    sel = np.flatnonzero((code >= 0) & (elem.child[c] < 0))
+    sel = sel[np.abs(dev[c[sel]]).max(axis=1) > 0]
+    e = c[sel]
+    to_x = x[pi[sel]] - elem.centroid[e]
+    ratio = elem.radius[e] / np.maximum(np.linalg.norm(to_x, axis=1), 1e-300)
+    facing = (to_x * elem.normal[e]).sum(1) > 0
+    B = np.asarray(sol.B_elem)
+    for levels, band in ((1, (ratio >= NEAR_RATIO) & (ratio < NEAR_RATIO_FINE)),
+                         (2, ratio >= NEAR_RATIO_FINE)):
+        bary = _NEAR_BARY[levels]
+        m = len(bary)
+        todo = sel[band & facing]
+        for s in range(0, len(todo), _NEAR_CHUNK):
+            k = todo[s:s + _NEAR_CHUNK]
+            ek = c[k]
+            # the exitance's deviation at each sub-triangle's centroid, the exitance kept >= 0
+            d = np.maximum(elem.rho[ek][:, None] * (dev[ek] @ bary.T), -B[ek][:, None])
+            F = point_triangle(np.repeat(x[pi[k]], m, axis=0), np.repeat(n[pi[k]], m, axis=0),
+                               subdivide_triangles(elem.verts[ek], levels))
+            out[k] = (F.reshape(-1, m) * d).sum(axis=1)
+    return out
+
+
+def leaf_under(elements, e, uv, barycentrics: bool = False):
     """The leaf element (K,) under each sample point: ``e`` (K,) elements, ``uv`` (K, 2) the
     point's coordinates as :meth:`Elements.sample_points` reads them (folded into the
-    triangle). Walks each point down its element's quadtree by barycentrics."""
+    triangle). Walks each point down its element's quadtree by barycentrics; with
+    ``barycentrics`` also the point's barycentrics (K, 3) in its leaf's vertices."""
     a, b = uv[:, 0], uv[:, 1]
     f = a + b > 1
     l1, l2 = np.where(f, 1 - a, a), np.where(f, 1 - b, b)
@@ -422,12 +480,19 @@ def leaf_under(elements, e, uv):
         l0[live], l1[live], l2[live] = n0, n1, 1.0 - n0 - n1
         e[live] = elements.child[e[live]] + k
         live = live[elements.child[e[live]] >= 0]
-    return e
+    return (e, np.stack([l0, l1, l2], 1)) if barycentrics else e
 
 
 def _leaf_exitance(sol, e, uv):
-    """Exitance [lm/m^2] of the leaf element under each sample point (:func:`leaf_under`)."""
-    return np.asarray(sol.B_elem)[leaf_under(sol.elements, e, uv)]
+    """Exitance [lm/m^2] of the leaf element under each sample point (:func:`leaf_under`), with
+    its direct light's linear variation there (``sol.Ed_vertex``; kept >= 0)."""
+    B = np.asarray(sol.B_elem)
+    dev = getattr(sol, "Ed_vertex", None)
+    if dev is None:
+        return B[leaf_under(sol.elements, e, uv)]
+    leaf, bary = leaf_under(sol.elements, e, uv, barycentrics=True)
+    var = sol.elements.rho[leaf] * (dev[leaf] * bary).sum(1)
+    return np.maximum(B[leaf] + var, 0.0)
 
 
 def visibility(sol, x, n, pi, code, n_rays, weighted=False, kernels=None):

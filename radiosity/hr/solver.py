@@ -154,7 +154,7 @@ class RadiositySolution:
 
     def __init__(self, mesh, elem, clusters, links, leaves, Ed_leaf, H_leaf, B_elem, B_node,
                  Bmin_elem, Bmax_elem, occluders, stats, solver_occluders=None, deviation=None,
-                 apertures=None, unseen_openings: int = 0):
+                 apertures=None, unseen_openings: int = 0, Ed_vertex=None):
         self.mesh = mesh
         self.elements = elem
         self.clusters = clusters
@@ -180,6 +180,10 @@ class RadiositySolution:
         #: small openings found but not integrated (``solve_indirect(apertures=False)``): the
         #: gather's error estimate then counts wholly blocked senders as unresolved
         self.unseen_openings = int(unseen_openings)
+        #: (n, 3) [lux] each element's direct light at its vertices less its mean (the linear
+        #: fit through its rule's points, :meth:`DirectLight.vertex_deviation`): the gather
+        #: integrates it over senders near the point (None: each element's light uniform)
+        self.Ed_vertex = Ed_vertex
         self.stats = stats
         #: the final gather's tables of the senders, built on first use
         self.senders = SenderTables(elem, clusters)
@@ -552,7 +556,8 @@ class HierarchicalSolver:
                                  sol.B_node, sol.Bmin_elem, sol.Bmax_elem, self.gather_occluders,
                                  stats, solver_occluders=self.occluders,
                                  deviation=self.deviation, apertures=self.apertures,
-                                 unseen_openings=self.unseen_openings)
+                                 unseen_openings=self.unseen_openings,
+                                 Ed_vertex=self.direct.vertex_deviation(np.arange(elem.n)))
 
     # ------------------------------------------------------------------------ visibility
     def _initial_links(self, clusters: ClusterTree, theta: float):
