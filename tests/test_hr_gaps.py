@@ -286,3 +286,32 @@ def test_contact_and_remesh_artefacts_are_no_gap():
             # an input without the floor does not confirm the box's bottom: not counted
             _, occ_box = _elements_of(box)
             assert not GapErrors(elem, occ, occ_box).close_roots[bottom].any()
+
+
+def test_links_from_beyond_into_small_gap_elements_are_traced_with_many_rays():
+    """An element smaller than half its gap finds no facing surface with its own probes (they
+    reach twice its radius); it measures "beyond" by its parent's facing distance, so its
+    links from the room are traced with GAP_LINK_RAYS from the start (with the solver's 4 rays
+    and kept when all clear, a 5 cm gap's leaf 25 cm deep got 0.79 lux from beyond where the
+    final gather finds 0.53), and links from the facing plate are not."""
+    from radiosity.hr.gaps import GAP_LINK_RAYS, GapErrors
+    from radiosity.hr.oracle import CONFIRM_RAYS
+
+    case = plate_gap(0.01)
+    lower, upper = list(case.scene)[1:3]
+    elem, occ = _elements_of(lower, upper)
+    g = GapErrors(elem, occ)
+    c = elem.centroid
+    up = elem.normal[:, 2] > 0.99
+    recv = np.flatnonzero(up & np.isclose(c[:, 2], 0.8))[0]
+    facing = np.flatnonzero(~up & np.isclose(c[:, 2], 0.81))[0]
+    beyond = np.flatnonzero(up & np.isclose(c[:, 2], 0.83))[0]
+    leaf = recv
+    while elem.radius[leaf] > 0.004:                    # < half the 1 cm gap
+        leaf = int(elem.subdivide(np.array([leaf])).reshape(-1)[0])
+    g.weight(elem)
+    assert np.isinf(g.d_f[leaf])                        # its own probes reach 8 mm
+    assert g.d_beyond[leaf] == pytest.approx(0.01, rel=1e-3)
+    got = g.from_beyond(elem, None, np.array([leaf, leaf, recv]), np.array([beyond, facing, beyond]))
+    assert got.tolist() == [True, False, True]
+    assert GAP_LINK_RAYS >= CONFIRM_RAYS

@@ -45,7 +45,7 @@ from .formfactor import QUAD_BARY, point_triangle
 from .oracle import CONFIRM_RAYS
 
 __all__ = ["facing_distance", "facing_weight", "receiver_spread", "geometric_spread",
-           "GapErrors", "GapEstimate", "FLOOR", "GAP_CONFIRM_RAYS"]
+           "GapErrors", "GapEstimate", "FLOOR", "GAP_CONFIRM_RAYS", "GAP_LINK_RAYS"]
 
 #: Illuminance floor of the relative errors, as a fraction of the largest root patch's mean
 #: illuminance (issue 10 counts points whose reference is at least 1e-3 of the maximum).
@@ -63,6 +63,17 @@ CONTACT = 1e-4
 #: 1 cm gap's links dropped after 256 rays, re-traced with 4096: a quarter of them visible,
 #: carrying a fifth of the ``F0 B / 257`` counted for them (the rim and its facing strip).
 GAP_CONFIRM_RAYS = 1024
+
+#: Rays of every new link into a close-facing receiver from beyond the surface facing it
+#: (:meth:`GapErrors.from_beyond`), instead of the solver's few: such a link sees its sender
+#: only through the gap's opening, partly, and few rays read it high -- the few-ray estimate is
+#: a ratio (kernel-weighted visible share) whose bias is large at grazing angles, and of its
+#: outcomes the partly visible and the blocked ones are re-tested while an all-clear one is
+#: kept. A 5 cm gap's leaf 25 cm deep got 0.79 lux from beyond where the final gather finds
+#: 0.53: ten links at 4 rays read all clear that 256 rays find 30-60 % visible (the mean of 64
+#: fresh 4-ray estimates: 0.47-0.70); traced with these rays from the start, each link is
+#: estimated once whatever its outcome.
+GAP_LINK_RAYS = CONFIRM_RAYS
 
 _PTS = np.concatenate([[[1 / 3, 1 / 3, 1 / 3]], QUAD_BARY])      # centroid + degree-2 points
 
@@ -178,6 +189,13 @@ class GapErrors:
         self.contact = CONTACT * float(np.linalg.norm(np.ptp(elem.verts[:k].reshape(-1, 3),
                                                               axis=0))) if k else 0.0
         self.d_f = facing_distance(elem, np.arange(elem.n), occluders, self.contact)
+        #: (n_elem,) [m] the facing distance :meth:`_beyond` measures "beyond" by: an
+        #: element's own, else (its probes reach only twice its radius) its parent's -- a leaf
+        #: 2 cm across deep in a 5 cm gap finds no facing surface and read every sender as
+        #: inside the gap, so its links from the room were traced with 4 rays and kept when
+        #: all clear (25 cm deep: 0.79 lux from beyond where the final gather finds 0.53)
+        self.d_beyond = self.d_f.copy()
+        self._inherit(elem, np.arange(elem.n))
         #: bool per root patch: a gap of the input too (``input_occluders``, the exact
         #: surfaces, confirm it), not only of the solver mesh -- a remeshed chord across a
         #: pot's base faced the floor 2 mm off where the input stands on it, and its refinement
@@ -215,8 +233,10 @@ class GapErrors:
         """(n_elem,) facing weights, the facing distances of new elements found first."""
         if len(self.d_f) < elem.n:
             new = np.arange(len(self.d_f), elem.n)
-            self.d_f = np.concatenate([self.d_f, facing_distance(elem, new, self.occluders,
-                                                                 self.contact)])
+            d_new = facing_distance(elem, new, self.occluders, self.contact)
+            self.d_f = np.concatenate([self.d_f, d_new])
+            self.d_beyond = np.concatenate([self.d_beyond, d_new])
+            self._inherit(elem, new)
         return facing_weight(elem.radius, self.d_f[: elem.n]) * self.in_input[elem.root]
 
     def errors(self, elem, tree, links, parts: dict, Bs: np.ndarray, E_elem: np.ndarray,
@@ -343,6 +363,28 @@ class GapErrors:
         links.nray[ids] = m.astype(links.nray.dtype)
         return int(len(ids) * passes * CONFIRM_RAYS)
 
+    def _inherit(self, elem, ids: np.ndarray) -> None:
+        """:attr:`d_beyond` of elements ``ids`` whose own probes found no facing surface: their
+        parent's (level by level, parents first, through any number of new generations)."""
+        lost = ids[~np.isfinite(self.d_beyond[ids]) & (elem.parent[ids] >= 0)]
+        for lv in np.unique(elem.level[lost]):
+            k = lost[elem.level[lost] == lv]
+            self.d_beyond[k] = self.d_beyond[elem.parent[k]]
+
+    def from_beyond(self, elem, tree, recv, send) -> np.ndarray:
+        """(L,) bool: links ``(recv, send)`` into a close-facing receiver (its root patch's
+        facing weight > 0) from beyond the surface facing it -- traced with
+        :data:`GAP_LINK_RAYS` rays (:meth:`~.solver.HierarchicalSolver._add_links`)."""
+        recv = np.asarray(recv, np.int64)
+        out = np.zeros(len(recv), bool)
+        if not self.active or len(recv) == 0:
+            return out
+        w = self.weight(elem)
+        on = np.flatnonzero(w[elem.root[recv]] > 0)
+        if len(on):
+            out[on] = self._beyond(elem, tree, recv[on], np.asarray(send)[on])
+        return out
+
     def _geometric(self, elem, tree, recv, send, F0) -> np.ndarray:
         """:func:`geometric_spread` of links ``(recv, send)``, computed for new links only; the
         cache keeps the links of this call."""
@@ -373,4 +415,4 @@ class GapErrors:
             lo, hi = tree.lo[node], tree.hi[node]
             # the bounding box's farthest corner along n
             far[ic] = np.einsum("kc,kc->k", np.where(n[ic] > 0, hi, lo), n[ic])
-        return far - h0 > 1.5 * self.d_f[recv]
+        return far - h0 > 1.5 * self.d_beyond[recv]

@@ -52,7 +52,7 @@ from .elements import Elements
 from .enclosure import ENCLOSURE_RAYS, enclosed_patches
 from .error_estimate import ERROR_OF, ErrorEstimate, Sensors, estimate_errors
 from .gaps import FLOOR as GAP_FLOOR
-from .gaps import GapErrors
+from .gaps import GAP_LINK_RAYS, GapErrors
 from .gather import SenderTables
 from .links import LinkSet, evaluate_links, link_bytes, link_visibility
 from .mesh import SolverMesh, build_solver_mesh, scene_arrays
@@ -605,15 +605,21 @@ class HierarchicalSolver:
             set_light(exitance)
 
     def _add_links(self, recv: np.ndarray, send: np.ndarray) -> None:
-        """Evaluate new links (form factors, visibility) and keep those that carry light."""
-        F, dF, vis, F0, rays, tw = evaluate_links(self.elements, self.clusters, recv, send,
-                                                  self.link_occluders, self.settings.n_rays,
-                                                  self.rng,
-                                                  visibility=self.visibility)
-        live = (F0 > 0) | (dF > 0)
-        self.links.append(recv[live], send[live], F[live], dF[live], vis[live], F0[live],
-                          self.settings.n_rays, tw[live])
-        self.stats.rays += rays
+        """Evaluate new links (form factors, visibility) and keep those that carry light; links
+        into a thin gap's faces from beyond it with :data:`~.gaps.GAP_LINK_RAYS` rays."""
+        far = (self.gaps.from_beyond(self.elements, self.clusters, recv, send)
+               if self.gaps is not None else np.zeros(len(recv), bool))
+        for group, n_rays in ((~far, self.settings.n_rays), (far, GAP_LINK_RAYS)):
+            if not group.any():
+                continue
+            r, sd = recv[group], send[group]
+            F, dF, vis, F0, rays, tw = evaluate_links(self.elements, self.clusters, r, sd,
+                                                      self.link_occluders, n_rays, self.rng,
+                                                      visibility=self.visibility)
+            live = (F0 > 0) | (dF > 0)
+            self.links.append(r[live], sd[live], F[live], dF[live], vis[live], F0[live],
+                              n_rays, tw[live])
+            self.stats.rays += rays
 
     def _retest(self, ids: np.ndarray) -> None:
         """Re-test links ``ids`` with four times their rays (at most :data:`CONFIRM_RAYS`)."""
