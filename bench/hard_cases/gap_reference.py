@@ -19,8 +19,12 @@ and ``-ad`` at two levels (:data:`AD_LOW`, :data:`AD_HIGH`); each sensor's value
 sequence runs on), and its standard error and the low-level value are stored beside it
 (convergence). Writes
 ``gap_reference.json`` next to this file: per gap (key ``"0.01"``) or torus (``"torus_0.8"``,
-``-ab`` :data:`TORUS_BOUNCES`, the rest as above) the sensors (metres, normals), E_total
-[lux], its standard error, the settings, and the wall time.
+``-ab`` :data:`TORUS_BOUNCES`, one ``-ad`` :data:`TORUS_AD`, :data:`TORUS_REPEATS` traces a
+sensor and :data:`TORUS_REPEATS_DARK` at those the lamp does not see) the sensors (metres,
+normals), E_total [lux], its standard error, the traces of each, the settings, and the wall
+time. The tori's bounces: with ``-lr`` negative Russian roulette ends the paths, so ``-ab`` 32
+costs what 12 does (measured: 4.8 vs 5.0 s for 4096 samples at a dark sensor of the rho 0.5
+torus) and leaves out rho^32 of the indirect light.
 """
 
 from __future__ import annotations
@@ -52,9 +56,12 @@ LIGHT_RADIUS = 0.005
 #: Bounces for the closed tori: rho^b of the indirect light is left out (0.8^32 = 8e-4).
 TORUS_BOUNCES = 32
 TORUS_SENSORS = 30
-#: The tori's -ad and repeats (their light is smooth: two independent traces of 2048 each;
-#: no low-level pass)
-TORUS_AD, TORUS_REPEATS = 2048, 2
+#: The tori's -ad and repeats, no low-level pass. Sensors the lamp does not see (indirect
+#: light only, a few lux beside hundreds) are the noisy ones: they get TORUS_REPEATS_DARK
+#: independent traces, the rest TORUS_REPEATS (at least 4 each, so that each standard error
+#: has 3 degrees of freedom; two traces, as until session 11, gave standard errors within a
+#: factor ~3 of the truth).
+TORUS_AD, TORUS_REPEATS, TORUS_REPEATS_DARK = 1024, 4, 16
 
 
 def export(case, out: Path) -> Path:
@@ -84,11 +91,14 @@ def export(case, out: Path) -> Path:
     return oct_
 
 
-def rtrace_lux(out: Path, points, normals, ad: int, repeats: int,
+def rtrace_lux(out: Path, points, normals, ad: int, repeats,
                base=BASE) -> tuple[np.ndarray, float]:
     """(repeats, k) lux: each sensor traced ``repeats`` times in one run (the random sequence
-    runs on, so the repeats are independent samples), and the wall time [s]."""
-    rays = np.tile(np.hstack([points, normals]), (repeats, 1))
+    runs on, so the repeats are independent samples), and the wall time [s]. ``repeats`` may
+    be one count per sensor: then a list of k arrays, sensor i's of ``repeats[i]`` values."""
+    per = np.broadcast_to(np.asarray(repeats, int), (len(points),))
+    order = np.concatenate([np.arange(len(points))[per > r] for r in range(per.max())])
+    rays = np.hstack([points, normals])[order]
     text = "\n".join(" ".join(f"{v:.12g}" for v in r) for r in rays) + "\n"
     cmd = ["rtrace", "-h", "-I+", *base, "-ad", str(ad), "-n", "2", "scene.oct"]
     t0 = time.perf_counter()
@@ -96,7 +106,9 @@ def rtrace_lux(out: Path, points, normals, ad: int, repeats: int,
     wall = time.perf_counter() - t0
     v = np.array(res.split(), float).reshape(-1, 3)
     lux = WHITE_EFFICACY * (0.265 * v[:, 0] + 0.670 * v[:, 1] + 0.065 * v[:, 2])
-    return lux.reshape(repeats, len(points)), wall
+    if np.ndim(repeats) == 0:
+        return lux.reshape(int(repeats), len(points)), wall
+    return [lux[order == i] for i in range(len(points))], wall
 
 
 def reference(case, base=BASE, ad_low=AD_LOW, ad=AD_HIGH, repeats=REPEATS) -> dict:
@@ -107,12 +119,18 @@ def reference(case, base=BASE, ad_low=AD_LOW, ad=AD_HIGH, repeats=REPEATS) -> di
                      else (None, 0.0))
         runs, w1 = rtrace_lux(out, case.points, case.normals, ad, repeats, base)
         wall += w1
-    mean = runs.mean(0)
-    se = runs.std(0, ddof=1) / np.sqrt(repeats)
+    if isinstance(runs, list):
+        mean = np.array([r.mean() for r in runs])
+        se = np.array([r.std(ddof=1) / np.sqrt(len(r)) for r in runs])
+    else:
+        mean = runs.mean(0)
+        se = runs.std(0, ddof=1) / np.sqrt(repeats)
+    reps = np.broadcast_to(np.asarray(repeats, int), (len(mean),))
     return {"points": case.points.tolist(), "normals": case.normals.tolist(),
             "E_total": mean.tolist(), "stderr": se.tolist(),
             "low_ad": None if low is None else low[0].tolist(),
-            "settings": base + [f"-ad {ad_low} (low) / {ad} x {repeats} (reference)"],
+            "settings": base + [f"-ad {ad_low} (low) / {ad} x {reps.min()}-{reps.max()} "
+                                "(reference)"], "repeats": reps.tolist(),
             "light_radius_m": LIGHT_RADIUS, "wall_s": round(wall, 1)}
 
 
@@ -121,6 +139,18 @@ def torus_base():
     b[b.index("-ab") + 1] = str(TORUS_BOUNCES)
     b[b.index("-lr") + 1] = str(-TORUS_BOUNCES)
     return b
+
+
+def torus_reference(rho: float) -> dict:
+    """The closed torus at ``rho``: more traces at the sensors the lamp does not see."""
+    from hard_scenes import direct_of
+
+    from radiosity.bake import build_occluders
+
+    case = torus(rho, n_sensors=TORUS_SENSORS)
+    dark = direct_of(case.lights, build_occluders(case.scene))(case.points, case.normals) <= 0
+    repeats = np.where(dark, TORUS_REPEATS_DARK, TORUS_REPEATS)
+    return reference(case, torus_base(), 0, TORUS_AD, repeats)
 
 
 def main():
@@ -132,9 +162,8 @@ def main():
     data = json.loads(path.read_text()) if path.exists() else {}
     jobs = [(f"{float(g):g}", lambda g=float(g): reference(plate_gap(g)))
             for g in args.gaps.split(",") if g]
-    jobs += [(f"torus_{float(r):g}", lambda r=float(r): reference(
-        torus(r, n_sensors=TORUS_SENSORS), torus_base(), 0, TORUS_AD, TORUS_REPEATS))
-        for r in args.tori.split(",") if r]
+    jobs += [(f"torus_{float(r):g}", lambda r=float(r): torus_reference(r))
+             for r in args.tori.split(",") if r]
     for key, make in jobs:
         row = make()
         data[key] = row

@@ -69,7 +69,13 @@ def closed_case_row(name, case, error_target, uniform):
             raise SystemExit(f"{name}: gap_reference.json is stale (sensors moved): rerun it")
         R = np.asarray(ref["E_total"])
         row["mean"], row["max"] = point_errors(ed + ei, R)
-        row["reference_max_rel_stderr"] = float(np.max(np.asarray(ref["stderr"]) / R))
+        se = np.asarray(ref["stderr"]) / R
+        row["reference_max_rel_stderr"] = float(np.max(se))
+        row["reference_mean_rel_stderr"] = float(np.mean(se))
+        rel = (ed + ei) / R - 1
+        row["per_sensor_rel"] = [round(float(v), 4) for v in rel]
+        # sensors whose error exceeds 3 of the reference's standard errors (beyond its noise)
+        row["beyond_3_stderr"] = int((np.abs(rel) > 3 * se).sum())
     return row
 
 
