@@ -249,6 +249,8 @@ def test_a_stalled_refinement_stops_and_says_so():
     assert not st.converged and st.error_estimate > 0.05
     assert STALL_ROUNDS < st.rounds < 40
     assert len(st.round_log) == st.rounds and st.round_log[-1][2] == st.error_estimate
+    assert all(len(r) == 4 and r[3] > 0 for r in st.round_log)
+    assert st.times["estimate"] > 0 and sum(r[3] for r in st.round_log) <= st.times["total"]
 
 
 def test_stall_rule_spares_rounds_that_pay():

@@ -108,7 +108,8 @@ class SolveStats:
     stop_reason: str = ""
     #: root patches still crossing the far side of a thin wall after splitting (:mod:`.walls`)
     wall_crossings: int = 0
-    #: per round ``[elements, links, estimate]`` (the estimate before that round's refinement)
+    #: per round ``[elements, links, estimate, seconds]``: the estimate before that round's
+    #: refinement, the round's wall time [s] (its solve, estimate and refinement)
     round_log: list = field(default_factory=list)
     times: dict = field(default_factory=dict)
     peak_memory_mb: float = 0.0
@@ -125,7 +126,7 @@ def stalled(round_log: list, rounds: int = STALL_ROUNDS, gain: float = STALL_GAI
             growth: float = STALL_GROWTH) -> str | None:
     """The stop reason when refinement stopped buying error (:data:`STALL_ROUNDS`), else None.
 
-    ``round_log``: per round ``[elements, links, estimate]`` (:attr:`SolveStats.round_log`)."""
+    ``round_log``: per round ``[elements, links, estimate, ...]`` (:attr:`SolveStats.round_log`)."""
     if len(round_log) <= rounds:
         return None
     n0 = round_log[-rounds - 1][0]
@@ -345,7 +346,7 @@ class HierarchicalSolver:
         self.start()
         for rnd in range(s.max_rounds):
             stats.rounds = rnd + 1
-            t0 = time.perf_counter()
+            t_round = t0 = time.perf_counter()
             op = self.assemble()
             sol = self.solve(op)
             self.times["solve"] += time.perf_counter() - t0
@@ -354,6 +355,8 @@ class HierarchicalSolver:
             est = errors.relative
             stats.error_estimate = est
             stats.error_parts = errors.shares()
+            self.times["estimate"] += time.perf_counter() - t0
+            t0 = time.perf_counter()
             stats.round_log.append([int(self.elements.n), int(len(self.links)), float(est)])
             self.say(f"round {rnd + 1}: {self.elements.n} elements, {len(self.links)} links, "
                      f"estimate {est:.4g}")
@@ -376,7 +379,9 @@ class HierarchicalSolver:
                              f"wall (light may leak through it)")
                 stats.stop_reason = stop
                 self.times["refine"] += time.perf_counter() - t0
+                stats.round_log[-1].append(time.perf_counter() - t_round)
                 break
+            stats.round_log[-1].append(time.perf_counter() - t_round)
         return self.solution(op, sol)
 
     def start(self) -> None:
@@ -426,6 +431,7 @@ class HierarchicalSolver:
         self.times["formfactor"] = time.perf_counter() - t0
         self.times["solve"] = 0.0
         self.times["refine"] = 0.0
+        self.times["estimate"] = 0.0
 
     # ------------------------------------------------------------------------ the steps
     def assemble(self) -> TransportOperator:
