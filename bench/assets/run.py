@@ -2,6 +2,7 @@
 
     python bench/assets/run.py [--scenes DIR] [--only dirty_1e6,teapot] [--bounces 0,1]
                                [--memory-cap-gb 8] [--memory-limit GB] [--tag NAME]
+                               [--timeout S] [--logs DIR]
 
 Each solve is its own child process, ``prlimit --as=<cap>`` (8 GB by default), one at a time,
 default quality (``--memory-limit`` passed to the solve: its own memory plan). Phase times come from the solve's ``--report`` JSON (``seconds``, and the
@@ -36,24 +37,38 @@ def loadavg() -> float:
 
 
 def run_one(stage: Path, bounces: int, cap_gb: float, work: Path,
-            memory_limit: float | None = None) -> dict:
-    """One solve under the memory cap (and ``--memory-limit``, if given); returns its record."""
+            memory_limit: float | None = None, timeout: float | None = None,
+            log: Path | None = None) -> dict:
+    """One solve under the memory cap (and ``--memory-limit``, if given); returns its record.
+    ``timeout`` [s]: the solve is stopped (SIGTERM) after that long, its last progress line
+    recorded; ``log``: its stderr (the progress lines) is kept there."""
     out = work / f"{stage.stem}_b{bounces}.usda"
     report = work / f"{stage.stem}_b{bounces}.json"
     cmd = ["prlimit", f"--as={int(cap_gb * (1 << 30))}", sys.executable, "-m", "usdgonio",
            "solve", str(stage), "-o", str(out), "--report", str(report), "--bounces",
-           str(bounces), "-q"] + ([] if memory_limit is None else
+           str(bounces)] + ([] if memory_limit is None else
                                   ["--memory-limit", f"{memory_limit:g}"])
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     load0 = loadavg()
     t0 = time.perf_counter()
     with tempfile.TemporaryFile() as err:
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, env=env)
+        timer = None
+        if timeout:
+            import threading
+
+            timer = threading.Timer(timeout, proc.terminate)
+            timer.start()
         _, status, usage = os.wait4(proc.pid, 0)
+        if timer is not None:
+            timer.cancel()
         proc.returncode = os.waitstatus_to_exitcode(status)
         wall = time.perf_counter() - t0
         err.seek(0)
-        tail = [ln for ln in err.read().decode(errors="replace").splitlines() if ln.strip()]
+        text = err.read().decode(errors="replace")
+        if log is not None:
+            log.write_text(text)
+        tail = [ln for ln in text.splitlines() if ln.strip()]
     rec = {"stage": stage.name, "bounces": bounces, "exit": proc.returncode,
            "wall_s": round(wall, 2), "peak_mb": round(usage.ru_maxrss / 1024.0, 1),
            "cpu_s": round(usage.ru_utime + usage.ru_stime, 2), "load_before": load0,
@@ -98,7 +113,13 @@ def main(argv=None) -> int:
     ap.add_argument("--memory-limit", type=float, default=None,
                     help="passed to the solve as --memory-limit GB (default: its own plan)")
     ap.add_argument("--tag", default=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()))
+    ap.add_argument("--timeout", type=float, default=None,
+                    help="stop a solve after this many seconds (its last progress line kept)")
+    ap.add_argument("--logs", type=Path, default=None,
+                    help="keep each solve's progress lines (stderr) in this directory")
     args = ap.parse_args(argv)
+    if args.logs is not None:
+        args.logs.mkdir(parents=True, exist_ok=True)
     stages = sorted(p for p in args.scenes.glob("*.usd*") if "_props" not in p.stem)
     if args.only:
         want = args.only.split(",")
@@ -107,7 +128,9 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench_assets_") as tmp:
         for stage in stages:
             for b in (int(x) for x in args.bounces.split(",")):
-                rec = run_one(stage, b, args.memory_cap_gb, Path(tmp), args.memory_limit)
+                log = None if args.logs is None else args.logs / f"{stage.stem}_b{b}.log"
+                rec = run_one(stage, b, args.memory_cap_gb, Path(tmp), args.memory_limit,
+                              args.timeout, log)
                 rec["tag"] = args.tag
                 print(json.dumps(rec), flush=True)
                 runs.append(rec)
