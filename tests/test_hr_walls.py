@@ -149,18 +149,15 @@ def test_links_across_the_wall_are_blocked(remeshed):
     c, n = elem.centroid, elem.normal
     r = np.hypot(c[:, 0], c[:, 1])
     radial = np.einsum("ij,ij->i", n[:, :2], c[:, :2]) / np.maximum(r, 1e-9)
-    # (the inner floor, not the outer top cap: both face up above z = 1 mm)
-    inner = (radial < -0.9) | ((n[:, 2] > 0.9) & (c[:, 2] > 1e-3) & (c[:, 2] < 0.1) & (r < 0.15))
+    inner = (radial < -0.9) | ((n[:, 2] > 0.9) & (c[:, 2] > 1e-3) & (r < 0.15))
     outer = (radial > 0.9) | ((n[:, 2] < -0.9) & (c[:, 2] < 1e-3) & (r < 0.15))
     i, j = np.nonzero(inner[:, None] & outer[None]
                       & (np.linalg.norm(c[:, None] - c[None], axis=2) < 0.03))
     F0, _ = geometric_form_factors(elem, tree, i, j)
     i, j = i[F0 > 0], j[F0 > 0]
-    # (37 such chord pairs, 16 seen through the solver mesh, once; 22 and 9 since patches cut
-    # by a wall standing across them are split at it too, walls.TRANSVERSAL)
-    assert len(i) >= 20
+    assert len(i) >= 30
     through_mesh = link_visibility(elem, tree, i, j, mesh_occluders(mesh), 16,
                                    np.random.default_rng(0))
-    assert np.sum(through_mesh > 0.5) >= 5
+    assert np.sum(through_mesh > 0.5) >= 10
     sight = InputSight(mesh, occ)
     assert np.all(link_visibility(elem, tree, i, j, sight, 16, np.random.default_rng(0)) == 0)

@@ -79,8 +79,7 @@ def lift_modes(mesh: SolverMesh, occluders, reach: float) -> np.ndarray:
     dist = own_surface(occluders, p, nq, nq, reach, min_cos=LIFT_COS).reshape(k, m)
     ahead = (np.isfinite(dist) & (dist > ON_INPUT * ray_epsilon(occluders))).any(axis=1)
     modes[ahead] = AHEAD
-    # (a wall facing against the patch; one standing across it is split at it, :mod:`.walls`)
-    modes[crossing_patches(mesh, occluders, steep=False)] = PAST_WALLS
+    modes[crossing_patches(mesh, occluders)] = PAST_WALLS
     return modes
 
 

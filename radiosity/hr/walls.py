@@ -9,19 +9,9 @@ traces against its own mesh) and its sensors and texels (the gather traces again
 and an element point in the cavity is seen from there): a closed teapot under a downlight read
 13-47 lux under its lid where converged Radiance reads 0.3.
 
-A patch also cuts through a wall that stands *across* it: the Teapot's lid is a separate solid
-sunk into the body's rim, and coarsened to 10 cm patches 44 of its underside patches reached
-through the 4 mm rim wall onto the body's lit outside -- one exitance for the dark underside and
-the lit outside, gathered through the one and sent into the pot through the other (under the lid
-1.1-1.8 lux where Radiance reads 0.3; a cup under a sunk lid, ``tests/test_hr_lids.py``: the
-cavity at 23-65 % of the lit floor beside it, truth 0).
-
 :func:`split_wall_crossings` finds the patches whose plane meets input surface facing against
-the patch, or cuts steeply through a surface that goes on to both sides of the patch's plane
-(a wall standing on a floor only touches the floor's patches: :func:`crossing_patches`), and
-splits them conformingly (their neighbours along a split edge too): an edge that crosses a
-surface where it crosses it (so that the children lie each on one side of it), any other at its
-midpoint, each new vertex moved onto the input surface it stands for
+the patch (:func:`crossing_patches`) and splits them conformingly (their neighbours along a
+split edge too), each new edge midpoint moved onto the input surface it stands for
 (:func:`onto_own_past_walls`), until no patch crosses a wall or :data:`MAX_LEVELS` splits are done
 (halving the edge quarters the chord's sagitta). What is left crossing is counted, so that the
 error estimate can say it.
@@ -34,8 +24,7 @@ import numpy as np
 from .deviation import authored_normals, ray_epsilon
 from .mesh import SolverMesh
 
-__all__ = ["crossing_patches", "segment_crossings", "onto_own_past_walls", "split_wall_crossings",
-           "MAX_LEVELS"]
+__all__ = ["crossing_patches", "onto_own_past_walls", "split_wall_crossings", "MAX_LEVELS"]
 
 #: An input surface faces against a patch when its normal's cosine with the patch's authored
 #: normal is below this (the far side of a wall, a lid's underside over a vessel's rim).
@@ -46,16 +35,6 @@ AGAINST = -0.5
 GRAZE = 1e-3
 #: Hits this fraction of a segment's length from its ends are not crossings.
 END = 1e-3
-#: A surface an in-plane segment meets at more than this cosine to its direction, going on to
-#: both sides of the patch's plane (:func:`_both_sides`), is cut through by the patch whatever
-#: way it faces: a lid patch coarsened through the vessel's rim wall it sits in.
-TRANSVERSAL = 0.5
-#: A steep crossing counts only this share of the segment or more from its ends.
-STEEP_END = 0.1
-#: How far off the patch plane, as a share of the segment, :func:`_both_sides` looks.
-SIDE = 1e-3
-#: A crossing edge is split where it crosses, at least this share of it from either end.
-SPLIT_AT = 0.25
 #: Splitting rounds at most (each halves the crossing patches' edges).
 MAX_LEVELS = 3
 #: Hits followed along one segment (past surfaces that do not decide).
@@ -87,13 +66,11 @@ def _first_decisive(occ, o, d, length, accept, eps):
     return t_out, n_out
 
 
-def crossing_patches(mesh: SolverMesh, occluders, steep: bool = True) -> np.ndarray:
+def crossing_patches(mesh: SolverMesh, occluders) -> np.ndarray:
     """(k,) bool: root patches whose plane meets input surface facing against them
-    (:data:`AGAINST`, not merely touching it: :data:`GRAZE`) or cuts through one steeply
-    (:data:`TRANSVERSAL`, going on to both sides of the plane), tested along their three edges
+    (:data:`AGAINST`, not merely touching it: :data:`GRAZE`), tested along their three edges
     and three medians -- a surface that crosses a triangle crosses two of its edges, one that
-    pokes through its middle (a doubly curved wall) a median. Without ``steep`` only the
-    surfaces facing against them count."""
+    pokes through its middle (a doubly curved wall) a median."""
     tri = np.asarray(mesh.tri, float)
     k = len(tri)
     if k == 0 or occluders is None:
@@ -102,63 +79,22 @@ def crossing_patches(mesh: SolverMesh, occluders, steep: bool = True) -> np.ndar
     mid = 0.5 * (tri[:, [1, 2, 0]] + tri[:, [2, 0, 1]])           # midpoint opposite vertex i
     start = np.concatenate([tri[:, 0], tri[:, 1], tri[:, 2], tri[:, 0], tri[:, 1], tri[:, 2]])
     end = np.concatenate([tri[:, 1], tri[:, 2], tri[:, 0], mid[:, 0], mid[:, 1], mid[:, 2]])
-    t = segment_crossings(occluders, start, end, np.tile(a, (6, 1)), steep=steep)
-    return np.isfinite(t).reshape(6, k).any(axis=0)
-
-
-def segment_crossings(occluders, start: np.ndarray, end: np.ndarray, normals: np.ndarray,
-                      against_too: bool = True, steep: bool = True) -> np.ndarray:
-    """(k,) [m]: how far along each in-plane segment ``start -> end`` (k, 3) of a patch with
-    unit ``normals`` (k, 3) the first input surface it crosses lies (:func:`crossing_patches`'
-    rule; without ``against_too`` only the surfaces it cuts through steeply); inf where it
-    crosses none."""
+    an = np.tile(a, (6, 1))
     d = end - start
     length = np.linalg.norm(d, axis=1)
     d = d / np.maximum(length, 1e-300)[:, None]
-    an = normals
-    eps = ray_epsilon(occluders)
+
+    def against(t, nrm, idx):
+        return ((np.einsum("ij,ij->i", nrm, an[idx]) < AGAINST)
+                & (np.abs(np.einsum("ij,ij->i", nrm, d[idx])) > GRAZE))
+
     # the ends lie on the input (the remesher puts vertices there): a hit within a hair of an
     # end is the surface the patch stands on or touches (a chamfer across a pot's foot meets
     # the floor at its vertex), not a crossing
-    hair = eps + END * length
-    o = start + hair[:, None] * d
-
-    def against(t, nrm, idx):
-        cos_d = np.abs(np.einsum("ij,ij->i", nrm, d[idx]))
-        out = ((np.einsum("ij,ij->i", nrm, an[idx]) < AGAINST) & (cos_d > GRAZE)
-               & against_too)
-        # a surface the patch cuts through steeply, on both sides of its plane: the chords of
-        # a lid's rim coarsened through the vessel's wall it sits in (a lid patch standing
-        # for the lid's underside and for the wall's lit outside at once)
-        # (not near the segment's ends: a chord across a vessel's 90 degree rim meets the
-        # rim's other face there; split at such a point it left a sliver in the wall)
-        mid = (t > STEEP_END * length[idx]) & (t < (1.0 - STEEP_END) * length[idx] - 2 * hair[idx])
-        cut = (np.flatnonzero(~out & (cos_d > TRANSVERSAL) & mid) if steep
-               else np.zeros(0, np.int64))
-        if len(cut):
-            j = idx[cut]
-            at = o[j] + t[cut, None] * d[j]
-            out[cut] = _both_sides(occluders, at, d[j], an[j], length[j], eps)
-        return out
-
-    t, _ = _first_decisive(occluders, o, d, length - 2 * hair, against, eps)
-    return t + hair
-
-
-def _both_sides(occ, at, d, n, length, eps):
-    """(k,) bool: the surface an in-plane segment (unit ``d``, ``length`` [m]) meets at ``at``
-    goes on to both sides of the patch plane (unit normal ``n``): the segments
-    :data:`SIDE` x ``length`` off the plane either way, along ``d`` through the same place, meet
-    it too. A wall standing on a floor ends at the floor's patches: they touch it, they do not
-    cut it."""
-    h = np.maximum(SIDE * length, 4.0 * eps)
-    span = 4.0 * h
-    both = np.ones(len(at), bool)
-    for sign in (1.0, -1.0):
-        o = at + sign * h[:, None] * n - span[:, None] * d
-        hit = occ.intersect(o, d, 2.0 * span, full=True)
-        both &= np.isfinite(hit.t)
-    return both
+    hair = ray_epsilon(occluders) + END * length
+    t, _ = _first_decisive(occluders, start + hair[:, None] * d, d, length - 2 * hair,
+                           against, ray_epsilon(occluders))
+    return np.isfinite(t).reshape(6, k).any(axis=0)
 
 
 def onto_own_past_walls(occluders, points: np.ndarray, normals: np.ndarray, reach: np.ndarray,
@@ -218,22 +154,11 @@ def _split(mesh: SolverMesh, cross: np.ndarray, occluders) -> SolverMesh:
     lengths = np.zeros(len(marked))
     ends = uniq[e[split_edge]]                                               # (m, 2, 3)
     lengths[pos] = np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1)
-    a_end = np.zeros((len(marked), 3))
-    b_end = np.zeros((len(marked), 3))
-    a_end[pos], b_end[pos] = ends[:, 0], ends[:, 1]
+    midp = np.zeros((len(marked), 3))
+    midp[pos] = ends.mean(axis=1)
     nl = np.linalg.norm(nsum, axis=1)
     nrm = nsum / np.where(nl > 0, nl, 1.0)[:, None]
     ok = nl > 1e-9
-    # an edge that cuts through a wall standing across it is split where it crosses it (within
-    # the middle half), so that the children lie each on one side of the wall -- split at its
-    # midpoint, a child went on straddling the wall at every level; others at the midpoint
-    # (a chord dipping through a wall's far side: halving it quarters the dip)
-    frac = np.full(len(marked), 0.5)
-    if ok.any():
-        t = segment_crossings(occluders, a_end[ok], b_end[ok], nrm[ok], against_too=False)
-        frac[ok] = np.where(np.isfinite(t), np.clip(t / np.maximum(lengths[ok], 1e-300),
-                                                    SPLIT_AT, 1.0 - SPLIT_AT), 0.5)
-    midp = a_end + frac[:, None] * (b_end - a_end)
     if ok.any():
         midp[ok] = onto_own_past_walls(occluders, midp[ok], nrm[ok], 0.25 * lengths[ok])
     mids = np.full((k, 3, 3), np.nan)
