@@ -64,6 +64,6 @@ def test_cavity_closed_by_a_contact_line_is_dark():
                         np.tile([0, 0, 1.0], (m, 1))])
     g = sol.gather(x, n, theta=0.3)
     inside, outside = g[:2 * m], g[2 * m:]
-    assert outside.min() > 0.5
+    assert outside.min() > 0.2                       # lux: lit (some in its shadow)
     # analytic truth 0 inside, point by point (15 % of the outside's mean today)
     assert np.all(inside <= 0.005 * outside.mean()), inside.max() / outside.mean()
