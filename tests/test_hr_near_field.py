@@ -89,3 +89,69 @@ def test_gather_near_a_floor_follows_its_direct_light(corner):
     finally:
         sol.Ed_vertex = dev
     assert mean_only[HEIGHTS == 0.02][0] > 0.03
+
+
+# ---------------------------------------------------------------------------------- the shelf
+SHELF_LAMP = np.array([2.8, 2.0, 1.0])   # [m] isotropic I0, beside a shelf
+SHELF_H = 0.1                            # [m] the shelf's height over the floor
+
+
+def _shelf_one_bounce(x: np.ndarray) -> float:
+    """[lux] Light the 4 x 4 m floor (rho RHO) reflects onto the shelf's underside point ``x``
+    (facing down; the floor lit by the lamp except in the shelf's shadow, an axis-aligned square
+    by central projection), by Gauss-Legendre quadrature on intervals graded toward ``x`` with
+    breaks at the shadow's edges."""
+    s = SHELF_LAMP[2] / (SHELF_LAMP[2] - SHELF_H)
+    lo = SHELF_LAMP[:2] + (np.array([1.5, 1.5]) - SHELF_LAMP[:2]) * s
+    hi = SHELF_LAMP[:2] + (np.array([2.5, 2.5]) - SHELF_LAMP[:2]) * s
+    g, w = np.polynomial.legendre.leggauss(12)
+
+    def axis(c, a, b):
+        br = {0.0, 4.0, a, b} | {c + t for t in np.geomspace(1e-3, 4, 30)} \
+            | {c - t for t in np.geomspace(1e-3, 4, 30)}
+        br = np.array(sorted(v for v in br if 0 <= v <= 4))
+        lo_, hi_ = br[:-1, None], br[1:, None]
+        return (0.5 * (hi_ - lo_) * g + 0.5 * (hi_ + lo_)).ravel(), (0.5 * (hi_ - lo_) * w).ravel()
+
+    xs, wx = axis(x[0], lo[0], hi[0])
+    ys, wy = axis(x[1], lo[1], hi[1])
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    lit = ~((X > lo[0]) & (X < hi[0]) & (Y > lo[1]) & (Y < hi[1]))
+    Ed = I0 * SHELF_LAMP[2] / ((X - SHELF_LAMP[0]) ** 2 + (Y - SHELF_LAMP[1]) ** 2
+                               + SHELF_LAMP[2] ** 2) ** 1.5 * lit
+    r2 = (X - x[0]) ** 2 + (Y - x[1]) ** 2 + x[2] ** 2
+    return float((np.outer(wx, wy) * RHO * Ed / np.pi * x[2] ** 2 / r2 ** 2).sum())
+
+
+@pytest.mark.xfail(strict=True, reason="a shadow edge that all four points of the element rule "
+                   "miss: floor leaves beside the shelf's shadow lit along 3 of 16 cm are "
+                   "believed dark and never split (README, Senders next to the point)")
+def test_shelf_underside_is_right_or_its_estimate_says_not():
+    """A 1 m square shelf 10 cm over a floor lit from beside it (black shelf, so its underside
+    receives one bounce off the floor): at the 2 % target of the total light the underside
+    points read 25-33 % low while the estimate says 1.6 %, met. Either the light is right or
+    the estimate must not report the target met."""
+    floor = rect_grid(np.array([0.0, 0, 0]), np.array([4.0, 0, 0]), np.array([0, 4.0, 0]), 8, 8)
+    o = np.array([1.5, 1.5, SHELF_H])
+    under = rect_grid(o, np.array([0, 1.0, 0]), np.array([1.0, 0, 0]), 2, 2)      # faces down
+    top = rect_grid(o + [0, 0, 1e-3], np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), 2, 2)
+    tri = np.concatenate([floor, under, top])
+    rho = np.r_[np.full(len(floor), RHO), np.full(len(under) + len(top), 1e-6)]
+    pts = tri.reshape(-1, 3)
+    occ = Occluders(pts, np.arange(len(pts)).reshape(-1, 3))
+
+    def direct(p, n):
+        d = p - SHELF_LAMP
+        r = np.linalg.norm(d, axis=1)
+        e = I0 * np.maximum(0.0, -(n * d).sum(1) / r) / r ** 2
+        return np.where(occ.occluded(p, np.broadcast_to(SHELF_LAMP, p.shape), n, None), 0.0, e)
+
+    mesh = SolverMesh(tri=tri, rho=rho, material=np.zeros(len(tri), int),
+                      flipped=np.zeros(len(tri), bool), target_length=0.0)
+    target = 0.02
+    sol = solve_indirect(mesh, direct, occ, error_target=target, error_of="total")
+    x = np.c_[[2.0, 2.3, 2.4, 2.45, 2.49], np.full(5, 2.0), np.full(5, SHELF_H - 1e-4)]
+    n = np.tile([0.0, 0.0, -1.0], (5, 1))
+    truth = np.array([_shelf_one_bounce(p) for p in x])
+    err = np.abs(sol.gather(x, n) / truth - 1)
+    assert err.max() < 0.05 or not sol.stats.converged
