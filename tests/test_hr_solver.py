@@ -268,3 +268,10 @@ def test_stall_rule_spares_rounds_that_pay():
     back = [[1000, 0, 0.1]] + [[1000, 0, 0.12]] * STALL_ROUNDS
     assert "did not lower it" in stalled(back)
     assert stalled(back[:-1]) is None                               # too few rounds to judge
+    # a rise while the links are found, then a 40 % fall back within the window with few
+    # elements added (a 2 mm gap's first rounds, then a fall): measured against the window's
+    # start, it is still paying (against the best ever, 24 %, it read "stalled at 24.5 %")
+    fall = [[228, 0, 0.24], [400, 0, 0.41]] + [[400 + k // 3, 0, 0.41 - 0.033 * k]
+                                                for k in range(1, 6)]
+    assert fall[-1][2] > 0.95 * 0.24 and fall[-1][0] < 1.02 * 400
+    assert stalled(fall) is None

@@ -126,17 +126,19 @@ def stalled(round_log: list, rounds: int = STALL_ROUNDS, gain: float = STALL_GAI
             growth: float = STALL_GROWTH) -> str | None:
     """The stop reason when refinement stopped buying error (:data:`STALL_ROUNDS`), else None.
 
-    ``round_log``: per round ``[elements, links, estimate, ...]`` (:attr:`SolveStats.round_log`)."""
+    ``round_log``: per round ``[elements, links, estimate, ...]`` (:attr:`SolveStats.round_log`).
+    The last ``rounds`` rounds are measured against the round before them (not the best ever:
+    an estimate that first rose, as a gap's does while its links are found, and then fell back
+    by 40 % within the window is still being bought down)."""
     if len(round_log) <= rounds:
         return None
-    n0 = round_log[-rounds - 1][0]
-    best_before = min(r[2] for r in round_log[:-rounds])
+    n0, start = round_log[-rounds - 1][0], round_log[-rounds - 1][2]
     best_since = min(r[2] for r in round_log[-rounds:])
     n = round_log[-1][0]
-    if best_since > (1.0 - gain) * best_before and n < (1.0 + growth) * n0:
+    if best_since > (1.0 - gain) * start and n < (1.0 + growth) * n0:
         est = round_log[-1][2]
-        fell = (f"lowered it {100 * (1 - best_since / best_before):.2g} %"
-                if best_since < best_before else "did not lower it")
+        fell = (f"lowered it {100 * (1 - best_since / start):.2g} %"
+                if best_since < start else "did not lower it")
         return (f"estimate stalled at {100 * est:.3g} % (the last {rounds} rounds {fell} and "
                 f"added {n - n0} elements)")
     return None
