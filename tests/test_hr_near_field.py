@@ -155,3 +155,27 @@ def test_shelf_underside_is_right_or_its_estimate_says_not():
     truth = np.array([_shelf_one_bounce(p) for p in x])
     err = np.abs(sol.gather(x, n) / truth - 1)
     assert err.max() < 0.05 or not sol.stats.converged
+
+
+def test_the_variation_keeps_each_leaf_s_light():
+    """Kept >= 0, the linear fit of a leaf lit at one rule point only ([1, 0, 0]: vertex values
+    [5/3, -1/3, -1/3] of mean 1/3) must still carry the leaf's mean exitance: seen from above
+    its centroid, where the kernel is symmetric, its variation adds (almost) nothing. Clipped
+    alone it added 12 % of the leaf's light."""
+    from types import SimpleNamespace
+
+    from radiosity.hr.direct_light import _VERTEX_FROM_RULE
+    from radiosity.hr.formfactor import point_triangle
+    from radiosity.hr.gather import near_leaf_variation
+
+    v = np.array([[1.0, 0, 0], [-0.5, np.sqrt(3) / 2, 0], [-0.5, -np.sqrt(3) / 2, 0]])
+    e3 = np.array([1.0, 0.0, 0.0])
+    elem = SimpleNamespace(child=np.array([-1]), radius=np.array([1.0]),
+                           centroid=v.mean(0)[None], normal=np.array([[0.0, 0, 1]]),
+                           rho=np.array([1.0]), verts=v[None])
+    sol = SimpleNamespace(elements=elem, B_elem=np.array([e3.mean()]),
+                          Ed_vertex=(_VERTEX_FROM_RULE @ e3 - e3.mean())[None])
+    x, n = np.array([[0.0, 0, 2.0]]), np.array([[0.0, 0, -1]])     # radius / distance 0.5
+    mean_light = float(point_triangle(x, n, v[None])[0]) * e3.mean()
+    var = near_leaf_variation(sol, x, n, np.array([0]), np.array([0]))[0]
+    assert abs(var) < 0.02 * mean_light

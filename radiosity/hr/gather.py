@@ -421,8 +421,8 @@ _NEAR_CHUNK = 4096
 def near_leaf_variation(sol, x, n, pi, code) -> np.ndarray:
     """[lux] (k,) what the pairs' leaf senders near the point (:data:`NEAR_RATIO`) deliver beyond
     their mean exitance: ``rho`` times their direct light's variation over them
-    (``sol.Ed_vertex``, linear; exitance kept >= 0), integrated by exact form factors of
-    sub-triangles (:data:`NEAR_RATIO_FINE`). 0 for other pairs.
+    (``sol.Ed_vertex``, linear; the exitance kept >= 0 at the leaf's mean), integrated by exact
+    form factors of sub-triangles (:data:`NEAR_RATIO_FINE`). 0 for other pairs.
 
     A leaf's mean misplaces the light where its direct light varies and the point sees one part
     of it far more than the rest: a point on a wall 2 cm above a floor lit from a lamp 0.6 m out
@@ -451,8 +451,12 @@ def near_leaf_variation(sol, x, n, pi, code) -> np.ndarray:
         for s in range(0, len(todo), _NEAR_CHUNK):
             k = todo[s:s + _NEAR_CHUNK]
             ek = c[k]
-            # the exitance's deviation at each sub-triangle's centroid, the exitance kept >= 0
-            d = np.maximum(elem.rho[ek][:, None] * (dev[ek] @ bary.T), -B[ek][:, None])
+            # the exitance at each sub-triangle's centroid, kept >= 0 and rescaled to the leaf's
+            # mean (clipped alone, a leaf lit at one rule point only gained 12 % of its light)
+            Bk = B[ek][:, None]
+            sub_B = np.maximum(Bk + elem.rho[ek][:, None] * (dev[ek] @ bary.T), 0.0)
+            mean = sub_B.mean(axis=1, keepdims=True)
+            d = np.where(mean > 0, sub_B * (Bk / np.where(mean > 0, mean, 1.0)), 0.0) - Bk
             F = point_triangle(np.repeat(x[pi[k]], m, axis=0), np.repeat(n[pi[k]], m, axis=0),
                                subdivide_triangles(elem.verts[ek], levels))
             out[k] = (F.reshape(-1, m) * d).sum(axis=1)
