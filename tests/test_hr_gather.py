@@ -351,3 +351,8 @@ def test_faint_blocked_senders_are_not_re_tested(block_room, monkeypatch):
     assert rays[share] < 0.95 * rays[None]
     d = np.abs(out[share] - out[None]) / out[None]
     assert d.mean() < 0.5 * share and d.max() < 2 * share
+    # the light the skipped senders may hide (each E / (m + 1), an expectation, not a bound) is
+    # in the gather's own error estimate: 43 of the 285 points moved by more than they reported
+    # before it was counted (reviewer), 3 now, by at most 1.22x
+    _, err = gather(sol, x, n, n_rays=4, return_error=True)
+    assert np.mean(np.abs(out[share] - out[None]) > err) < 0.05

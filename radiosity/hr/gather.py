@@ -644,10 +644,11 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
 
     With ``return_error`` also the gather's own error estimate per point [lux] (its sampling,
     not the solution's): the root sum of squares of the partly visible senders' visibility
-    standard errors ``E sqrt(v (1 - v) / m)`` and of the apertures' sampling errors, plus, where
-    the input has small openings the gather does not integrate (``sol.unseen_openings``), the
-    light of every wholly blocked sender times ``1 / (m + 1)`` -- the opening may hide between
-    its ``m`` rays.
+    standard errors ``E sqrt(v (1 - v) / m)`` and of the apertures' sampling errors, plus the
+    light of the wholly blocked senders not re-tested (:data:`RETEST_SHARE`) times ``1 / (m +
+    1)`` -- their visible part may hide between the ``m`` rays --, or, where the input has small
+    openings the gather does not integrate (``sol.unseen_openings``), that of every wholly
+    blocked sender.
     """
     x_all = np.asarray(points, float).reshape(-1, 3)
     n_all = np.asarray(normals, float).reshape(-1, 3)
@@ -734,6 +735,8 @@ def gather(sol, points: np.ndarray, normals: np.ndarray, theta: float = 0.3, n_r
             H += ea
             var += se ** 2
         out[s:s + chunk] = H
-        err_out[s:s + chunk] = np.sqrt(var) + hidden
+        # blocked senders not re-tested may hide light (each E / (m + 1), as ``hidden`` counts
+        # every blocked sender where the input has openings the gather does not integrate)
+        err_out[s:s + chunk] = np.sqrt(var) + (hidden if unseen else skipped)
     return (out, err_out) if return_error else out
 
