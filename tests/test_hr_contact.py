@@ -45,8 +45,10 @@ def cloche(n_seg: int = 96) -> Scene:
     return Scene([MeshData("cloche", pts, tri, reflectance=0.6), floor])
 
 
-@pytest.mark.xfail(strict=True, reason="floor patches spanning a contact line leak (module doc)")
-def test_cavity_closed_by_a_contact_line_is_dark():
+@pytest.fixture(scope="module")
+def gathered():
+    """Indirect light [lux] at 20 points on the floor inside, 20 under the cloche's ceiling and
+    20 on the floor outside it."""
     scene = cloche()
     occ = build_occluders(scene)
     sol = solve_indirect(scene, direct_of([isotropic([0.3, 0.2, 1.2], 100.0)], occ), occ,
@@ -63,7 +65,17 @@ def test_cavity_closed_by_a_contact_line_is_dark():
     n = np.concatenate([np.tile([0, 0, 1.0], (m, 1)), np.tile([0, 0, -1.0], (m, 1)),
                         np.tile([0, 0, 1.0], (m, 1))])
     g = sol.gather(x, n, theta=0.3)
-    inside, outside = g[:2 * m], g[2 * m:]
+    return g[:2 * m], g[2 * m:]
+
+
+def test_the_floor_beside_the_cloche_is_lit(gathered):
+    """The case's precondition (apart, so that the xfail below fails only on the cavity)."""
+    _, outside = gathered
     assert outside.min() > 0.2                       # lux: lit (some in its shadow)
+
+
+@pytest.mark.xfail(strict=True, reason="floor patches spanning a contact line leak (module doc)")
+def test_cavity_closed_by_a_contact_line_is_dark(gathered):
+    inside, outside = gathered
     # analytic truth 0 inside, point by point (15 % of the outside's mean today)
     assert np.all(inside <= 0.005 * outside.mean()), inside.max() / outside.mean()

@@ -77,11 +77,14 @@ def test_torus_gather_sees_the_whole_enclosure(lit_torus):
     # distance (mean 0.957, min 0.914); lifted per point onto the input 0.986 / 0.958
     import copy
 
+    from radiosity.hr.gather import SenderTables
+
     case, sol = lit_torus
     unit = copy.copy(sol)
     unit.B_elem = np.ones_like(np.asarray(sol.B_elem))
     unit.B_node = np.ones_like(np.asarray(sol.B_node))
     unit.Ed_vertex = None                     # uniform over each element too
+    unit.senders = SenderTables(sol.elements, sol.clusters)   # patterns weighted by these
     g = unit.gather(case.points, case.normals, theta=0.3)
     assert g.mean() > 0.98 and g.min() > 0.95
     # a few points on the inner equator gather up to 3 % more (as many at 16 rays and theta

@@ -83,11 +83,14 @@ def test_gather_near_a_floor_follows_its_direct_light(corner):
     assert np.abs(err[HEIGHTS >= 0.02]).max() < 0.005       # +4.6 % at 2 cm with leaf means
     assert np.abs(err[HEIGHTS < 0.02]).max() < 0.02         # +6.2 / +7.3 % at 1 cm / 5 mm
     # the same solution with each leaf's mean exitance only: the error this test is about
-    sol.Ed_vertex, dev = None, sol.Ed_vertex
-    try:
-        mean_only = sol.gather(x, n) / truth - 1
-    finally:
-        sol.Ed_vertex = dev
+    import copy
+
+    from radiosity.hr.gather import SenderTables
+
+    mean = copy.copy(sol)
+    mean.Ed_vertex = None
+    mean.senders = SenderTables(sol.elements, sol.clusters)   # its own light-weighted patterns
+    mean_only = mean.gather(x, n) / truth - 1
     assert mean_only[HEIGHTS == 0.02][0] > 0.03
 
 

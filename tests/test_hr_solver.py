@@ -229,9 +229,10 @@ def test_light_in_box_with_small_opening():
 # ------------------------------------------------------------------ the stall stop rule
 def test_a_stalled_refinement_stops_and_says_so():
     """A 2 mm gap between plates whose elements may not split below their root patches
-    (``max_level=1``): once they cannot, the gap estimate sits near 18 % while each round only
-    re-tests and opens links (without the stall rule: all 40 rounds, links 13.6 k -> 30 k for
-    18.6 -> 17.7 %). The solve stops as stalled, names the estimate it stalled at and the gaps
+    (``max_level=1``): once they cannot, the gap estimate sits near 15 % while each round only
+    re-tests and opens links (without the stall rule it ran all 40 rounds, links 13.6 k -> 30 k;
+    with it: round 10, 14.5 %, 8.8 k links). The solve stops as stalled, names the estimate it
+    stalled at and the gaps
     that set it, and does not claim the target met."""
     from radiosity.bake import build_occluders
     from radiosity.hr.solver import STALL_ROUNDS
