@@ -222,6 +222,24 @@ def test_dropped_blocked_links_count_in_the_gap_estimate():
     np.testing.assert_allclose(g.hidden, expect)
 
 
+def _one_cm_gap():
+    """The 1 cm plate gap's elements, occluders, :class:`GapErrors` and four root patches: the lower
+    plate's top (``recv``, in the gap), the upper plate's underside facing it, the upper
+    plate's tops (beyond the gap, all of them) and the lower plate's underside (outside)."""
+    from radiosity.hr.gaps import GapErrors
+
+    case = plate_gap(0.01)
+    lower, upper = list(case.scene)[1:3]
+    elem, occ = _elements_of(lower, upper)
+    c = elem.centroid
+    up = elem.normal[:, 2] > 0.99
+    recv = np.flatnonzero(up & np.isclose(c[:, 2], 0.8))[0]
+    facing = np.flatnonzero(~up & np.isclose(c[:, 2], 0.81))[0]
+    beyond = np.flatnonzero(up & np.isclose(c[:, 2], 0.83))
+    outside = np.flatnonzero(~up & np.isclose(c[:, 2], 0.78))[0]
+    return elem, occ, GapErrors(elem, occ), recv, facing, beyond, outside
+
+
 def test_links_into_a_gap_from_beyond_are_confirmed_with_more_rays():
     """A link into a gap's face from beyond the surface facing it, all of whose 256 rays were
     blocked, is re-tested up to GAP_CONFIRM_RAYS before it is dropped (the light through the
@@ -231,18 +249,9 @@ def test_links_into_a_gap_from_beyond_are_confirmed_with_more_rays():
     not re-tested."""
     from types import SimpleNamespace
 
-    from radiosity.hr.gaps import GAP_CONFIRM_RAYS, GapErrors
+    from radiosity.hr.gaps import GAP_CONFIRM_RAYS
 
-    case = plate_gap(0.01)
-    lower, upper = list(case.scene)[1:3]
-    elem, occ = _elements_of(lower, upper)
-    g = GapErrors(elem, occ)
-    c = elem.centroid
-    up = elem.normal[:, 2] > 0.99
-    recv = np.flatnonzero(up & np.isclose(c[:, 2], 0.8))[0]
-    facing = np.flatnonzero(~up & np.isclose(c[:, 2], 0.81))[0]
-    beyond = np.flatnonzero(up & np.isclose(c[:, 2], 0.83))
-    outside = np.flatnonzero(~up & np.isclose(c[:, 2], 0.78))[0]
+    elem, occ, g, recv, facing, beyond, outside = _one_cm_gap()
     links = SimpleNamespace(recv=np.array([recv, recv, outside, recv]),
                             send=np.array([beyond[0], facing, beyond[0], beyond[1]]),
                             F0=np.full(4, 0.5), F=np.zeros(4), vis=np.zeros(4),
@@ -294,18 +303,11 @@ def test_links_from_beyond_into_small_gap_elements_are_traced_with_many_rays():
     links from the room are traced with GAP_LINK_RAYS from the start (with the solver's 4 rays
     and kept when all clear, a 5 cm gap's leaf 25 cm deep got 0.79 lux from beyond where the
     final gather finds 0.53), and links from the facing plate are not."""
-    from radiosity.hr.gaps import GAP_LINK_RAYS, GapErrors
+    from radiosity.hr.gaps import GAP_LINK_RAYS
     from radiosity.hr.oracle import CONFIRM_RAYS
 
-    case = plate_gap(0.01)
-    lower, upper = list(case.scene)[1:3]
-    elem, occ = _elements_of(lower, upper)
-    g = GapErrors(elem, occ)
-    c = elem.centroid
-    up = elem.normal[:, 2] > 0.99
-    recv = np.flatnonzero(up & np.isclose(c[:, 2], 0.8))[0]
-    facing = np.flatnonzero(~up & np.isclose(c[:, 2], 0.81))[0]
-    beyond = np.flatnonzero(up & np.isclose(c[:, 2], 0.83))[0]
+    elem, _, g, recv, facing, beyond, _ = _one_cm_gap()
+    beyond = beyond[0]
     leaf = recv
     while elem.radius[leaf] > 0.004:                    # < half the 1 cm gap
         leaf = int(elem.subdivide(np.array([leaf])).reshape(-1)[0])
