@@ -76,7 +76,7 @@ THETA_MAX = 1.0
 THETA_STEP = 1.25
 
 #: The loop stops as *stalled* when over the last :data:`STALL_ROUNDS` rounds the estimate fell
-#: by less than :data:`STALL_GAIN` of its best before them while the elements grew by less than
+#: by less than :data:`STALL_GAIN` of the round before them while the elements grew by less than
 #: :data:`STALL_GROWTH`: rounds of re-tests that no longer buy error (the Teapot ran its 40-round
 #: budget at 3.3 %, rounds 23-40 adding 316 of 128 k elements). Both conditions: while the
 #: elements grow the estimate may rise for a few rounds (a coarse receiver's spread shows once it
