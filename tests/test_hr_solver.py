@@ -276,3 +276,33 @@ def test_stall_rule_spares_rounds_that_pay():
                                                 for k in range(1, 6)]
     assert fall[-1][2] > 0.95 * 0.24 and fall[-1][0] < 1.02 * 400
     assert stalled(fall) is None
+
+
+def test_a_non_physical_solution_is_never_target_reached(monkeypatch):
+    """If the linear solve returns negative exitance (dirty_1e5 at round 9: down to
+    -20 214 lm/m^2), the estimate's norm comes out <= 0 although light is reflected; that read
+    as "error target reached" (estimate 5e-5). It must stop unconverged and say why -- while a
+    scene without light, or whose light nothing reflects back, still converges at once."""
+    from radiosity.hr import solver as S
+
+    real = S.HierarchicalSolver.solve
+
+    def broken(self, op):
+        r = real(self, op)
+        return S.RoundSolution(x=-r.x, H_leaf=-r.H_leaf, resid=r.resid, B_elem=-r.B_elem,
+                               B_node=-r.B_node, Bmin_elem=r.Bmin_elem, Bmax_elem=r.Bmax_elem)
+
+    mesh = mesh_of(box([0, 0, 0], [2, 2, 2], 2), 0.5)
+    monkeypatch.setattr(S.HierarchicalSolver, "solve", broken)
+    sol = solve_indirect(mesh, point_light([1, 1, 1.5], 100.0), None, error_target=0.05)
+    assert not sol.stats.converged
+    assert sol.stats.stop_reason.startswith("estimate undefined: the linear solve returned "
+                                            "negative exitance"), sol.stats.stop_reason
+    monkeypatch.setattr(S.HierarchicalSolver, "solve", real)
+    dark = solve_indirect(mesh, lambda p, n: np.zeros(len(p)), None, error_target=0.05)
+    assert dark.stats.converged and dark.stats.stop_reason == "error target reached"
+    # one lit plane: light, but nothing it reflects comes back (norm 0): converged at once
+    plane = mesh_of(rect_grid(np.zeros(3), np.array([2.0, 0, 0]), np.array([0, 2.0, 0]), 2, 2),
+                    0.5)
+    alone = solve_indirect(plane, point_light([1, 1, 1.0], 100.0), None, error_target=0.05)
+    assert alone.stats.converged and alone.stats.stop_reason == "error target reached"

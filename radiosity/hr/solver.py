@@ -362,7 +362,15 @@ class HierarchicalSolver:
             stats.round_log.append([int(self.elements.n), int(len(self.links)), float(est)])
             self.say(f"round {rnd + 1}: {self.elements.n} elements, {len(self.links)} links, "
                      f"estimate {est:.4g}")
-            if est <= s.error_target or errors.norm <= 0:
+            if errors.norm <= 0 and (sol.x < 0).any():
+                # no norm because the solution is not physical (dirty_1e5 at round 9: GMRES
+                # returned exitances down to -20 214 lm/m^2, the mean total illuminance came out
+                # <= 0, and the estimate read 5e-5, "target reached"); a norm of 0 otherwise
+                # means no light reaches anything that reflects it: nothing to solve
+                stop = (f"estimate undefined: the linear solve returned negative exitance "
+                        f"(down to {float(sol.x.min()):.3g} lm/m^2 at "
+                        f"{int((sol.x < 0).sum())} leaves)")
+            elif est <= s.error_target or errors.norm <= 0:
                 stats.converged = True
                 stop = "error target reached"
             elif len(self.links) > s.max_links:
