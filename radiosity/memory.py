@@ -3,10 +3,11 @@
 A :class:`MemoryPlan` holds the **limit** [bytes] the whole process may hold: by default
 :data:`MEMORY_FRACTION` of the machine's memory (``MemTotal``, bounded by a cgroup
 ``memory.max``), or less when less is available as the solve starts (the process's own resident
-memory plus the system's ``MemAvailable``: at most :data:`BUSY_SHARE` of it) -- a fixed number on a given machine unless it is
-busy, so the phases sized from it, and the solution, do not change from run to run with the
-other processes' memory -- or what the user asked (``usdgonio solve --memory-limit GB``). An address-space limit (``ulimit -v``,
-``prlimit --as``, ``resource.RLIMIT_AS``) bounds it too: there an allocation fails with a
+memory plus the system's ``MemAvailable``: at most :data:`BUSY_SHARE` of it) -- a fixed number
+on a given machine unless it is busy, so the phases sized from it, and the solution, do not
+change from run to run with the other processes' memory -- or what the user asked (``usdgonio
+solve --memory-limit GB``). An address-space limit (``ulimit -v``, ``prlimit --as``,
+``resource.RLIMIT_AS``) bounds it too: there an allocation fails with a
 ``MemoryError`` instead of the kernel killing the process, so the plan keeps
 :data:`AS_FRACTION` of the free address space as headroom.
 

@@ -454,7 +454,7 @@ def near_leaf_variation(sol, x, n, pi, code) -> np.ndarray:
             # the exitance at each sub-triangle's centroid, kept >= 0 and rescaled to the leaf's
             # mean (clipped alone, a leaf lit at one rule point only gained 12 % of its light)
             Bk = B[ek][:, None]
-            sub_B = np.maximum(Bk + elem.rho[ek][:, None] * (dev[ek] @ bary.T), 0.0)
+            sub_B = _varied_exitance(sol, ek[:, None], bary[None])
             mean = sub_B.mean(axis=1, keepdims=True)
             d = np.where(mean > 0, sub_B * (Bk / np.where(mean > 0, mean, 1.0)), 0.0) - Bk
             F = point_triangle(np.repeat(x[pi[k]], m, axis=0), np.repeat(n[pi[k]], m, axis=0),
@@ -490,13 +490,17 @@ def leaf_under(elements, e, uv, barycentrics: bool = False):
 def _leaf_exitance(sol, e, uv):
     """Exitance [lm/m^2] of the leaf element under each sample point (:func:`leaf_under`), with
     its direct light's linear variation there (``sol.Ed_vertex``; kept >= 0)."""
-    B = np.asarray(sol.B_elem)
-    dev = getattr(sol, "Ed_vertex", None)
-    if dev is None:
-        return B[leaf_under(sol.elements, e, uv)]
-    leaf, bary = leaf_under(sol.elements, e, uv, barycentrics=True)
-    var = sol.elements.rho[leaf] * (dev[leaf] * bary).sum(1)
-    return np.maximum(B[leaf] + var, 0.0)
+    if getattr(sol, "Ed_vertex", None) is None:
+        return np.asarray(sol.B_elem)[leaf_under(sol.elements, e, uv)]
+    return _varied_exitance(sol, *leaf_under(sol.elements, e, uv, barycentrics=True))
+
+
+def _varied_exitance(sol, leaf: np.ndarray, bary: np.ndarray) -> np.ndarray:
+    """[lm/m^2] Exitance of leaves ``leaf`` at barycentrics ``bary`` (``leaf.shape + (3,)``,
+    broadcast): the mean plus ``rho`` times the linear variation of the direct light
+    (``sol.Ed_vertex``), kept >= 0."""
+    var = sol.elements.rho[leaf] * (sol.Ed_vertex[leaf] * bary).sum(-1)
+    return np.maximum(np.asarray(sol.B_elem)[leaf] + var, 0.0)
 
 
 def visibility(sol, x, n, pi, code, n_rays, weighted=False, kernels=None):
@@ -601,8 +605,9 @@ VIS_TOL = 0.01
 #: A sender all of whose rays are blocked is re-tested with more rays unless it is among a
 #: point's faintest such senders whose light, each times ``1 / (m + 1)`` (what an opening could
 #: hide between ``m`` rays, as the error estimate counts it), sums -- over all rounds of the
-#: point's gather -- to at most this share of the point's visible light. Dirty props standing close together (``bench/assets``,
-#: ``dirty_1e6``, 720 texel points): the re-tests were 65 % of the rays, mostly of faint
+#: point's gather -- to at most this share of the point's visible light. Dirty props standing
+#: close together (``bench/assets``, ``dirty_1e6``, 720 texel points): the re-tests were 65 % of
+#: the rays, mostly of faint
 #: senders; at 0.005 the points cast 43 % (4 rays) and 50 % (8 rays) fewer rays and moved by
 #: 0.004 % of their total light on average (95th percentile 0.015 %, at most 0.4 %; their
 #: indirect part 0.09 % lower). None: re-test every one.
