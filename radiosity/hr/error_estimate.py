@@ -60,7 +60,8 @@ class ErrorEstimate:
 
     ``norm`` is the reflected indirect flux ``sum rho A H`` [lm] (with sensors: the functional
     ``S``, the number of sensors that see indirect light; with ``error_of="total"`` the
-    functional ``J`` [m^2] of :class:`Surfaces`; both with importance-weighted parts). ``link`` (links,) is each link's share of its receiver's combined error;
+    functional ``J`` [m^2] of :class:`Surfaces`; both with importance-weighted parts).
+    ``link`` (links,) is each link's share of its receiver's combined error;
     ``link_parts`` the oracle's three terms per link (weighted like ``link``, before combining);
     ``direct`` (leaves,) the direct light's quadrature error; ``residual`` the linear solve's.
     """
